@@ -1,10 +1,11 @@
 """Benchmarks, measured side by side in one run and printed as rates and ratios.
 
-    python experiments/benchmark.py sim [train] [wbc] [safety] [--quick] [--num-envs N]
+    python experiments/benchmark.py sim [train] [wbc] [safety] [deploy] [--quick] [--num-envs N]
 
 Areas: ``sim`` (physics limit vs environment vs per-environment baseline), ``train``
 (environment plus PPO update vs environment alone), ``wbc`` (whole-body QP tick), ``safety``
-(safety-filter call). Results and the commands that produced them
+(safety-filter call), ``deploy`` (deployment loop period and jitter, in-process simulation and
+over DDS through the sim-to-sim bridge). Results and the commands that produced them
 are recorded in docs/benchmarks.md.
 """
 
@@ -13,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-AREAS = ("sim", "train", "wbc", "safety")
+AREAS = ("sim", "train", "wbc", "safety", "deploy")
 
 
 def run_sim(args: argparse.Namespace) -> dict:
@@ -45,6 +46,12 @@ def run_safety(args: argparse.Namespace) -> dict:
     return benchmark_safety(quick=args.quick)
 
 
+def run_deploy(args: argparse.Namespace) -> dict:
+    from atros_wbc.deploy.benchmark import benchmark_deploy
+
+    return benchmark_deploy(duration_s=3.0 if args.quick else 10.0)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("areas", nargs="+", help=f"one or more of: {', '.join(AREAS)}")
@@ -58,7 +65,13 @@ def main(argv: list[str] | None = None) -> int:
         valid = ", ".join(AREAS)
         print(f"error: unknown benchmark {unknown[0]!r}; valid: {valid}", file=sys.stderr)
         return 2
-    runners = {"sim": run_sim, "train": run_train, "wbc": run_wbc, "safety": run_safety}
+    runners = {
+        "sim": run_sim,
+        "train": run_train,
+        "wbc": run_wbc,
+        "safety": run_safety,
+        "deploy": run_deploy,
+    }
     for area in args.areas:
         result = runners[area](args)
         print(f"== {area} ==")

@@ -2,7 +2,8 @@
 # Create the project's virtual environment (.venv) and install atros-wbc into it (editable).
 #
 #   bash scripts/setup.sh          # runtime dependencies
-#   bash scripts/setup.sh --test   # plus the test tools (pytest, hypothesis, ruff)
+#   bash scripts/setup.sh --test   # plus the test tools (pytest, hypothesis, ruff) and the
+#                                  # hardware extra (Unitree SDK2 + cyclonedds: the DDS tests)
 #
 # torch is installed first, pinned to a tested release, so that no other package pulls an
 # unpinned (multi-GB CUDA) build. On a CPU-only machine without a local wheel, pick the CPU build:
@@ -19,7 +20,7 @@ TORCH_VERSION=${TORCH_VERSION:-2.13.0}
 extras=""
 case "${1:-}" in
   "") ;;
-  --test) extras="[test]" ;;
+  --test) extras="[test,hardware]" ;;
   *) echo "usage: bash scripts/setup.sh [--test]" >&2; exit 2 ;;
 esac
 

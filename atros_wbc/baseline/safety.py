@@ -130,6 +130,7 @@ class SafetyReport:
     solve_time: float  # s, wall time of the whole filter call
     relaxed: tuple[str, ...] = ()  # families given up for a joint (conflicting limits)
     fallback: str | None = None  # "non_finite_state" or "non_finite_action"
+    solver_failed: bool = False  # the QP did not report "solved" (output: the clipped input)
 
 
 def joint_response(
@@ -300,6 +301,7 @@ class SafetyFilter:
             proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         )
         self._qp_ready = False
+        self._solver_failed = False
 
     def reset(self, state: RobotState | None = None) -> None:
         """Forget the previous action (the rate bound restarts) and the solver's warm start."""
@@ -390,7 +392,9 @@ class SafetyFilter:
             solve_time=time.perf_counter() - start,
             relaxed=relaxed if relaxed else (),
             fallback=fallback,
+            solver_failed=self._solver_failed,
         )
+        self._solver_failed = False
         self.last_report = report
         return out, report
 
@@ -420,8 +424,10 @@ class SafetyFilter:
             self.qp.update(g=self._g, l=self._cl, u=self._cu, l_box=self._lbox, u_box=self._ubox)
         self.qp.solve()
         x = np.array(self.qp.results.x[:NUM_JOINTS])
-        if not np.isfinite(x).all():
+        solved = self.qp.results.info.status == proxsuite.proxqp.PROXQP_SOLVED
+        if not (solved and np.isfinite(x).all()):
             self._qp_ready = False
+            self._solver_failed = True
             x = np.clip(nominal, lo, hi)
         return x
 

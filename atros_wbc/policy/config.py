@@ -12,6 +12,22 @@ from typing import Any
 VARIANTS: tuple[str, ...] = ("hybrid", "legged", "no-energy")
 
 
+LEGGED_STEPPING_WEIGHTS: dict[str, float] = {
+    "feet_air_time": 0.5,
+    "trot_contact": 0.5,
+    "stance_slip": -0.25,
+}
+"""Reward weights the legged variant adds. With HIMLoco's terms alone a braked-wheel robot
+learned to shuffle (slide its feet, 0 % success after 751 iterations); legged_gym's air-time
+term pays for steps, ``trot_contact`` for a trot's diagonal contact pattern, ``stance_slip``
+charges sliding feet."""
+
+LEGGED_AIR_TIME_TARGET = 0.25  # s: a Go2 trot at about 2 Hz swings each leg about 0.25 s
+LEGGED_INITIAL_COMMANDS = ((-1.0, 1.0), (-0.3, 0.3), (-1.0, 1.0))
+"""Initial command ranges of the legged variant (vx, vy m/s; yaw rate rad/s): walking is learned
+at the speeds a Go2 trots; the command curriculum widens them."""
+
+
 def env_overrides(variant: str) -> dict[str, Any]:
     """Environment overrides (:func:`atros_wbc.sim.make_env` keywords) of a variant.
 
@@ -22,7 +38,14 @@ def env_overrides(variant: str) -> dict[str, Any]:
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; valid variants: {', '.join(VARIANTS)}")
     if variant == "legged":
-        return {"wheels_braked": True}
+        return {
+            "wheels_braked": True,
+            "rewards": {
+                "weights": LEGGED_STEPPING_WEIGHTS,
+                "air_time_target": LEGGED_AIR_TIME_TARGET,
+            },
+            "commands": {"initial_ranges": LEGGED_INITIAL_COMMANDS},
+        }
     if variant == "no-energy":
         return {"rewards": {"weights": {"energy_legs": 0.0, "energy_wheels": 0.0}}}
     return {}
@@ -74,9 +97,16 @@ TRAIN_CONFIG: dict[str, Any] = {
 }
 
 
-def train_config(**overrides: Any) -> dict[str, Any]:
-    """A fresh copy of :data:`TRAIN_CONFIG` with top-level keys replaced."""
+LEGGED_INIT_STD = 1.0
+"""The legged variant explores with twice the action noise (legged_gym's 1.0): at 0.5 the
+braked-wheel robot found no steps to reinforce."""
+
+
+def train_config(variant: str = "hybrid", **overrides: Any) -> dict[str, Any]:
+    """A fresh copy of :data:`TRAIN_CONFIG` for ``variant``, top-level keys replaced."""
     cfg = copy.deepcopy(TRAIN_CONFIG)
+    if variant == "legged":
+        cfg["actor"]["distribution_cfg"]["init_std"] = LEGGED_INIT_STD
     unknown = set(overrides) - set(cfg)
     if unknown:
         raise ValueError(f"unknown training config keys {sorted(unknown)}; valid: {sorted(cfg)}")

@@ -44,6 +44,7 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
         **env_overrides(settings.variant),
     )
     cfg = train_config(
+        settings.variant,
         save_interval=settings.save_interval,
         num_steps_per_env=settings.num_steps_per_env,
         run_name=f"{settings.variant}-{settings.terrain}",

@@ -105,6 +105,11 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     "action_smoothness": -0.005,
     "collision": -1.0,
     "foot_clearance": -0.01,
+    # stepping terms, on for the legged (wheels braked) variant only: a rolling robot should not
+    # be paid for steps, and its touching wheels move by design
+    "feet_air_time": 0.0,
+    "trot_contact": 0.0,
+    "stance_slip": 0.0,
     "joint_limits": -5.0,
     # wheel terms
     "wheel_lateral_slip": -0.5,
@@ -124,6 +129,7 @@ class RewardConfig:
     tracking_sigma: float = 0.25  # (m/s)^2 and (rad/s)^2
     base_height_target: float = 0.40  # m above the terrain
     foot_clearance_target: float = 0.08  # m, wheel bottom above the terrain while swinging
+    air_time_target: float = 0.4  # s, feet_air_time pays swings longer than this
     soft_joint_limit: float = 0.9  # fraction of the joint range before joint_limits penalizes
     only_positive: bool = True  # total clipped at 0 per step (legged_gym): no reward for dying
     scale_by_dt: bool = True  # rewards x control period, as legged_gym / HIMLoco

@@ -18,6 +18,7 @@ from atros_wbc.robot.constants import (
     FLOATING_BASE_NV,
     JOINT_RANGE,
     NUM_JOINTS,
+    WHEEL_IDS,
     WHEEL_MASK,
 )
 from atros_wbc.robot.model import compile_model, load_robot_spec, standing_qpos
@@ -34,7 +35,7 @@ from atros_wbc.sim.observations import (
     term_slices,
 )
 from atros_wbc.sim.randomization import Domain, NominalModel, randomize
-from atros_wbc.sim.rewards import RewardInputs, compute_rewards
+from atros_wbc.sim.rewards import RewardInputs, advance_air_time, compute_rewards
 from atros_wbc.sim.scenarios import Scenario, make_scenario
 from atros_wbc.sim.sensors import SensorLayout, add_env_sensors
 from atros_wbc.sim.sim_state import SimState
@@ -92,6 +93,7 @@ class Go2WEnv(VecEnv):
         self.last_actions = np.zeros((n, NUM_JOINTS))
         self.last_last_actions = np.zeros((n, NUM_JOINTS))
         self.dq_prev = np.zeros((n, NUM_JOINTS))
+        self.air_time = np.zeros((n, len(WHEEL_IDS)))  # s each wheel has been off the ground
         self.spawn_xy = np.zeros((n, 2))
         self.push_velocity = np.zeros((n, 3))
         self._push_timer = np.zeros(n, dtype=np.int64)
@@ -140,6 +142,7 @@ class Go2WEnv(VecEnv):
 
         st = self.state
         fallen = fell(st, self.cfg.termination) & ~diverged
+        touchdown_air_time = advance_air_time(self.air_time, st.wheel_contact, self.dt)
         inputs = reward_inputs(
             st,
             self.commands,
@@ -147,6 +150,7 @@ class Go2WEnv(VecEnv):
             self.last_actions,
             self.last_last_actions,
             self.dq_prev,
+            touchdown_air_time,
             fallen,
             self.dt,
         )
@@ -201,6 +205,7 @@ class Go2WEnv(VecEnv):
         "last_actions",
         "last_last_actions",
         "dq_prev",
+        "air_time",
         "spawn_xy",
         "push_velocity",
         "_push_timer",
@@ -427,6 +432,7 @@ class Go2WEnv(VecEnv):
         for a in (self.actions, self.last_actions, self.last_last_actions, self.dq_prev):
             a[env_ids] = 0.0
         self.dq_prev[env_ids] = qvel[:, FLOATING_BASE_NV:]
+        self.air_time[env_ids] = 0.0
         for sums in self.episode_sums.values():
             sums[env_ids] = 0.0
         self.push_velocity[env_ids] = 0.0
@@ -517,6 +523,7 @@ def reward_inputs(
     last_actions: np.ndarray,
     last_last_actions: np.ndarray,
     dq_prev: np.ndarray,
+    touchdown_air_time: np.ndarray,
     terminated: np.ndarray,
     dt: float,
 ) -> RewardInputs:
@@ -539,6 +546,7 @@ def reward_inputs(
         wheel_vel=state.wheel_vel,
         wheel_axle=state.wheel_axle,
         wheel_clearance=state.wheel_clearance,
+        touchdown_air_time=touchdown_air_time,
         collisions=state.collisions[:, 1:],
         terminated=terminated,
         dt=dt,

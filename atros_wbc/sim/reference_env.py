@@ -25,7 +25,7 @@ from atros_wbc.sim.observations import (
     term_slices,
 )
 from atros_wbc.sim.randomization import Domain
-from atros_wbc.sim.rewards import compute_rewards
+from atros_wbc.sim.rewards import advance_air_time, compute_rewards
 from atros_wbc.sim.sensors import SensorLayout
 from atros_wbc.sim.sim_state import SimState
 
@@ -60,6 +60,7 @@ class SingleGo2WEnv:
         mujoco.mj_forward(self.model, self.data)
         self.actions = np.zeros((3, NUM_JOINTS))  # current, last, last-but-one
         self.steps = 0
+        self.air_time = np.zeros((1, 4))
         self.history[:] = np.nan
         return self._observe(self._state(self.data.sensordata[None, None], self.data.qvel))
 
@@ -89,6 +90,7 @@ class SingleGo2WEnv:
         self.steps += 1
         state = self._state(sensors, qvel)
         terminated = fell(state, cfg.termination)
+        touchdown = advance_air_time(self.air_time, state.wheel_contact, cfg.control_dt)
         inputs = reward_inputs(
             state,
             self.command,
@@ -96,6 +98,7 @@ class SingleGo2WEnv:
             self.actions[1:2],
             self.actions[2:3],
             dq_prev,
+            touchdown,
             terminated,
             cfg.control_dt,
         )

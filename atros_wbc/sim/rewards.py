@@ -42,6 +42,7 @@ class RewardInputs:
     wheel_vel: np.ndarray  # (N, 4, 3) m/s, wheel-centre velocity
     wheel_axle: np.ndarray  # (N, 4, 3) unit axle directions
     wheel_clearance: np.ndarray  # (N, 4) m, tyre bottom above the terrain
+    touchdown_air_time: np.ndarray  # (N, 4) s, air time of wheels that touched down this step
     collisions: np.ndarray  # (N, C) bool, non-wheel bodies touching the ground
     terminated: np.ndarray  # (N,) bool, fell this step
     dt: float  # policy period [s]
@@ -103,6 +104,30 @@ def foot_clearance(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     return np.sum(np.where(s.wheel_contact, 0.0, err * speed), axis=1)
 
 
+def feet_air_time(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+    """Steps: at each touchdown, the swing's air time [s] up to ``air_time_target``, while a
+    horizontal command is given. (legged_gym pays ``t_air - target``, which charges the short
+    first steps that exploration produces; a braked-wheel Go2W trained with it stood still.)"""
+    moving = np.linalg.norm(s.command[:, :2], axis=1) > 0.1
+    steps = np.minimum(s.touchdown_air_time, c.air_time_target)
+    return np.sum(steps, axis=1) * moving
+
+
+def trot_contact(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+    """1 while exactly one diagonal pair (FR+RL or FL+RR) touches the ground and a horizontal
+    command is given: a trot's contact pattern, without a gait clock."""
+    moving = np.linalg.norm(s.command[:, :2], axis=1) > 0.1
+    fr, fl, rr, rl = (s.wheel_contact[:, i] for i in range(4))
+    trot = (fr == rl) & (fl == rr) & (fr != fl)
+    return (trot & moving).astype(float)
+
+
+def stance_slip(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+    """Squared horizontal speed of touching wheels [m^2/s^2]: sliding, when they are braked."""
+    speed2 = np.sum(s.wheel_vel[:, :, :2] ** 2, axis=2)
+    return np.sum(np.where(s.wheel_contact, speed2, 0.0), axis=1)
+
+
 def joint_limits(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     low, high = JOINT_RANGE[LEG_IDS, 0], JOINT_RANGE[LEG_IDS, 1]
     mid, half = (low + high) / 2, (high - low) / 2 * c.soft_joint_limit
@@ -150,6 +175,9 @@ REWARD_TERMS: dict[str, RewardFn] = {
         action_smoothness,
         collision,
         foot_clearance,
+        feet_air_time,
+        trot_contact,
+        stance_slip,
         joint_limits,
         wheel_lateral_slip,
         wheel_acc,
@@ -175,6 +203,15 @@ def compute_rewards(
     if config.only_positive:
         total = np.clip(total, 0.0, None)
     return total, terms
+
+
+def advance_air_time(air_time: np.ndarray, contact: np.ndarray, dt: float) -> np.ndarray:
+    """Advance the wheels' air timers ``(N, 4)`` [s] in place by one policy period ``dt``;
+    returns the air time of the wheels that touched down this step (0 for the others)."""
+    air_time += dt
+    touchdown = np.where(contact & (air_time > dt), air_time, 0.0)
+    air_time[contact] = 0.0
+    return touchdown
 
 
 def wheel_clearance(wheel_z: np.ndarray, ground_z: np.ndarray) -> np.ndarray:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from atros_wbc.policy.config import LEGGED_STEPPING_WEIGHTS
 from atros_wbc.robot import constants as C
 from atros_wbc.sim import rewards as R
 from atros_wbc.sim.config import DEFAULT_REWARD_WEIGHTS, RewardConfig
@@ -34,6 +35,7 @@ def ideal() -> R.RewardInputs:
         wheel_vel=np.tile([1.0, 0.0, 0.0], (N, 4, 1)),
         wheel_axle=np.tile([0.0, 1.0, 0.0], (N, 4, 1)),
         wheel_clearance=np.zeros((N, 4)),
+        touchdown_air_time=np.zeros((N, 4)),
         collisions=np.zeros((N, 12), dtype=bool),
         terminated=np.zeros(N, dtype=bool),
         dt=0.02,
@@ -80,14 +82,19 @@ def violate(term: str, s: R.RewardInputs) -> None:
         raise KeyError(term)
 
 
+STEPPING = set(LEGGED_STEPPING_WEIGHTS)  # off by default; tested on their own below
+
+
 def test_weights_name_existing_terms_and_penalties_are_negative():
     assert set(DEFAULT_REWARD_WEIGHTS) == set(R.REWARD_TERMS)
-    rewards = {"tracking_lin_vel", "tracking_ang_vel"}
-    for name, weight in DEFAULT_REWARD_WEIGHTS.items():
+    rewards = {"tracking_lin_vel", "tracking_ang_vel", "feet_air_time", "trot_contact"}
+    weights = {**DEFAULT_REWARD_WEIGHTS, **LEGGED_STEPPING_WEIGHTS}
+    for name, weight in weights.items():
         assert (weight > 0) == (name in rewards), name
+    assert all(DEFAULT_REWARD_WEIGHTS[name] == 0.0 for name in STEPPING)
 
 
-@pytest.mark.parametrize("term", sorted(R.REWARD_TERMS))
+@pytest.mark.parametrize("term", sorted(set(R.REWARD_TERMS) - STEPPING))
 def test_term_sign_on_constructed_case(term):
     s = ideal()
     violate(term, s)
@@ -119,3 +126,46 @@ def test_total_is_the_dt_scaled_weighted_sum_and_zero_weights_are_skipped():
     assert "energy_legs" not in terms
     np.testing.assert_allclose(total, np.sum(list(terms.values()), axis=0))
     np.testing.assert_allclose(terms["lin_vel_z"][1], -2.0 * 0.02 * 0.3**2)
+
+
+def test_air_timers_report_each_swing_once_at_touchdown():
+    dt = 0.02
+    air = np.zeros((1, 4))
+    contact = np.ones((1, 4), dtype=bool)
+    swing = contact.copy()
+    swing[0, 1] = False  # wheel 1 lifts for 15 steps
+    touchdowns = [R.advance_air_time(air, swing if k < 15 else contact, dt) for k in range(20)]
+    landed = np.array([t[0, 1] for t in touchdowns])
+    assert np.count_nonzero(landed) == 1
+    assert landed[15] == pytest.approx(16 * dt)  # 15 steps in the air, seen on the 16th
+    assert all(np.all(t[0, [0, 2, 3]] == 0.0) for t in touchdowns)  # standing wheels never count
+
+
+def test_feet_air_time_pays_each_step_up_to_the_target_while_commanded():
+    s = ideal()
+    s.touchdown_air_time[0, 0] = CFG.air_time_target + 0.2  # a long step: capped
+    s.touchdown_air_time[1, 0] = CFG.air_time_target - 0.2  # a short, quick one
+    s.touchdown_air_time[1, 3] = 0.1  # and another wheel landing in the same step
+    np.testing.assert_allclose(
+        R.feet_air_time(s, CFG), [CFG.air_time_target, CFG.air_time_target - 0.1]
+    )
+    s.command[:, :2] = 0.0  # standing still: stepping is not paid
+    np.testing.assert_allclose(R.feet_air_time(s, CFG), [0.0, 0.0])
+
+
+def test_trot_contact_pays_one_diagonal_pair_on_the_ground():
+    s = ideal()
+    s.wheel_contact[0] = (True, False, False, True)  # FR + RL down: trot phase
+    s.wheel_contact[1] = (True, True, False, False)  # both front wheels: a bound/pace, not trot
+    np.testing.assert_allclose(R.trot_contact(s, CFG), [1.0, 0.0])
+    s.wheel_contact[1] = (False, True, True, False)  # FL + RR: the other trot phase
+    np.testing.assert_allclose(R.trot_contact(s, CFG), [1.0, 1.0])
+    s.wheel_contact[:] = True  # all four down (standing) is not a trot
+    np.testing.assert_allclose(R.trot_contact(s, CFG), [0.0, 0.0])
+
+
+def test_stance_slip_is_the_squared_speed_of_touching_wheels():
+    s = ideal()  # all four wheels touch, moving at 1 m/s
+    s.wheel_contact[1, :2] = False  # env 1: two wheels swinging (their speed does not count)
+    s.wheel_vel[:, 3] = (0.3, 0.4, 0.0)  # 0.5 m/s
+    np.testing.assert_allclose(R.stance_slip(s, CFG), [3 + 0.25, 1 + 0.25])

@@ -1,0 +1,87 @@
+"""Deployment loop timing: command-stream period and jitter in real time.
+
+Two paths, each running the shipped hybrid policy with its safety filter on flat ground:
+``sim`` (the physics stepped inside the loop's process, paced by the wall clock) and
+``sim-dds`` (the sim-to-sim bridge in its own process, every state and command over DDS on the
+loopback interface: the hardware code path). Reported: the period's median and 99th percentile,
+the 99th percentile of its deviation from nominal (jitter), the share of periods more than one
+period late, and the loop's own compute per tick (p50, p99) in lockstep simulation.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from atros_wbc.deploy.backends import open_backend
+from atros_wbc.deploy.loop import DeployLoop, LoopConfig
+from atros_wbc.robot.constants import ASSETS_DIR
+
+
+def _controller():
+    from atros_wbc.baseline.safety import SafeActionController, SafetyFilter
+    from atros_wbc.policy.runtime import PolicyRuntime
+
+    return SafeActionController(PolicyRuntime(ASSETS_DIR / "policies" / "hybrid"), SafetyFilter())
+
+
+def _timing(periods_s: np.ndarray, nominal_s: float, prefix: str) -> dict[str, float]:
+    ms = periods_s * 1e3
+    jitter = np.abs(ms - nominal_s * 1e3)
+    return {
+        f"{prefix}_period_p50_ms": float(np.percentile(ms, 50)),
+        f"{prefix}_period_p99_ms": float(np.percentile(ms, 99)),
+        f"{prefix}_jitter_p50_ms": float(np.percentile(jitter, 50)),
+        f"{prefix}_jitter_p99_ms": float(np.percentile(jitter, 99)),
+        f"{prefix}_late_share": float(np.mean(ms > 2 * nominal_s * 1e3)),
+    }
+
+
+def benchmark_deploy(duration_s: float = 10.0, backends: tuple[str, ...] = ("sim", "sim-dds")):
+    """Run the loop ``duration_s`` s of policy control per backend; returns the figures."""
+    config = LoopConfig(standup_s=1.0, settle_s=0.5, duration_s=duration_s)
+    out: dict[str, float | str] = {"rate_hz": config.rate_hz, "policy_s": duration_s}
+
+    def command(t: float) -> np.ndarray:
+        return np.array([min(0.5 * t, 1.0), 0.0, 0.0])
+
+    # the loop's own work per tick (lockstep: no waiting), physics excluded
+    backend = open_backend("sim")
+    sim = backend.sim
+    compute: list[float] = []
+    step = sim.step
+
+    def timed_step(duration: float) -> None:
+        step(duration)
+        compute.append(time.perf_counter())
+
+    sim.step = timed_step  # type: ignore[method-assign]
+    ticks: list[float] = []
+    read = sim.read
+
+    def timed_read():
+        ticks.append(time.perf_counter())
+        return read()
+
+    sim.read = timed_read  # type: ignore[method-assign]
+    DeployLoop(sim, _controller(), command, config, backend.clock).run()
+    n = min(len(ticks), len(compute) - 1)
+    work = (np.array(compute[1 : n + 1]) - np.array(ticks[:n])) * 1e3
+    out["loop_compute_p50_ms"] = float(np.percentile(work, 50))
+    out["loop_compute_p99_ms"] = float(np.percentile(work, 99))
+    backend.close()
+
+    for name in backends:
+        backend = open_backend(name, realtime=True)
+        try:
+            result = DeployLoop(backend.robot, _controller(), command, config, backend.clock).run()
+        finally:
+            backend.close()
+        out[f"{name}_reason"] = result.reason
+        out.update(_timing(result.periods, config.period, name))
+        if result.log is not None:
+            policy = result.log.time >= result.policy_start
+            pos = result.log.base_pos[policy]
+            out[f"{name}_distance_m"] = float(np.linalg.norm(pos[-1, :2] - pos[0, :2]))
+    return out

@@ -1,0 +1,424 @@
+"""The deployment control loop: stand up, run the policy behind its safety layer, stream motor
+commands, and fall back to damping on any fault.
+
+Timeline (loop time ``t`` from the first tick; command stream at ``rate_hz``, 500 Hz default):
+
+1. ``standup_s``: joint targets interpolate (half cosine) from the measured pose to the default
+   pose with the standing gains (``STAND_KP``/``STAND_KD``), wheels braked by damping;
+2. ``settle_s``: hold the default pose;
+3. policy phase (``duration_s``): every ``control_dt`` (50 Hz) the controller maps the state and
+   the velocity command to a :class:`~atros_wbc.control.MotorCommand`; every tick the latest one
+   is torque-guarded (:func:`limit_torque`) at the measured state and written;
+4. ``damping_s`` of damping (:func:`~atros_wbc.deploy.interface.damping_command`), then return.
+   The motors are left damped.
+
+Watchdogs (checked every tick; any one ends in 4 with the fault named in the result): stale
+state (the state's stamp has not advanced for ``stale_after_s``, 50 ms = 2.5 policy periods, so
+the damping command goes out within 52 ms of the last state), non-finite state or command, a
+safety-solver failure, tilt past ``max_tilt_deg``, and Ctrl-C. (Three 500 Hz periods, 6 ms, was
+tripped by ordinary scheduling gaps of a Python process on a busy 2-core machine: 7.6 ms measured
+over DDS.) The run is logged in the shared trajectory schema at the command rate.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from atros_wbc.control import Controller, MotorCommand
+from atros_wbc.deploy.interface import LowState, RobotInterface, damping_command
+from atros_wbc.robot.constants import (
+    DEFAULT_JOINT_POS,
+    LEG_MASK,
+    STAND_KD,
+    STAND_KP,
+    TORQUE_LIMIT,
+)
+from atros_wbc.trajectory import TrajectoryLog
+
+FAULTS: tuple[str, ...] = ("stale_state", "non_finite", "safety_failure", "tilt", "interrupted")
+"""Reasons a run ends in damping before its time ("completed" otherwise)."""
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Rates, phase lengths [s] and watchdog limits of :class:`DeployLoop`."""
+
+    rate_hz: float = 500.0  # command stream
+    standup_s: float = 2.0
+    settle_s: float = 1.0
+    duration_s: float = 10.0  # policy phase
+    damping_s: float = 0.5
+    stale_after_s: float = 0.05  # s without a new state sample: stale (2.5 policy periods)
+    max_tilt_deg: float = 50.0
+    first_state_timeout_s: float = 2.0  # how long to wait for the robot's first state
+
+    def __post_init__(self) -> None:
+        if not 50.0 <= self.rate_hz <= 2000.0:
+            raise ValueError(f"rate_hz must be in [50, 2000] Hz, got {self.rate_hz}")
+        for name in ("standup_s", "settle_s", "duration_s", "damping_s"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"LoopConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if not self.period < self.stale_after_s <= 0.055:
+            raise ValueError(
+                f"stale_after_s must be in (one command period, 0.055 s] so that the motors are "
+                f"damped within 60 ms of the last state, got {self.stale_after_s}"
+            )
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+class Clock(Protocol):
+    """The loop's time source: :class:`WallClock` on a robot, ``SimClock`` in lockstep."""
+
+    def now(self) -> float: ...
+
+    def sleep_until(self, t: float) -> None: ...
+
+
+class WallClock:
+    """Real time (``time.perf_counter``): sleeps to just before the deadline, then spins."""
+
+    def __init__(self, spin_s: float = 0.0004) -> None:
+        self.spin_s = spin_s
+
+    def now(self) -> float:
+        return time.perf_counter()
+
+    def sleep_until(self, t: float) -> None:
+        remaining = t - time.perf_counter()
+        if remaining > self.spin_s:
+            time.sleep(remaining - self.spin_s)
+        while time.perf_counter() < t:
+            pass
+
+
+def limit_torque(
+    command: MotorCommand, q: np.ndarray, dq: np.ndarray, tau_limit: np.ndarray = TORQUE_LIMIT
+) -> MotorCommand:
+    """The command whose motor law at the measured ``q``, ``dq`` stays within ``tau_limit``.
+
+    Where ``kp (q* - q) + kd (dq* - dq) + tau_ff`` exceeds the limit, the position target moves
+    (joints with kp > 0), else the velocity target (kd > 0), else the feed-forward, by exactly the
+    excess; commands inside the limits are returned unchanged (the same object).
+    """
+    tau = command.kp * (command.q - q) + command.kd * (command.dq - dq) + command.tau
+    excess = np.clip(tau, -tau_limit, tau_limit) - tau
+    if not np.any(excess):
+        return command
+    kp, kd = np.asarray(command.kp, float), np.asarray(command.kd, float)
+    by_q, by_dq = kp > 0.0, (kp <= 0.0) & (kd > 0.0)
+    by_tau = ~(by_q | by_dq)
+    return MotorCommand(
+        q=command.q + np.where(by_q, excess / np.where(by_q, kp, 1.0), 0.0),
+        dq=command.dq + np.where(by_dq, excess / np.where(by_dq, kd, 1.0), 0.0),
+        kp=kp.copy(),
+        kd=kd.copy(),
+        tau=command.tau + np.where(by_tau, excess, 0.0),
+    )
+
+
+class Watchdog:
+    """Stale, non-finite and tilted states. ``check`` returns ``(fault, detail)`` or ``None``."""
+
+    def __init__(self, stale_after_s: float, max_tilt_deg: float) -> None:
+        self.stale_after_s = stale_after_s
+        self.min_up = float(np.cos(np.radians(max_tilt_deg)))
+        self.max_tilt_deg = max_tilt_deg
+        self.last_stamp: float | None = None
+        self.last_fresh: float | None = None
+
+    def check(self, state: LowState | None, now: float) -> tuple[str, str] | None:
+        if self.last_fresh is None:
+            self.last_fresh = now
+        if state is not None and state.stamp != self.last_stamp:
+            self.last_stamp, self.last_fresh = state.stamp, now
+        age = now - self.last_fresh
+        if age > self.stale_after_s:
+            return "stale_state", f"no new robot state for {age * 1e3:.1f} ms"
+        if state is None:
+            return None
+        if not state.is_finite():
+            return "non_finite", "non-finite value in the robot state"
+        w, x, y, z = state.quat
+        up = 1.0 - 2.0 * (x * x + y * y)  # world z seen in the base frame, z component
+        if up < self.min_up:
+            tilt = np.degrees(np.arccos(np.clip(up, -1.0, 1.0)))
+            return "tilt", f"base tilted {tilt:.0f} deg (limit {self.max_tilt_deg:.0f})"
+        return None
+
+
+@dataclass
+class DeployResult:
+    """What a run did. Times are loop times [s] from the first tick."""
+
+    reason: str  # "completed" or one of FAULTS
+    detail: str
+    log: TrajectoryLog | None  # the state at every tick (None if no state ever arrived)
+    tick_times: np.ndarray  # (K,) s, when each tick started (clock time minus the first)
+    written: dict[str, np.ndarray] = field(default_factory=dict)  # q, dq, kp, kd, tau (K, 16)
+    measured: dict[str, np.ndarray] = field(default_factory=dict)  # q, dq at each write (K, 16)
+    phase: np.ndarray = field(default_factory=lambda: np.array([], dtype="<U8"))  # (K,)
+    fault_time: float | None = None
+    damping_time: float | None = None  # first damping write after the fault / the run
+    policy_start: float | None = None
+    interventions: int = 0  # policy steps where the safety filter changed the action
+    policy_steps: int = 0
+
+    @property
+    def periods(self) -> np.ndarray:
+        """Tick-to-tick periods [s]."""
+        return np.diff(self.tick_times)
+
+
+class DeployLoop:
+    """Runs ``controller`` on ``robot``; see the module docstring for the timeline."""
+
+    def __init__(
+        self,
+        robot: RobotInterface,
+        controller: Controller,
+        commands: Callable[[float], np.ndarray],
+        config: LoopConfig | None = None,
+        clock: Clock | None = None,
+        meta: dict[str, Any] | None = None,
+    ) -> None:
+        self.robot, self.controller, self.commands = robot, controller, commands
+        self.config = config or LoopConfig()
+        self.clock = clock or WallClock()
+        self.meta = dict(meta or {})
+        per_policy = self.controller.control_dt * self.config.rate_hz
+        self.ticks_per_policy = round(per_policy)
+        if abs(per_policy - self.ticks_per_policy) > 1e-6 or self.ticks_per_policy < 1:
+            raise ValueError(
+                f"the controller period {self.controller.control_dt} s is not a whole number of "
+                f"command periods at {self.config.rate_hz} Hz"
+            )
+
+    # -----------------------------------------------------------------------------------------
+    def run(self) -> DeployResult:
+        cfg, clock = self.config, self.clock
+        period = cfg.period
+        standup_end = cfg.standup_s
+        policy_start = standup_end + cfg.settle_s
+        policy_end = policy_start + cfg.duration_s
+        watchdog = Watchdog(cfg.stale_after_s, cfg.max_tilt_deg)
+        rec = _Recorder()
+        damping = damping_command()
+        t0 = clock.now()
+        start_q: np.ndarray | None = None
+        current: MotorCommand = damping
+        reason, detail = "completed", ""
+        fault_time = damping_time = None
+        interventions = policy_steps = 0
+        first_state = self._wait_first_state(t0)
+        if first_state is None:
+            self.robot.write(damping)
+            return DeployResult(
+                "stale_state",
+                f"no robot state within {cfg.first_state_timeout_s} s",
+                None,
+                np.zeros(0),
+            )
+        t0 = clock.now()
+        k = 0
+        ending_at: float | None = None  # loop time when damping ends
+        while True:
+            t_nominal = k * period
+            try:
+                clock.sleep_until(t0 + t_nominal)
+                now = clock.now() - t0
+                if ending_at is not None and now >= ending_at:
+                    break
+                state = self.robot.read()
+                phase = "damping"
+                if ending_at is None:
+                    fault = watchdog.check(state, now)
+                    if fault is None and now >= policy_end:
+                        ending_at = now + cfg.damping_s
+                    elif fault is not None:
+                        (reason, detail), fault_time = fault, now
+                        ending_at = now + cfg.damping_s
+                if ending_at is None:
+                    assert state is not None
+                    if start_q is None:
+                        start_q = np.array(state.q, dtype=float)
+                    if now < policy_start:
+                        phase = "standup"
+                        current = _stand_command(start_q, min(now / max(standup_end, 1e-9), 1.0))
+                    else:
+                        phase = "policy"
+                        if k % self.ticks_per_policy == 0 or policy_steps == 0:
+                            robot_state = state.robot_state()
+                            if policy_steps == 0:
+                                self.controller.reset(robot_state)
+                            command = self.commands(now - policy_start)
+                            current = self.controller.act(robot_state, command)
+                            policy_steps += 1
+                            report = getattr(self.controller, "last_report", None)
+                            if report is not None:
+                                interventions += int(report.intervened)
+                                if report.solver_failed:
+                                    reason, detail = "safety_failure", "the safety QP failed"
+                                elif report.fallback is not None:
+                                    reason, detail = "non_finite", f"safety: {report.fallback}"
+                            if reason == "completed" and not current.is_finite():
+                                reason, detail = "non_finite", "non-finite motor command"
+                            if reason != "completed":
+                                fault_time, ending_at = now, now + cfg.damping_s
+                                phase, current = "damping", damping
+                        rec.command = self.commands(now - policy_start)
+                    out = current if phase != "damping" else damping
+                else:
+                    out = damping
+                if state is not None and state.is_finite():  # the drivers' limits, at 500 Hz
+                    out = limit_torque(out, np.asarray(state.q), np.asarray(state.dq))
+                self.robot.write(out)
+                if phase == "damping" and damping_time is None:
+                    damping_time = now
+                rec.add(now, state, out, phase, self._velocity_estimate())
+            except KeyboardInterrupt:
+                if ending_at is None:
+                    reason, detail = "interrupted", "Ctrl-C"
+                    fault_time = clock.now() - t0
+                    ending_at = fault_time + cfg.damping_s
+                self.robot.write(damping)
+                if damping_time is None:
+                    damping_time = clock.now() - t0
+            k += 1
+        self.robot.write(damping)
+        meta = {
+            **self.meta,
+            "reason": reason,
+            "rate_hz": cfg.rate_hz,
+            "policy_start_s": policy_start,
+        }
+        return DeployResult(
+            reason=reason,
+            detail=detail,
+            log=rec.log(meta),
+            tick_times=np.array(rec.times),
+            written=rec.written(),
+            measured=rec.measured(),
+            phase=np.array(rec.phases),
+            fault_time=fault_time,
+            damping_time=damping_time,
+            policy_start=policy_start,
+            interventions=interventions,
+            policy_steps=policy_steps,
+        )
+
+    # -----------------------------------------------------------------------------------------
+    def _wait_first_state(self, t0: float) -> LowState | None:
+        deadline = t0 + self.config.first_state_timeout_s
+        while True:
+            state = self.robot.read()
+            if state is not None:
+                return state
+            now = self.clock.now()
+            if now >= deadline:
+                return None
+            self.clock.sleep_until(now + self.config.period)
+
+    def _velocity_estimate(self) -> np.ndarray | None:
+        """The PRPN estimator's body velocity [m/s, base frame] if the controller has one."""
+        ctrl = getattr(self.controller, "policy", self.controller)
+        v = getattr(ctrl, "velocity_estimate", None)
+        return None if v is None else np.asarray(v, dtype=float)
+
+
+def _stand_command(start_q: np.ndarray, progress: float) -> MotorCommand:
+    """Stand-up targets at ``progress`` in [0, 1] (half-cosine from ``start_q`` to default)."""
+    alpha = 0.5 - 0.5 * np.cos(np.pi * progress)
+    q = np.where(LEG_MASK, (1.0 - alpha) * start_q + alpha * DEFAULT_JOINT_POS, 0.0)
+    return MotorCommand(q=q, kp=STAND_KP.copy(), kd=STAND_KD.copy())
+
+
+class _Recorder:
+    """Per-tick samples of the run, turned into a TrajectoryLog at the end."""
+
+    def __init__(self) -> None:
+        self.times: list[float] = []
+        self.phases: list[str] = []
+        self.samples: list[tuple] = []
+        self.out: list[MotorCommand] = []
+        self.meas: list[tuple[np.ndarray, np.ndarray]] = []
+        self.command = np.zeros(3)
+        self.est_pos = np.zeros(3)
+        self.last_t: float | None = None
+        self.ground_truth = True
+
+    def add(self, t: float, state: LowState | None, out: MotorCommand, phase: str, v_est) -> None:
+        self.times.append(t)
+        self.phases.append(phase)
+        self.out.append(out)
+        if state is None or not state.is_finite():
+            self.meas.append((np.full(16, np.nan), np.full(16, np.nan)))
+            return
+        self.meas.append((np.asarray(state.q), np.asarray(state.dq)))
+        if state.base_pos is not None and state.base_lin_vel is not None:
+            pos, vel = np.asarray(state.base_pos), np.asarray(state.base_lin_vel)
+        else:  # hardware: the estimator's velocity rotated to world and integrated
+            self.ground_truth = False
+            vel = np.zeros(3) if v_est is None else _rotate(state.quat, v_est)
+            if self.last_t is not None:
+                self.est_pos = self.est_pos + vel * (t - self.last_t)
+            pos = self.est_pos.copy()
+        self.last_t = t
+        contact = np.ones(4, bool) if state.wheel_contact is None else state.wheel_contact
+        self.samples.append(
+            (t, pos, state.quat, vel, state.gyro, state.q, state.dq, state.tau_est, contact,
+             self.command.copy(), state.battery_voltage, state.battery_current)
+        )  # fmt: skip
+
+    def written(self) -> dict[str, np.ndarray]:
+        return {
+            k: np.array([getattr(c, k) for c in self.out]) for k in ("q", "dq", "kp", "kd", "tau")
+        }
+
+    def measured(self) -> dict[str, np.ndarray]:
+        return {"q": np.array([m[0] for m in self.meas]), "dq": np.array([m[1] for m in self.meas])}
+
+    def log(self, meta: dict[str, Any]) -> TrajectoryLog | None:
+        if not self.samples:
+            return None
+        cols = list(zip(*self.samples, strict=True))
+        quat = np.array(cols[2], dtype=float)
+        quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+        volts, amps = cols[10], cols[11]
+        battery = any(v is not None for v in volts)
+
+        def series(values) -> np.ndarray | None:
+            return np.array([np.nan if v is None else v for v in values]) if battery else None
+
+        return TrajectoryLog(
+            time=np.array(cols[0]),
+            base_pos=np.array(cols[1]),
+            base_quat=quat,
+            base_lin_vel=np.array(cols[3]),
+            base_ang_vel=np.array(cols[4]),
+            q=np.array(cols[5]),
+            dq=np.array(cols[6]),
+            tau=np.array(cols[7]),
+            wheel_contact=np.array(cols[8]),
+            command=np.array(cols[9]),
+            battery_voltage=series(volts),
+            battery_current=series(amps),
+            meta={
+                **meta,
+                "base_motion_source": "ground_truth" if self.ground_truth else "estimator",
+            },
+        )  # fmt: skip
+
+
+def _rotate(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``v`` (base frame) in the world frame, for the unit quaternion ``w, x, y, z``."""
+    w, x, y, z = quat
+    u = np.array([x, y, z])
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)

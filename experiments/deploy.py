@@ -1,0 +1,128 @@
+"""Run a policy with its QP safety layer on the Go2W, in simulation or on the robot.
+
+    python experiments/deploy.py [--backend sim|sim-dds|go2w] [--policy assets/policies/hybrid]
+        [--safety on|off] [--commands FILE] [--duration SECONDS] [--scenario flat]
+        [--interface eth0] [--domain D] [--realtime] [--out runs/deploy/<backend>-<time>]
+
+Stand-up, then the policy at 50 Hz behind the safety filter, motor commands at 500 Hz, damping
+at the end or on any watchdog fault. Commands come from a CSV file (time,vx,vy,yaw_rate) or,
+without --commands and with a terminal attached, from the keyboard (w/s, a/d, q/e, space).
+Writes trajectory.csv (the shared log schema), summary.csv (energy) and prints the outcome.
+On the real robot (``go2w``) read docs/deploy.md first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from atros_wbc.deploy.backends import BACKENDS, open_backend
+from atros_wbc.deploy.commands import CommandFileError, CommandSchedule, KeyboardCommands
+from atros_wbc.deploy.loop import DeployLoop, LoopConfig
+from atros_wbc.energy.report import write_summary_csv
+from atros_wbc.energy.summary import summarize
+
+DEFAULT_COMMANDS = Path(__file__).resolve().parent / "commands" / "forward_5m.csv"
+DEFAULT_POLICY = Path(__file__).resolve().parents[1] / "assets" / "policies" / "hybrid"
+
+
+def build_controller(policy_dir: Path, safety: bool):
+    from atros_wbc.baseline.safety import SafeActionController, SafetyFilter
+    from atros_wbc.policy.runtime import PolicyRuntime
+
+    runtime = PolicyRuntime(policy_dir)
+    return SafeActionController(runtime, SafetyFilter()) if safety else runtime
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--backend", choices=BACKENDS, default="sim")
+    parser.add_argument("--policy", type=Path, default=DEFAULT_POLICY)
+    parser.add_argument("--safety", choices=("on", "off"), default="on")
+    parser.add_argument("--commands", type=Path, default=None, help="CSV time,vx,vy,yaw_rate")
+    parser.add_argument("--duration", type=float, default=None, help="s of policy control")
+    parser.add_argument("--scenario", default="flat", help="sim, sim-dds: the world")
+    parser.add_argument("--interface", default=None, help="network interface (go2w: required)")
+    parser.add_argument("--domain", type=int, default=None, help="DDS domain id")
+    parser.add_argument("--realtime", action="store_true", help="sim: pace with the wall clock")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args(argv)
+    try:
+        if args.commands is not None:
+            commands = CommandSchedule.from_csv(args.commands)
+        elif sys.stdin.isatty():
+            commands = KeyboardCommands()
+            print("keyboard: w/s vx, a/d vy, q/e yaw rate, space stop, Ctrl-C damps and exits")
+        else:
+            commands = CommandSchedule.from_csv(DEFAULT_COMMANDS)
+            print(f"no terminal and no --commands: using {DEFAULT_COMMANDS.name}")
+        controller = build_controller(args.policy, args.safety == "on")
+    except (CommandFileError, RuntimeError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    duration = args.duration
+    if duration is None:
+        duration = commands.duration if isinstance(commands, CommandSchedule) else 60.0
+    try:
+        backend = open_backend(
+            args.backend,
+            scenario=args.scenario,
+            seed=args.seed,
+            realtime=args.realtime,
+            interface=args.interface,
+            domain=args.domain,
+        )
+    except (ImportError, ValueError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    name = "policy+safety" if args.safety == "on" else "policy"
+    meta = {**backend.meta, "mass": backend.mass, "policy": str(args.policy), "controller": name}
+    try:
+        loop = DeployLoop(backend.robot, controller, commands, LoopConfig(duration_s=duration),
+                          backend.clock, meta)  # fmt: skip
+        result = loop.run()
+    finally:
+        backend.close()
+    out = args.out or Path("runs") / "deploy" / f"{args.backend}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out.mkdir(parents=True, exist_ok=True)
+    periods = result.periods * 1e3
+    print(f"run ended: {result.reason}{' (' + result.detail + ')' if result.detail else ''}")
+    if result.log is None:
+        return 1
+    result.log.to_csv(out / "trajectory.csv")
+    if result.log.time[-1] <= result.policy_start:
+        print(f"  the policy never ran; wrote {out}/trajectory.csv")
+        return 1
+    summary = summarize(result.log.slice_time(result.policy_start, result.log.time[-1]))
+    jitter = np.abs(periods - 1e3 / loop.config.rate_hz)
+    summary.update({
+        "reason": result.reason,
+        "policy_steps": result.policy_steps,
+        "safety_interventions": result.interventions,
+        "period_p50_ms": float(np.percentile(periods, 50)),
+        "period_p99_ms": float(np.percentile(periods, 99)),
+        "jitter_p99_ms": float(np.percentile(jitter, 99)),
+    })  # fmt: skip
+    write_summary_csv([summary], out / "summary.csv")
+    source = result.log.meta["base_motion_source"]
+    if "bridge" in backend.meta:
+        b = backend.meta["bridge"]
+        print(f"  bridge (ground truth): base moved {b['distance_m']:.2f} m; "
+              f"{b['commands_received']} commands, {b['crc_errors']} CRC errors")  # fmt: skip
+    print(
+        f"  distance {summary['distance_m']:.2f} m ({source}), mean speed "
+        f"{summary['mean_speed_mps']:.2f} m/s, CoT (electrical) {summary['cot_elec']:.3f}\n"
+        f"  safety interventions {result.interventions} of {result.policy_steps} policy steps\n"
+        f"  command period p50 {summary['period_p50_ms']:.2f} ms, p99 "
+        f"{summary['period_p99_ms']:.2f} ms\n  wrote {out}/trajectory.csv, summary.csv"
+    )
+    return 0 if result.reason == "completed" else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

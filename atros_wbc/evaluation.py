@@ -24,9 +24,9 @@ from atros_wbc.robot.constants import (
     WHEEL_IDS,
 )
 from atros_wbc.robot.model import compile_model, load_robot_spec, standing_qpos
-from atros_wbc.robot.state import quat_rotate_inverse
+from atros_wbc.robot.state import quat_rotate_inverse, yaw_of
 from atros_wbc.sim.runs import robot_state
-from atros_wbc.sim.scenarios import SCENARIO_NAMES, Scenario, make_scenario
+from atros_wbc.sim.scenarios import SCENARIO_NAMES, START_JOINT_NOISE, Scenario, make_scenario
 from atros_wbc.sim.scene import add_heightfield
 from atros_wbc.sim.sensors import SensorLayout, add_env_sensors
 from atros_wbc.trajectory import TrajectoryLog
@@ -100,9 +100,10 @@ class ScenarioWorld:
     def initial_qpos(self, rng: np.random.Generator) -> np.ndarray:
         qpos = standing_qpos(self.model)
         qpos[0:2] = self.scenario.start_xy
-        yaw = self.scenario.start_yaw + rng.uniform(-0.03, 0.03)
+        yaw = self.scenario.start_yaw + rng.uniform(-START_JOINT_NOISE, START_JOINT_NOISE)
         qpos[3:7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
-        qpos[7 + LEG_IDS] = DEFAULT_JOINT_POS[LEG_IDS] + rng.uniform(-0.03, 0.03, len(LEG_IDS))
+        noise = rng.uniform(-START_JOINT_NOISE, START_JOINT_NOISE, len(LEG_IDS))
+        qpos[7 + LEG_IDS] = DEFAULT_JOINT_POS[LEG_IDS] + noise
         qpos[2] += self.scenario.heightmap.height_at(*self.scenario.start_xy) + 0.005
         return qpos
 
@@ -132,7 +133,7 @@ def run_episode(
     motor = None
     for k in range(steps):
         if k % every == 0:
-            command = scenario.command(np.array([data.time]))[0]
+            command = scenario.command(np.array([data.time]), yaw_of(data.qpos[3:7])[None])[0]
             motor = controller.act(robot_state(model, data), command)
             report = getattr(controller, "last_report", None)
             interventions += int(bool(getattr(report, "intervened", False)))

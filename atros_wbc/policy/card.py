@@ -42,6 +42,60 @@ def plot_curve(rows: list[dict[str, float]], path: Path, title: str) -> Path:
     return path
 
 
+EVALUATION_HEADING = "## Evaluation"
+
+
+def card_evaluation(policy_dir: Path, variant: str, episodes: int, seed: int) -> dict:
+    """The card's rows: flat at 0.5, 1.0 and 1.5 m/s and grass at 1.0 m/s."""
+    braked = variant == "legged"
+    evals = {
+        f"flat {v} m/s": evaluate_policy(policy_dir, "flat", episodes, seed, v, braked)
+        for v in (0.5, 1.0, 1.5)
+    }
+    evals["grass 1.0 m/s"] = evaluate_policy(policy_dir, "grass", episodes, seed, 1.0, braked)
+    return evals
+
+
+def evaluation_section(evals: dict, episodes: int, seed: int) -> list[str]:
+    """Markdown lines of the card's evaluation table."""
+    lines = [
+        f"{EVALUATION_HEADING} ({episodes} seeded episodes per row, seeds {seed}-"
+        f"{seed + episodes - 1}, randomization on, pushes off)",
+        "",
+        "Each episode starts standing still at the default pose; command: the scenario's "
+        "forward speed after a 1 s ramp, the yaw rate holding the course heading; errors "
+        "averaged after 2 s. The estimator columns compare the encoder's velocity prediction "
+        "with the true base velocity (RMSE over all steps) and with predicting zero.",
+        "",
+        "| scenario | success | falls | speed error m/s | yaw-rate error rad/s | "
+        "estimator RMSE m/s | zero-predictor RMSE m/s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, e in evals.items():
+        lines.append(
+            f"| {name} | {e['success_rate']:.0%} | {e['fall_rate']:.0%} | "
+            f"{e['speed_error_mps']:.3f} | {e['yaw_rate_error_radps']:.3f} | "
+            f"{e['estimator_velocity_rmse_mps']:.3f} | {e['zero_predictor_rmse_mps']:.3f} |"
+        )
+    return lines
+
+
+def refresh_evaluation(policy_dir: Path, episodes: int = 20, seed: int = 100) -> Path:
+    """Re-run a shipped card's evaluation (after an evaluation-protocol change) and replace
+    its evaluation section and ``evaluation.json``; the training record stays."""
+    policy_dir = Path(policy_dir)
+    card = policy_dir / "training_card.md"
+    variant = json.loads((policy_dir / "policy.json").read_text())["variant"]
+    evals = card_evaluation(policy_dir, variant, episodes, seed)
+    text = card.read_text().splitlines()
+    start = next(i for i, line in enumerate(text) if line.startswith(EVALUATION_HEADING))
+    end = next(i for i in range(start, len(text)) if text[i].startswith("Produced by"))
+    new = [*text[:start], *evaluation_section(evals, episodes, seed), "", *text[end:]]
+    card.write_text("\n".join(new) + "\n")
+    (policy_dir / "evaluation.json").write_text(json.dumps(evals, indent=2))
+    return card
+
+
 def write_card(run_dir: Path, policy_dir: Path, episodes: int = 20, seed: int = 100) -> Path:
     """Evaluate the exported policy in ``policy_dir`` and write ``training_card.md`` there, with
     the run's learning curve (CSV copy and PNG)."""
@@ -76,12 +130,7 @@ def write_card(run_dir: Path, policy_dir: Path, episodes: int = 20, seed: int = 
         writer.writerows(rows)
     variant = meta["variant"]
     plot_curve(rows, policy_dir / "learning_curve.png", f"{variant}: training")
-    braked = variant == "legged"
-    evals = {
-        f"flat {v} m/s": evaluate_policy(policy_dir, "flat", episodes, seed, v, braked)
-        for v in (0.5, 1.0, 1.5)
-    }
-    evals["grass 1.0 m/s"] = evaluate_policy(policy_dir, "grass", episodes, seed, 1.0, braked)
+    evals = card_evaluation(policy_dir, variant, episodes, seed)
     last = rows[-1]
     settings = record["settings"]
     lines = [
@@ -102,22 +151,8 @@ def write_card(run_dir: Path, policy_dir: Path, episodes: int = 20, seed: int = 
         "",
         "![learning curve](learning_curve.png)  (data: `learning_curve.csv`)",
         "",
-        f"## Evaluation ({episodes} seeded episodes per row, randomization on, pushes off)",
-        "",
-        "Command: the scenario's forward speed after a 1 s ramp; errors averaged after 2 s. The "
-        "estimator columns compare the encoder's velocity prediction with the true base velocity "
-        "(RMSE over all steps) and with predicting zero.",
-        "",
-        "| scenario | success | falls | speed error m/s | yaw-rate error rad/s | "
-        "estimator RMSE m/s | zero-predictor RMSE m/s |",
-        "|---|---|---|---|---|---|---|",
     ]
-    for name, e in evals.items():
-        lines.append(
-            f"| {name} | {e['success_rate']:.0%} | {e['fall_rate']:.0%} | "
-            f"{e['speed_error_mps']:.3f} | {e['yaw_rate_error_radps']:.3f} | "
-            f"{e['estimator_velocity_rmse_mps']:.3f} | {e['zero_predictor_rmse_mps']:.3f} |"
-        )
+    lines += evaluation_section(evals, episodes, seed)
     lines += [
         "",
         f"Produced by `python experiments/export.py {run_dir} {policy_dir} --card`.",

@@ -17,6 +17,18 @@ import torch
 from atros_wbc.sim import make_env
 from atros_wbc.sim.scenarios import make_scenario
 
+ROBUSTNESS_CASES: dict[str, dict] = {
+    "nominal": {},
+    "pushes 0.5 m/s every 4 s": {"push_velocity": 0.5, "push_interval_s": 4.0},
+    "payload +3 kg": {"payload_kg": (3.0, 3.0)},
+    "friction 0.4": {"friction": (0.4, 0.4)},
+    "latency 20 ms": {"delay_steps": (4, 4)},
+    "motor strength 0.8": {"motor_strength": (0.8, 0.8)},
+}
+"""Perturbations of the evaluation (``RandomizationConfig`` overrides on top of the training
+randomization): each fixes one quantity at the value the issue names. Latency: 4 physics steps
+of 5 ms between the policy's output and the motors."""
+
 
 def evaluate_policy(
     policy_dir: str | Path,
@@ -26,11 +38,13 @@ def evaluate_policy(
     speed: float | None = None,
     wheels_braked: bool = False,
     settle_s: float = 2.0,
+    perturbation: dict | None = None,
 ) -> dict[str, float]:
     """Success rate, speed tracking and estimator error of ``episodes`` seeded episodes.
 
     ``speed``: the scenario's travel speed (m/s); ``settle_s``: tracking errors are averaged
-    after this time (the command ramp and the start transient).
+    after this time (the command ramp and the start transient); ``perturbation``: randomization
+    overrides (e.g. a :data:`ROBUSTNESS_CASES` entry; pushes are off unless it sets them).
     """
     policy_dir = Path(policy_dir)
     session = ort.InferenceSession(str(policy_dir / "policy.onnx"))
@@ -42,7 +56,7 @@ def evaluate_policy(
         episode_length_s=course.duration,
         wheels_braked=wheels_braked,
         scenario_speed=speed,
-        randomization={"push_velocity": 0.0},
+        randomization={"push_velocity": 0.0, **(perturbation or {})},
     )
     obs = env.get_observations()
     active = np.ones(episodes, dtype=bool)
@@ -81,4 +95,20 @@ def evaluate_policy(
         "yaw_rate_error_radps": float(np.mean(yaw_err / n)),
         "estimator_velocity_rmse_mps": float(np.sqrt(est_err.sum() / n.sum())),
         "zero_predictor_rmse_mps": float(np.sqrt(zero_err.sum() / n.sum())),
+    }
+
+
+def evaluate_robustness(
+    policy_dir: str | Path,
+    episodes: int = 20,
+    seed: int = 0,
+    speed: float = 1.0,
+    wheels_braked: bool = False,
+) -> dict[str, dict[str, float]]:
+    """:func:`evaluate_policy` on ``flat`` at ``speed`` under each of :data:`ROBUSTNESS_CASES`."""
+    return {
+        name: evaluate_policy(
+            policy_dir, "flat", episodes, seed, speed, wheels_braked, perturbation=case
+        )
+        for name, case in ROBUSTNESS_CASES.items()
     }

@@ -36,6 +36,12 @@ def quat_rotate(quat_wxyz: np.ndarray, vec: np.ndarray) -> np.ndarray:
     return _rotate(q[..., 0], q[..., 1], q[..., 2], q[..., 3], np.asarray(vec))
 
 
+def yaw_of(quat_wxyz: np.ndarray) -> np.ndarray:
+    """World yaw [rad] of unit quaternions ``(..., 4)`` w, x, y, z (body to world)."""
+    w, x, y, z = np.moveaxis(np.asarray(quat_wxyz, dtype=float), -1, 0)
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
 def quat_rotate_inverse(quat_wxyz: np.ndarray, vec: np.ndarray) -> np.ndarray:
     """Rotate ``vec (..., 3)`` by the inverse of ``quat_wxyz (..., 4)``: ``R(q)^T v``.
 

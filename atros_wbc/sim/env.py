@@ -22,6 +22,7 @@ from atros_wbc.robot.constants import (
     WHEEL_MASK,
 )
 from atros_wbc.robot.model import compile_model, load_robot_spec, standing_qpos
+from atros_wbc.robot.state import yaw_of
 from atros_wbc.sim.batch import BatchedSim
 from atros_wbc.sim.config import EnvConfig, TerminationConfig
 from atros_wbc.sim.ground import Ground
@@ -36,7 +37,7 @@ from atros_wbc.sim.observations import (
 )
 from atros_wbc.sim.randomization import Domain, NominalModel, randomize
 from atros_wbc.sim.rewards import RewardInputs, advance_air_time, compute_rewards
-from atros_wbc.sim.scenarios import Scenario, make_scenario
+from atros_wbc.sim.scenarios import START_JOINT_NOISE, Scenario, make_scenario
 from atros_wbc.sim.sensors import SensorLayout, add_env_sensors
 from atros_wbc.sim.sim_state import SimState
 from atros_wbc.sim.terrain import TERRAIN_TYPES, TerrainConfig, TerrainGrid, generate_terrain
@@ -374,7 +375,7 @@ class Go2WEnv(VecEnv):
     def _advance_timers(self) -> None:
         if self.scenario is not None:
             t = self.episode_length_buf.numpy() * self.dt
-            self.commands[:] = self.scenario.command(t)
+            self.commands[:] = self.scenario.command(t, yaw_of(self.state.base_quat))
         else:
             self._command_timer -= 1
             self._resample_commands(np.flatnonzero(self._command_timer <= 0))
@@ -407,12 +408,14 @@ class Go2WEnv(VecEnv):
         qpos = np.tile(self._qpos_stand, (k, 1))
         qvel = np.zeros((k, self.sim.nv))
         xy, yaw = self._spawn_pose(env_ids)
-        joint_noise = r.init_joint_offset if r.enabled else 0.0
+        # evaluation scenarios start standing still (as compare.py's episodes); training rough
+        course = self.scenario is not None
+        joint_noise = START_JOINT_NOISE if course else r.init_joint_offset if r.enabled else 0.0
         joints = DEFAULT_JOINT_POS + self.rng.uniform(-joint_noise, joint_noise, (k, NUM_JOINTS))
         legs = ~WHEEL_MASK
         joints[:, legs] = np.clip(joints[:, legs], JOINT_RANGE[legs, 0], JOINT_RANGE[legs, 1])
         qpos[:, 7:] = joints
-        tilt = r.init_roll_pitch if r.enabled else 0.0
+        tilt = r.init_roll_pitch if r.enabled and not course else 0.0
         roll, pitch = self.rng.uniform(-tilt, tilt, (2, k))
         qpos[:, 3:7] = _quat_from_rpy(roll, pitch, yaw)
         qpos[:, 0:2] = xy
@@ -421,7 +424,7 @@ class Go2WEnv(VecEnv):
             xy[:, 1:] + np.array([[-0.25, -0.25, 0.25, 0.25, 0.0]]),
         )
         qpos[:, 2] = footprint.max(axis=1) + self._qpos_stand[2] + 0.02
-        vel = r.init_base_velocity if r.enabled else 0.0
+        vel = r.init_base_velocity if r.enabled and not course else 0.0
         qvel[:, 0:6] = self.rng.uniform(-vel, vel, (k, 6))
         self.ground.recenter(env_ids, xy)
         self.sim.prev_ctrl[env_ids] = action_to_ctrl(np.zeros(NUM_JOINTS))
@@ -449,7 +452,8 @@ class Go2WEnv(VecEnv):
         k = env_ids.size
         if self.scenario is not None:
             xy = np.tile(np.asarray(self.scenario.start_xy, dtype=float), (k, 1))
-            return xy, np.full(k, self.scenario.start_yaw)
+            noise = self.rng.uniform(-START_JOINT_NOISE, START_JOINT_NOISE, k)
+            return xy, self.scenario.start_yaw + noise
         yaw = self.rng.uniform(-np.pi, np.pi, k)
         if self.grid is None:
             return np.zeros((k, 2)), yaw

@@ -36,6 +36,15 @@ FEATURE_WIDTH = 4.0
 """Width in y of the staircase and ramps, centred on the path [m]."""
 RAMP_TIME = 1.0
 """Duration of the linear command ramp-up from 0 at t = 0 [s]."""
+START_JOINT_NOISE = 0.03
+"""Uniform leg-joint offset [rad] and heading offset [rad] of a scenario's start: the robot
+stands still at the default pose (the start of every evaluation path: compare.py, the batched
+evaluation); training starts are far rougher (``RandomizationConfig.init_*``)."""
+
+HEADING_GAIN = 1.0
+"""Yaw-rate command per radian of heading error [1/s] (the course's heading hold)."""
+HEADING_MAX_RATE = 0.5
+"""Largest heading-hold yaw-rate command [rad/s]."""
 DURATION_FACTOR = 1.5
 """Time allowed per metre, relative to driving the course at the commanded speed."""
 
@@ -126,9 +135,15 @@ class Scenario:
         """Ground height under the start point [m]."""
         return float(self.heightmap.height_at(*self.start_xy))
 
-    def command(self, t: np.ndarray) -> np.ndarray:
+    def command(self, t: np.ndarray, yaw: np.ndarray | None = None) -> np.ndarray:
         """Commanded body-frame velocity ``(..., 3)`` = (vx [m/s], vy [m/s], yaw rate [rad/s])
-        at times ``t`` [s] (any shape)."""
+        at times ``t`` [s] (any shape).
+
+        With the base's world ``yaw`` [rad] (same shape as ``t``) the yaw rate holds the course
+        heading, as an operator steers: ``clip(HEADING_GAIN * wrap(start_yaw - yaw),
+        +-HEADING_MAX_RATE)`` (legged_gym's heading command). Without it the yaw rate is 0 and
+        heading errors accumulate into a sideways drift off a long course.
+        """
         t = np.asarray(t, dtype=float)
         if self.ramp > 0.0:
             scale = np.clip(t / self.ramp, 0.0, 1.0)
@@ -136,6 +151,9 @@ class Scenario:
             scale = (t >= 0.0).astype(float)
         out = np.zeros((*t.shape, 3))
         out[..., 0] = self.speed * scale
+        if yaw is not None:
+            error = np.angle(np.exp(1j * (self.start_yaw - np.asarray(yaw, dtype=float))))
+            out[..., 2] = np.clip(HEADING_GAIN * error, -HEADING_MAX_RATE, HEADING_MAX_RATE)
         return out
 
     def __eq__(self, other: object) -> bool:

@@ -187,3 +187,30 @@ def test_speed_override_scales_duration():
     slow, fast = make_scenario("flat"), make_scenario("flat", speed=2.0)
     assert fast.speed == 2.0
     assert fast.duration - fast.ramp == pytest.approx((slow.duration - slow.ramp) / 2)
+
+
+def test_heading_hold_steers_back_to_the_course_heading():
+    from atros_wbc.sim.scenarios import HEADING_GAIN, HEADING_MAX_RATE
+
+    forward, backward = make_scenario("flat"), make_scenario("stairs_backward")
+    t = np.array([5.0, 5.0, 5.0])
+    yaw = np.array([0.1, -0.2, 2.0])  # left of the heading, right of it, far off
+    rate = forward.command(t, yaw)[:, 2]
+    np.testing.assert_allclose(rate, [-0.1 * HEADING_GAIN, 0.2 * HEADING_GAIN, -HEADING_MAX_RATE])
+    # facing -x (start_yaw = pi): the error wraps through +-pi
+    rate = backward.command(t, np.array([np.pi - 0.1, -np.pi + 0.1, np.pi]))[:, 2]
+    np.testing.assert_allclose(rate, [0.1 * HEADING_GAIN, -0.1 * HEADING_GAIN, 0.0], atol=1e-12)
+    np.testing.assert_array_equal(forward.command(t)[:, 2], 0.0)  # no yaw given: no steering
+
+
+def test_scenario_episodes_start_standing_still():
+    from atros_wbc.robot.constants import DEFAULT_JOINT_POS, LEG_IDS
+    from atros_wbc.sim import make_env
+    from atros_wbc.sim.scenarios import START_JOINT_NOISE
+
+    env = make_env(8, scenario="flat", seed=3, num_threads=1)
+    qvel = env.sim.qvel
+    assert np.all(qvel[:, 0:6] == 0.0)
+    offsets = env.sim.qpos[:, 7 + LEG_IDS] - DEFAULT_JOINT_POS[LEG_IDS]
+    assert np.all(np.abs(offsets) <= START_JOINT_NOISE)
+    env.close()

@@ -41,6 +41,7 @@ from atros_wbc.deploy.unitree import (
     encode_lowstate,
     initialize_channels,
     load_sdk,
+    open_endpoints,
 )
 from atros_wbc.sim.scenarios import SCENARIO_NAMES
 
@@ -95,10 +96,9 @@ class SimDDSBridge:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._closed = False
-        self._publisher = sdk.channel.ChannelPublisher(LOWSTATE_TOPIC, sdk.LowState_)
-        self._publisher.Init()
-        self._subscriber = sdk.channel.ChannelSubscriber(LOWCMD_TOPIC, sdk.LowCmd_)
-        self._subscriber.Init(self._on_lowcmd, 0)
+        self._publisher, self._subscriber = open_endpoints(
+            (LOWSTATE_TOPIC, sdk.LowState_), (LOWCMD_TOPIC, sdk.LowCmd_), self._on_lowcmd
+        )
         atexit.register(self.stop)  # an unstopped bridge's DDS entities go before finalization
 
     # --- running ------------------------------------------------------------------------------

@@ -136,6 +136,19 @@ def channels_config() -> tuple[int, str | None] | None:
     return _channels_config
 
 
+def open_endpoints(
+    publish: tuple[str, type], subscribe: tuple[str, type], handler: Any
+) -> tuple[Any, Any]:
+    """An initialized SDK ``ChannelPublisher`` for ``publish = (topic, message type)`` and a
+    ``ChannelSubscriber`` for ``subscribe`` that calls ``handler(msg)`` on a DDS thread."""
+    channel = load_sdk().channel
+    publisher = channel.ChannelPublisher(*publish)
+    publisher.Init()
+    subscriber = channel.ChannelSubscriber(*subscribe)
+    subscriber.Init(handler, 0)
+    return publisher, subscriber
+
+
 def close_channel(endpoint: Any) -> None:
     """Close an SDK ``ChannelPublisher`` / ``ChannelSubscriber`` (or bare ``Channel``) now.
 
@@ -356,10 +369,9 @@ class Go2WRobot:
         self._decode_errors = 0
         self._sent = 0
         self._closed = False
-        self._publisher = sdk.channel.ChannelPublisher(LOWCMD_TOPIC, sdk.LowCmd_)
-        self._publisher.Init()
-        self._subscriber = sdk.channel.ChannelSubscriber(LOWSTATE_TOPIC, sdk.LowState_)
-        self._subscriber.Init(self._on_lowstate, 0)
+        self._publisher, self._subscriber = open_endpoints(
+            (LOWCMD_TOPIC, sdk.LowCmd_), (LOWSTATE_TOPIC, sdk.LowState_), self._on_lowstate
+        )
         atexit.register(self.close)  # an unclosed robot's DDS entities go before finalization
 
     # --- the robot interface ----------------------------------------------------------------

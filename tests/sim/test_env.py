@@ -9,6 +9,7 @@ import torch
 
 from atros_wbc.robot import constants as C
 from atros_wbc.robot.actuation import action_to_ctrl
+from atros_wbc.robot.state import yaw_of
 from atros_wbc.sim import make_env
 from atros_wbc.sim.config import ObservationConfig
 from atros_wbc.sim.observations import POLICY_DIM, POLICY_SLICES, POLICY_TERMS, critic_terms
@@ -198,8 +199,10 @@ def test_scenario_env_starts_at_the_scenario_and_follows_its_commands():
     np.testing.assert_allclose(env.spawn_xy, np.tile(scenario.start_xy, (2, 1)))
     for _ in range(60):
         env.step(torch.zeros(2, 16))
-    np.testing.assert_allclose(env.commands, scenario.command(np.full(2, 60 * 0.02)))
+    yaw = yaw_of(env.state.base_quat)  # the yaw rate holds the course heading
+    np.testing.assert_allclose(env.commands, scenario.command(np.full(2, 60 * 0.02), yaw))
     assert env.commands[0, 0] < 0  # backwards in the body frame
+    assert np.all(np.abs(env.commands[:, 2]) > 0)  # the robot drifted off pi a little
     env.close()
 
 

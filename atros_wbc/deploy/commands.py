@@ -81,13 +81,13 @@ class KeyboardCommands:
         "e": (2, -0.2),
     }
 
-    def __init__(self) -> None:
-        if not sys.stdin.isatty():
+    def __init__(self, read_stdin: bool = True) -> None:
+        if read_stdin and not sys.stdin.isatty():
             raise RuntimeError("keyboard commands need a terminal on stdin; pass --commands FILE")
         self.command = np.zeros(3)
         self._lock = threading.Lock()
-        self._thread = threading.Thread(target=self._read, daemon=True)
-        self._thread.start()
+        if read_stdin:
+            threading.Thread(target=self._read, daemon=True).start()
 
     def press(self, key: str) -> None:
         """Apply one key (also used by the reader thread)."""

@@ -241,3 +241,37 @@ def test_command_file_errors_name_the_problem(tmp_path):
     schedule = CommandSchedule.from_csv(FORWARD)
     np.testing.assert_allclose(schedule(0.5), [0.5, 0.0, 0.0])
     np.testing.assert_allclose(schedule(100.0), [0.0, 0.0, 0.0])
+
+
+def test_keyboard_keys_step_and_clamp_the_command():
+    from atros_wbc.deploy.commands import KEYBOARD_LIMITS, KeyboardCommands
+
+    keys = KeyboardCommands(read_stdin=False)
+    for key in "wwwad" + "q" * 3:
+        keys.press(key)
+    np.testing.assert_allclose(keys(0.0), [0.3, 0.0, 0.6])
+    for _ in range(40):
+        keys.press("s")
+    np.testing.assert_allclose(keys(0.0)[0], -KEYBOARD_LIMITS[0])
+    keys.press(" ")
+    np.testing.assert_array_equal(keys(0.0), 0.0)
+
+
+def test_deploy_cli_writes_a_log_the_energy_report_reads(tmp_path, capsys):
+    import importlib.util
+
+    from atros_wbc.trajectory import TrajectoryLog
+
+    path = C.ASSETS_DIR.parent / "experiments" / "deploy.py"
+    spec = importlib.util.spec_from_file_location("deploy_cli", path)
+    cli = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cli)
+    assert cli.main(["--commands", str(FORWARD), "--duration", "2", "--out", str(tmp_path)]) == 0
+    log = TrajectoryLog.from_csv(tmp_path / "trajectory.csv")
+    assert log.meta["controller"] == "policy+safety" and log.meta["mass"] > 19.0
+    assert log.time[-1] > 5.0  # stand-up 2 s, settle 1 s, policy 2 s, damping
+    summary = (tmp_path / "summary.csv").read_text()
+    assert "cot_elec" in summary and "period_p99_ms" in summary
+    assert "run ended: completed" in capsys.readouterr().out
+    bad = cli.main(["--commands", str(tmp_path / "nope.csv"), "--out", str(tmp_path)])
+    assert bad == 2 and "command file not found" in capsys.readouterr().err

@@ -32,7 +32,14 @@ from atros_wbc.sim.sensors import SensorLayout, add_env_sensors
 from atros_wbc.trajectory import TrajectoryLog
 
 POLICIES_DIR = ASSETS_DIR / "policies"
-CONTROLLERS: tuple[str, ...] = ("hybrid", "hybrid+safety", "legged", "wbc-drive", "wbc-step")
+CONTROLLERS: tuple[str, ...] = (
+    "hybrid",
+    "hybrid+safety",
+    "no-energy",
+    "legged",
+    "wbc-drive",
+    "wbc-step",
+)
 MAX_TILT_DEG = 60.0
 MIN_BASE_HEIGHT = 0.12  # m over the terrain
 
@@ -45,7 +52,7 @@ def make_controller(name: str, policies_dir: Path = POLICIES_DIR) -> Controller:
     """A fresh controller by name (see :data:`CONTROLLERS`)."""
     if name not in CONTROLLERS:
         raise EvaluationError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
-    if name in ("hybrid", "legged", "hybrid+safety"):
+    if name in ("hybrid", "hybrid+safety", "no-energy", "legged"):
         from atros_wbc.policy.runtime import PolicyLoadError, PolicyRuntime
 
         policy_dir = Path(policies_dir) / name.split("+")[0]

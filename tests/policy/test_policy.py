@@ -137,3 +137,29 @@ def test_runtime_from_metadata_reproduces_the_environment_actions(exported):
 def test_runtime_rejects_missing_files(tmp_path):
     with pytest.raises(PolicyLoadError, match="policy file not found"):
         PolicyRuntime(tmp_path)
+
+
+def test_variants_configure_the_same_pipeline_differently():
+    from atros_wbc.policy.config import (
+        LEGGED_INIT_STD,
+        LEGGED_STEPPING_WEIGHTS,
+        env_overrides,
+        train_config,
+    )
+    from atros_wbc.sim.config import EnvConfig, with_overrides
+
+    legged = with_overrides(EnvConfig(num_envs=1), env_overrides("legged"))
+    hybrid = with_overrides(EnvConfig(num_envs=1), env_overrides("hybrid"))
+    no_energy = with_overrides(EnvConfig(num_envs=1), env_overrides("no-energy"))
+    assert legged.wheels_braked and not hybrid.wheels_braked
+    for name, weight in LEGGED_STEPPING_WEIGHTS.items():
+        assert legged.rewards.weights[name] == weight != 0.0
+        assert hybrid.rewards.weights[name] == 0.0 == no_energy.rewards.weights[name]
+    assert legged.commands.initial_ranges[0] == (-1.0, 1.0)
+    assert no_energy.rewards.weights["energy_legs"] == 0.0 < -hybrid.rewards.weights["energy_legs"]
+    std = {
+        v: train_config(v)["actor"]["distribution_cfg"]["init_std"] for v in ("hybrid", "legged")
+    }
+    assert std == {"hybrid": 0.5, "legged": LEGGED_INIT_STD}
+    with pytest.raises(ValueError, match="unknown variant"):
+        env_overrides("wheeled")

@@ -58,6 +58,7 @@ from atros_wbc.robot.constants import (
     WHEEL_MASK,
     per_joint,
 )
+from atros_wbc.robot.state import quat_to_rpy
 
 JOINT_INERTIA: np.ndarray = per_joint(hip=0.17, thigh=0.15, calf=0.076, wheel=0.011)
 """Effective joint inertia of the barrier model [kg m^2]: the diagonal of the fixed-base
@@ -187,14 +188,6 @@ class _TiltModel:
         slopes = P @ np.asarray(Jz)  # (2, 16)
         # hubs lower at +y (s_y < 0) roll the base positive; lower at the front pitch it up
         self.T = np.vstack([-slopes[1], slopes[0]])[:, LEG_IDS]
-
-
-def roll_pitch(quat_wxyz: np.ndarray) -> np.ndarray:
-    """World roll and pitch [rad] of a base orientation (w, x, y, z)."""
-    w, x, y, z = quat_wxyz
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    return np.array([roll, pitch])
 
 
 class SafetyFilter:
@@ -402,7 +395,7 @@ class SafetyFilter:
     def _tilt_rows(self, q: np.ndarray, quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds on ``T S a`` (2,): ``-limit - c <= T S a <= limit - c``."""
         T = self._tilt.T
-        c = roll_pitch(quat / np.linalg.norm(quat)) + T @ (DEFAULT_JOINT_POS - q)[LEG_IDS]
+        c = quat_to_rpy(quat / np.linalg.norm(quat))[:2] + T @ (DEFAULT_JOINT_POS - q)[LEG_IDS]
         limit = self.config.tilt_limit
         return -limit - c, limit - c
 

@@ -38,6 +38,7 @@ from atros_wbc.robot.constants import (
     STAND_KP,
     TORQUE_LIMIT,
 )
+from atros_wbc.robot.state import quat_rotate
 from atros_wbc.trajectory import TrajectoryLog
 
 FAULTS: tuple[str, ...] = ("stale_state", "non_finite", "safety_failure", "tilt", "interrupted")
@@ -366,7 +367,7 @@ class _Recorder:
             pos, vel = np.asarray(state.base_pos), np.asarray(state.base_lin_vel)
         else:  # hardware: the estimator's velocity rotated to world and integrated
             self.ground_truth = False
-            vel = np.zeros(3) if v_est is None else _rotate(state.quat, v_est)
+            vel = np.zeros(3) if v_est is None else quat_rotate(state.quat, v_est)
             if self.last_t is not None:
                 self.est_pos = self.est_pos + vel * (t - self.last_t)
             pos = self.est_pos.copy()
@@ -415,10 +416,3 @@ class _Recorder:
                 "base_motion_source": "ground_truth" if self.ground_truth else "estimator",
             },
         )  # fmt: skip
-
-
-def _rotate(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``v`` (base frame) in the world frame, for the unit quaternion ``w, x, y, z``."""
-    w, x, y, z = quat
-    u = np.array([x, y, z])
-    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)

@@ -27,7 +27,6 @@ through.
 from __future__ import annotations
 
 import atexit
-import math
 import threading
 import time
 from types import SimpleNamespace
@@ -38,6 +37,7 @@ import numpy as np
 from atros_wbc.control import MotorCommand
 from atros_wbc.deploy.interface import LowState
 from atros_wbc.robot.constants import NUM_JOINTS, from_hardware_order, to_hardware_order
+from atros_wbc.robot.state import quat_to_rpy
 
 if TYPE_CHECKING:  # pragma: no cover - type hints only
     from unitree_sdk2py.idl.unitree_go.msg.dds_ import LowCmd_, LowState_
@@ -260,15 +260,6 @@ def decode_lowcmd(msg: LowCmd_) -> MotorCommand:
     return MotorCommand(
         q=field("q"), dq=field("dq"), kp=field("kp"), kd=field("kd"), tau=field("tau")
     )
-
-
-def quat_to_rpy(quat_wxyz: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw [rad] (Z-Y-X intrinsic) of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = (float(v) for v in quat_wxyz)
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
 
 
 def encode_lowstate(state: LowState) -> LowState_:

@@ -25,20 +25,15 @@ from atros_wbc.energy.metrics import (
 from atros_wbc.energy.modes import DEFAULT_MIN_STEP_DURATION, DEFAULT_ROLLING_SPEED, mode_usage
 from atros_wbc.energy.motors import DEFAULT_MOTORS, MotorModel, battery_power
 from atros_wbc.robot.constants import GRAVITY
+from atros_wbc.robot.state import yaw_of
 from atros_wbc.trajectory import TrajectoryLog
-
-
-def yaw_angle(quat_wxyz: np.ndarray) -> np.ndarray:
-    """Heading (yaw about world z) [rad] of unit quaternions ``(..., 4)`` w-x-y-z."""
-    w, x, y, z = np.moveaxis(np.asarray(quat_wxyz, dtype=float), -1, 0)
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def heading_velocity(log: TrajectoryLog) -> np.ndarray:
     """Horizontal base velocity in the heading frame (world x-y rotated by ``-yaw``)
     ``(T, 2)`` [m/s]: forward and leftward speed, independent of pitch and roll; compared with
     the command's ``vx, vy``."""
-    yaw = yaw_angle(log.base_quat)
+    yaw = yaw_of(log.base_quat)
     c, s = np.cos(yaw), np.sin(yaw)
     vx, vy = log.base_lin_vel[:, 0], log.base_lin_vel[:, 1]
     return np.stack([c * vx + s * vy, -s * vx + c * vy], axis=1)

@@ -36,8 +36,16 @@ def quat_rotate(quat_wxyz: np.ndarray, vec: np.ndarray) -> np.ndarray:
     return _rotate(q[..., 0], q[..., 1], q[..., 2], q[..., 3], np.asarray(vec))
 
 
+def quat_to_rpy(quat_wxyz: np.ndarray) -> np.ndarray:
+    """World roll, pitch, yaw ``(..., 3)`` [rad] (Z-Y-X) of unit quaternions ``(..., 4)``."""
+    w, x, y, z = np.moveaxis(np.asarray(quat_wxyz, dtype=float), -1, 0)
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    return np.stack([roll, pitch, yaw_of(quat_wxyz)], axis=-1)
+
+
 def yaw_of(quat_wxyz: np.ndarray) -> np.ndarray:
-    """World yaw [rad] of unit quaternions ``(..., 4)`` w, x, y, z (body to world)."""
+    """World yaw (heading) [rad] of unit quaternions ``(..., 4)`` w, x, y, z (body to world)."""
     w, x, y, z = np.moveaxis(np.asarray(quat_wxyz, dtype=float), -1, 0)
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from atros_wbc.robot.constants import DEFAULT_JOINT_POS, NUM_JOINTS, WHEEL_MASK
+from atros_wbc.robot.state import yaw_of
 from atros_wbc.sim.config import ObservationConfig
 from atros_wbc.sim.ground import Ground
 from atros_wbc.sim.randomization import Domain
@@ -116,8 +117,7 @@ def height_scan(
 ) -> np.ndarray:
     """``(N, P)`` ground below the base at the scan ``points (P, 2)`` (yaw-aligned base frame):
     base height above the ground there minus ``nominal_height``, clipped to +-1 m."""
-    w, x, y, z = state.base_quat.T
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    yaw = yaw_of(state.base_quat)
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     px, py = points[:, 0], points[:, 1]
     wx = state.base_pos[:, :1] + c * px - s * py

@@ -127,3 +127,28 @@ def test_wheel_centre_positions_and_jacobians(pair, states):
             assert_close(jac[3:] @ T, jacr, scale=1.0)
             # the same motion gives the same wheel-centre velocity
             assert_close(jac[:3] @ (T @ qvel), jacp @ qvel, scale=10.0)
+
+
+def test_quat_to_rpy_inverts_the_zyx_composition():
+    from atros_wbc.robot.state import quat_to_rpy, yaw_of
+
+    rng = np.random.default_rng(5)
+    rpy = rng.uniform([-1.5, -1.5, -3.1], [1.5, 1.5, 3.1], (20, 3))
+
+    def axis(angle, k):  # quaternion (w, x, y, z) of a rotation about axis k
+        q = np.zeros((len(angle), 4))
+        q[:, 0], q[:, 1 + k] = np.cos(angle / 2), np.sin(angle / 2)
+        return q
+
+    def mul(a, b):
+        w1, x1, y1, z1 = a.T
+        w2, x2, y2, z2 = b.T
+        w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+        x = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+        y = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+        z = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+        return np.stack([w, x, y, z], axis=1)
+
+    quat = mul(mul(axis(rpy[:, 2], 2), axis(rpy[:, 1], 1)), axis(rpy[:, 0], 0))
+    np.testing.assert_allclose(quat_to_rpy(quat), rpy, atol=1e-9)
+    np.testing.assert_allclose(yaw_of(quat), rpy[:, 2], atol=1e-9)

@@ -26,7 +26,7 @@ from atros_wbc.robot.constants import (
 from atros_wbc.robot.model import compile_model, load_robot_spec, standing_qpos
 from atros_wbc.robot.state import quat_rotate_inverse, yaw_of
 from atros_wbc.sim.runs import robot_state
-from atros_wbc.sim.scenarios import SCENARIO_NAMES, START_JOINT_NOISE, Scenario, make_scenario
+from atros_wbc.sim.scenarios import SCENARIO_NAMES, START_OFFSET_RAD, Scenario, make_scenario
 from atros_wbc.sim.scene import add_heightfield
 from atros_wbc.sim.sensors import SensorLayout, add_env_sensors
 from atros_wbc.trajectory import TrajectoryLog
@@ -107,9 +107,9 @@ class ScenarioWorld:
     def initial_qpos(self, rng: np.random.Generator) -> np.ndarray:
         qpos = standing_qpos(self.model)
         qpos[0:2] = self.scenario.start_xy
-        yaw = self.scenario.start_yaw + rng.uniform(-START_JOINT_NOISE, START_JOINT_NOISE)
+        yaw = self.scenario.start_yaw + rng.uniform(-START_OFFSET_RAD, START_OFFSET_RAD)
         qpos[3:7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
-        noise = rng.uniform(-START_JOINT_NOISE, START_JOINT_NOISE, len(LEG_IDS))
+        noise = rng.uniform(-START_OFFSET_RAD, START_OFFSET_RAD, len(LEG_IDS))
         qpos[7 + LEG_IDS] = DEFAULT_JOINT_POS[LEG_IDS] + noise
         qpos[2] += self.scenario.heightmap.height_at(*self.scenario.start_xy) + 0.005
         return qpos
@@ -156,7 +156,7 @@ def run_episode(
         rec["dq"].append(data.qvel[6:].copy())
         rec["tau"].append(data.actuator_force.copy())
         rec["cmd"].append(command.copy())
-        rec["wc"].append(sens[sl.wheel_contact].reshape(4, 4)[:, 0] > 0)
+        rec["wc"].append(sl.wheels_touching(sens))
         if k % every == 0:
             fell = _fell(world, data, sens)
             reached = data.qpos[0] >= scenario.goal_x

@@ -218,8 +218,7 @@ class DeployLoop:
         reason, detail = "completed", ""
         fault_time = damping_time = None
         interventions = policy_steps = 0
-        first_state = self._wait_first_state(t0)
-        if first_state is None:
+        if self._wait_first_state(t0) is None:
             self.robot.write(damping)
             return DeployResult(
                 "stale_state",
@@ -259,8 +258,8 @@ class DeployLoop:
                             robot_state = state.robot_state()
                             if policy_steps == 0:
                                 self.controller.reset(robot_state)
-                            command = self.commands(now - policy_start)
-                            current = self.controller.act(robot_state, command)
+                            rec.command = self.commands(now - policy_start)  # held until next
+                            current = self.controller.act(robot_state, rec.command)
                             policy_steps += 1
                             report = getattr(self.controller, "last_report", None)
                             if report is not None:
@@ -274,7 +273,6 @@ class DeployLoop:
                             if reason != "completed":
                                 fault_time, ending_at = now, now + cfg.damping_s
                                 phase, current = "damping", damping
-                        rec.command = self.commands(now - policy_start)
                     out = current if phase != "damping" else damping
                 else:
                     out = damping

@@ -91,12 +91,15 @@ class SimRobot:
         self.applied_torque = np.zeros(NUM_JOINTS)
         self.steps = 0
         delay = round(cfg.latency_s / cfg.physics_dt)
-        self._samples: collections.deque[LowState] = collections.deque(maxlen=delay + 1)
+        self._samples: collections.deque[tuple[np.ndarray, ...]] = collections.deque(
+            maxlen=delay + 1
+        )
         self.reset()
 
     # --- the robot interface ----------------------------------------------------------------
     def read(self) -> LowState:
-        return self._samples[0]
+        """The state ``latency_s`` ago, with sensor noise (drawn per read)."""
+        return self._sample(self._samples[0])
 
     def write(self, command: MotorCommand) -> None:
         self.command = MotorCommand(
@@ -135,9 +138,9 @@ class SimRobot:
         self.command = damping_command()
         self.steps = 0
         self._samples.clear()
-        sample = self._sample()
+        record = self._record()
         for _ in range(self._samples.maxlen or 1):
-            self._samples.append(sample)
+            self._samples.append(record)
 
     def step(self, duration: float) -> None:
         """Advance the physics by ``duration`` s (rounded to whole physics steps)."""
@@ -148,16 +151,21 @@ class SimRobot:
             mujoco.mj_step(m, d)
             self.applied_torque = tau
             self.steps += 1
-            self._samples.append(self._sample())
+            self._samples.append(self._record())
 
     # --- internals ----------------------------------------------------------------------------
-    def _sample(self) -> LowState:
-        cfg, d = self.config, self.data
-        quat = d.qpos[3:7].copy()
-        gyro = d.qvel[3:6].copy()
-        accel = d.sensordata[self._imu_acc : self._imu_acc + 3].copy()
-        q, dq = d.qpos[7:].copy(), d.qvel[FLOATING_BASE_NV:].copy()
-        tau = self.applied_torque.copy()
+    def _record(self) -> tuple[np.ndarray, ...]:
+        """The raw state after a physics step (noise and the LowState are made on read)."""
+        d = self.data
+        return (d.qpos.copy(), d.qvel.copy(), d.sensordata.copy(), self.applied_torque, d.time)
+
+    def _sample(self, record: tuple[np.ndarray, ...]) -> LowState:
+        cfg = self.config
+        qpos, qvel, sensors, tau, stamp = record
+        quat = qpos[3:7].copy()
+        gyro = qvel[3:6].copy()
+        accel = sensors[self._imu_acc : self._imu_acc + 3].copy()
+        q, dq, tau = qpos[7:].copy(), qvel[FLOATING_BASE_NV:].copy(), np.array(tau)
         if cfg.noise:
             r = self.rng
             quat = quat + r.normal(0.0, cfg.quat_noise, 4)
@@ -167,18 +175,17 @@ class SimRobot:
             q += r.normal(0.0, cfg.joint_pos_noise, NUM_JOINTS)
             dq += r.normal(0.0, cfg.joint_vel_noise, NUM_JOINTS)
             tau += r.normal(0.0, cfg.torque_noise, NUM_JOINTS)
-        contact = self.world.layout.wheel_contact
         return LowState(
-            stamp=float(d.time),
+            stamp=float(stamp),
             quat=quat,
             gyro=gyro,
             accel=accel,
             q=q,
             dq=dq,
             tau_est=tau,
-            base_pos=d.qpos[0:3].copy(),
-            base_lin_vel=d.qvel[0:3].copy(),
-            wheel_contact=d.sensordata[contact].reshape(4, -1)[:, 0] > 0,
+            base_pos=qpos[0:3].copy(),
+            base_lin_vel=qvel[0:3].copy(),
+            wheel_contact=self.world.layout.wheels_touching(sensors),
         )
 
 

@@ -17,12 +17,10 @@ LEGGED_STEPPING_WEIGHTS: dict[str, float] = {
     "trot_contact": 0.5,
     "stance_slip": -0.25,
 }
-"""Reward weights the legged variant adds. With HIMLoco's terms alone a braked-wheel robot
-learned to shuffle (slide its feet, 0 % success after 751 iterations); legged_gym's air-time
-term pays for steps, ``trot_contact`` for a trot's diagonal contact pattern, ``stance_slip``
+"""Reward weights the legged variant adds (docs/policy.md). With HIMLoco's terms alone a
+braked-wheel robot stood and shuffled (0 % success after 751 iterations): ``feet_air_time``
+pays each step's air time, ``trot_contact`` a trot's diagonal contact pattern, ``stance_slip``
 charges sliding feet."""
-
-LEGGED_AIR_TIME_TARGET = 0.25  # s: a Go2 trot at about 2 Hz swings each leg about 0.25 s
 LEGGED_INITIAL_COMMANDS = ((-1.0, 1.0), (-0.3, 0.3), (-1.0, 1.0))
 """Initial command ranges of the legged variant (vx, vy m/s; yaw rate rad/s): walking is learned
 at the speeds a Go2 trots; the command curriculum widens them."""
@@ -40,10 +38,7 @@ def env_overrides(variant: str) -> dict[str, Any]:
     if variant == "legged":
         return {
             "wheels_braked": True,
-            "rewards": {
-                "weights": LEGGED_STEPPING_WEIGHTS,
-                "air_time_target": LEGGED_AIR_TIME_TARGET,
-            },
+            "rewards": {"weights": LEGGED_STEPPING_WEIGHTS},
             "commands": {"initial_ranges": LEGGED_INITIAL_COMMANDS},
         }
     if variant == "no-energy":

@@ -129,7 +129,8 @@ class RewardConfig:
     tracking_sigma: float = 0.25  # (m/s)^2 and (rad/s)^2
     base_height_target: float = 0.40  # m above the terrain
     foot_clearance_target: float = 0.08  # m, wheel bottom above the terrain while swinging
-    air_time_target: float = 0.4  # s, feet_air_time pays swings longer than this
+    air_time_target: float = 0.25  # s, feet_air_time pays each swing's air time up to this
+    # (a Go2 trot at about 2 Hz swings each leg about 0.25 s)
     soft_joint_limit: float = 0.9  # fraction of the joint range before joint_limits penalizes
     only_positive: bool = True  # total clipped at 0 per step (legged_gym): no reward for dying
     scale_by_dt: bool = True  # rewards x control period, as legged_gym / HIMLoco

@@ -18,7 +18,7 @@ from atros_wbc.robot.constants import (
     FLOATING_BASE_NV,
     JOINT_RANGE,
     NUM_JOINTS,
-    WHEEL_IDS,
+    NUM_LEGS,
     WHEEL_MASK,
 )
 from atros_wbc.robot.model import compile_model, load_robot_spec, standing_qpos
@@ -37,7 +37,7 @@ from atros_wbc.sim.observations import (
 )
 from atros_wbc.sim.randomization import Domain, NominalModel, randomize
 from atros_wbc.sim.rewards import RewardInputs, advance_air_time, compute_rewards
-from atros_wbc.sim.scenarios import START_JOINT_NOISE, Scenario, make_scenario
+from atros_wbc.sim.scenarios import START_OFFSET_RAD, Scenario, make_scenario
 from atros_wbc.sim.sensors import SensorLayout, add_env_sensors
 from atros_wbc.sim.sim_state import SimState
 from atros_wbc.sim.terrain import TERRAIN_TYPES, TerrainConfig, TerrainGrid, generate_terrain
@@ -94,7 +94,7 @@ class Go2WEnv(VecEnv):
         self.last_actions = np.zeros((n, NUM_JOINTS))
         self.last_last_actions = np.zeros((n, NUM_JOINTS))
         self.dq_prev = np.zeros((n, NUM_JOINTS))
-        self.air_time = np.zeros((n, len(WHEEL_IDS)))  # s each wheel has been off the ground
+        self.air_time = np.zeros((n, NUM_LEGS))  # s each wheel has been off the ground
         self.spawn_xy = np.zeros((n, 2))
         self.push_velocity = np.zeros((n, 3))
         self._push_timer = np.zeros(n, dtype=np.int64)
@@ -410,7 +410,7 @@ class Go2WEnv(VecEnv):
         xy, yaw = self._spawn_pose(env_ids)
         # evaluation scenarios start standing still (as compare.py's episodes); training rough
         course = self.scenario is not None
-        joint_noise = START_JOINT_NOISE if course else r.init_joint_offset if r.enabled else 0.0
+        joint_noise = START_OFFSET_RAD if course else r.init_joint_offset if r.enabled else 0.0
         joints = DEFAULT_JOINT_POS + self.rng.uniform(-joint_noise, joint_noise, (k, NUM_JOINTS))
         legs = ~WHEEL_MASK
         joints[:, legs] = np.clip(joints[:, legs], JOINT_RANGE[legs, 0], JOINT_RANGE[legs, 1])
@@ -452,7 +452,7 @@ class Go2WEnv(VecEnv):
         k = env_ids.size
         if self.scenario is not None:
             xy = np.tile(np.asarray(self.scenario.start_xy, dtype=float), (k, 1))
-            noise = self.rng.uniform(-START_JOINT_NOISE, START_JOINT_NOISE, k)
+            noise = self.rng.uniform(-START_OFFSET_RAD, START_OFFSET_RAD, k)
             return xy, self.scenario.start_yaw + noise
         yaw = self.rng.uniform(-np.pi, np.pi, k)
         if self.grid is None:

@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 
 from atros_wbc.robot.actuation import action_to_ctrl
-from atros_wbc.robot.constants import NUM_JOINTS
+from atros_wbc.robot.constants import NUM_JOINTS, NUM_LEGS
 from atros_wbc.sim.config import EnvConfig
 from atros_wbc.sim.env import Go2WEnv, fell, reward_inputs
 from atros_wbc.sim.ground import Ground
@@ -60,7 +60,7 @@ class SingleGo2WEnv:
         mujoco.mj_forward(self.model, self.data)
         self.actions = np.zeros((3, NUM_JOINTS))  # current, last, last-but-one
         self.steps = 0
-        self.air_time = np.zeros((1, 4))
+        self.air_time = np.zeros((1, NUM_LEGS))  # s each wheel has been off the ground
         self.history[:] = np.nan
         return self._observe(self._state(self.data.sensordata[None, None], self.data.qvel))
 

@@ -104,22 +104,25 @@ def foot_clearance(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     return np.sum(np.where(s.wheel_contact, 0.0, err * speed), axis=1)
 
 
+def _commanded_to_move(s: RewardInputs) -> np.ndarray:
+    """``(N,)`` a horizontal command above 0.1 m/s is given (stepping terms pay only then)."""
+    return np.linalg.norm(s.command[:, :2], axis=1) > 0.1
+
+
 def feet_air_time(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     """Steps: at each touchdown, the swing's air time [s] up to ``air_time_target``, while a
     horizontal command is given. (legged_gym pays ``t_air - target``, which charges the short
     first steps that exploration produces; a braked-wheel Go2W trained with it stood still.)"""
-    moving = np.linalg.norm(s.command[:, :2], axis=1) > 0.1
     steps = np.minimum(s.touchdown_air_time, c.air_time_target)
-    return np.sum(steps, axis=1) * moving
+    return np.sum(steps, axis=1) * _commanded_to_move(s)
 
 
 def trot_contact(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     """1 while exactly one diagonal pair (FR+RL or FL+RR) touches the ground and a horizontal
     command is given: a trot's contact pattern, without a gait clock."""
-    moving = np.linalg.norm(s.command[:, :2], axis=1) > 0.1
     fr, fl, rr, rl = (s.wheel_contact[:, i] for i in range(4))
     trot = (fr == rl) & (fl == rr) & (fr != fl)
-    return (trot & moving).astype(float)
+    return (trot & _commanded_to_move(s)).astype(float)
 
 
 def stance_slip(s: RewardInputs, c: RewardConfig) -> np.ndarray:

@@ -36,7 +36,7 @@ FEATURE_WIDTH = 4.0
 """Width in y of the staircase and ramps, centred on the path [m]."""
 RAMP_TIME = 1.0
 """Duration of the linear command ramp-up from 0 at t = 0 [s]."""
-START_JOINT_NOISE = 0.03
+START_OFFSET_RAD = 0.03
 """Uniform leg-joint offset [rad] and heading offset [rad] of a scenario's start: the robot
 stands still at the default pose (the start of every evaluation path: compare.py, the batched
 evaluation); training starts are far rougher (``RandomizationConfig.init_*``)."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import mujoco
+import numpy as np
 
 from atros_wbc.robot.constants import ACTUATOR_NAMES, BASE_BODY_NAME, LEGS, WHEEL_BODY_NAMES
 
@@ -73,6 +74,11 @@ class SensorLayout:
     wheel_axle: slice  # (4 x 3) unit vectors, world
     wheel_contact: slice  # (4 x 4): found count, net force (3) N
     collision: slice  # (len(COLLISION_BODIES),) contact counts
+
+    def wheels_touching(self, sensordata: np.ndarray) -> np.ndarray:
+        """``(..., 4)`` bool, each wheel in contact, from ``sensordata (..., S)``."""
+        contact = np.asarray(sensordata)[..., self.wheel_contact]
+        return contact.reshape(*contact.shape[:-1], 4, 4)[..., 0] > 0
 
     @classmethod
     def from_model(cls, model: mujoco.MjModel) -> SensorLayout:

@@ -71,7 +71,7 @@ class SimState:
             wheel_pos=wheel_pos,
             wheel_vel=sensors[:, layout.wheel_vel].reshape(-1, 4, 3),
             wheel_axle=sensors[:, layout.wheel_axle].reshape(-1, 4, 3),
-            wheel_contact=contact[:, :, 0] > 0,
+            wheel_contact=layout.wheels_touching(sensors),
             wheel_force=np.linalg.norm(contact[:, :, 1:], axis=2),
             collisions=sensors[:, layout.collision] > 0,
             base_height=base_pos[:, 2] - ground_base,

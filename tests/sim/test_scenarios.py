@@ -206,11 +206,11 @@ def test_heading_hold_steers_back_to_the_course_heading():
 def test_scenario_episodes_start_standing_still():
     from atros_wbc.robot.constants import DEFAULT_JOINT_POS, LEG_IDS
     from atros_wbc.sim import make_env
-    from atros_wbc.sim.scenarios import START_JOINT_NOISE
+    from atros_wbc.sim.scenarios import START_OFFSET_RAD
 
     env = make_env(8, scenario="flat", seed=3, num_threads=1)
     qvel = env.sim.qvel
     assert np.all(qvel[:, 0:6] == 0.0)
     offsets = env.sim.qpos[:, 7 + LEG_IDS] - DEFAULT_JOINT_POS[LEG_IDS]
-    assert np.all(np.abs(offsets) <= START_JOINT_NOISE)
+    assert np.all(np.abs(offsets) <= START_OFFSET_RAD)
     env.close()

@@ -43,11 +43,12 @@ from atros_wbc.deploy.unitree import (
     load_sdk,
     open_endpoints,
 )
+from atros_wbc.robot.constants import LOWLEVEL_DT
 from atros_wbc.sim.scenarios import SCENARIO_NAMES
 
 DEFAULT_DOMAIN = 1  # not the robot's 0: a bridge on a shared network is not mistaken for it
 MAX_CATCH_UP_S = 0.05  # s: at most this much physics per loop iteration when behind
-COMMAND_PERIOD_S = 0.002  # s: the loop wakes at least this often to apply a new command
+COMMAND_PERIOD_S = LOWLEVEL_DT  # s: the loop wakes at least this often to apply a new command
 
 
 @dataclass
@@ -80,7 +81,7 @@ class SimDDSBridge:
         robot: SimRobot,
         interface: str = "lo",
         domain: int = DEFAULT_DOMAIN,
-        state_rate_hz: float = 500.0,
+        state_rate_hz: float = 1.0 / LOWLEVEL_DT,
     ) -> None:
         if not state_rate_hz > 0.0:
             raise ValueError(f"state_rate_hz must be > 0, got {state_rate_hz}")
@@ -203,7 +204,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--start", default="lying", choices=START_POSES)
     parser.add_argument("--interface", default="lo", help="network interface (default lo)")
     parser.add_argument("--domain", type=int, default=DEFAULT_DOMAIN, help="DDS domain id")
-    parser.add_argument("--state-rate", type=float, default=500.0, help="rt/lowstate rate [Hz]")
+    parser.add_argument(
+        "--state-rate", type=float, default=1.0 / LOWLEVEL_DT, help="rt/lowstate rate [Hz]"
+    )
     parser.add_argument("--duration", type=float, default=None, help="wall seconds (default: ∞)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)

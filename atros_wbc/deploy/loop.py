@@ -34,6 +34,7 @@ from atros_wbc.deploy.interface import LowState, RobotInterface, damping_command
 from atros_wbc.robot.constants import (
     DEFAULT_JOINT_POS,
     LEG_MASK,
+    LOWLEVEL_DT,
     STAND_KD,
     STAND_KP,
     TORQUE_LIMIT,
@@ -49,7 +50,7 @@ FAULTS: tuple[str, ...] = ("stale_state", "non_finite", "safety_failure", "tilt"
 class LoopConfig:
     """Rates, phase lengths [s] and watchdog limits of :class:`DeployLoop`."""
 
-    rate_hz: float = 500.0  # command stream
+    rate_hz: float = 1.0 / LOWLEVEL_DT  # command stream (the robot's low-level rate, 500 Hz)
     standup_s: float = 2.0
     settle_s: float = 1.0
     duration_s: float = 10.0  # policy phase

@@ -26,6 +26,7 @@ from atros_wbc.evaluation import ScenarioWorld
 from atros_wbc.robot.constants import (
     FLOATING_BASE_NV,
     LEG_IDS,
+    LOWLEVEL_DT,
     NUM_JOINTS,
     WHEEL_BODY_NAMES,
     per_joint,
@@ -62,7 +63,7 @@ class SimRobotConfig:
             )
         if self.start not in START_POSES:
             raise ValueError(f"unknown start pose {self.start!r}; valid: {', '.join(START_POSES)}")
-        if not 0.0 < self.physics_dt <= 0.002:
+        if not 0.0 < self.physics_dt <= LOWLEVEL_DT:
             raise ValueError(
                 f"physics_dt must be in (0, 0.002] s (500 Hz or more), got {self.physics_dt}"
             )

@@ -131,6 +131,8 @@ CONTROL_DT = 0.02
 PHYSICS_DT = 0.005
 """Simulation step [s] (200 Hz); must equal the MJCF's ``<option timestep>``."""
 DECIMATION = round(CONTROL_DT / PHYSICS_DT)
+LOWLEVEL_DT = 0.002
+"""Period [s] of the robot's low-level link (SDK2 ``rt/lowstate`` and ``rt/lowcmd``, 500 Hz)."""
 GRAVITY = 9.81
 """Magnitude of gravity [m/s^2], MuJoCo's default (0, 0, -9.81)."""
 

@@ -18,8 +18,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from atros_wbc.deploy.backends import BACKENDS, open_backend
 from atros_wbc.deploy.commands import CommandFileError, CommandSchedule, KeyboardCommands
 from atros_wbc.deploy.loop import DeployLoop, LoopConfig
@@ -90,7 +88,6 @@ def main(argv: list[str] | None = None) -> int:
         backend.close()
     out = args.out or Path("runs") / "deploy" / f"{args.backend}-{time.strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
-    periods = result.periods * 1e3
     print(f"run ended: {result.reason}{' (' + result.detail + ')' if result.detail else ''}")
     if result.log is None:
         return 1
@@ -99,14 +96,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  the policy never ran; wrote {out}/trajectory.csv")
         return 1
     summary = summarize(result.log.slice_time(result.policy_start, result.log.time[-1]))
-    jitter = np.abs(periods - 1e3 / loop.config.rate_hz)
     summary.update({
         "reason": result.reason,
         "policy_steps": result.policy_steps,
         "safety_interventions": result.interventions,
-        "period_p50_ms": float(np.percentile(periods, 50)),
-        "period_p99_ms": float(np.percentile(periods, 99)),
-        "jitter_p99_ms": float(np.percentile(jitter, 99)),
+        **result.timing(loop.config.period),
     })  # fmt: skip
     write_summary_csv([summary], out / "summary.csv")
     source = result.log.meta["base_motion_source"]

@@ -26,18 +26,6 @@ def _controller():
     return SafeActionController(PolicyRuntime(ASSETS_DIR / "policies" / "hybrid"), SafetyFilter())
 
 
-def _timing(periods_s: np.ndarray, nominal_s: float, prefix: str) -> dict[str, float]:
-    ms = periods_s * 1e3
-    jitter = np.abs(ms - nominal_s * 1e3)
-    return {
-        f"{prefix}_period_p50_ms": float(np.percentile(ms, 50)),
-        f"{prefix}_period_p99_ms": float(np.percentile(ms, 99)),
-        f"{prefix}_jitter_p50_ms": float(np.percentile(jitter, 50)),
-        f"{prefix}_jitter_p99_ms": float(np.percentile(jitter, 99)),
-        f"{prefix}_late_share": float(np.mean(ms > 2 * nominal_s * 1e3)),
-    }
-
-
 def benchmark_deploy(duration_s: float = 10.0, backends: tuple[str, ...] = ("sim", "sim-dds")):
     """Run the loop ``duration_s`` s of policy control per backend; returns the figures."""
     config = LoopConfig(standup_s=1.0, settle_s=0.5, duration_s=duration_s)
@@ -79,7 +67,7 @@ def benchmark_deploy(duration_s: float = 10.0, backends: tuple[str, ...] = ("sim
         finally:
             backend.close()
         out[f"{name}_reason"] = result.reason
-        out.update(_timing(result.periods, config.period, name))
+        out.update({f"{name}_{k}": v for k, v in result.timing(config.period).items()})
         if result.log is not None:
             policy = result.log.time >= result.policy_start
             pos = result.log.base_pos[policy]

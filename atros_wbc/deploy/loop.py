@@ -178,6 +178,19 @@ class DeployResult:
         """Tick-to-tick periods [s]."""
         return np.diff(self.tick_times)
 
+    def timing(self, nominal_s: float) -> dict[str, float]:
+        """Command-period percentiles [ms], jitter (deviation from ``nominal_s``) percentiles
+        [ms] and the share of periods more than one period late."""
+        ms = self.periods * 1e3
+        jitter = np.abs(ms - nominal_s * 1e3)
+        return {
+            "period_p50_ms": float(np.percentile(ms, 50)),
+            "period_p99_ms": float(np.percentile(ms, 99)),
+            "jitter_p50_ms": float(np.percentile(jitter, 50)),
+            "jitter_p99_ms": float(np.percentile(jitter, 99)),
+            "late_share": float(np.mean(ms > 2 * nominal_s * 1e3)),
+        }
+
 
 class DeployLoop:
     """Runs ``controller`` on ``robot``; see the module docstring for the timeline."""

@@ -15,10 +15,11 @@ import numpy as np
 
 from atros_wbc.robot.constants import CONTROL_DT, DECIMATION, PHYSICS_DT, POLICY_KD, WHEEL_MASK
 from atros_wbc.sim.scenarios import SCENARIO_NAMES
-from atros_wbc.sim.terrain import TERRAIN_TYPES
+from atros_wbc.sim.terrain import TERRAIN_MIXES, TERRAIN_TYPES
 
-TERRAIN_CHOICES: tuple[str, ...] = ("curriculum", *TERRAIN_TYPES)
-"""Valid ``EnvConfig.terrain`` values: the full grid, or a grid of one type ("flat" = plane)."""
+TERRAIN_CHOICES: tuple[str, ...] = (*TERRAIN_MIXES, *TERRAIN_TYPES)
+"""Valid ``EnvConfig.terrain`` values: a multi-type grid (``TERRAIN_MIXES``: the full grid,
+the stair-focused one), or a grid of one type ("flat" = plane)."""
 
 
 @dataclass(frozen=True)
@@ -111,6 +112,8 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     "trot_contact": 0.0,
     "stance_slip": 0.0,
     "joint_limits": -5.0,
+    # a wheel rammed against a riser (fires on stairs and blocks only): lift it instead
+    "wheel_stumble": -1.0,
     # wheel terms
     "wheel_lateral_slip": -0.5,
     "wheel_acc": -2.5e-9,
@@ -131,6 +134,8 @@ class RewardConfig:
     foot_clearance_target: float = 0.08  # m, wheel bottom above the terrain while swinging
     air_time_target: float = 0.25  # s, feet_air_time pays each swing's air time up to this
     # (a Go2 trot at about 2 Hz swings each leg about 0.25 s)
+    stumble_ratio: float = 2.0  # wheel_stumble: horizontal / vertical contact force ratio
+    # (a wheel standing on a 25 deg slope has 0.47, one pushed into a vertical riser >> 1)
     soft_joint_limit: float = 0.9  # fraction of the joint range before joint_limits penalizes
     only_positive: bool = True  # total clipped at 0 per step (legged_gym): no reward for dying
     scale_by_dt: bool = True  # rewards x control period, as legged_gym / HIMLoco

@@ -40,7 +40,13 @@ from atros_wbc.sim.rewards import RewardInputs, advance_air_time, compute_reward
 from atros_wbc.sim.scenarios import START_OFFSET_RAD, Scenario, make_scenario
 from atros_wbc.sim.sensors import SensorLayout, add_env_sensors
 from atros_wbc.sim.sim_state import SimState
-from atros_wbc.sim.terrain import TERRAIN_TYPES, TerrainConfig, TerrainGrid, generate_terrain
+from atros_wbc.sim.terrain import (
+    TERRAIN_MIXES,
+    TERRAIN_TYPES,
+    TerrainConfig,
+    TerrainGrid,
+    generate_terrain,
+)
 
 ACTION_CLIP = 100.0
 
@@ -66,10 +72,8 @@ class Go2WEnv(VecEnv):
         elif cfg.terrain == "flat":
             heightmap = None
         else:
-            proportions = None if cfg.terrain == "curriculum" else {cfg.terrain: 1.0}
-            tcfg = (
-                TerrainConfig() if proportions is None else TerrainConfig(proportions=proportions)
-            )
+            mix = TERRAIN_MIXES.get(cfg.terrain, {cfg.terrain: 1.0})
+            tcfg = TerrainConfig() if mix is None else TerrainConfig(proportions=mix)
             self.grid = generate_terrain(tcfg, seed=cfg.seed)
             heightmap = self.grid.heightmap
         self.ground = Ground(heightmap, cfg.terrain_window_m, cfg.terrain_window_recenter_m)
@@ -550,6 +554,7 @@ def reward_inputs(
         wheel_vel=state.wheel_vel,
         wheel_axle=state.wheel_axle,
         wheel_clearance=state.wheel_clearance,
+        wheel_force_w=state.wheel_force_w,
         touchdown_air_time=touchdown_air_time,
         collisions=state.collisions[:, 1:],
         terminated=terminated,

@@ -42,6 +42,7 @@ class RewardInputs:
     wheel_vel: np.ndarray  # (N, 4, 3) m/s, wheel-centre velocity
     wheel_axle: np.ndarray  # (N, 4, 3) unit axle directions
     wheel_clearance: np.ndarray  # (N, 4) m, tyre bottom above the terrain
+    wheel_force_w: np.ndarray  # (N, 4, 3) N, net ground contact force on each wheel, world
     touchdown_air_time: np.ndarray  # (N, 4) s, air time of wheels that touched down this step
     collisions: np.ndarray  # (N, C) bool, non-wheel bodies touching the ground
     terminated: np.ndarray  # (N,) bool, fell this step
@@ -131,6 +132,15 @@ def stance_slip(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     return np.sum(np.where(s.wheel_contact, speed2, 0.0), axis=1)
 
 
+def wheel_stumble(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+    """Count of wheels pushed mostly horizontally by the ground, ``|F_xy| > stumble_ratio *
+    |F_z|`` (net contact force, world frame): a tyre rammed into a riser or block face without
+    the traction that would lift it (legged_gym's ``feet_stumble``, threshold 5 there)."""
+    force = s.wheel_force_w
+    horizontal = np.linalg.norm(force[:, :, :2], axis=2)
+    return np.sum(horizontal > c.stumble_ratio * np.abs(force[:, :, 2]), axis=1).astype(float)
+
+
 def joint_limits(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     low, high = JOINT_RANGE[LEG_IDS, 0], JOINT_RANGE[LEG_IDS, 1]
     mid, half = (low + high) / 2, (high - low) / 2 * c.soft_joint_limit
@@ -181,6 +191,7 @@ REWARD_TERMS: dict[str, RewardFn] = {
         feet_air_time,
         trot_contact,
         stance_slip,
+        wheel_stumble,
         joint_limits,
         wheel_lateral_slip,
         wheel_acc,

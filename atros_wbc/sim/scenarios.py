@@ -22,7 +22,14 @@ import numpy as np
 from atros_wbc.sim.terrain import CONTACT_PROFILES, ContactProfile, HeightMap, TerrainConfig
 from atros_wbc.sim.terrain import grass_terrain as _grass_terrain
 
-SCENARIO_NAMES: tuple[str, ...] = ("flat", "grass", "stairs", "stairs_backward", "slope")
+SCENARIO_NAMES: tuple[str, ...] = (
+    "flat",
+    "grass",
+    "stairs",
+    "stairs_backward",
+    "stairs_down",
+    "slope",
+)
 
 RESOLUTION = 0.05
 """Height-map sample spacing of every scenario [m] (as the training grid)."""
@@ -79,6 +86,7 @@ DEFAULT_SPEEDS: dict[str, float] = {
     "grass": 1.0,
     "stairs": 0.5,
     "stairs_backward": 0.5,
+    "stairs_down": 0.5,
     "slope": 0.7,
 }
 """Default travel speed toward +x world of each scenario [m/s]."""
@@ -280,6 +288,38 @@ def _stairs(seed: int, speed: float, backward: bool) -> Scenario:
     )
 
 
+def stair_down_layout() -> dict[str, tuple[float, float]]:
+    """World-x segments [m] of the descent-only course: ``approach`` (start to the first riser
+    down), ``descent`` (first to last riser), ``runout`` (to the goal)."""
+    down = APPROACH
+    bottom = down + (STAIR_STEPS - 1) * STAIR_TREAD
+    return {"approach": (0.0, down), "descent": (down, bottom), "runout": (bottom, bottom + RUNOUT)}
+
+
+def _stairs_down(seed: int, speed: float) -> Scenario:
+    """The staircase's descent on its own: the start on the top level (z = 0), 5 risers down
+    to -5 x 13 cm. The full ``stairs`` course reaches its descent only after the ascent; this
+    measures descending (on wheels, in the paper) whatever the ascent does."""
+    segments = stair_down_layout()
+    goal = segments["runout"][1]
+    heights, ix, origin = _course_map(goal)
+    steps = np.zeros(ix.shape)
+    for k in range(STAIR_STEPS):
+        steps -= ix >= _idx(segments["descent"][0] + k * STAIR_TREAD)
+    heights[_feature_rows(heights.shape[0])] = steps * STAIR_RISER
+    return Scenario(
+        name="stairs_down",
+        heightmap=HeightMap(heights.astype(np.float32), RESOLUTION, origin),
+        terrain_type="flat",
+        start_xy=(0.0, 0.0),
+        start_yaw=0.0,
+        duration=_duration(goal, speed),
+        goal_x=goal,
+        segments=segments,
+        speed=speed,
+    )
+
+
 def _slope(seed: int, speed: float) -> Scenario:
     up = APPROACH
     top = up + SLOPE_RUN
@@ -331,4 +371,6 @@ def make_scenario(name: str, seed: int = 0, speed: float | None = None) -> Scena
         return _grass(seed, speed)
     if name in ("stairs", "stairs_backward"):
         return _stairs(seed, speed, backward=name == "stairs_backward")
+    if name == "stairs_down":
+        return _stairs_down(seed, speed)
     return _slope(seed, speed)

@@ -34,6 +34,7 @@ class SimState:
     wheel_axle: np.ndarray  # (N, 4, 3) unit axle directions
     wheel_contact: np.ndarray  # (N, 4) bool
     wheel_force: np.ndarray  # (N, 4) N, contact force magnitude
+    wheel_force_w: np.ndarray  # (N, 4, 3) N, net contact force on each wheel, world frame
     collisions: np.ndarray  # (N, C) bool, COLLISION_BODIES touching the ground (0 = trunk)
     base_height: np.ndarray  # (N,) m above the ground under the base
     wheel_clearance: np.ndarray  # (N, 4) m, tyre bottom above the ground
@@ -73,6 +74,7 @@ class SimState:
             wheel_axle=sensors[:, layout.wheel_axle].reshape(-1, 4, 3),
             wheel_contact=layout.wheels_touching(sensors),
             wheel_force=np.linalg.norm(contact[:, :, 1:], axis=2),
+            wheel_force_w=contact[:, :, 1:],
             collisions=sensors[:, layout.collision] > 0,
             base_height=base_pos[:, 2] - ground_base,
             wheel_clearance=wheel_clearance(wheel_pos[..., 2], ground_wheels),

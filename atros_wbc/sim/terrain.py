@@ -186,6 +186,24 @@ def _default_proportions() -> dict[str, float]:
     }
 
 
+STAIRS_CURRICULUM: dict[str, float] = {
+    "flat": 0.1,
+    "grass": 0.1,
+    "stairs_up": 0.45,
+    "stairs_down": 0.25,
+    "slope_up": 0.05,
+    "slope_down": 0.05,
+}
+"""Proportions of the stair-focused grid (``terrain="curriculum-stairs"``): most columns climb or
+descend stairs, a few keep the flat, grass and slope skills; no rough tiles."""
+
+TERRAIN_MIXES: dict[str, dict[str, float] | None] = {
+    "curriculum": None,
+    "curriculum-stairs": STAIRS_CURRICULUM,
+}
+"""Named multi-type grids: name -> proportions (``None``: the default of TerrainConfig)."""
+
+
 def _samples(value: float, resolution: float, name: str) -> int:
     """``value / resolution`` as an integer, or ``ValueError`` naming ``name`` if it is none."""
     k = round(value / resolution)

@@ -35,6 +35,7 @@ def ideal() -> R.RewardInputs:
         wheel_vel=np.tile([1.0, 0.0, 0.0], (N, 4, 1)),
         wheel_axle=np.tile([0.0, 1.0, 0.0], (N, 4, 1)),
         wheel_clearance=np.zeros((N, 4)),
+        wheel_force_w=np.tile([0.0, 0.0, 40.0], (N, 4, 1)),
         touchdown_air_time=np.zeros((N, 4)),
         collisions=np.zeros((N, 12), dtype=bool),
         terminated=np.zeros(N, dtype=bool),
@@ -70,6 +71,8 @@ def violate(term: str, s: R.RewardInputs) -> None:
         s.wheel_contact[1, 0] = False  # swinging at the ground while moving
     elif term == "joint_limits":
         s.q[1, C.CALF_IDS] = C.JOINT_RANGE[C.CALF_IDS, 1] - 0.01
+    elif term == "wheel_stumble":
+        s.wheel_force_w[1, 0] = (60.0, 5.0, 10.0)  # front-right tyre pushed into a riser
     elif term == "wheel_lateral_slip":
         s.wheel_vel[1, 2] = (1.0, 0.4, 0.0)
     elif term == "energy_legs":

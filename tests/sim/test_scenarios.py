@@ -87,6 +87,7 @@ def test_default_speeds_and_seed_dependence():
         "grass": 1.0,
         "stairs": 0.5,
         "stairs_backward": -0.5,
+        "stairs_down": 0.5,
         "slope": 0.7,
     }
     for name in SCENARIO_NAMES:
@@ -138,6 +139,24 @@ def test_stairs_have_13_cm_risers_measured_by_mujoco_ray_casts():
     side = ray_heights(sc.heightmap, np.array([4.2]), y=2.5)
     mid = ray_heights(sc.heightmap, np.array([4.2]), y=-1.9)
     assert side[0] == pytest.approx(0.0, abs=1e-4) and mid[0] == pytest.approx(0.65, abs=1e-3)
+
+
+def test_stairs_down_descends_the_same_five_risers_from_the_start_level():
+    sc, full = make_scenario("stairs_down"), make_scenario("stairs")
+    x = np.arange(0.0, sc.goal_x, 0.02)
+    h = ray_heights(sc.heightmap, x, y=-0.27)
+    centres, rises = detect_risers(x, h)
+    np.testing.assert_allclose(rises, -0.13, atol=0.005)
+    assert len(rises) == 5
+    np.testing.assert_allclose(np.diff(centres), 0.30, atol=0.025)
+    assert centres[0] == pytest.approx(2.0, abs=0.05)
+    assert sc.goal_x - centres[-1] == pytest.approx(2.0, abs=0.05)
+    assert h[x > centres[-1] + 0.05] == pytest.approx(-0.65, abs=1e-3)
+    # the same steps as the full course's descent, shifted to start at the top level
+    d0, d1 = sc.segments["descent"]
+    f0, f1 = full.segments["descent"]
+    assert d1 - d0 == pytest.approx(f1 - f0)
+    assert np.all((centres > d0 - 0.1) & (centres < d1 + 0.1))
 
 
 def test_stairs_backward_faces_minus_x_and_moves_plus_x():

@@ -10,6 +10,7 @@ import pytest
 from atros_wbc.robot.constants import WHEEL_RADIUS
 from atros_wbc.sim.terrain import (
     CONTACT_PROFILES,
+    STAIRS_CURRICULUM,
     SUB_TERRAINS,
     TERRAIN_TYPES,
     TerrainConfig,
@@ -125,6 +126,25 @@ def test_column_types_give_every_positive_type_a_column():
     assert counts[terrain_type_index("flat")] == 3
     assert counts.sum() == counts[[0, 1, 6]].sum()  # zero-proportion types get none
     assert list(column_types({"slope_up": 1.0}, 3)) == [4, 4, 4]
+
+
+def test_stairs_curriculum_is_mostly_stairs_and_reaches_18_cm_risers():
+    cfg = TerrainConfig(proportions=STAIRS_CURRICULUM)
+    counts = np.bincount(column_types(cfg.proportions, cfg.num_cols), minlength=len(TERRAIN_TYPES))
+    named = dict(zip(TERRAIN_TYPES, counts, strict=True))
+    assert named == {
+        "flat": 2,
+        "grass": 2,
+        "stairs_up": 9,
+        "stairs_down": 5,
+        "slope_up": 1,
+        "slope_down": 1,
+        "rough": 0,
+    }
+    # the scenario's 13 cm risers lie inside the curriculum, which goes on past 18 cm
+    risers = cfg.difficulties * cfg.max_stair_height
+    assert risers.max() >= 0.18 and risers.min() == 0.0
+    assert np.any(np.abs(risers - 0.13) < 0.015)
 
 
 # --------------------------------------------------------------------------------------------

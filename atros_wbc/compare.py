@@ -37,6 +37,13 @@ SUMMARY_KEYS = (
 )
 
 
+def segments_completed(log, segments: dict[str, tuple[float, float]]) -> dict[str, int]:
+    """``{"<segment>/completed": 0 or 1}``: whether the base reached each segment's end
+    (world x [m]); for stairs, ``ascent/completed`` is the ascent's success whatever follows."""
+    reached = float(np.max(log.base_pos[:, 0])) if len(log) else -math.inf
+    return {f"{name}/completed": int(reached >= x1) for name, (_, x1) in segments.items()}
+
+
 def episode_row(result: EpisodeResult, segments: dict) -> dict:
     metrics = summarize(result.log, segments=segments)
     return {
@@ -47,6 +54,7 @@ def episode_row(result: EpisodeResult, segments: dict) -> dict:
         "fell": int(result.fell),
         "duration_s": result.duration_s,
         "safety_interventions": result.interventions,
+        **segments_completed(result.log, segments),
         **metrics,
     }
 
@@ -60,6 +68,8 @@ def summary_rows(episodes: list[dict], controllers: list[str]) -> list[dict]:
         row = {"controller": name, "episodes": len(mine)}
         row["success_rate"] = float(np.mean([e["success"] for e in mine]))
         row["falls"] = int(sum(e["fell"] for e in mine))
+        for key in (k for k in (mine[0] if mine else {}) if k.endswith("/completed")):
+            row[key] = float(np.mean([e[key] for e in mine]))
         for key in SUMMARY_KEYS:
             if key in row:
                 continue

@@ -101,3 +101,13 @@ def test_heading_frame_tracking():
     assert s["mean_forward_speed_mps"] == pytest.approx(1.0)
     assert s["tracking_rmse_lin_mps"] == pytest.approx(0.2)
     assert s["tracking_rmse_yaw_radps"] == pytest.approx(0.1)
+
+
+def test_segments_completed_counts_only_segments_whose_end_was_reached():
+    from atros_wbc.compare import segments_completed
+
+    log = stairs_log().slice_time(0.0, 4.5)  # base x from 0 to 4.5 m
+    done = segments_completed(log, SEGMENTS)
+    assert done == {"approach/completed": 1, "ascent/completed": 1, "descent/completed": 0}
+    short = segments_completed(stairs_log().slice_time(0.0, 1.99), SEGMENTS)
+    assert set(short.values()) == {0}

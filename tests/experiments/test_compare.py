@@ -57,6 +57,9 @@ def test_compare_writes_complete_reports(tmp_path):
             assert math.isfinite(float(row[key])), (row["controller"], key)
     episodes = read_csv(out / "episodes.csv")
     assert len(episodes) == 4
+    # a 3 s run of the 15 m course completes none of it
+    assert all(ep["flat/completed"] == "0" for ep in episodes)
+    assert all(float(r["flat/completed"]) == 0.0 for r in rows)
     for ep in episodes:
         trajectory = out / "trajectories" / f"{ep['controller']}_seed{ep['seed']}.csv"
         steps = read_csv(trajectory)

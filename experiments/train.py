@@ -2,7 +2,7 @@
 
     python experiments/train.py --variant hybrid --num-envs 512 --iterations 500 \\
         [--terrain flat|curriculum|grass|...] [--seed 0] [--run-dir runs/hybrid] \\
-        [--resume RUN_DIR] [--init-from CHECKPOINT]
+        [--resume RUN_DIR] [--init-from CHECKPOINT] [--action-std 0.8]
 
 Writes TensorBoard logs, ``learning_curve.csv`` and atomic checkpoints ``model_<it>.pt`` every
 ``--save-interval`` iterations into the run directory; ``--resume RUN_DIR`` continues the run
@@ -39,6 +39,12 @@ def main(argv: list[str] | None = None) -> int:
         metavar="CHECKPOINT",
         help="start a new run from this checkpoint's networks (e.g. flat -> grass)",
     )
+    parser.add_argument(
+        "--action-std",
+        type=float,
+        default=None,
+        help="a new run's initial action noise std (e.g. explore again after --init-from)",
+    )
     args = parser.parse_args(argv)
     try:
         if args.resume is not None:
@@ -54,7 +60,13 @@ def main(argv: list[str] | None = None) -> int:
             )
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = args.run_dir or Path("runs") / f"{args.variant}-{args.terrain}-{stamp}"
-            train(settings, args.iterations, run_dir, init_from=args.init_from)
+            train(
+                settings,
+                args.iterations,
+                run_dir,
+                init_from=args.init_from,
+                action_std=args.action_std,
+            )
     except (CheckpointError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

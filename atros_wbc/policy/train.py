@@ -5,6 +5,7 @@ to rebuild the same run."""
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,19 +55,33 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
     return PRPNRunner(env, cfg, log_dir=log_dir, device="cpu", metadata=metadata)
 
 
+def set_action_std(runner: PRPNRunner, std: float) -> None:
+    """Set every action's noise std of the runner's actor to ``std`` (action units)."""
+    with torch.no_grad():
+        runner.alg.actor.distribution.std_param.fill_(std)
+
+
 def train(
     settings: RunSettings,
     iterations: int,
     run_dir: Path,
     resume: bool = False,
     init_from: Path | None = None,
+    action_std: float | None = None,
 ) -> PRPNRunner:
     """Train ``settings`` until ``iterations`` iterations are done, in ``run_dir``.
 
     With ``resume`` the settings come from ``run_dir/run.json`` and training continues from the
     latest checkpoint there. ``init_from``: start a new run from a checkpoint's networks and
     optimizer state (e.g. a flat-ground policy continued on grass), iteration count restarting.
+    ``action_std``: set the policy's action noise (every action's std, in action units) at the
+    start of a new run, e.g. to explore again after ``init_from`` a policy whose noise has
+    shrunk (PPO learns it on from there).
     """
+    if action_std is not None and not (action_std > 0.0 and math.isfinite(action_std)):
+        raise ValueError(f"action_std must be a positive number, got {action_std}")
+    if resume and action_std is not None:
+        raise ValueError("action_std starts a new run; a resumed run keeps its learned noise")
     run_dir = Path(run_dir)
     settings_file = run_dir / "run.json"
     if resume:
@@ -87,10 +102,13 @@ def train(
             runner.load(str(init_from), restore_env=False)
             runner.current_learning_iteration = 0
             print(f"initialized from {init_from}", flush=True)
+        if action_std is not None:
+            set_action_std(runner, action_std)
         record = {
             "settings": vars(settings),
             "started": time.strftime("%Y-%m-%d %H:%M:%S"),
             "init_from": str(init_from) if init_from else None,
+            "action_std": action_std,
         }
         settings_file.write_text(json.dumps(record, indent=2))
     runner.learn_until(iterations)

@@ -57,6 +57,22 @@ def test_resume_continues_at_the_right_iteration_with_identical_results(tmp_path
         torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
 
 
+def test_init_from_with_a_new_action_noise(trained, tmp_path):
+    run_dir, _ = trained
+    source = latest_checkpoint(run_dir)
+    runner = quiet(train, SMOKE, 1, tmp_path / "c", init_from=source, action_std=0.8)
+    record = json.loads((tmp_path / "c" / "run.json").read_text())
+    assert record["action_std"] == 0.8 and record["init_from"] == str(source)
+    # one update from 0.8: PPO moves the learned noise a little, not back to the source's
+    std = runner.alg.actor.distribution.std_param.detach()
+    assert torch.all((std > 0.7) & (std < 0.9))
+    for bad in (0.0, -1.0, math.nan):
+        with pytest.raises(ValueError, match="action_std"):
+            train(SMOKE, 1, tmp_path / "d", action_std=bad)
+    with pytest.raises(ValueError, match="resumed run keeps"):
+        train(SMOKE, 1, tmp_path / "c", resume=True, action_std=0.5)
+
+
 def test_checkpoint_of_another_layout_fails_with_the_sizes(trained, tmp_path):
     run_dir, _ = trained
     runner = quiet(build_runner, RunSettings(num_envs=8, terrain="flat", seed=1), None)

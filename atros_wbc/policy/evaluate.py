@@ -40,7 +40,8 @@ def evaluate_policy(
     settle_s: float = 2.0,
     perturbation: dict | None = None,
 ) -> dict[str, float]:
-    """Success rate, speed tracking and estimator error of ``episodes`` seeded episodes.
+    """Success rate, speed tracking, estimator error and the share of episodes that completed
+    each course segment (``<segment>_completed``) of ``episodes`` seeded episodes.
 
     ``speed``: the scenario's travel speed (m/s); ``settle_s``: tracking errors are averaged
     after this time (the command ramp and the start transient); ``perturbation``: randomization
@@ -63,6 +64,7 @@ def evaluate_policy(
     success = np.zeros(episodes, dtype=bool)
     fell = np.zeros(episodes, dtype=bool)
     speed_err, yaw_err, est_err, zero_err, samples = (np.zeros(episodes) for _ in range(5))
+    farthest = np.full(episodes, -np.inf)  # world x [m] the base reached
     for step in range(env.max_episode_length):
         actions, velocity, _ = session.run(
             None, {"obs": obs["policy"].numpy(), "history": obs["history"].numpy()}
@@ -79,6 +81,9 @@ def evaluate_policy(
             samples += count
         obs, _, done, extras = env.step(torch.from_numpy(actions))
         done = done.numpy() & active
+        # (a finished env's state is already its reset pose: reaching the goal counts below)
+        live = active & ~done
+        farthest[live] = np.maximum(farthest[live], env.state.base_pos[live, 0])
         if done.any():
             success |= done & extras["terminal"]["reached_goal"]
             fell |= done & extras["terminal"]["fell"]
@@ -95,6 +100,10 @@ def evaluate_policy(
         "yaw_rate_error_radps": float(np.mean(yaw_err / n)),
         "estimator_velocity_rmse_mps": float(np.sqrt(est_err.sum() / n.sum())),
         "zero_predictor_rmse_mps": float(np.sqrt(zero_err.sum() / n.sum())),
+        **{
+            f"{name}_completed": float(np.mean(success | (farthest >= end)))
+            for name, (_, end) in course.segments.items()
+        },
     }
 
 

@@ -114,6 +114,8 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     "joint_limits": -5.0,
     # a wheel rammed against a riser (fires on stairs and blocks only): lift it instead
     "wheel_stumble": -1.0,
+    # a wheel lifted at a riser higher than a tyre rolls over (fires at risers only)
+    "riser_lift": 0.5,
     # wheel terms
     "wheel_lateral_slip": -0.5,
     "wheel_acc": -2.5e-9,
@@ -134,6 +136,8 @@ class RewardConfig:
     foot_clearance_target: float = 0.08  # m, wheel bottom above the terrain while swinging
     air_time_target: float = 0.25  # s, feet_air_time pays each swing's air time up to this
     # (a Go2 trot at about 2 Hz swings each leg about 0.25 s)
+    riser_min_height: float = 0.06  # m, riser_lift: lower steps are rolled over
+    # (the stair policy rolled up 5 cm risers always, 8 cm in 62 %, 10 cm never)
     stumble_ratio: float = 2.0  # wheel_stumble: horizontal / vertical contact force ratio
     # (a wheel standing on a 25 deg slope has 0.47, one pushed into a vertical riser >> 1)
     soft_joint_limit: float = 0.9  # fraction of the joint range before joint_limits penalizes

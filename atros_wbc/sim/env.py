@@ -555,6 +555,7 @@ def reward_inputs(
         wheel_axle=state.wheel_axle,
         wheel_clearance=state.wheel_clearance,
         wheel_force_w=state.wheel_force_w,
+        wheel_riser=state.wheel_riser,
         touchdown_air_time=touchdown_air_time,
         collisions=state.collisions[:, 1:],
         terminated=terminated,

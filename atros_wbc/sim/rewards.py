@@ -43,6 +43,7 @@ class RewardInputs:
     wheel_axle: np.ndarray  # (N, 4, 3) unit axle directions
     wheel_clearance: np.ndarray  # (N, 4) m, tyre bottom above the terrain
     wheel_force_w: np.ndarray  # (N, 4, 3) N, net ground contact force on each wheel, world
+    wheel_riser: np.ndarray  # (N, 4) m, height of the highest ground near each wheel above it
     touchdown_air_time: np.ndarray  # (N, 4) s, air time of wheels that touched down this step
     collisions: np.ndarray  # (N, C) bool, non-wheel bodies touching the ground
     terminated: np.ndarray  # (N,) bool, fell this step
@@ -141,6 +142,19 @@ def wheel_stumble(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     return np.sum(horizontal > c.stumble_ratio * np.abs(force[:, :, 2]), axis=1).astype(float)
 
 
+def riser_lift(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+    """Wheels lifted at a riser: for each wheel with ground at least ``riser_min_height``
+    higher within reach (``SimState.wheel_riser``, from the terrain: privileged), the share of
+    that riser its tyre bottom has cleared, in [0, 1], while a horizontal command is given.
+    Rolling wheels climb steps up to about their radius; higher risers need a leg lifted, which
+    a blind robot exploring with Gaussian noise rarely finds on its own. 0 on flat ground, on
+    treads away from a riser and going down (the ground near a wheel is then not higher)."""
+    riser = s.wheel_riser
+    near = riser > c.riser_min_height
+    cleared = np.clip(s.wheel_clearance / np.where(near, riser, 1.0), 0.0, 1.0)
+    return np.sum(np.where(near, cleared, 0.0), axis=1) * _commanded_to_move(s)
+
+
 def joint_limits(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     low, high = JOINT_RANGE[LEG_IDS, 0], JOINT_RANGE[LEG_IDS, 1]
     mid, half = (low + high) / 2, (high - low) / 2 * c.soft_joint_limit
@@ -192,6 +206,7 @@ REWARD_TERMS: dict[str, RewardFn] = {
         trot_contact,
         stance_slip,
         wheel_stumble,
+        riser_lift,
         joint_limits,
         wheel_lateral_slip,
         wheel_acc,

@@ -15,6 +15,13 @@ from atros_wbc.sim.sensors import SensorLayout
 
 DOWN = np.array([0.0, 0.0, -1.0])
 
+RISER_REACH = 0.15
+"""Radius [m] of the ring around each wheel centre searched for a riser (``wheel_riser``):
+more than a tyre radius, so a riser the tyre touches lies inside it."""
+_RING = RISER_REACH * np.stack(
+    [np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)], axis=1
+)  # (8, 2) world-frame offsets [m]
+
 
 @dataclass
 class SimState:
@@ -38,6 +45,7 @@ class SimState:
     collisions: np.ndarray  # (N, C) bool, COLLISION_BODIES touching the ground (0 = trunk)
     base_height: np.ndarray  # (N,) m above the ground under the base
     wheel_clearance: np.ndarray  # (N, 4) m, tyre bottom above the ground
+    wheel_riser: np.ndarray  # (N, 4) m, highest ground within RISER_REACH above that under it
 
     @classmethod
     def from_arrays(
@@ -59,6 +67,8 @@ class SimState:
         joint_vel = substep_qvel[:, :, FLOATING_BASE_NV:]
         ground_base = ground.height_at(base_pos[:, 0], base_pos[:, 1])
         ground_wheels = ground.height_at(wheel_pos[..., 0], wheel_pos[..., 1])
+        ring = wheel_pos[..., None, :2] + _RING  # (N, 4, 8, 2)
+        ground_ring = ground.height_at(ring[..., 0], ring[..., 1]).max(axis=2)
         return cls(
             base_pos=base_pos,
             base_quat=quat,
@@ -78,4 +88,5 @@ class SimState:
             collisions=sensors[:, layout.collision] > 0,
             base_height=base_pos[:, 2] - ground_base,
             wheel_clearance=wheel_clearance(wheel_pos[..., 2], ground_wheels),
+            wheel_riser=np.maximum(ground_ring - ground_wheels, 0.0),
         )

@@ -249,3 +249,30 @@ def test_batched_env_and_per_env_reference_compute_the_same_observations():
     np.testing.assert_allclose(obs["critic"], batched["critic"].numpy(), atol=2e-2)
     np.testing.assert_allclose(reward, batched_reward.numpy(), atol=2e-3)
     env.close()
+
+
+def test_wheel_riser_sees_the_first_stair_riser_only_within_reach():
+    """Drive the stairs course on the wheels alone (legs at the default pose): the terrain's
+    riser near each wheel is 0 on the approach and the full 13 cm once the riser lies within
+    RISER_REACH of a front wheel centre, while the rear wheels still see none."""
+    from atros_wbc.sim.sim_state import RISER_REACH
+
+    env = make_env(1, scenario="stairs", seed=0, **QUIET)
+    riser_x = make_scenario("stairs").segments["ascent"][0]
+    action = torch.zeros(1, 16)
+    action[0, torch.from_numpy(C.WHEEL_MASK)] = 1.2  # 6 rad/s, about 0.5 m/s
+    approach, at_riser = [], []
+    for _ in range(230):
+        env.step(action)
+        front_x = env.state.wheel_pos[0, :2, 0]
+        riser = env.state.wheel_riser[0]
+        if front_x.max() < riser_x - RISER_REACH - 0.06:
+            approach.append(riser)
+        elif np.all(front_x > riser_x - RISER_REACH + 0.01):
+            at_riser.append(riser)
+    env.close()
+    assert len(approach) > 100 and len(at_riser) > 3
+    assert np.all(np.array(approach) == 0.0)
+    at_riser = np.array(at_riser)
+    np.testing.assert_allclose(at_riser[:, :2], 0.13, atol=0.005)
+    np.testing.assert_array_equal(at_riser[:, 2:], 0.0)

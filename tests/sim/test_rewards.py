@@ -36,6 +36,7 @@ def ideal() -> R.RewardInputs:
         wheel_axle=np.tile([0.0, 1.0, 0.0], (N, 4, 1)),
         wheel_clearance=np.zeros((N, 4)),
         wheel_force_w=np.tile([0.0, 0.0, 40.0], (N, 4, 1)),
+        wheel_riser=np.zeros((N, 4)),
         touchdown_air_time=np.zeros((N, 4)),
         collisions=np.zeros((N, 12), dtype=bool),
         terminated=np.zeros(N, dtype=bool),
@@ -86,18 +87,18 @@ def violate(term: str, s: R.RewardInputs) -> None:
 
 
 STEPPING = set(LEGGED_STEPPING_WEIGHTS)  # off by default; tested on their own below
+REWARDS = {"tracking_lin_vel", "tracking_ang_vel", "feet_air_time", "trot_contact", "riser_lift"}
 
 
 def test_weights_name_existing_terms_and_penalties_are_negative():
     assert set(DEFAULT_REWARD_WEIGHTS) == set(R.REWARD_TERMS)
-    rewards = {"tracking_lin_vel", "tracking_ang_vel", "feet_air_time", "trot_contact"}
     weights = {**DEFAULT_REWARD_WEIGHTS, **LEGGED_STEPPING_WEIGHTS}
     for name, weight in weights.items():
-        assert (weight > 0) == (name in rewards), name
+        assert (weight > 0) == (name in REWARDS), name
     assert all(DEFAULT_REWARD_WEIGHTS[name] == 0.0 for name in STEPPING)
 
 
-@pytest.mark.parametrize("term", sorted(set(R.REWARD_TERMS) - STEPPING))
+@pytest.mark.parametrize("term", sorted(set(R.REWARD_TERMS) - STEPPING - {"riser_lift"}))
 def test_term_sign_on_constructed_case(term):
     s = ideal()
     violate(term, s)
@@ -172,3 +173,17 @@ def test_stance_slip_is_the_squared_speed_of_touching_wheels():
     s.wheel_contact[1, :2] = False  # env 1: two wheels swinging (their speed does not count)
     s.wheel_vel[:, 3] = (0.3, 0.4, 0.0)  # 0.5 m/s
     np.testing.assert_allclose(R.stance_slip(s, CFG), [3 + 0.25, 1 + 0.25])
+
+
+def test_riser_lift_pays_the_share_of_a_near_riser_cleared():
+    s = ideal()
+    assert np.all(R.riser_lift(s, CFG) == 0.0)  # flat: no riser, nothing to pay
+    s.wheel_riser[:, 0] = 0.13  # a 13 cm riser in reach of the front-right wheel
+    s.wheel_clearance[1, 0] = 0.065  # env 1 lifted it half way, env 0 did not
+    s.wheel_riser[:, 1] = 0.04  # one a tyre rolls over: never paid
+    s.wheel_clearance[:, 1] = 0.04
+    np.testing.assert_allclose(R.riser_lift(s, CFG), [0.0, 0.5])
+    s.wheel_clearance[1, 0] = 0.3  # lifted beyond the riser: capped at 1
+    assert R.riser_lift(s, CFG)[1] == pytest.approx(1.0)
+    s.command[1, :2] = 0.0  # standing still is not stepping
+    assert R.riser_lift(s, CFG)[1] == 0.0

@@ -30,6 +30,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--save-interval", type=int, default=25)
+    parser.add_argument(
+        "--heading-fraction",
+        type=float,
+        default=0.0,
+        help="share of moving commands that hold a random heading (the robot crosses the terrain)",
+    )
     parser.add_argument("--run-dir", type=Path, default=None)
     parser.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR")
     parser.add_argument(
@@ -57,6 +63,7 @@ def main(argv: list[str] | None = None) -> int:
                 seed=args.seed,
                 num_threads=args.threads,
                 save_interval=args.save_interval,
+                heading_fraction=args.heading_fraction,
             )
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = args.run_dir or Path("runs") / f"{args.variant}-{args.terrain}-{stamp}"

@@ -28,21 +28,30 @@ class RunSettings:
     num_threads: int = 2
     save_interval: int = 25
     num_steps_per_env: int = 24
+    heading_fraction: float = 0.0
+    """Share of the moving commands that hold a random heading (``CommandConfig``); 0 in the
+    runs before the stair stage (their ``run.json`` has no such field)."""
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ValueError(f"unknown variant {self.variant!r}; valid: {', '.join(VARIANTS)}")
+        if not 0.0 <= self.heading_fraction <= 1.0:
+            raise ValueError(f"heading_fraction must be in [0, 1], got {self.heading_fraction}")
 
 
 def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
     """Environment + runner for ``settings`` (logs and checkpoints in ``run_dir`` if given)."""
     torch.manual_seed(settings.seed)
+    overrides = env_overrides(settings.variant)
+    if settings.heading_fraction:
+        commands = {**overrides.get("commands", {}), "heading_fraction": settings.heading_fraction}
+        overrides["commands"] = commands
     env = make_env(
         settings.num_envs,
         terrain=settings.terrain,
         seed=settings.seed,
         num_threads=settings.num_threads,
-        **env_overrides(settings.variant),
+        **overrides,
     )
     cfg = train_config(
         settings.variant,

@@ -50,6 +50,9 @@ class CommandConfig:
     initial_ranges: tuple[tuple[float, float], ...] = ((-1.5, 1.5), (-0.5, 0.5), (-1.0, 1.0))
     final_ranges: tuple[tuple[float, float], ...] = ((-2.0, 2.0), (-0.8, 0.8), (-1.5, 1.5))
     standing_fraction: float = 0.1  # share of commands that are exactly zero
+    heading_fraction: float = 0.0  # share of moving commands that hold a random heading (the
+    # yaw rate then steers toward it, scenarios.heading_rate, up to the yaw range): the robot
+    # crosses the terrain in a line, as legged_gym's heading commands, instead of circling
     curriculum: bool = True
     curriculum_step: float = 0.1  # progress gained per promotion (0 -> initial, 1 -> final)
     curriculum_threshold: float = 0.8  # tracking reward share of its maximum that promotes

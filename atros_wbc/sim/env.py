@@ -37,7 +37,7 @@ from atros_wbc.sim.observations import (
 )
 from atros_wbc.sim.randomization import Domain, NominalModel, randomize
 from atros_wbc.sim.rewards import RewardInputs, advance_air_time, compute_rewards
-from atros_wbc.sim.scenarios import START_OFFSET_RAD, Scenario, make_scenario
+from atros_wbc.sim.scenarios import START_OFFSET_RAD, Scenario, heading_rate, make_scenario
 from atros_wbc.sim.sensors import SensorLayout, add_env_sensors
 from atros_wbc.sim.sim_state import SimState
 from atros_wbc.sim.terrain import (
@@ -103,6 +103,8 @@ class Go2WEnv(VecEnv):
         self.push_velocity = np.zeros((n, 3))
         self._push_timer = np.zeros(n, dtype=np.int64)
         self._command_timer = np.zeros(n, dtype=np.int64)
+        self.heading_target = np.zeros(n)  # rad, world yaw held by heading commands
+        self.heading_mode = np.zeros(n, dtype=bool)  # the command holds heading_target
         cols = self.grid.config.num_cols if self.grid is not None else 1
         self.terrain_col = np.arange(n) % cols
         self.terrain_level = self.rng.integers(0, cfg.curriculum.max_init_level + 1, n)
@@ -215,6 +217,8 @@ class Go2WEnv(VecEnv):
         "push_velocity",
         "_push_timer",
         "_command_timer",
+        "heading_target",
+        "heading_mode",
         "terrain_level",
         "terrain_col",
         "history",
@@ -370,11 +374,24 @@ class Go2WEnv(VecEnv):
             return
         ranges = self._command_ranges()
         cmd = self.rng.uniform(ranges[:, 0], ranges[:, 1], size=(env_ids.size, 3))
-        standing = self.rng.random(env_ids.size) < self.cfg.commands.standing_fraction
+        c = self.cfg.commands
+        standing = self.rng.random(env_ids.size) < c.standing_fraction
         cmd[standing] = 0.0
         self.commands[env_ids] = cmd
-        period = round(self.cfg.commands.resample_interval_s / self.dt)
+        if c.heading_fraction > 0.0:
+            heading = (self.rng.random(env_ids.size) < c.heading_fraction) & ~standing
+            self.heading_mode[env_ids] = heading
+            self.heading_target[env_ids] = self.rng.uniform(-np.pi, np.pi, env_ids.size)
+        period = round(c.resample_interval_s / self.dt)
         self._command_timer[env_ids] = period
+
+    def _steer_headings(self) -> None:
+        """Yaw-rate commands of the heading-mode environments, from their current yaw."""
+        ids = np.flatnonzero(self.heading_mode)
+        if ids.size:
+            yaw = yaw_of(self.state.base_quat[ids])
+            limit = float(np.abs(self._command_ranges()[2]).max())
+            self.commands[ids, 2] = heading_rate(self.heading_target[ids], yaw, limit)
 
     def _advance_timers(self) -> None:
         if self.scenario is not None:
@@ -383,6 +400,7 @@ class Go2WEnv(VecEnv):
         else:
             self._command_timer -= 1
             self._resample_commands(np.flatnonzero(self._command_timer <= 0))
+            self._steer_headings()
         r = self.cfg.randomization
         period = round(r.push_interval_s / self.dt)
         # the critic sees a push for 1 s after it happened

@@ -92,6 +92,14 @@ DEFAULT_SPEEDS: dict[str, float] = {
 """Default travel speed toward +x world of each scenario [m/s]."""
 
 
+def heading_rate(target_yaw, yaw, max_rate: float) -> np.ndarray:
+    """Yaw-rate command [rad/s] that turns the base's ``yaw`` toward ``target_yaw`` [rad]:
+    ``clip(HEADING_GAIN * wrap(target_yaw - yaw), +-max_rate)`` (legged_gym's heading command;
+    the scenarios' heading hold and the training's heading commands)."""
+    error = np.angle(np.exp(1j * (np.asarray(target_yaw, float) - np.asarray(yaw, float))))
+    return np.clip(HEADING_GAIN * error, -max_rate, max_rate)
+
+
 @dataclass(frozen=True, eq=False)
 class Scenario:
     """One evaluation run: ground, start pose, velocity-command schedule and success rule.
@@ -160,8 +168,7 @@ class Scenario:
         out = np.zeros((*t.shape, 3))
         out[..., 0] = self.speed * scale
         if yaw is not None:
-            error = np.angle(np.exp(1j * (self.start_yaw - np.asarray(yaw, dtype=float))))
-            out[..., 2] = np.clip(HEADING_GAIN * error, -HEADING_MAX_RATE, HEADING_MAX_RATE)
+            out[..., 2] = heading_rate(self.start_yaw, yaw, HEADING_MAX_RATE)
         return out
 
     def __eq__(self, other: object) -> bool:

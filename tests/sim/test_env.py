@@ -276,3 +276,21 @@ def test_wheel_riser_sees_the_first_stair_riser_only_within_reach():
     at_riser = np.array(at_riser)
     np.testing.assert_allclose(at_riser[:, :2], 0.13, atol=0.005)
     np.testing.assert_array_equal(at_riser[:, 2:], 0.0)
+
+
+def test_heading_commands_steer_the_yaw_rate_toward_a_held_heading():
+    from atros_wbc.sim.scenarios import heading_rate
+
+    env = make_env(
+        6, terrain="flat", seed=5, commands={"heading_fraction": 1.0, "standing_fraction": 0.0}
+    )
+    assert env.heading_mode.all()
+    for _ in range(10):
+        env.step(torch.zeros(6, 16))
+    yaw = yaw_of(env.state.base_quat)
+    limit = abs(env._command_ranges()[2]).max()
+    np.testing.assert_allclose(env.commands[:, 2], heading_rate(env.heading_target, yaw, limit))
+    env.close()
+    plain = make_env(4, terrain="flat", seed=5)  # default: yaw-rate commands only
+    assert not plain.heading_mode.any()
+    plain.close()

@@ -215,19 +215,40 @@ def _duration(distance: float, speed: float) -> float:
     return RAMP_TIME + DURATION_FACTOR * distance / speed
 
 
+def _course(
+    name: str,
+    heights: np.ndarray,
+    origin: tuple[float, float],
+    segments: dict[str, tuple[float, float]],
+    speed: float,
+    terrain_type: str = "flat",
+    backward: bool = False,
+) -> Scenario:
+    """A course from world (0, 0) to the end of its last segment, driven at ``speed`` [m/s]
+    toward +x (``backward``: facing -x, a negative body vx)."""
+    goal = list(segments.values())[-1][1]
+    return Scenario(
+        name=name,
+        heightmap=HeightMap(heights.astype(np.float32), RESOLUTION, origin),
+        terrain_type=terrain_type,
+        start_xy=(0.0, 0.0),
+        start_yaw=float(np.pi) if backward else 0.0,
+        duration=_duration(goal, speed),
+        goal_x=goal,
+        segments=segments,
+        speed=-speed if backward else speed,
+    )
+
+
+def _risers(ix: np.ndarray, first_x: float) -> np.ndarray:
+    """Number of the STAIR_STEPS risers (the first at world x ``first_x`` [m], one per tread)
+    at or behind each sample index ``ix``."""
+    return sum((ix >= _idx(first_x + k * STAIR_TREAD)).astype(float) for k in range(STAIR_STEPS))
+
+
 def _flat(seed: int, speed: float) -> Scenario:
     heights, _, origin = _course_map(FLAT_LENGTH)
-    return Scenario(
-        name="flat",
-        heightmap=HeightMap(heights.astype(np.float32), RESOLUTION, origin),
-        terrain_type="flat",
-        start_xy=(0.0, 0.0),
-        start_yaw=0.0,
-        duration=_duration(FLAT_LENGTH, speed),
-        goal_x=FLAT_LENGTH,
-        segments={"flat": (0.0, FLAT_LENGTH)},
-        speed=speed,
-    )
+    return _course("flat", heights, origin, {"flat": (0.0, FLAT_LENGTH)}, speed)
 
 
 def _grass(seed: int, speed: float) -> Scenario:
@@ -242,17 +263,8 @@ def _grass(seed: int, speed: float) -> Scenario:
     u = np.clip((dist - GRASS_PAD) / GRASS_BLEND, 0.0, 1.0)
     heights = field[:ny, :nx] * (u * u * (3.0 - 2.0 * u))
     grass_start = GRASS_PAD + GRASS_BLEND
-    return Scenario(
-        name="grass",
-        heightmap=HeightMap(heights.astype(np.float32), RESOLUTION, origin),
-        terrain_type="grass",
-        start_xy=(0.0, 0.0),
-        start_yaw=0.0,
-        duration=_duration(FLAT_LENGTH, speed),
-        goal_x=FLAT_LENGTH,
-        segments={"approach": (0.0, grass_start), "grass": (grass_start, FLAT_LENGTH)},
-        speed=speed,
-    )
+    segments = {"approach": (0.0, grass_start), "grass": (grass_start, FLAT_LENGTH)}
+    return _course("grass", heights, origin, segments, speed, terrain_type="grass")
 
 
 def stair_layout() -> dict[str, tuple[float, float]]:
@@ -277,22 +289,10 @@ def _stairs(seed: int, speed: float, backward: bool) -> Scenario:
     segments = stair_layout()
     goal = segments["runout"][1]
     heights, ix, origin = _course_map(goal)
-    steps = np.zeros(ix.shape)
-    for k in range(STAIR_STEPS):
-        steps += ix >= _idx(segments["ascent"][0] + k * STAIR_TREAD)
-        steps -= ix >= _idx(segments["descent"][0] + k * STAIR_TREAD)
+    steps = _risers(ix, segments["ascent"][0]) - _risers(ix, segments["descent"][0])
     heights[_feature_rows(heights.shape[0])] = steps * STAIR_RISER
-    return Scenario(
-        name="stairs_backward" if backward else "stairs",
-        heightmap=HeightMap(heights.astype(np.float32), RESOLUTION, origin),
-        terrain_type="flat",
-        start_xy=(0.0, 0.0),
-        start_yaw=float(np.pi) if backward else 0.0,
-        duration=_duration(goal, speed),
-        goal_x=goal,
-        segments=segments,
-        speed=-speed if backward else speed,
-    )
+    name = "stairs_backward" if backward else "stairs"
+    return _course(name, heights, origin, segments, speed, backward=backward)
 
 
 def stair_down_layout() -> dict[str, tuple[float, float]]:
@@ -310,21 +310,8 @@ def _stairs_down(seed: int, speed: float) -> Scenario:
     segments = stair_down_layout()
     goal = segments["runout"][1]
     heights, ix, origin = _course_map(goal)
-    steps = np.zeros(ix.shape)
-    for k in range(STAIR_STEPS):
-        steps -= ix >= _idx(segments["descent"][0] + k * STAIR_TREAD)
-    heights[_feature_rows(heights.shape[0])] = steps * STAIR_RISER
-    return Scenario(
-        name="stairs_down",
-        heightmap=HeightMap(heights.astype(np.float32), RESOLUTION, origin),
-        terrain_type="flat",
-        start_xy=(0.0, 0.0),
-        start_yaw=0.0,
-        duration=_duration(goal, speed),
-        goal_x=goal,
-        segments=segments,
-        speed=speed,
-    )
+    heights[_feature_rows(heights.shape[0])] = -_risers(ix, segments["descent"][0]) * STAIR_RISER
+    return _course("stairs_down", heights, origin, segments, speed)
 
 
 def _slope(seed: int, speed: float) -> Scenario:
@@ -338,23 +325,14 @@ def _slope(seed: int, speed: float) -> Scenario:
     climbed = np.clip(ix - _idx(up), 0, run) - np.clip(ix - _idx(down), 0, run)  # samples
     gradient = np.tan(np.radians(SLOPE_DEG))
     heights[_feature_rows(heights.shape[0])] = gradient * climbed * RESOLUTION
-    return Scenario(
-        name="slope",
-        heightmap=HeightMap(heights.astype(np.float32), RESOLUTION, origin),
-        terrain_type="flat",
-        start_xy=(0.0, 0.0),
-        start_yaw=0.0,
-        duration=_duration(goal, speed),
-        goal_x=goal,
-        segments={
-            "approach": (0.0, up),
-            "ascent": (up, top),
-            "plateau": (top, down),
-            "descent": (down, bottom),
-            "runout": (bottom, goal),
-        },
-        speed=speed,
-    )
+    segments = {
+        "approach": (0.0, up),
+        "ascent": (up, top),
+        "plateau": (top, down),
+        "descent": (down, bottom),
+        "runout": (bottom, goal),
+    }
+    return _course("slope", heights, origin, segments, speed)
 
 
 def make_scenario(name: str, seed: int = 0, speed: float | None = None) -> Scenario:

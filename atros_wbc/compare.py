@@ -17,7 +17,7 @@ import numpy as np
 from atros_wbc.energy import report
 from atros_wbc.energy.summary import summarize
 from atros_wbc.evaluation import POLICIES_DIR, EpisodeResult, evaluate
-from atros_wbc.sim.scenarios import make_scenario
+from atros_wbc.sim.scenarios import make_scenario, segments_reached
 
 SUMMARY_KEYS = (
     "success_rate",
@@ -40,8 +40,9 @@ SUMMARY_KEYS = (
 def segments_completed(log, segments: dict[str, tuple[float, float]]) -> dict[str, int]:
     """``{"<segment>/completed": 0 or 1}``: whether the base reached each segment's end
     (world x [m]); for stairs, ``ascent/completed`` is the ascent's success whatever follows."""
-    reached = float(np.max(log.base_pos[:, 0])) if len(log) else -math.inf
-    return {f"{name}/completed": int(reached >= x1) for name, (_, x1) in segments.items()}
+    farthest = float(np.max(log.base_pos[:, 0])) if len(log) else -math.inf
+    reached = segments_reached(farthest, segments)
+    return {f"{name}/completed": int(done) for name, done in reached.items()}
 
 
 def episode_row(result: EpisodeResult, segments: dict) -> dict:
@@ -68,7 +69,8 @@ def summary_rows(episodes: list[dict], controllers: list[str]) -> list[dict]:
         row = {"controller": name, "episodes": len(mine)}
         row["success_rate"] = float(np.mean([e["success"] for e in mine]))
         row["falls"] = int(sum(e["fell"] for e in mine))
-        for key in (k for k in (mine[0] if mine else {}) if k.endswith("/completed")):
+        completed = [k for k in mine[0] if k.endswith("/completed")] if mine else []
+        for key in completed:
             row[key] = float(np.mean([e[key] for e in mine]))
         for key in SUMMARY_KEYS:
             if key in row:

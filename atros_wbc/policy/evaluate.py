@@ -15,7 +15,7 @@ import onnxruntime as ort
 import torch
 
 from atros_wbc.sim import make_env
-from atros_wbc.sim.scenarios import make_scenario
+from atros_wbc.sim.scenarios import make_scenario, segments_reached
 
 ROBUSTNESS_CASES: dict[str, dict] = {
     "nominal": {},
@@ -101,8 +101,8 @@ def evaluate_policy(
         "estimator_velocity_rmse_mps": float(np.sqrt(est_err.sum() / n.sum())),
         "zero_predictor_rmse_mps": float(np.sqrt(zero_err.sum() / n.sum())),
         **{
-            f"{name}_completed": float(np.mean(success | (farthest >= end)))
-            for name, (_, end) in course.segments.items()
+            f"{name}_completed": float(np.mean(success | reached))
+            for name, reached in segments_reached(farthest, course.segments).items()
         },
     }
 

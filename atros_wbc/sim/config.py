@@ -142,7 +142,8 @@ class RewardConfig:
     riser_min_height: float = 0.06  # m, riser_lift: lower steps are rolled over
     # (the stair policy rolled up 5 cm risers always, 8 cm in 62 %, 10 cm never)
     stumble_ratio: float = 2.0  # wheel_stumble: horizontal / vertical contact force ratio
-    # (a wheel standing on a 25 deg slope has 0.47, one pushed into a vertical riser >> 1)
+    # (a wheel standing on a 25 deg slope has 0.47; one climbing a riser face on friction
+    # measured 0.6-1.0: the term fires only for a wheel pushed into a face without traction)
     soft_joint_limit: float = 0.9  # fraction of the joint range before joint_limits penalizes
     only_positive: bool = True  # total clipped at 0 per step (legged_gym): no reward for dying
     scale_by_dt: bool = True  # rewards x control period, as legged_gym / HIMLoco

@@ -267,6 +267,15 @@ def _grass(seed: int, speed: float) -> Scenario:
     return _course("grass", heights, origin, segments, speed, terrain_type="grass")
 
 
+def segments_reached(
+    farthest_x: np.ndarray | float, segments: dict[str, tuple[float, float]]
+) -> dict[str, np.ndarray]:
+    """``{segment: bool array}``: whether a base whose farthest world x was ``farthest_x`` [m]
+    (any shape) completed each segment, i.e. reached its end."""
+    farthest_x = np.asarray(farthest_x, dtype=float)
+    return {name: farthest_x >= end for name, (_, end) in segments.items()}
+
+
 def stair_layout() -> dict[str, tuple[float, float]]:
     """World-x segments [m] of the staircase course: ``approach`` (start to first riser),
     ``ascent`` (first to last riser up), ``landing``, ``descent`` (first to last riser down),

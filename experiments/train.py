@@ -2,7 +2,7 @@
 
     python experiments/train.py --variant hybrid --num-envs 512 --iterations 500 \\
         [--terrain flat|curriculum|grass|...] [--seed 0] [--run-dir runs/hybrid] \\
-        [--resume RUN_DIR] [--init-from CHECKPOINT] [--action-std 0.8]
+        [--resume RUN_DIR] [--init-from CHECKPOINT] [--action-std 0.8] [--heading-fraction 0.75]
 
 Writes TensorBoard logs, ``learning_curve.csv`` and atomic checkpoints ``model_<it>.pt`` every
 ``--save-interval`` iterations into the run directory; ``--resume RUN_DIR`` continues the run

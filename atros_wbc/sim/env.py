@@ -73,8 +73,7 @@ class Go2WEnv(VecEnv):
             heightmap = None
         else:
             mix = TERRAIN_MIXES.get(cfg.terrain, {cfg.terrain: 1.0})
-            tcfg = TerrainConfig() if mix is None else TerrainConfig(proportions=mix)
-            self.grid = generate_terrain(tcfg, seed=cfg.seed)
+            self.grid = generate_terrain(TerrainConfig(proportions=mix), seed=cfg.seed)
             heightmap = self.grid.heightmap
         self.ground = Ground(heightmap, cfg.terrain_window_m, cfg.terrain_window_recenter_m)
 

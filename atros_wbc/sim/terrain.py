@@ -197,11 +197,11 @@ STAIRS_CURRICULUM: dict[str, float] = {
 """Proportions of the stair-focused grid (``terrain="curriculum-stairs"``): most columns climb or
 descend stairs, a few keep the flat, grass and slope skills; no rough tiles."""
 
-TERRAIN_MIXES: dict[str, dict[str, float] | None] = {
-    "curriculum": None,
+TERRAIN_MIXES: dict[str, dict[str, float]] = {
+    "curriculum": _default_proportions(),
     "curriculum-stairs": STAIRS_CURRICULUM,
 }
-"""Named multi-type grids: name -> proportions (``None``: the default of TerrainConfig)."""
+"""Named multi-type grids: name -> proportions (``curriculum``: TerrainConfig's default)."""
 
 
 def _samples(value: float, resolution: float, name: str) -> int:

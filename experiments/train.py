@@ -3,6 +3,7 @@
     python experiments/train.py --variant hybrid --num-envs 512 --iterations 500 \\
         [--terrain flat|curriculum|grass|...] [--seed 0] [--run-dir runs/hybrid] \\
         [--resume RUN_DIR] [--init-from CHECKPOINT] [--action-std 0.8] [--heading-fraction 0.75]
+        [--estimator-lr 1e-4] [--max-init-level 6]
 
 Writes TensorBoard logs, ``learning_curve.csv`` and atomic checkpoints ``model_<it>.pt`` every
 ``--save-interval`` iterations into the run directory; ``--resume RUN_DIR`` continues the run
@@ -36,6 +37,18 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="share of moving commands that hold a random heading (the robot crosses the terrain)",
     )
+    parser.add_argument(
+        "--estimator-lr",
+        type=float,
+        default=1e-3,
+        help="Adam learning rate of the PRPN estimator (stair stage D: 1e-4)",
+    )
+    parser.add_argument(
+        "--max-init-level",
+        type=int,
+        default=2,
+        help="terrain curriculum: environments start at levels 0..this (a continued run: higher)",
+    )
     parser.add_argument("--run-dir", type=Path, default=None)
     parser.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR")
     parser.add_argument(
@@ -64,6 +77,8 @@ def main(argv: list[str] | None = None) -> int:
                 num_threads=args.threads,
                 save_interval=args.save_interval,
                 heading_fraction=args.heading_fraction,
+                estimator_learning_rate=args.estimator_lr,
+                max_init_level=args.max_init_level,
             )
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = args.run_dir or Path("runs") / f"{args.variant}-{args.terrain}-{stamp}"

@@ -24,6 +24,9 @@ from rsl_rl.modules import MLP
 
 from atros_wbc.policy.prpn import PRPNActor
 
+PROBE_SAMPLES = 2048
+"""Rollout samples on which the policy change of the estimator update is measured."""
+
 
 def sinkhorn(scores: torch.Tensor, epsilon: float = 0.05, iterations: int = 3) -> torch.Tensor:
     """Balanced soft assignment ``(B, K)`` of ``B`` samples to ``K`` prototypes."""
@@ -69,6 +72,7 @@ class PRPNPPO(PPO):
             *self.target_encoder.parameters(),
             *self.prototypes.parameters(),
         ]
+        self.estimator_learning_rate = estimator_learning_rate
         self.estimator_optimizer = torch.optim.Adam(params, lr=estimator_learning_rate)
 
     def update(self) -> dict[str, float]:
@@ -76,8 +80,33 @@ class PRPNPPO(PPO):
         # the rollout, and the adaptive schedule would read that as a large KL and stall the
         # learning rate. ``storage.clear()`` only rewinds the write index, the data stays.
         losses = super().update()
+        probe = self._probe_observations()
+        before = self._actor_output(probe)
         estimator = self.update_estimator()
+        estimator["estimator_policy_kl"] = self._policy_kl(before, self._actor_output(probe))
         return {**losses, **estimator}
+
+    def _probe_observations(self, max_samples: int = PROBE_SAMPLES):
+        """A fixed-stride subsample of the stored rollout's observations (flattened)."""
+        obs = self.storage.observations[:-1].flatten(0, 1)
+        stride = max(1, obs.batch_size[0] // max_samples)
+        return obs[::stride]
+
+    @torch.no_grad()
+    def _actor_output(self, obs) -> torch.Tensor:
+        actor: PRPNActor = self._raw_actor  # type: ignore[assignment]
+        return actor.mlp(actor.get_latent(obs))
+
+    @torch.no_grad()
+    def _policy_kl(self, before: torch.Tensor, after: torch.Tensor) -> float:
+        """Mean KL(before || after) of the action distributions of two actor outputs: how far
+        the estimator update moved the policy PPO just bounded (PPO's own KL is measured with
+        the encoder fixed, so this drift is outside its trust region)."""
+        dist = self._raw_actor.distribution
+        dist.update(before)
+        old = tuple(p.clone() for p in dist.params)
+        dist.update(after)
+        return float(self._raw_actor.get_kl_divergence(old, dist.params).mean())
 
     def _next_state(self, obs) -> torch.Tensor:
         frame = obs[self.target_group][..., : self.target_frame_dim]
@@ -144,4 +173,6 @@ class PRPNPPO(PPO):
             self.target_encoder.load_state_dict(extra["target_encoder"], strict=strict)
             self.prototypes.load_state_dict(extra["prototypes"], strict=strict)
             self.estimator_optimizer.load_state_dict(extra["optimizer"])
+            for group in self.estimator_optimizer.param_groups:  # this run's rate, not the saved
+                group["lr"] = self.estimator_learning_rate
         return result

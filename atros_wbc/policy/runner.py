@@ -33,6 +33,7 @@ CURVE_FIELDS = (
     "command_progress",
     "lin_vel_error_mps",
     "estimator_velocity_loss",
+    "estimator_policy_kl",
     "steps_per_s",
     "learning_rate",
     "action_std",
@@ -86,15 +87,16 @@ class CompactLogger(Logger):
             "command_progress": extras.get("/curriculum/command_progress", float("nan")),
             "lin_vel_error_mps": extras.get("/tracking/lin_vel_error", float("nan")),
             "estimator_velocity_loss": loss_dict.get("estimator_velocity", float("nan")),
+            "estimator_policy_kl": loss_dict.get("estimator_policy_kl", float("nan")),
             "steps_per_s": steps / max(collect_time + learn_time, 1e-9),
             "learning_rate": learning_rate,
             "action_std": float(action_std.detach().mean()),
         }
         if self.curve_path is not None:
-            new = not self.curve_path.exists()
+            fields = _curve_header(self.curve_path)
             with self.curve_path.open("a", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=CURVE_FIELDS)
-                if new:
+                writer = csv.DictWriter(f, fieldnames=fields or CURVE_FIELDS, extrasaction="ignore")
+                if not fields:
                     writer.writeheader()
                 writer.writerow(row)
         done = it + 1
@@ -106,6 +108,15 @@ class CompactLogger(Logger):
             f" | {row['steps_per_s']:6.0f} steps/s | eta {time.strftime('%H:%M:%S', time.gmtime(eta))}",  # noqa: E501
             flush=True,
         )
+
+
+def _curve_header(path: Path) -> list[str]:
+    """Columns of an existing learning curve (a run resumed from before a column was added
+    keeps its header), or ``[]`` for a new one."""
+    if not path.exists() or path.stat().st_size == 0:
+        return []
+    with path.open(newline="") as f:
+        return next(csv.reader(f), [])
 
 
 def _mean(values) -> float:

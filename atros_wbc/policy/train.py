@@ -31,18 +31,31 @@ class RunSettings:
     heading_fraction: float = 0.0
     """Share of the moving commands that hold a random heading (``CommandConfig``); 0 in the
     runs before the stair stage (their ``run.json`` has no such field)."""
+    estimator_learning_rate: float = 1e-3
+    """Adam learning rate of the PRPN estimator (encoder, target encoder, prototypes); 1e-3 in
+    every run before stair stage D (their ``run.json`` has no such field)."""
+    max_init_level: int = 2
+    """Terrain curriculum: environments start at levels ``0..max_init_level`` (the
+    environment's default 2 in every run before stair stage D). A run continued from a
+    curriculum policy can start near the levels it had reached instead of climbing back."""
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ValueError(f"unknown variant {self.variant!r}; valid: {', '.join(VARIANTS)}")
         if not 0.0 <= self.heading_fraction <= 1.0:
             raise ValueError(f"heading_fraction must be in [0, 1], got {self.heading_fraction}")
+        if not (isinstance(self.max_init_level, int) and self.max_init_level >= 0):
+            raise ValueError(f"max_init_level must be an integer >= 0, got {self.max_init_level}")
+        lr = self.estimator_learning_rate
+        if not (lr > 0.0 and math.isfinite(lr)):
+            raise ValueError(f"estimator_learning_rate must be a positive number, got {lr}")
 
 
 def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
     """Environment + runner for ``settings`` (logs and checkpoints in ``run_dir`` if given)."""
     torch.manual_seed(settings.seed)
     overrides = env_overrides(settings.variant)
+    overrides["curriculum"] = {"max_init_level": settings.max_init_level}
     if settings.heading_fraction:
         commands = {**overrides.get("commands", {}), "heading_fraction": settings.heading_fraction}
         overrides["commands"] = commands
@@ -59,6 +72,7 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
         num_steps_per_env=settings.num_steps_per_env,
         run_name=f"{settings.variant}-{settings.terrain}",
     )
+    cfg["algorithm"]["estimator_learning_rate"] = settings.estimator_learning_rate
     metadata = {"variant": settings.variant, "terrain": settings.terrain}
     log_dir = str(run_dir) if run_dir is not None else None
     return PRPNRunner(env, cfg, log_dir=log_dir, device="cpu", metadata=metadata)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import csv
 import io
 import json
 import math
@@ -71,6 +72,54 @@ def test_init_from_with_a_new_action_noise(trained, tmp_path):
             train(SMOKE, 1, tmp_path / "d", action_std=bad)
     with pytest.raises(ValueError, match="resumed run keeps"):
         train(SMOKE, 1, tmp_path / "c", resume=True, action_std=0.5)
+
+
+def test_estimator_learning_rate_is_the_runs_and_bounds_its_policy_drift(trained, tmp_path):
+    run_dir, _ = trained
+    source = latest_checkpoint(run_dir)  # saved with the estimator optimizer at 1e-3
+    drift = {}
+    for lr in (1e-3, 1e-5):
+        settings = RunSettings(**{**vars(SMOKE), "estimator_learning_rate": lr})
+        runner = quiet(train, settings, 1, tmp_path / str(lr), init_from=source)
+        assert [g["lr"] for g in runner.alg.estimator_optimizer.param_groups] == [lr]
+        record = json.loads((tmp_path / str(lr) / "run.json").read_text())
+        assert record["settings"]["estimator_learning_rate"] == lr
+        with (tmp_path / str(lr) / "learning_curve.csv").open() as f:
+            drift[lr] = float(next(csv.DictReader(f))["estimator_policy_kl"])
+    # the estimator update moves the actor's inputs (v, z) and so the policy: a 100x smaller
+    # rate moves it by far less (Adam steps scale with the rate, the KL with their square)
+    assert 0.0 < drift[1e-5] < 0.01 * drift[1e-3]
+    with pytest.raises(ValueError, match="estimator_learning_rate"):
+        RunSettings(estimator_learning_rate=0.0)
+
+
+def test_max_init_level_spreads_the_starting_levels():
+    levels = {}
+    for top in (2, 6):
+        settings = RunSettings(num_envs=32, terrain="curriculum-stairs", max_init_level=top)
+        levels[top] = quiet(build_runner, settings, None).env.terrain_level
+    assert levels[2].min() == 0 and levels[2].max() == 2  # the environment's default
+    assert levels[6].min() == 0 and levels[6].max() == 6
+    for bad in (-1, 1.5):
+        with pytest.raises(ValueError, match="max_init_level"):
+            RunSettings(max_init_level=bad)
+
+
+def test_a_resumed_curve_keeps_the_columns_it_was_started_with(tmp_path):
+    quiet(train, SMOKE, 2, tmp_path)
+    curve = tmp_path / "learning_curve.csv"
+    with curve.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    old = [k for k in rows[0] if k != "estimator_policy_kl"]  # a curve from before the column
+    with curve.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=old, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    quiet(train, SMOKE, 3, tmp_path, resume=True)
+    with curve.open(newline="") as f:
+        lines = list(csv.reader(f))
+    assert lines[0] == old and len(lines) == 4
+    assert all(len(line) == len(old) for line in lines)
 
 
 def test_checkpoint_of_another_layout_fails_with_the_sizes(trained, tmp_path):

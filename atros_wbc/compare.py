@@ -32,7 +32,9 @@ SUMMARY_KEYS = (
     "wheel_energy_share",
     "rolling_fraction",
     "legs_lifted_fraction",
+    "wheel_drop_fraction",
     "step_events",
+    "drop_events",
     "safety_interventions",
 )
 

@@ -8,16 +8,26 @@ a contact change between samples ``k-1`` and ``k`` happens at the midpoint of th
   then every on-ground run shorter than ``min_duration`` becomes off-ground (a swinging wheel
   brushing the ground). A run that spans the whole log is never changed. ``min_duration = 0``
   keeps the raw signal. All the metrics below use the debounced contact.
-* **Step event** (leg lift): a wheel losing and regaining contact: an off-ground run of the
-  debounced contact with contact before and after it inside the log (so at least
-  ``min_duration`` long). Runs touching the start or the end of the log count as lifted time but
-  not as events. An event belongs to the sample where the wheel lifts off.
+* **Lift or drop**: an off-ground run of a wheel is a *lift* (the leg lifted the wheel: a step)
+  when during the run the wheel centre rises more than :data:`LIFT_HEIGHT` above where it was
+  at lift-off, in the world (base pose of the log) or towards the trunk (the leg retracting,
+  from the joint angles alone); otherwise it is a *drop*: the ground fell away under a wheel
+  that did not rise (a wheel rolling off a stair edge). Reference: the last on-ground sample
+  before the run, or for a run at the start of the log the first one after it; a wheel off the
+  ground for the whole log counts as lifted.
+* **Step event** (leg lift): a lift with contact before and after it inside the log (so at
+  least ``min_duration`` long); a **drop event** likewise for drops. Runs touching the start or
+  the end of the log count as time but not as events. An event belongs to the sample where the
+  wheel lifts off.
 * **Modes**, exclusive, per sample: ``rolling`` = all four wheels on the ground and horizontal
   base speed ``|v_xy| > speed_threshold``; ``stationary`` = all four on the ground and not
-  moving; ``legs_lifted`` = at least one wheel off the ground. Their time fractions add to 1.
+  moving; ``legs_lifted`` = at least one wheel in a lift; ``wheel_drop`` = a wheel off the
+  ground and none in a lift. Their time fractions add to 1.
 * **Rolling fraction** = time share of ``rolling``; **rolling distance fraction** = share of the
   horizontal distance travelled in ``rolling`` samples; **legs-lifted fraction** = time share of
-  ``legs_lifted``; **contact fraction** of a wheel = its time share on the ground.
+  ``legs_lifted``; **wheel-drop fraction** = time share of ``wheel_drop`` (their sum is the
+  share with any wheel off the ground); **contact fraction** of a wheel = its time share on the
+  ground.
 """
 
 from __future__ import annotations
@@ -28,12 +38,17 @@ import numpy as np
 
 from atros_wbc.energy.metrics import sample_path_length, trapezoid_weights
 from atros_wbc.robot.constants import LEGS
+from atros_wbc.robot.model import wheel_positions_base
+from atros_wbc.robot.state import quat_rotate
 from atros_wbc.trajectory import TrajectoryLog
 
 DEFAULT_MIN_STEP_DURATION = 0.04
 """Shortest contact change kept [s]: two policy periods at 50 Hz."""
 DEFAULT_ROLLING_SPEED = 0.05
 """Horizontal base speed above which the robot counts as moving [m/s]."""
+LIFT_HEIGHT = 0.02
+"""Rise of an off-ground wheel centre [m], in the world or towards the trunk, above which the
+run is a lift (a step) and not a drop (module docstring)."""
 _TIME_EPS = 1e-9
 """Tolerance on run durations [s] (midpoint times carry rounding error)."""
 
@@ -86,7 +101,7 @@ def debounce_contact(
 
 @dataclass(frozen=True)
 class StepEvents:
-    """Leg-lift events, sorted by lift-off time.
+    """Off-ground events (lifts and drops, see :func:`lifted_wheels`), sorted by lift-off time.
 
     Attributes:
         wheel: ``(E,)`` wheel index 0-3 (FR, FL, RR, RL).
@@ -153,21 +168,58 @@ def horizontal_speed(log: TrajectoryLog) -> np.ndarray:
     return np.linalg.norm(log.base_lin_vel[:, :2], axis=1)
 
 
+def wheel_heights(log: TrajectoryLog) -> tuple[np.ndarray, np.ndarray]:
+    """Heights ``(T, 4)`` [m] of the wheel centres: in the world (base pose + forward
+    kinematics) and along the trunk's z axis (joint angles alone; rises as the leg retracts)."""
+    p_base = wheel_positions_base(log.q)  # (T, 4, 3), trunk frame
+    world = np.stack(
+        [quat_rotate(log.base_quat, p_base[:, w])[:, 2] for w in range(p_base.shape[1])], axis=1
+    )
+    return log.base_pos[:, 2:3] + world, p_base[..., 2]
+
+
+def lifted_wheels(log: TrajectoryLog, contact: np.ndarray) -> np.ndarray:
+    """``(T, 4)`` bool: the samples of the off-ground runs of ``contact (T, 4)`` (debounced)
+    that are lifts, not drops (module docstring)."""
+    z_world, z_trunk = wheel_heights(log)
+    lifted = np.zeros_like(contact, dtype=bool)
+    T = contact.shape[0]
+    for w in range(contact.shape[1]):  # the four wheels
+        starts, ends = _runs(contact[:, w])
+        for a, b in zip(starts, ends, strict=True):
+            if contact[a, w]:
+                continue
+            if a == 0 and b == T:  # never on the ground: no reference
+                lifted[:, w] = True
+                continue
+            ref = a - 1 if a > 0 else b
+            rise = max(
+                z_world[a:b, w].max() - z_world[ref, w], z_trunk[a:b, w].max() - z_trunk[ref, w]
+            )
+            lifted[a:b, w] = rise > LIFT_HEIGHT
+    return lifted
+
+
 def mode_masks(
     log: TrajectoryLog,
     min_duration: float = DEFAULT_MIN_STEP_DURATION,
     speed_threshold: float = DEFAULT_ROLLING_SPEED,
 ) -> dict[str, np.ndarray]:
-    """Per-sample exclusive modes ``rolling``, ``stationary``, ``legs_lifted`` ``(T,)`` bool
-    (module docstring), plus the debounced ``contact (T, 4)``."""
+    """Per-sample exclusive modes ``rolling``, ``stationary``, ``legs_lifted``, ``wheel_drop``
+    ``(T,)`` bool (module docstring), plus the debounced ``contact (T, 4)`` and ``lifted
+    (T, 4)`` (the wheel is in a lift)."""
     contact = debounce_contact(log.time, log.wheel_contact, min_duration)
+    lifted = lifted_wheels(log, contact)
     all_down = contact.all(axis=1)
+    any_lifted = lifted.any(axis=1)
     moving = horizontal_speed(log) > speed_threshold
     return {
         "rolling": all_down & moving,
         "stationary": all_down & ~moving,
-        "legs_lifted": ~all_down,
+        "legs_lifted": any_lifted,
+        "wheel_drop": ~all_down & ~any_lifted,
         "contact": contact,
+        "lifted": lifted,
     }
 
 
@@ -188,8 +240,9 @@ def mode_usage(
     computed on the whole log first, then restricted).
 
     Keys: ``contact_fraction_FR`` ... ``contact_fraction_RL``, ``rolling_fraction``,
-    ``stationary_fraction``, ``legs_lifted_fraction`` (time shares), ``rolling_distance_fraction``
-    (distance share) and ``step_events`` (events lifting off inside the mask). Shares are NaN
+    ``stationary_fraction``, ``legs_lifted_fraction``, ``wheel_drop_fraction`` (time shares),
+    ``rolling_distance_fraction`` (distance share), ``step_events`` and ``drop_events`` (lifts
+    and drops leaving the ground inside the mask). Shares are NaN
     when the mask holds no time (or no distance).
     """
     sel = np.ones(len(log), bool) if mask is None else np.asarray(mask, dtype=bool)
@@ -203,7 +256,11 @@ def mode_usage(
     out["rolling_fraction"] = _share(weights, modes["rolling"])
     out["stationary_fraction"] = _share(weights, modes["stationary"])
     out["legs_lifted_fraction"] = _share(weights, modes["legs_lifted"])
+    out["wheel_drop_fraction"] = _share(weights, modes["wheel_drop"])
     out["rolling_distance_fraction"] = _share(dist, modes["rolling"])
     events = step_events(log.time, log.wheel_contact, min_duration)
-    out["step_events"] = int(sel[events.lift_index].sum())
+    inside = sel[events.lift_index]
+    is_lift = modes["lifted"][events.lift_index, events.wheel]
+    out["step_events"] = int((inside & is_lift).sum())
+    out["drop_events"] = int((inside & ~is_lift).sum())
     return out

@@ -231,8 +231,8 @@ def plot_mode_usage(
     min_step_duration: float = DEFAULT_MIN_STEP_DURATION,
     rolling_speed: float = DEFAULT_ROLLING_SPEED,
 ) -> Path:
-    """Left: stacked time shares of rolling / stationary / legs lifted per label; right:
-    per-wheel contact fraction per label (means over episodes)."""
+    """Left: stacked time shares of rolling / stationary / legs lifted / wheel drop per label;
+    right: per-wheel contact fraction per label (means over episodes)."""
     groups = group_by_label(runs)
     fig, axes = _new_figure(1, 2, (10.0, 4.5))
     ax_m, ax_c = axes[0, 0], axes[0, 1]
@@ -247,8 +247,8 @@ def plot_mode_usage(
 
     bottom = np.zeros(len(groups))
     for key, color in zip(
-        ("rolling_fraction", "stationary_fraction", "legs_lifted_fraction"),
-        ("tab:green", "tab:gray", "tab:orange"),
+        ("rolling_fraction", "stationary_fraction", "legs_lifted_fraction", "wheel_drop_fraction"),
+        ("tab:green", "tab:gray", "tab:orange", "tab:blue"),
         strict=True,
     ):
         share = np.nan_to_num(mean_of(key))

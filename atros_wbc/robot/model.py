@@ -6,6 +6,7 @@ timestep, wheel radius), so the constants and the MJCF cannot drift apart silent
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 
 import mujoco
@@ -157,3 +158,26 @@ def standing_qpos(model: mujoco.MjModel, joint_pos: np.ndarray = DEFAULT_JOINT_P
     wheel_z = [data.body(name).xpos[2] for name in WHEEL_BODY_NAMES]
     qpos[2] = WHEEL_RADIUS - min(wheel_z)
     return qpos
+
+
+@lru_cache(maxsize=1)
+def _kinematics_model() -> tuple[mujoco.MjModel, mujoco.MjData, list[int]]:
+    model = load_mujoco_model()
+    return model, mujoco.MjData(model), [model.body(n).id for n in WHEEL_BODY_NAMES]
+
+
+def wheel_positions_base(q: np.ndarray) -> np.ndarray:
+    """Wheel centres ``(T, 4, 3)`` [m] in the trunk frame (origin and axes of the base body),
+    FR, FL, RR, RL, for joint positions ``q (T, 16)`` [rad] in model order (forward kinematics
+    of this package's model; the wheel angles do not move the centres)."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    if q.shape[-1] != NUM_JOINTS:
+        raise ValueError(f"q: expected (T, {NUM_JOINTS}) joint positions, got {q.shape}")
+    model, data, wheels = _kinematics_model()
+    data.qpos[:FLOATING_BASE_NQ] = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    out = np.empty((q.shape[0], len(wheels), 3))
+    for k, row in enumerate(q):
+        data.qpos[FLOATING_BASE_NQ : FLOATING_BASE_NQ + NUM_JOINTS] = row
+        mujoco.mj_kinematics(model, data)
+        out[k] = data.xpos[wheels]
+    return out

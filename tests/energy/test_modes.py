@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from atros_wbc.energy import debounce_contact, mode_usage, step_events
+from atros_wbc.energy.modes import LIFT_HEIGHT, wheel_heights
 from atros_wbc.trajectory import TrajectoryLog
+from tests.energy.swing import stance, swing
 
 DT = 0.02
 T = 501  # 10 s at 50 Hz
@@ -16,23 +18,27 @@ FR, FL, RR, RL = range(4)
 def pattern_log() -> TrajectoryLog:
     """10 s at 50 Hz. Moving at 1 m/s along x for t < 8 s, then standing.
 
-    FR lifts three times for 10 samples (0.2 s) at samples 100, 200, 300; the second swing
-    brushes the ground for one sample (205). FL chatters: single-sample losses at 50, 150, 250.
-    RR lifts for exactly two samples (0.04 s) at 400 (standing still). RL never lifts.
+    FR lifts three times for 10 samples (0.2 s) at samples 100, 200, 300 (its knee flexes); the
+    second swing brushes the ground for one sample (205). FL chatters: single-sample losses at
+    50, 150, 250. RR lifts for exactly two samples (0.04 s) at 400 (standing still). RL never
+    lifts.
     """
     t = np.arange(T) * DT
     contact = np.ones((T, 4), bool)
+    q = stance(T)
     for k in (100, 200, 300):
         contact[k : k + 10, FR] = False
+        swing(q, slice(k, k + 10), FR)
     contact[205, FR] = True
     contact[[50, 150, 250], FL] = False
     contact[400:402, RR] = False
+    swing(q, slice(400, 402), RR)
     moving = t < 8.0 - 1e-9
     vel = np.zeros((T, 3))
     vel[moving, 0] = 1.0
     pos = np.zeros((T, 3))
     pos[:, 0] = np.minimum(t, 8.0)
-    return TrajectoryLog.from_arrays(t, base_pos=pos, base_lin_vel=vel, wheel_contact=contact)
+    return TrajectoryLog.from_arrays(t, base_pos=pos, base_lin_vel=vel, q=q, wheel_contact=contact)
 
 
 def test_step_events_ignore_chatter_and_brushes():
@@ -59,6 +65,7 @@ def test_mode_fractions_of_the_pattern():
     assert u["contact_fraction_RR"] == pytest.approx(1.0 - 0.04 / 10.0)
     assert u["contact_fraction_RL"] == pytest.approx(1.0)
     assert u["legs_lifted_fraction"] == pytest.approx(0.64 / 10.0)
+    assert u["wheel_drop_fraction"] == 0.0 and u["drop_events"] == 0
     # moving samples 0..399 hold 7.99 s (sample weights), of which 0.6 s FR lifted
     assert u["rolling_fraction"] == pytest.approx((7.99 - 0.6) / 10.0)
     assert u["stationary_fraction"] == pytest.approx((10.0 - 7.99 - 0.04) / 10.0)
@@ -75,12 +82,43 @@ def test_lifts_at_the_log_edges_count_as_time_not_events():
     contact = np.ones((101, 4), bool)
     contact[:10, RL] = False  # starts lifted: 0.19 s (first sample has half weight)
     contact[95:, FR] = False  # ends lifted: 5.5 samples = 0.11 s
-    log = TrajectoryLog.from_arrays(t, wheel_contact=contact)
+    q = swing(swing(stance(101), slice(0, 10), RL), slice(95, 101), FR)
+    log = TrajectoryLog.from_arrays(t, q=q, wheel_contact=contact)
     u = mode_usage(log)
-    assert u["step_events"] == 0
+    assert u["step_events"] == u["drop_events"] == 0
     assert u["legs_lifted_fraction"] == pytest.approx((0.19 + 0.11) / 2.0)
     assert u["stationary_fraction"] == pytest.approx(1.0 - 0.3 / 2.0)
     assert u["rolling_fraction"] == 0.0
+
+
+def test_a_wheel_rolling_off_an_edge_is_a_drop_not_a_lift():
+    """1 s at 50 Hz, rolling at 1 m/s. At x = 0.4 m the ground falls 13 cm: the front wheels
+    leave it for 0.1 s while the trunk pitches nose-down and then drops, the knees unchanged;
+    the rear wheels stay down. Then FR steps (knee flexed) for 0.1 s on the lower level."""
+    t = np.arange(51) * DT
+    pos = np.zeros((51, 3))
+    pos[:, 0] = t
+    pos[:, 2] = np.where(t < 0.5 - 1e-9, 0.0, -0.13)  # the base drops with the ground
+    pitch = np.where((t >= 0.4 - 1e-9) & (t < 0.5 - 1e-9), 0.2, 0.0)  # rad, nose down
+    quat = np.stack([np.cos(pitch / 2), 0 * pitch, np.sin(pitch / 2), 0 * pitch], axis=1)
+    vel = np.zeros((51, 3))
+    vel[:, 0] = 1.0
+    contact = np.ones((51, 4), bool)
+    contact[20:25, [FR, FL]] = False  # off the edge
+    contact[35:40, FR] = False  # a step
+    q = swing(stance(51), slice(35, 40), FR)
+    log = TrajectoryLog.from_arrays(
+        t, base_pos=pos, base_quat=quat, base_lin_vel=vel, q=q, wheel_contact=contact
+    )
+    z_world, z_trunk = wheel_heights(log)
+    assert z_world[20:25, FR].max() - z_world[19, FR] < LIFT_HEIGHT  # falls, never rises
+    assert z_trunk[35:40, FR].min() - z_trunk[34, FR] > LIFT_HEIGHT  # the knee lifts it
+    u = mode_usage(log)
+    assert (u["step_events"], u["drop_events"]) == (1, 2)
+    assert u["wheel_drop_fraction"] == pytest.approx(0.1 / 1.0)
+    assert u["legs_lifted_fraction"] == pytest.approx(0.1 / 1.0)
+    total = sum(u[f"{m}_fraction"] for m in ("rolling", "stationary", "legs_lifted", "wheel_drop"))
+    assert total == pytest.approx(1.0, rel=1e-12)
 
 
 def test_debounce_keeps_a_constant_signal_and_rejects_negative_duration():

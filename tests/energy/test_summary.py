@@ -8,6 +8,7 @@ import pytest
 from atros_wbc.energy import heading_velocity, segment_masks, segment_metrics, summarize
 from atros_wbc.robot.constants import LEG_IDS, NUM_JOINTS, WHEEL_IDS
 from atros_wbc.trajectory import TrajectoryLog
+from tests.energy.swing import stance, swing
 
 SEGMENTS = {"approach": (0.0, 2.0), "ascent": (2.0, 4.0), "descent": (4.0, 6.5)}
 DT = 0.01
@@ -16,7 +17,7 @@ DT = 0.01
 def stairs_log() -> TrajectoryLog:
     """6 s at 100 Hz, base x = t (1 m/s). Wheels drive everywhere (4 x 1 N m x 10 rad/s);
     during the ascent (2 <= x < 4) the legs also work (12 x 2 N m x 1 rad/s) and FR and RL
-    lift three times each for 0.1 s; the descent is on wheels only."""
+    lift three times each for 0.1 s (knees flexed); the descent is on wheels only."""
     t = np.arange(601) * DT
     T = t.size
     pos = np.zeros((T, 3))
@@ -29,15 +30,18 @@ def stairs_log() -> TrajectoryLog:
     ascent = (t >= 2.0 - 1e-9) & (t < 4.0 - 1e-9)
     tau[np.ix_(ascent, LEG_IDS)], dq[np.ix_(ascent, LEG_IDS)] = 2.0, 1.0
     contact = np.ones((T, 4), bool)
+    q = stance(T)
     for k in (230, 290, 350):
         contact[k : k + 10, 0] = False
         contact[k + 5 : k + 15, 3] = False
+        swing(swing(q, slice(k, k + 10), 0), slice(k + 5, k + 15), 3)
     command = np.zeros((T, 3))
     command[:, 0] = 1.0
     return TrajectoryLog.from_arrays(
         t,
         base_pos=pos,
         base_lin_vel=vel,
+        q=q,
         tau=tau,
         dq=dq,
         command=command,
@@ -111,3 +115,19 @@ def test_segments_completed_counts_only_segments_whose_end_was_reached():
     assert done == {"approach/completed": 1, "ascent/completed": 1, "descent/completed": 0}
     short = segments_completed(stairs_log().slice_time(0.0, 1.99), SEGMENTS)
     assert set(short.values()) == {0}
+
+
+def test_the_shipped_hybrid_descends_the_stairs_on_its_wheels():
+    """MuJoCo, the shipped policy, the 5 x 13 cm descent: its wheels leave the ground at every
+    edge (drops) but no leg lifts a wheel."""
+    from atros_wbc.evaluation import evaluate
+    from atros_wbc.sim.scenarios import make_scenario
+
+    segments = make_scenario("stairs_down", seed=0).segments
+    (hybrid,) = evaluate("stairs_down", ["hybrid"], 1, seed=0)
+    assert hybrid.success
+    s = summarize(hybrid.log, segments)
+    assert s["descent/legs_lifted_fraction"] <= 0.05
+    assert s["descent/step_events"] == 0
+    assert s["descent/wheel_drop_fraction"] > 0.2  # a wheel rolls off each of the 5 edges
+    assert s["descent/drop_events"] >= 10

@@ -8,6 +8,7 @@ import pinocchio as pin
 import pytest
 
 from atros_wbc.robot import constants as C
+from atros_wbc.robot.model import wheel_positions_base
 from atros_wbc.robot.state import (
     mujoco_to_pinocchio,
     pinocchio_to_mujoco,
@@ -127,6 +128,21 @@ def test_wheel_centre_positions_and_jacobians(pair, states):
             assert_close(jac[3:] @ T, jacr, scale=1.0)
             # the same motion gives the same wheel-centre velocity
             assert_close(jac[:3] @ (T @ qvel), jacp @ qvel, scale=10.0)
+
+
+def test_trunk_frame_wheel_centres_match_pinocchio(pair, states):
+    """``wheel_positions_base`` (the log analysis' kinematics) against Pinocchio's placements
+    expressed in the base frame: ``R^T (p_wheel - p_base)``."""
+    _, _, pmodel, pdata = pair
+    base = pmodel.getFrameId(C.BASE_BODY_NAME)
+    joints = np.stack([qpos[C.FLOATING_BASE_NQ :] for qpos, _ in states])
+    ours = wheel_positions_base(joints)
+    for k, (qpos, qvel) in enumerate(states):
+        _forward(pair, qpos, qvel)
+        frame = pdata.oMf[base]
+        for w, name in enumerate(C.WHEEL_BODY_NAMES):
+            p = pdata.oMf[pmodel.getFrameId(name)].translation
+            assert_close(ours[k, w], frame.rotation.T @ (p - frame.translation))
 
 
 def test_quat_to_rpy_inverts_the_zyx_composition():

@@ -24,6 +24,7 @@ SUMMARY_KEYS = (
     "falls",
     "mean_speed_mps",
     "tracking_rmse_lin_mps",
+    "tracking_rmse_yaw_radps",
     "distance_m",
     "work_pos_J",
     "energy_elec_J",

@@ -1,6 +1,7 @@
 """Run the controllers side by side on one scenario and report speed, success and energy.
 
-    python experiments/compare.py [--terrain flat|grass|stairs|stairs_backward|stairs_down|slope]
+    python experiments/compare.py
+        [--terrain flat|grass|stairs|stairs_backward|stairs_down|slope|turn]
         [--controllers hybrid,hybrid+safety,no-energy,legged,wbc-drive,wbc-step] [--episodes 3]
         [--seed 0] [--duration S] [--speed V] [--out results/compare-<terrain>]
         [--policies assets/policies] [--render]

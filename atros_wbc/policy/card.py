@@ -46,12 +46,13 @@ EVALUATION_HEADING = "## Evaluation"
 
 
 def card_evaluation(policy_dir: Path, variant: str, episodes: int, seed: int) -> dict:
-    """The card's rows: flat at 0.5, 1.0 and 1.5 m/s and grass at 1.0 m/s."""
+    """The card's rows: flat at 0.5, 1.0 and 1.5 m/s, the turn course and grass at 1.0 m/s."""
     braked = variant == "legged"
     evals = {
         f"flat {v} m/s": evaluate_policy(policy_dir, "flat", episodes, seed, v, braked)
         for v in (0.5, 1.0, 1.5)
     }
+    evals["turn 1.0 m/s"] = evaluate_policy(policy_dir, "turn", episodes, seed, 1.0, braked)
     evals["grass 1.0 m/s"] = evaluate_policy(policy_dir, "grass", episodes, seed, 1.0, braked)
     return evals
 
@@ -63,7 +64,8 @@ def evaluation_section(evals: dict, episodes: int, seed: int) -> list[str]:
         f"{seed + episodes - 1}, randomization on, pushes off)",
         "",
         "Each episode starts standing still at the default pose; command: the scenario's "
-        "forward speed after a 1 s ramp, the yaw rate holding the course heading; errors "
+        "forward speed after a 1 s ramp, the yaw rate holding the course heading (on the turn "
+        "course a heading switched +-45 deg, yaw rates to 1 rad/s); errors "
         "averaged after 2 s. The estimator columns compare the encoder's velocity prediction "
         "with the true base velocity (RMSE over all steps) and with predicting zero.",
         "",

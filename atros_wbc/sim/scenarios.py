@@ -15,7 +15,9 @@ outdoor staircase without walls.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
@@ -29,6 +31,7 @@ SCENARIO_NAMES: tuple[str, ...] = (
     "stairs_backward",
     "stairs_down",
     "slope",
+    "turn",
 )
 
 RESOLUTION = 0.05
@@ -80,6 +83,16 @@ SLOPE_DEG = 20.0
 """Ramp angle of the ``slope`` scenario [deg]."""
 SLOPE_RUN = 2.0
 """Horizontal length of each ramp of the ``slope`` scenario [m]."""
+TURN_HEADINGS: tuple[tuple[float, float], ...] = (
+    (2.0, np.pi / 4),
+    (5.0, -np.pi / 4),
+    (11.0, np.pi / 4),
+    (17.0, 0.0),
+)
+"""The ``turn`` scenario's heading changes: (path travelled [m], new held heading [rad]): a
+weave of 90 deg turns left and right across +x, then straight on to the goal."""
+TURN_MAX_RATE = 1.0
+"""Largest yaw-rate command of the ``turn`` scenario [rad/s] (the training's initial range)."""
 
 DEFAULT_SPEEDS: dict[str, float] = {
     "flat": 1.0,
@@ -88,6 +101,7 @@ DEFAULT_SPEEDS: dict[str, float] = {
     "stairs_backward": 0.5,
     "stairs_down": 0.5,
     "slope": 0.7,
+    "turn": 1.0,
 }
 """Default travel speed toward +x world of each scenario [m/s]."""
 
@@ -128,6 +142,11 @@ class Scenario:
     """Commanded body-frame vx after the ramp [m/s] (signed)."""
     ramp: float = RAMP_TIME
     """Duration of the linear ramp-up of the command from 0 [s]."""
+    headings: tuple[tuple[float, float], ...] = ()
+    """Changes of the held heading: ``(time [s], heading [rad])`` in time order; before the
+    first the course heading is ``start_yaw``."""
+    max_yaw_rate: float = HEADING_MAX_RATE
+    """Largest yaw-rate command of the heading hold [rad/s]."""
 
     def __post_init__(self) -> None:
         if self.terrain_type not in CONTACT_PROFILES:
@@ -137,6 +156,11 @@ class Scenario:
             raise ValueError(f"duration must be positive, got {self.duration}")
         if not self.ramp >= 0.0:
             raise ValueError(f"ramp must be >= 0, got {self.ramp}")
+        if not self.max_yaw_rate > 0.0:
+            raise ValueError(f"max_yaw_rate must be positive, got {self.max_yaw_rate}")
+        times = [t for t, _ in self.headings]
+        if times != sorted(times):
+            raise ValueError(f"headings must be in time order, got times {times}")
         x_min, x_max, _, _ = self.heightmap.extent
         if not x_min < self.goal_x < x_max:
             raise ValueError(f"goal_x {self.goal_x} outside the map x range [{x_min}, {x_max}]")
@@ -156,9 +180,10 @@ class Scenario:
         at times ``t`` [s] (any shape).
 
         With the base's world ``yaw`` [rad] (same shape as ``t``) the yaw rate holds the course
-        heading, as an operator steers: ``clip(HEADING_GAIN * wrap(start_yaw - yaw),
-        +-HEADING_MAX_RATE)`` (legged_gym's heading command). Without it the yaw rate is 0 and
-        heading errors accumulate into a sideways drift off a long course.
+        heading, as an operator steers: ``clip(HEADING_GAIN * wrap(heading(t) - yaw),
+        +-max_yaw_rate)`` (legged_gym's heading command), ``heading(t)`` being ``start_yaw`` and
+        then each of ``headings`` from its time on. Without ``yaw`` the yaw rate is 0 and heading
+        errors accumulate into a sideways drift off a long course.
         """
         t = np.asarray(t, dtype=float)
         if self.ramp > 0.0:
@@ -168,7 +193,15 @@ class Scenario:
         out = np.zeros((*t.shape, 3))
         out[..., 0] = self.speed * scale
         if yaw is not None:
-            out[..., 2] = heading_rate(self.start_yaw, yaw, HEADING_MAX_RATE)
+            out[..., 2] = heading_rate(self.heading(t), yaw, self.max_yaw_rate)
+        return out
+
+    def heading(self, t: np.ndarray) -> np.ndarray:
+        """The course heading held at times ``t`` [s] (any shape) [rad], world yaw."""
+        t = np.asarray(t, dtype=float)
+        out = np.full(t.shape, self.start_yaw)
+        for time, yaw in self.headings:
+            out = np.where(t >= time, yaw, out)
         return out
 
     def __eq__(self, other: object) -> bool:
@@ -186,6 +219,7 @@ class Scenario:
             and all(getattr(self, f) == getattr(other, f) for f in fields)
             and self.segments == other.segments
             and (self.speed, self.ramp) == (other.speed, other.ramp)
+            and (self.headings, self.max_yaw_rate) == (other.headings, other.max_yaw_rate)
         )
 
     __hash__ = None  # type: ignore[assignment]  # mutable-looking fields (array, dict)
@@ -344,6 +378,24 @@ def _slope(seed: int, speed: float) -> Scenario:
     return _course("slope", heights, origin, segments, speed)
 
 
+def _turn(seed: int, speed: float) -> Scenario:
+    """Flat ground, the heading switched left and right (:data:`TURN_HEADINGS`) at yaw rates up
+    to :data:`TURN_MAX_RATE`, then straight to x = FLAT_LENGTH. The switch times are the path
+    lengths over ``speed`` (plus half the ramp); the time limit allows for the longer path."""
+    heights, _, origin = _course_map(FLAT_LENGTH)
+    course = _course("turn", heights, origin, {"turn": (0.0, FLAT_LENGTH)}, speed)
+    marks = [0.0, *(d for d, _ in TURN_HEADINGS)]  # path travelled at each change [m]
+    angles = [0.0, *(a for _, a in TURN_HEADINGS)]
+    x_done = sum((b - a) * np.cos(h) for (a, b), h in zip(pairwise(marks), angles, strict=False))
+    path = marks[-1] + FLAT_LENGTH - x_done  # straight on from the last change
+    return dataclasses.replace(
+        course,
+        duration=_duration(path, speed),
+        headings=tuple((RAMP_TIME / 2 + d / speed, a) for d, a in TURN_HEADINGS),
+        max_yaw_rate=TURN_MAX_RATE,
+    )
+
+
 def make_scenario(name: str, seed: int = 0, speed: float | None = None) -> Scenario:
     """Build scenario ``name`` (one of :data:`SCENARIO_NAMES`).
 
@@ -367,4 +419,6 @@ def make_scenario(name: str, seed: int = 0, speed: float | None = None) -> Scena
         return _stairs(seed, speed, backward=name == "stairs_backward")
     if name == "stairs_down":
         return _stairs_down(seed, speed)
+    if name == "turn":
+        return _turn(seed, speed)
     return _slope(seed, speed)

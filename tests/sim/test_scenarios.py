@@ -89,6 +89,7 @@ def test_default_speeds_and_seed_dependence():
         "stairs_backward": -0.5,
         "stairs_down": 0.5,
         "slope": 0.7,
+        "turn": 1.0,
     }
     for name in SCENARIO_NAMES:
         a, b = make_scenario(name, seed=0), make_scenario(name, seed=1)
@@ -220,6 +221,47 @@ def test_heading_hold_steers_back_to_the_course_heading():
     rate = backward.command(t, np.array([np.pi - 0.1, -np.pi + 0.1, np.pi]))[:, 2]
     np.testing.assert_allclose(rate, [0.1 * HEADING_GAIN, -0.1 * HEADING_GAIN, 0.0], atol=1e-12)
     np.testing.assert_array_equal(forward.command(t)[:, 2], 0.0)  # no yaw given: no steering
+
+
+def test_turn_switches_the_held_heading_left_and_right():
+    from atros_wbc.sim.scenarios import RAMP_TIME, TURN_HEADINGS, TURN_MAX_RATE, Scenario
+
+    turn = make_scenario("turn")
+    first, second = turn.headings[0][0], turn.headings[1][0]
+    assert first == pytest.approx(RAMP_TIME / 2 + TURN_HEADINGS[0][0] / 1.0)
+    np.testing.assert_allclose(
+        turn.heading(np.array([0.0, first - 1e-6, first, second])), [0, 0, np.pi / 4, -np.pi / 4]
+    )
+    # at heading 0: nothing before the first change, then a left turn at the larger rate limit
+    rate = turn.command(np.array([first - 0.1, first, second]), np.zeros(3))[:, 2]
+    np.testing.assert_allclose(rate, [0.0, np.pi / 4, -np.pi / 4])
+    assert turn.command(np.array([second]), np.array([1.0]))[0, 2] == -TURN_MAX_RATE
+    # half the speed: the same path, the changes twice as late, the longer time limit
+    slow = make_scenario("turn", speed=0.5)
+    assert slow.headings[1][0] - RAMP_TIME / 2 == pytest.approx(2 * (second - RAMP_TIME / 2))
+    assert slow.duration > make_scenario("flat", speed=0.5).duration
+    base = make_scenario("flat")
+    kwargs = {f: getattr(base, f) for f in ("name", "heightmap", "terrain_type", "start_xy")}
+    kwargs |= {f: getattr(base, f) for f in ("start_yaw", "duration", "goal_x", "segments")}
+    with pytest.raises(ValueError, match="time order"):
+        Scenario(**kwargs, speed=1.0, headings=((3.0, 0.5), (2.0, 0.0)))
+    with pytest.raises(ValueError, match="max_yaw_rate"):
+        Scenario(**kwargs, speed=1.0, max_yaw_rate=0.0)
+
+
+def test_the_wbc_drives_the_turn_course_tracking_its_yaw_rate():
+    """MuJoCo + the whole-body controller (skid steer): the weave is driven, the yaw rate
+    follows the heading commands (the shipped hybrid does not turn: docs/results.md)."""
+    from atros_wbc.energy import summarize
+    from atros_wbc.evaluation import evaluate
+
+    (run,) = evaluate("turn", ["wbc-drive"], 1, seed=0)
+    assert run.success
+    s = summarize(run.log)
+    assert s["tracking_rmse_yaw_radps"] < 0.3
+    assert np.abs(run.log.command[:, 2]).max() > 0.7  # it was asked to turn hard
+    yaw_turned = np.abs(run.log.base_ang_vel[:, 2]).max()
+    assert yaw_turned > 0.5
 
 
 def test_scenario_episodes_start_standing_still():

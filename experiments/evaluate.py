@@ -3,8 +3,9 @@
     python experiments/evaluate.py POLICY_DIR --card [--episodes 20] [--seed 100]
     python experiments/evaluate.py POLICY_DIR --robustness [--episodes 20] [--speed 1.0] [--seed 0]
 
-``--card`` re-runs the card's evaluation (flat 0.5/1.0/1.5 m/s, grass 1.0 m/s) and replaces the
-evaluation section of ``training_card.md`` and ``evaluation.json`` (the training record stays).
+``--card`` re-runs the card's evaluation (flat 0.5/1.0/1.5 m/s, turn and grass 1.0 m/s) and
+replaces the evaluation section of ``training_card.md`` and ``evaluation.json`` (the training
+record stays).
 ``--robustness`` runs ``atros_wbc.policy.evaluate.ROBUSTNESS_CASES`` on flat ground (pushes,
 payload, friction, latency, motor strength; training randomization on, the named quantity
 fixed) and prints a Markdown table.

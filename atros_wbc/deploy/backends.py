@@ -23,8 +23,11 @@ from typing import Any
 from atros_wbc.deploy.interface import LowState, RobotInterface
 from atros_wbc.deploy.loop import Clock, WallClock
 from atros_wbc.deploy.sim import SimClock, SimRobot, SimRobotConfig
+from atros_wbc.sim.scenarios import SCENARIO_NAMES
 
 BACKENDS: tuple[str, ...] = ("sim", "sim-dds", "go2w")
+BRIDGE_START_TIMEOUT_S = 30.0
+"""How long ``sim-dds`` waits for the bridge process's first state [s] (wall clock)."""
 
 
 @dataclass
@@ -89,6 +92,8 @@ def open_backend(
 
     mass = SimRobot.robot_mass()
     if name == "sim-dds":
+        if scenario not in SCENARIO_NAMES:
+            raise ValueError(f"unknown scenario {scenario!r}; valid: {', '.join(SCENARIO_NAMES)}")
         interface = interface or "lo"
         domain = (os.getpid() % 200) + 20 if domain is None else domain
         bridge = subprocess.Popen(
@@ -122,12 +127,20 @@ def open_backend(
         except BaseException:
             stop_bridge()
             raise
-        meta = {
-            "backend": "sim-dds",
-            "scenario": scenario,
-            "interface": interface,
-            "domain": domain,
-        }
+        # the bridge process starts its simulation (imports, model, DDS) before it publishes:
+        # wait for that here, so the loop's first-state watchdog times the robot, not the start
+        deadline = time.perf_counter() + BRIDGE_START_TIMEOUT_S
+        while robot.wait_for_state(0.05) is None:
+            code = bridge.poll()
+            if code is None and time.perf_counter() < deadline:
+                continue
+            robot.close()
+            stop_bridge()
+            exited = "" if code is None else f" (the bridge exited with code {code})"
+            raise RuntimeError(
+                f"the sim-dds bridge published no robot state on {interface!r}, domain {domain}, "
+                f"within {BRIDGE_START_TIMEOUT_S:g} s{exited}"
+            )
         return Backend(name, robot, WallClock(), mass, meta, cleanup=stop_bridge)
 
     if interface is None:

@@ -362,3 +362,25 @@ def test_policy_drives_the_bridged_robot_over_loopback_dds() -> None:
     assert log.meta["base_motion_source"] == "estimator"
     estimated = np.linalg.norm(log.base_pos[-1, :2] - log.base_pos[0, :2])
     assert abs(estimated - bridge["distance_m"]) < 0.25 * bridge["distance_m"]
+
+
+@needs_sdk
+def test_sim_dds_backend_says_when_its_bridge_never_publishes(monkeypatch) -> None:
+    """The backend waits for the bridge's first state (process start-up is not a robot fault);
+    a bridge that publishes nothing in time is stopped and named in the error."""
+    from atros_wbc.deploy import backends
+
+    with pytest.raises(ValueError, match="unknown scenario 'moon'"):
+        backends.open_backend("sim-dds", scenario="moon", interface="lo", domain=DOMAIN)
+    monkeypatch.setattr(backends, "BRIDGE_START_TIMEOUT_S", 0.01)
+    spawned = []
+    popen = subprocess.Popen
+
+    def recording_popen(*args, **kwargs):
+        spawned.append(popen(*args, **kwargs))
+        return spawned[-1]
+
+    monkeypatch.setattr(backends.subprocess, "Popen", recording_popen)
+    with pytest.raises(RuntimeError, match=r"published no robot state on 'lo'.*within 0.01 s"):
+        backends.open_backend("sim-dds", interface="lo", domain=DOMAIN)
+    assert len(spawned) == 1 and spawned[0].poll() is not None  # the bridge was stopped

@@ -14,11 +14,48 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from atros_wbc.policy.evaluate import evaluate_policy
+from atros_wbc.robot.constants import ASSETS_DIR
+
+CHECKPOINTS_DIR = ASSETS_DIR.parent / "checkpoints"
+"""The committed runs (policy-only checkpoints, curves, run.json)."""
 
 
 def read_curve(path: Path) -> list[dict[str, float]]:
     with path.open() as f:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def _checkpoint_iteration(checkpoint: str | Path) -> int:
+    return int(Path(checkpoint).stem.split("_")[-1])
+
+
+def locate_run(run_dir: Path) -> Path:
+    """``run_dir`` if it holds a learning curve, else the folder of the same name under
+    ``checkpoints/`` (where a run's policy-only checkpoints and curve are committed)."""
+    committed = CHECKPOINTS_DIR / Path(run_dir).name
+    for candidate in (Path(run_dir), committed):
+        if (candidate / "learning_curve.csv").exists():
+            return candidate
+    raise FileNotFoundError(f"no learning_curve.csv in {run_dir} or {committed}")
+
+
+def staged_curve(run_dir: Path, up_to: int) -> tuple[list[str], list[dict[str, float]]]:
+    """The learning curve of ``run_dir`` up to iteration ``up_to``, preceded by those of the
+    runs it was initialized from (``run.json``'s ``init_from``, followed to the first stage);
+    iterations, env steps and wall time run on across stages. Returns the stage labels too."""
+    run_dir = locate_run(run_dir)
+    rows = [r for r in read_curve(run_dir / "learning_curve.csv") if r["iteration"] <= up_to]
+    stages = [f"`{run_dir.name}` ({len(rows)} iterations)"]
+    init_from = json.loads((run_dir / "run.json").read_text()).get("init_from")
+    if not init_from:
+        return stages, rows
+    parent_stages, parent = staged_curve(Path(init_from).parent, _checkpoint_iteration(init_from))
+    end = parent[-1]
+    for r in rows:
+        r["wall_time_s"] += end["wall_time_s"]
+        r["env_steps"] += end["env_steps"]
+        r["iteration"] += end["iteration"] + 1
+    return parent_stages + stages, parent + rows
 
 
 def plot_curve(rows: list[dict[str, float]], path: Path, title: str) -> Path:
@@ -104,30 +141,11 @@ def write_card(run_dir: Path, policy_dir: Path, episodes: int = 20, seed: int = 
     run_dir, policy_dir = Path(run_dir), Path(policy_dir)
     meta = json.loads((policy_dir / "policy.json").read_text())
     record = json.loads((run_dir / "run.json").read_text())
-    checkpoint_iteration = int(Path(meta["training"]["checkpoint"]).stem.split("_")[-1])
-    rows = [
-        r
-        for r in read_curve(run_dir / "learning_curve.csv")
-        if r["iteration"] <= checkpoint_iteration
-    ]
-    stages = [f"`{run_dir.name}` ({len(rows)} iterations)"]
-    if record.get("init_from"):  # a staged run: prepend the parent run's curve
-        parent_dir = Path(record["init_from"]).parent
-        parent_iteration = int(Path(record["init_from"]).stem.split("_")[-1])
-        parent = [
-            r
-            for r in read_curve(parent_dir / "learning_curve.csv")
-            if r["iteration"] <= parent_iteration
-        ]
-        end = parent[-1]
-        for r in rows:
-            r["wall_time_s"] += end["wall_time_s"]
-            r["env_steps"] += end["env_steps"]
-            r["iteration"] += end["iteration"] + 1
-        stages.insert(0, f"`{parent_dir.name}` ({len(parent)} iterations)")
-        rows = parent + rows
+    checkpoint_iteration = _checkpoint_iteration(meta["training"]["checkpoint"])
+    stages, rows = staged_curve(run_dir, checkpoint_iteration)
+    fields = list(dict.fromkeys(k for r in rows for k in r))  # stages may differ in columns
     with (policy_dir / "learning_curve.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer = csv.DictWriter(f, fieldnames=fields, restval="")
         writer.writeheader()
         writer.writerows(rows)
     variant = meta["variant"]

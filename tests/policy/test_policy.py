@@ -228,3 +228,33 @@ def test_variants_configure_the_same_pipeline_differently():
     assert std == {"hybrid": 0.5, "legged": LEGGED_INIT_STD}
     with pytest.raises(ValueError, match="unknown variant"):
         env_overrides("wheeled")
+
+
+def test_staged_curve_follows_init_from_through_every_stage(tmp_path):
+    from atros_wbc.policy.card import staged_curve
+
+    def run(name, init_from, rows, extra=()):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "run.json").write_text(json.dumps({"settings": {}, "init_from": init_from}))
+        fields = ["iteration", "env_steps", "wall_time_s", *extra]
+        lines = [",".join(fields)] + [",".join(str(v) for v in r) for r in rows]
+        (d / "learning_curve.csv").write_text("\n".join(lines) + "\n")
+        return d
+
+    run("a", None, [(i, 100 * (i + 1), 10.0 * (i + 1)) for i in range(5)])
+    run(
+        "b",
+        str(tmp_path / "a" / "model_3.pt"),
+        [(i, 50 * (i + 1), 5.0 * (i + 1)) for i in range(4)],
+    )
+    c = run("c", str(tmp_path / "b" / "model_2.pt"), [(0, 10, 1.0, 0.5), (1, 20, 2.0, 0.4)],
+            extra=("estimator_policy_kl",))  # fmt: skip
+    stages, rows = staged_curve(c, 1)
+    assert stages == ["`a` (4 iterations)", "`b` (3 iterations)", "`c` (2 iterations)"]
+    assert [r["iteration"] for r in rows] == list(range(9))
+    assert rows[-1]["env_steps"] == 400 + 150 + 20
+    assert rows[-1]["wall_time_s"] == pytest.approx(40.0 + 15.0 + 2.0)
+    assert rows[-1]["estimator_policy_kl"] == 0.4 and "estimator_policy_kl" not in rows[0]
+    with pytest.raises(FileNotFoundError, match=r"no learning_curve\.csv"):
+        staged_curve(tmp_path / "missing", 0)

@@ -47,7 +47,9 @@ from atros_wbc.robot.constants import LOWLEVEL_DT
 from atros_wbc.sim.scenarios import SCENARIO_NAMES
 
 DEFAULT_DOMAIN = 1  # not the robot's 0: a bridge on a shared network is not mistaken for it
-MAX_CATCH_UP_S = 0.05  # s: at most this much physics per loop iteration when behind
+MAX_CATCH_UP_S = 0.01  # s: at most this much physics per loop iteration when behind (then
+# publish: a bridge that falls behind keeps streaming states, older ones, instead of going
+# silent for a 50 ms catch-up step that trips the stale-state watchdog of the loop)
 COMMAND_PERIOD_S = LOWLEVEL_DT  # s: the loop wakes at least this often to apply a new command
 
 

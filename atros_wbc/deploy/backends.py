@@ -23,7 +23,6 @@ from typing import Any
 from atros_wbc.deploy.interface import LowState, RobotInterface
 from atros_wbc.deploy.loop import Clock, WallClock
 from atros_wbc.deploy.sim import SimClock, SimRobot, SimRobotConfig
-from atros_wbc.sim.scenarios import SCENARIO_NAMES
 
 BACKENDS: tuple[str, ...] = ("sim", "sim-dds", "go2w")
 BRIDGE_START_TIMEOUT_S = 30.0
@@ -92,8 +91,7 @@ def open_backend(
 
     mass = SimRobot.robot_mass()
     if name == "sim-dds":
-        if scenario not in SCENARIO_NAMES:
-            raise ValueError(f"unknown scenario {scenario!r}; valid: {', '.join(SCENARIO_NAMES)}")
+        SimRobotConfig(scenario=scenario, seed=seed)  # the bridge's settings, checked first
         interface = interface or "lo"
         domain = (os.getpid() % 200) + 20 if domain is None else domain
         bridge = subprocess.Popen(

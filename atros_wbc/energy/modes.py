@@ -172,9 +172,7 @@ def wheel_heights(log: TrajectoryLog) -> tuple[np.ndarray, np.ndarray]:
     """Heights ``(T, 4)`` [m] of the wheel centres: in the world (base pose + forward
     kinematics) and along the trunk's z axis (joint angles alone; rises as the leg retracts)."""
     p_base = wheel_positions_base(log.q)  # (T, 4, 3), trunk frame
-    world = np.stack(
-        [quat_rotate(log.base_quat, p_base[:, w])[:, 2] for w in range(p_base.shape[1])], axis=1
-    )
+    world = quat_rotate(log.base_quat[:, None, :], p_base)[..., 2]  # (T, 4)
     return log.base_pos[:, 2:3] + world, p_base[..., 2]
 
 
@@ -235,9 +233,12 @@ def mode_usage(
     mask: np.ndarray | None = None,
     min_duration: float = DEFAULT_MIN_STEP_DURATION,
     speed_threshold: float = DEFAULT_ROLLING_SPEED,
+    modes: dict[str, np.ndarray] | None = None,
 ) -> dict[str, float]:
     """Mode usage of a log, or of the samples of ``mask (T,)`` (debouncing and events are
-    computed on the whole log first, then restricted).
+    computed on the whole log first, then restricted). ``modes``: this log's
+    :func:`mode_masks` with the same settings, when the caller restricts one log to several
+    masks (computed here if not given).
 
     Keys: ``contact_fraction_FR`` ... ``contact_fraction_RL``, ``rolling_fraction``,
     ``stationary_fraction``, ``legs_lifted_fraction``, ``wheel_drop_fraction`` (time shares),
@@ -246,7 +247,8 @@ def mode_usage(
     when the mask holds no time (or no distance).
     """
     sel = np.ones(len(log), bool) if mask is None else np.asarray(mask, dtype=bool)
-    modes = mode_masks(log, min_duration, speed_threshold)
+    if modes is None:
+        modes = mode_masks(log, min_duration, speed_threshold)
     weights = trapezoid_weights(log.time) * sel
     dist = sample_path_length(log.base_pos) * sel
     out = {
@@ -258,7 +260,7 @@ def mode_usage(
     out["legs_lifted_fraction"] = _share(weights, modes["legs_lifted"])
     out["wheel_drop_fraction"] = _share(weights, modes["wheel_drop"])
     out["rolling_distance_fraction"] = _share(dist, modes["rolling"])
-    events = step_events(log.time, log.wheel_contact, min_duration)
+    events = step_events(log.time, modes["contact"], 0.0)  # runs of the debounced contact
     inside = sel[events.lift_index]
     is_lift = modes["lifted"][events.lift_index, events.wheel]
     out["step_events"] = int((inside & is_lift).sum())

@@ -22,7 +22,12 @@ from atros_wbc.energy.metrics import (
     trapezoid_weights,
     work,
 )
-from atros_wbc.energy.modes import DEFAULT_MIN_STEP_DURATION, DEFAULT_ROLLING_SPEED, mode_usage
+from atros_wbc.energy.modes import (
+    DEFAULT_MIN_STEP_DURATION,
+    DEFAULT_ROLLING_SPEED,
+    mode_masks,
+    mode_usage,
+)
 from atros_wbc.energy.motors import DEFAULT_MOTORS, MotorModel, battery_power
 from atros_wbc.robot.constants import GRAVITY
 from atros_wbc.robot.state import yaw_of
@@ -70,8 +75,9 @@ def _metrics(
     gravity: float,
     min_step_duration: float,
     rolling_speed: float,
+    modes: dict[str, np.ndarray],
 ) -> dict[str, float]:
-    """All metrics over the samples of ``mask (T,)``."""
+    """All metrics over the samples of ``mask (T,)`` (``modes``: the log's mode masks)."""
     weights = trapezoid_weights(log.time) * mask
     duration = float(weights.sum())
     distance = float(np.dot(sample_path_length(log.base_pos), mask))
@@ -121,7 +127,7 @@ def _metrics(
         "wheel_energy_share_elec": _ratio(elec_joints["wheels"], elec_joints["total"]),
     }
     out["wheel_energy_share"] = out["wheel_energy_share_elec"]
-    out.update(mode_usage(log, mask, min_step_duration, rolling_speed))
+    out.update(mode_usage(log, mask, min_step_duration, rolling_speed, modes))
     p_batt = battery_power(log)
     if p_batt is not None:
         e_batt = float(np.dot(weights, p_batt))
@@ -170,7 +176,8 @@ def summarize(
     """
     motors = DEFAULT_MOTORS if motors is None else motors
     mass_kg = log_mass(log, mass)
-    args = (motors, mass_kg, gravity, min_step_duration, rolling_speed)
+    modes = mode_masks(log, min_step_duration, rolling_speed)  # once for all the segments
+    args = (motors, mass_kg, gravity, min_step_duration, rolling_speed, modes)
     out: dict[str, float] = {"mass_kg": mass_kg}
     out.update(_metrics(log, np.ones(len(log), bool), *args))
     for name, mask in segment_masks(log, segments or {}).items():

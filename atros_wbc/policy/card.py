@@ -14,6 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from atros_wbc.policy.evaluate import evaluate_policy
+from atros_wbc.policy.runner import checkpoint_iteration
 from atros_wbc.robot.constants import ASSETS_DIR
 
 CHECKPOINTS_DIR = ASSETS_DIR.parent / "checkpoints"
@@ -26,7 +27,10 @@ def read_curve(path: Path) -> list[dict[str, float]]:
 
 
 def _checkpoint_iteration(checkpoint: str | Path) -> int:
-    return int(Path(checkpoint).stem.split("_")[-1])
+    iteration = checkpoint_iteration(checkpoint)
+    if iteration is None:
+        raise ValueError(f"{checkpoint}: not a checkpoint name (model_<iteration>.pt)")
+    return iteration
 
 
 def locate_run(run_dir: Path) -> Path:

@@ -255,14 +255,20 @@ def check_layout(saved: dict[str, int], current: dict[str, int], path: str) -> N
         )
 
 
+def checkpoint_iteration(path: str | Path) -> int | None:
+    """The iteration of a checkpoint file ``model_<iteration>.pt`` (None for another name)."""
+    m = re.fullmatch(r"model_(\d+)\.pt", Path(path).name)
+    return int(m.group(1)) if m else None
+
+
 def latest_checkpoint(run_dir: str | Path) -> Path:
     """The checkpoint with the highest iteration in ``run_dir``."""
     run_dir = Path(run_dir)
     found = []
     for p in run_dir.glob("model_*.pt"):
-        m = re.fullmatch(r"model_(\d+)\.pt", p.name)
-        if m:
-            found.append((int(m.group(1)), p))
+        it = checkpoint_iteration(p)
+        if it is not None:
+            found.append((it, p))
     if not found:
         raise CheckpointError(f"no checkpoint (model_<iteration>.pt) in {run_dir}")
     return max(found)[1]

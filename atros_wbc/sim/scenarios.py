@@ -15,7 +15,6 @@ outdoor staircase without walls.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from itertools import pairwise
 
@@ -257,9 +256,14 @@ def _course(
     speed: float,
     terrain_type: str = "flat",
     backward: bool = False,
+    path: float | None = None,
+    headings: tuple[tuple[float, float], ...] = (),
+    max_yaw_rate: float = HEADING_MAX_RATE,
 ) -> Scenario:
     """A course from world (0, 0) to the end of its last segment, driven at ``speed`` [m/s]
-    toward +x (``backward``: facing -x, a negative body vx)."""
+    toward +x (``backward``: facing -x, a negative body vx). ``path``: the length driven [m]
+    when it is longer than the course (turns), for the time limit; ``headings`` and
+    ``max_yaw_rate``: the :class:`Scenario` fields."""
     goal = list(segments.values())[-1][1]
     return Scenario(
         name=name,
@@ -267,10 +271,12 @@ def _course(
         terrain_type=terrain_type,
         start_xy=(0.0, 0.0),
         start_yaw=float(np.pi) if backward else 0.0,
-        duration=_duration(goal, speed),
+        duration=_duration(goal if path is None else path, speed),
         goal_x=goal,
         segments=segments,
         speed=-speed if backward else speed,
+        headings=headings,
+        max_yaw_rate=max_yaw_rate,
     )
 
 
@@ -383,14 +389,16 @@ def _turn(seed: int, speed: float) -> Scenario:
     to :data:`TURN_MAX_RATE`, then straight to x = FLAT_LENGTH. The switch times are the path
     lengths over ``speed`` (plus half the ramp); the time limit allows for the longer path."""
     heights, _, origin = _course_map(FLAT_LENGTH)
-    course = _course("turn", heights, origin, {"turn": (0.0, FLAT_LENGTH)}, speed)
     marks = [0.0, *(d for d, _ in TURN_HEADINGS)]  # path travelled at each change [m]
     angles = [0.0, *(a for _, a in TURN_HEADINGS)]
     x_done = sum((b - a) * np.cos(h) for (a, b), h in zip(pairwise(marks), angles, strict=False))
-    path = marks[-1] + FLAT_LENGTH - x_done  # straight on from the last change
-    return dataclasses.replace(
-        course,
-        duration=_duration(path, speed),
+    return _course(
+        "turn",
+        heights,
+        origin,
+        {"turn": (0.0, FLAT_LENGTH)},
+        speed,
+        path=marks[-1] + FLAT_LENGTH - x_done,  # straight on from the last change
         headings=tuple((RAMP_TIME / 2 + d / speed, a) for d, a in TURN_HEADINGS),
         max_yaw_rate=TURN_MAX_RATE,
     )

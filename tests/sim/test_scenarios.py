@@ -236,6 +236,9 @@ def test_turn_switches_the_held_heading_left_and_right():
     rate = turn.command(np.array([first - 0.1, first, second]), np.zeros(3))[:, 2]
     np.testing.assert_allclose(rate, [0.0, np.pi / 4, -np.pi / 4])
     assert turn.command(np.array([second]), np.array([1.0]))[0, 2] == -TURN_MAX_RATE
+    from atros_wbc.sim.config import CommandConfig
+
+    assert TURN_MAX_RATE == CommandConfig().initial_ranges[2][1]  # inside the trained range
     # half the speed: the same path, the changes twice as late, the longer time limit
     slow = make_scenario("turn", speed=0.5)
     assert slow.headings[1][0] - RAMP_TIME / 2 == pytest.approx(2 * (second - RAMP_TIME / 2))

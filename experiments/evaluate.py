@@ -2,6 +2,7 @@
 
     python experiments/evaluate.py POLICY_DIR --card [--episodes 20] [--seed 100]
     python experiments/evaluate.py POLICY_DIR --robustness [--episodes 20] [--speed 1.0] [--seed 0]
+    python experiments/evaluate.py POLICY_DIR --yaw-response [--episodes 4] [--speed 1.0]
 
 ``--card`` re-runs the card's evaluation (flat 0.5/1.0/1.5 m/s, turn and grass 1.0 m/s) and
 replaces the evaluation section of ``training_card.md`` and ``evaluation.json`` (the training
@@ -9,6 +10,8 @@ record stays).
 ``--robustness`` runs ``atros_wbc.policy.evaluate.ROBUSTNESS_CASES`` on flat ground (pushes,
 payload, friction, latency, motor strength; training randomization on, the named quantity
 fixed) and prints a Markdown table.
+``--yaw-response`` holds constant commands (``--speed``, yaw rates from -1 to 1 rad/s) on flat
+ground and prints the steady yaw rate the policy reaches for each (``yaw_response``).
 """
 
 from __future__ import annotations
@@ -23,30 +26,47 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("policy", type=Path)
     parser.add_argument("--card", action="store_true")
     parser.add_argument("--robustness", action="store_true")
-    parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--speed", type=float, default=1.0, help="robustness: m/s")
+    parser.add_argument("--yaw-response", action="store_true")
+    parser.add_argument("--episodes", type=int, default=None, help="default 20 (yaw response 4)")
+    parser.add_argument("--speed", type=float, default=1.0, help="robustness, yaw response: m/s")
     parser.add_argument("--seed", type=int, default=None, help="card: 100, robustness: 0")
     args = parser.parse_args(argv)
-    if not (args.card or args.robustness):
-        parser.error("give --card and/or --robustness")
+    if not (args.card or args.robustness or args.yaw_response):
+        parser.error("give --card, --robustness and/or --yaw-response")
+    episodes = 20 if args.episodes is None else args.episodes
+    braked = json.loads((args.policy / "policy.json").read_text())["variant"] == "legged"
     if args.card:
         from atros_wbc.policy.card import refresh_evaluation
 
         seed = 100 if args.seed is None else args.seed
-        print(f"card: {refresh_evaluation(args.policy, args.episodes, seed)}")
+        print(f"card: {refresh_evaluation(args.policy, episodes, seed)}")
     if args.robustness:
         from atros_wbc.policy.evaluate import evaluate_robustness
 
         seed = 0 if args.seed is None else args.seed
-        braked = json.loads((args.policy / "policy.json").read_text())["variant"] == "legged"
-        results = evaluate_robustness(args.policy, args.episodes, seed, args.speed, braked)
-        print(f"{args.policy} on flat at {args.speed} m/s, {args.episodes} episodes per case\n")
+        results = evaluate_robustness(args.policy, episodes, seed, args.speed, braked)
+        print(f"{args.policy} on flat at {args.speed} m/s, {episodes} episodes per case\n")
         print("| case | success | falls | speed error m/s | yaw-rate error rad/s |")
         print("|---|---|---|---|---|")
         for name, r in results.items():
             print(
                 f"| {name} | {r['success_rate']:.0%} | {r['fall_rate']:.0%} | "
                 f"{r['speed_error_mps']:.3f} | {r['yaw_rate_error_radps']:.3f} |"
+            )
+    if args.yaw_response:
+        from atros_wbc.policy.evaluate import yaw_response
+
+        n = 4 if args.episodes is None else args.episodes
+        rows = yaw_response(
+            args.policy, args.speed, episodes=n, seed=args.seed or 0, wheels_braked=braked
+        )
+        print(f"{args.policy} on flat at {args.speed} m/s, {n} episodes per command\n")
+        print("| yaw-rate command rad/s | yaw rate rad/s | speed m/s | falls |")
+        print("|---|---|---|---|")
+        for r in rows:
+            print(
+                f"| {r['command_yaw_rate']:+.1f} | {r['yaw_rate']:+.2f} | {r['speed']:.2f} | "
+                f"{r['falls']} |"
             )
     return 0
 

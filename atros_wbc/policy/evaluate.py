@@ -4,6 +4,9 @@ The exported ONNX network runs on the batched environment's ``policy``/``history
 equal what :class:`~atros_wbc.policy.runtime.PolicyRuntime` builds from raw robot states (tested),
 so this measures the shipped artefact. One episode per environment, each with its own seed
 stream (initial state, sensor noise, randomization; pushes off).
+
+:func:`yaw_response` holds constant commands instead of a course: the steady yaw rate a policy
+reaches for each commanded one (does it turn at all, and how far short of the command).
 """
 
 from __future__ import annotations
@@ -47,8 +50,7 @@ def evaluate_policy(
     after this time (the command ramp and the start transient); ``perturbation``: randomization
     overrides (e.g. a :data:`ROBUSTNESS_CASES` entry; pushes are off unless it sets them).
     """
-    policy_dir = Path(policy_dir)
-    session = ort.InferenceSession(str(policy_dir / "policy.onnx"))
+    session = _session(policy_dir)
     course = make_scenario(scenario, seed=seed, speed=speed)
     env = make_env(
         episodes,
@@ -66,9 +68,7 @@ def evaluate_policy(
     speed_err, yaw_err, est_err, zero_err, samples = (np.zeros(episodes) for _ in range(5))
     farthest = np.full(episodes, -np.inf)  # world x [m] the base reached
     for step in range(env.max_episode_length):
-        actions, velocity, _ = session.run(
-            None, {"obs": obs["policy"].numpy(), "history": obs["history"].numpy()}
-        )
+        actions, velocity = _act(session, obs)
         truth = obs["velocity_target"].numpy()
         t = step * env.dt
         if t >= settle_s:
@@ -105,6 +105,86 @@ def evaluate_policy(
             for name, reached in segments_reached(farthest, course.segments).items()
         },
     }
+
+
+YAW_RESPONSE_RATES: tuple[float, ...] = (-1.0, -0.6, -0.3, 0.0, 0.3, 0.6, 1.0)
+"""Yaw-rate commands of :func:`yaw_response` [rad/s] (the training's initial yaw range)."""
+
+
+def yaw_response(
+    policy_dir: str | Path,
+    speed: float = 1.0,
+    yaw_rates: tuple[float, ...] = YAW_RESPONSE_RATES,
+    episodes: int = 4,
+    seed: int = 0,
+    duration_s: float = 6.0,
+    settle_s: float = 2.0,
+    wheels_braked: bool = False,
+) -> list[dict[str, float]]:
+    """Steady response of a policy to constant commands ``(speed, 0, yaw_rate)`` on flat ground.
+
+    ``episodes`` environments per command start from the training's initial states (pushes off)
+    and hold the command for ``duration_s``; after ``settle_s`` the body-frame yaw rate [rad/s]
+    and forward speed [m/s] are averaged over the environments that have not fallen. One row per
+    command: ``command_yaw_rate``, ``yaw_rate``, ``speed``, ``falls`` (environments that fell).
+    """
+    if not 0.0 <= settle_s < duration_s:
+        raise ValueError(f"settle_s must lie in [0, duration_s={duration_s}), got {settle_s}")
+    session = _session(policy_dir)
+    n = episodes * len(yaw_rates)
+    env = make_env(
+        n,
+        seed=seed,
+        terrain="flat",
+        episode_length_s=duration_s + 1.0,
+        wheels_braked=wheels_braked,
+        commands={"resample_interval_s": duration_s + 1.0, "curriculum": False},
+        randomization={"push_velocity": 0.0},
+    )
+    command = np.zeros((n, 3))
+    command[:, 0] = speed
+    command[:, 2] = np.repeat(yaw_rates, episodes)
+    env.commands[:] = command
+    obs = env.get_observations()  # (its frame still shows the reset's command: one step)
+    alive = np.ones(n, dtype=bool)
+    yaw, forward, samples = np.zeros(n), np.zeros(n), 0
+    for step in range(round(duration_s / env.dt)):
+        actions, _ = _act(session, obs)
+        obs, _, done, _ = env.step(torch.from_numpy(actions))
+        alive &= ~done.numpy()
+        env.commands[:] = command  # (a fallen env's reset drew a new one)
+        if (step + 1) * env.dt > settle_s:
+            yaw += env.state.base_ang_vel_b[:, 2]
+            forward += env.state.base_lin_vel_b[:, 0]
+            samples += 1
+    env.close()
+    # (commands, episodes): means over the environments still standing
+    alive = alive.reshape(len(yaw_rates), episodes)
+    count = alive.sum(axis=1)
+    with np.errstate(invalid="ignore"):
+        mean_yaw = np.sum(yaw.reshape(alive.shape) * alive, axis=1) / (count * samples)
+        mean_speed = np.sum(forward.reshape(alive.shape) * alive, axis=1) / (count * samples)
+    return [
+        {
+            "command_yaw_rate": float(rate),
+            "yaw_rate": float(mean_yaw[k]),
+            "speed": float(mean_speed[k]),
+            "falls": int(episodes - count[k]),
+        }
+        for k, rate in enumerate(yaw_rates)
+    ]
+
+
+def _session(policy_dir: str | Path) -> ort.InferenceSession:
+    return ort.InferenceSession(str(Path(policy_dir) / "policy.onnx"))
+
+
+def _act(session: ort.InferenceSession, obs) -> tuple[np.ndarray, np.ndarray]:
+    """Actions and predicted body velocity of the exported policy for a batch of observations."""
+    actions, velocity, _ = session.run(
+        None, {"obs": obs["policy"].numpy(), "history": obs["history"].numpy()}
+    )
+    return actions, velocity
 
 
 def evaluate_robustness(

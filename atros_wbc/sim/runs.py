@@ -77,9 +77,12 @@ def simulate_open_loop(
     return Trace(**rec)
 
 
-def stand_then_roll(stand_s: float = 2.0, roll_s: float = 4.0, wheel_speed: float = 5.0) -> Trace:
+def stand_then_roll(
+    stand_s: float = 2.0, roll_s: float = 4.0, wheel_speed: float | np.ndarray = 5.0
+) -> Trace:
     """The Go2W on flat ground holds its default pose with standing gains for ``stand_s`` s, then
-    drives all four wheels at ``wheel_speed`` rad/s (legs still held) for ``roll_s`` s."""
+    drives its wheels at ``wheel_speed`` rad/s (one for all, or one per wheel in model leg order:
+    a difference skid-steers) with the legs still held, for ``roll_s`` s."""
     model = flat_scene("pd", kp=STAND_KP, kd=STAND_KD)
     standing = action_to_ctrl(np.zeros(NUM_JOINTS))
     rolling = standing.copy()

@@ -1,4 +1,5 @@
-"""Physical behaviour of the model on flat ground: standing, rolling, torque limits."""
+"""Physical behaviour of the model on flat ground: standing, rolling, skid steering, torque
+limits."""
 
 from __future__ import annotations
 
@@ -6,7 +7,8 @@ import numpy as np
 import pytest
 
 from atros_wbc.robot import constants as C
-from atros_wbc.robot.state import quat_rotate_inverse
+from atros_wbc.robot.model import wheel_positions_base
+from atros_wbc.robot.state import quat_rotate_inverse, yaw_of
 from atros_wbc.sim.runs import stand_then_roll
 
 STAND_S, ROLL_S, WHEEL_SPEED = 5.0, 4.0, 5.0
@@ -45,3 +47,30 @@ def test_rolls_forward_at_wheel_radius_times_wheel_speed(trace):
 def test_applied_torques_never_exceed_limits(trace):
     assert np.all(np.abs(trace.tau) <= C.TORQUE_LIMIT + 1e-9)
     assert np.all(np.isfinite(trace.tau))
+
+
+def test_skid_steering_turns_with_the_wheel_speed_difference_and_slips_heavily():
+    """Default pose with standing gains, right wheels forward and left wheels backward at +-w:
+    the robot yaws left, faster for a larger difference, far below the no-slip rate r w / b, and
+    hardly at all for a small difference. Its wheels are as far from the centre along x as
+    across (a ~ b ~ 0.19 m): the sideways friction a yaw drags the wheels against is about the
+    moment the wheel forces can apply, so the wheels must spin to turn it (docs/results.md,
+    "Turning")."""
+    sign = np.array([1.0 if leg.endswith("R") else -1.0 for leg in C.LEGS])  # right: forward
+    speeds = np.array([0.0, 2.5, 5.0, 10.0])  # rad/s, each side
+    yaw = []
+    for w in speeds:
+        trace = stand_then_roll(stand_s=1.0, roll_s=3.0, wheel_speed=w * sign)
+        assert trace.base_pos[:, 2].min() > 0.35  # standing throughout
+        steady = trace.time > 2.0
+        heading = np.unwrap(yaw_of(trace.base_quat[steady]))
+        yaw.append((heading[-1] - heading[0]) / (trace.time[steady][-1] - trace.time[steady][0]))
+    yaw = np.array(yaw)
+    wheels = wheel_positions_base(C.DEFAULT_JOINT_POS[None])[0]
+    a, b = np.abs(wheels[:, 0]).mean(), np.abs(wheels[:, 1]).mean()
+    assert 0.9 < a / b < 1.2
+    no_slip = C.WHEEL_RADIUS * speeds / b  # rad/s
+    assert abs(yaw[0]) < 0.01
+    assert np.all(np.diff(yaw) > 0.0), f"yaw rates {yaw} rad/s"
+    assert yaw[1] < 0.05 * no_slip[1], f"{yaw[1]:.3f} rad/s at +-{speeds[1]} rad/s"  # dead band
+    assert 1.0 < yaw[3] < 0.5 * no_slip[3], f"{yaw[3]:.3f} rad/s vs no-slip {no_slip[3]:.2f}"

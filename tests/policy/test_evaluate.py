@@ -1,0 +1,31 @@
+"""Batched evaluation of exported policies: the course metrics and the held-command yaw response."""
+
+from __future__ import annotations
+
+import pytest
+
+from atros_wbc.evaluation import POLICIES_DIR
+from atros_wbc.policy.evaluate import evaluate_policy, yaw_response
+
+HYBRID = POLICIES_DIR / "hybrid"
+
+
+def test_shipped_hybrid_drives_the_flat_course_at_the_commanded_speed():
+    result = evaluate_policy(HYBRID, "flat", episodes=2, seed=0, speed=1.0)
+    assert result["success_rate"] == 1.0 and result["fall_rate"] == 0.0
+    assert result["speed_error_mps"] < 0.15
+    assert result["flat_completed"] == 1.0
+    # the estimator knows the body velocity far better than guessing zero
+    assert result["estimator_velocity_rmse_mps"] < 0.3 * result["zero_predictor_rmse_mps"]
+
+
+def test_yaw_response_holds_each_command_and_measures_the_steady_motion():
+    rows = yaw_response(HYBRID, speed=1.0, yaw_rates=(0.0, 0.6), episodes=2, duration_s=4.0)
+    assert [r["command_yaw_rate"] for r in rows] == [0.0, 0.6]
+    straight = rows[0]
+    assert straight["falls"] == 0
+    assert abs(straight["yaw_rate"]) < 0.05  # rad/s: no turn without a yaw command
+    assert abs(straight["speed"] - 1.0) < 0.15  # m/s
+    assert all(r["falls"] == 0 and abs(r["speed"] - 1.0) < 0.25 for r in rows)
+    with pytest.raises(ValueError, match="settle_s"):
+        yaw_response(HYBRID, duration_s=1.0, settle_s=2.0)

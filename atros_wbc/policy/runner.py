@@ -119,6 +119,21 @@ def _curve_header(path: Path) -> list[str]:
         return next(csv.reader(f), [])
 
 
+def _truncate_curve(path: Path, next_iteration: int) -> None:
+    """Drop the learning-curve rows of iterations >= ``next_iteration`` (kept: header and the
+    rows up to the checkpoint a run resumes from)."""
+    if not path.exists():
+        return
+    with path.open(newline="") as f:
+        rows = list(csv.reader(f))
+    kept = rows[:1] + [r for r in rows[1:] if r and int(r[0]) < next_iteration]
+    if len(kept) < len(rows):
+        tmp = path.with_suffix(".csv.tmp")
+        with tmp.open("w", newline="") as f:
+            csv.writer(f).writerows(kept)
+        os.replace(tmp, path)
+
+
 def _mean(values) -> float:
     return statistics.mean(values) if len(values) else float("nan")
 
@@ -219,6 +234,9 @@ class PRPNRunner(OnPolicyRunner):
         except RuntimeError as exc:  # state_dict size mismatches
             raise CheckpointError(f"checkpoint {path} does not match the model: {exc}") from exc
         self.current_learning_iteration = state["iter"] + 1
+        if restore_env and self.logger.curve_path is not None:
+            # a resume: rows logged after the checkpoint belong to the lost continuation
+            _truncate_curve(self.logger.curve_path, self.current_learning_iteration)
         if restore_env and "env_state" in state:
             self.env.load_state_dict(state["env_state"])
             torch.set_rng_state(state["torch_rng"])

@@ -122,6 +122,16 @@ def test_a_resumed_curve_keeps_the_columns_it_was_started_with(tmp_path):
     assert all(len(line) == len(old) for line in lines)
 
 
+def test_resuming_from_an_earlier_checkpoint_drops_the_curve_rows_after_it(tmp_path):
+    quiet(train, SMOKE, 4, tmp_path)  # checkpoints 0-3, curve rows 0-3
+    (tmp_path / "model_3.pt").unlink()  # e.g. the run was killed before its last save
+    (tmp_path / "model_2.pt").unlink()
+    quiet(train, SMOKE, 4, tmp_path, resume=True)  # from model_1: iterations 2 and 3 again
+    with (tmp_path / "learning_curve.csv").open(newline="") as f:
+        iterations = [int(row["iteration"]) for row in csv.DictReader(f)]
+    assert iterations == [0, 1, 2, 3]
+
+
 def test_checkpoint_of_another_layout_fails_with_the_sizes(trained, tmp_path):
     run_dir, _ = trained
     runner = quiet(build_runner, RunSettings(num_envs=8, terrain="flat", seed=1), None)

@@ -3,7 +3,7 @@
     python experiments/train.py --variant hybrid --num-envs 512 --iterations 500 \\
         [--terrain flat|curriculum|grass|...] [--seed 0] [--run-dir runs/hybrid] \\
         [--resume RUN_DIR] [--init-from CHECKPOINT] [--action-std 0.8] [--heading-fraction 0.75]
-        [--estimator-lr 1e-4] [--max-init-level 6]
+        [--estimator-lr 1e-4] [--max-init-level 6] [--symmetry]
 
 Writes TensorBoard logs, ``learning_curve.csv`` and atomic checkpoints ``model_<it>.pt`` every
 ``--save-interval`` iterations into the run directory; ``--resume RUN_DIR`` continues the run
@@ -44,6 +44,11 @@ def main(argv: list[str] | None = None) -> int:
         help="Adam learning rate of the PRPN estimator (stair stage D: 1e-4)",
     )
     parser.add_argument(
+        "--symmetry",
+        action="store_true",
+        help="mirror every PPO mini-batch left-right (a turn one way teaches the other)",
+    )
+    parser.add_argument(
         "--max-init-level",
         type=int,
         default=2,
@@ -79,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
                 heading_fraction=args.heading_fraction,
                 estimator_learning_rate=args.estimator_lr,
                 max_init_level=args.max_init_level,
+                symmetry=args.symmetry,
             )
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = args.run_dir or Path("runs") / f"{args.variant}-{args.terrain}-{stamp}"

@@ -38,6 +38,9 @@ class RunSettings:
     """Terrain curriculum: environments start at levels ``0..max_init_level`` (the
     environment's default 2 in every run before stair stage D). A run continued from a
     curriculum policy can start near the levels it had reached instead of climbing back."""
+    symmetry: bool = False
+    """Left-right mirror augmentation of every PPO mini-batch (:mod:`atros_wbc.policy.symmetry`):
+    off in every run before the mirrored turning stage (their ``run.json`` has no such field)."""
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -73,6 +76,11 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
         run_name=f"{settings.variant}-{settings.terrain}",
     )
     cfg["algorithm"]["estimator_learning_rate"] = settings.estimator_learning_rate
+    if settings.symmetry:
+        cfg["algorithm"]["symmetry_cfg"] = {
+            "data_augmentation_func": "atros_wbc.policy.symmetry:augment",
+            "use_data_augmentation": True,
+        }
     metadata = {"variant": settings.variant, "terrain": settings.terrain}
     log_dir = str(run_dir) if run_dir is not None else None
     return PRPNRunner(env, cfg, log_dir=log_dir, device="cpu", metadata=metadata)

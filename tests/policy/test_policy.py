@@ -93,6 +93,15 @@ def test_estimator_learning_rate_is_the_runs_and_bounds_its_policy_drift(trained
         RunSettings(estimator_learning_rate=0.0)
 
 
+def test_symmetry_run_mirrors_every_mini_batch(tmp_path):
+    settings = RunSettings(**{**vars(SMOKE), "symmetry": True})
+    runner = quiet(train, settings, 2, tmp_path)
+    assert runner.alg.symmetry is not None and runner.alg.symmetry.use_data_augmentation
+    for p in runner.alg.actor.parameters():
+        assert torch.isfinite(p).all()
+    assert json.loads((tmp_path / "run.json").read_text())["settings"]["symmetry"] is True
+
+
 def test_max_init_level_spreads_the_starting_levels():
     levels = {}
     for top in (2, 6):

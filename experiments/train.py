@@ -3,7 +3,7 @@
     python experiments/train.py --variant hybrid --num-envs 512 --iterations 500 \\
         [--terrain flat|curriculum|grass|...] [--seed 0] [--run-dir runs/hybrid] \\
         [--resume RUN_DIR] [--init-from CHECKPOINT] [--action-std 0.8] [--heading-fraction 0.75]
-        [--estimator-lr 1e-4] [--max-init-level 6] [--symmetry]
+        [--estimator-lr 1e-4] [--max-init-level 6] [--symmetry [--mirror-loss 1.0]]
 
 Writes TensorBoard logs, ``learning_curve.csv`` and atomic checkpoints ``model_<it>.pt`` every
 ``--save-interval`` iterations into the run directory; ``--resume RUN_DIR`` continues the run
@@ -49,6 +49,12 @@ def main(argv: list[str] | None = None) -> int:
         help="mirror every PPO mini-batch left-right (a turn one way teaches the other)",
     )
     parser.add_argument(
+        "--mirror-loss",
+        type=float,
+        default=0.0,
+        help="with --symmetry: weight of the mirror loss (the actor's asymmetry, action units^2)",
+    )
+    parser.add_argument(
         "--max-init-level",
         type=int,
         default=2,
@@ -85,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
                 estimator_learning_rate=args.estimator_lr,
                 max_init_level=args.max_init_level,
                 symmetry=args.symmetry,
+                mirror_loss_coef=args.mirror_loss,
             )
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = args.run_dir or Path("runs") / f"{args.variant}-{args.terrain}-{stamp}"

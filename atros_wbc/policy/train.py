@@ -41,6 +41,10 @@ class RunSettings:
     symmetry: bool = False
     """Left-right mirror augmentation of every PPO mini-batch (:mod:`atros_wbc.policy.symmetry`):
     off in every run before the mirrored turning stage (their ``run.json`` has no such field)."""
+    mirror_loss_coef: float = 0.0
+    """With ``symmetry``: weight of rsl-rl's mirror loss, the mean squared difference between
+    the actor's action means on mirrored observations and its mirrored means on the originals
+    (action units squared); 0 = augmentation only."""
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -49,6 +53,10 @@ class RunSettings:
             raise ValueError(f"heading_fraction must be in [0, 1], got {self.heading_fraction}")
         if not (isinstance(self.max_init_level, int) and self.max_init_level >= 0):
             raise ValueError(f"max_init_level must be an integer >= 0, got {self.max_init_level}")
+        if not (self.mirror_loss_coef >= 0.0 and math.isfinite(self.mirror_loss_coef)):
+            raise ValueError(f"mirror_loss_coef must be >= 0, got {self.mirror_loss_coef}")
+        if self.mirror_loss_coef and not self.symmetry:
+            raise ValueError("mirror_loss_coef needs symmetry=True (the mirror of the batch)")
         lr = self.estimator_learning_rate
         if not (lr > 0.0 and math.isfinite(lr)):
             raise ValueError(f"estimator_learning_rate must be a positive number, got {lr}")
@@ -80,6 +88,8 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
         cfg["algorithm"]["symmetry_cfg"] = {
             "data_augmentation_func": "atros_wbc.policy.symmetry:augment",
             "use_data_augmentation": True,
+            "use_mirror_loss": settings.mirror_loss_coef > 0.0,
+            "mirror_loss_coeff": settings.mirror_loss_coef,
         }
     metadata = {"variant": settings.variant, "terrain": settings.terrain}
     log_dir = str(run_dir) if run_dir is not None else None

@@ -94,12 +94,15 @@ def test_estimator_learning_rate_is_the_runs_and_bounds_its_policy_drift(trained
 
 
 def test_symmetry_run_mirrors_every_mini_batch(tmp_path):
-    settings = RunSettings(**{**vars(SMOKE), "symmetry": True})
+    settings = RunSettings(**{**vars(SMOKE), "symmetry": True, "mirror_loss_coef": 0.5})
     runner = quiet(train, settings, 2, tmp_path)
     assert runner.alg.symmetry is not None and runner.alg.symmetry.use_data_augmentation
+    assert runner.alg.symmetry.use_mirror_loss and runner.alg.symmetry.mirror_loss_coeff == 0.5
     for p in runner.alg.actor.parameters():
         assert torch.isfinite(p).all()
     assert json.loads((tmp_path / "run.json").read_text())["settings"]["symmetry"] is True
+    with pytest.raises(ValueError, match="needs symmetry"):
+        RunSettings(mirror_loss_coef=1.0)
 
 
 def test_max_init_level_spreads_the_starting_levels():

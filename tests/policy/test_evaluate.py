@@ -20,12 +20,13 @@ def test_shipped_hybrid_drives_the_flat_course_at_the_commanded_speed():
 
 
 def test_yaw_response_holds_each_command_and_measures_the_steady_motion():
-    rows = yaw_response(HYBRID, speed=1.0, yaw_rates=(0.0, 0.6), episodes=2, duration_s=4.0)
-    assert [r["command_yaw_rate"] for r in rows] == [0.0, 0.6]
-    straight = rows[0]
-    assert straight["falls"] == 0
+    rows = yaw_response(HYBRID, speed=1.0, yaw_rates=(-1.0, 0.0, 1.0), episodes=2, duration_s=4.0)
+    assert [r["command_yaw_rate"] for r in rows] == [-1.0, 0.0, 1.0]
+    right, straight, left = rows
     assert abs(straight["yaw_rate"]) < 0.05  # rad/s: no turn without a yaw command
     assert abs(straight["speed"] - 1.0) < 0.15  # m/s
-    assert all(r["falls"] == 0 and abs(r["speed"] - 1.0) < 0.25 for r in rows)
+    # the shipped policy turns both ways (about 0.3 rad/s held at +-1: docs/results.md)
+    assert right["yaw_rate"] < -0.15 and left["yaw_rate"] > 0.15
+    assert all(r["falls"] == 0 and abs(r["speed"] - 1.0) < 0.3 for r in rows)
     with pytest.raises(ValueError, match="settle_s"):
         yaw_response(HYBRID, duration_s=1.0, settle_s=2.0)

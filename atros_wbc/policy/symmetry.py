@@ -20,23 +20,27 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from atros_wbc.robot.constants import LEGS, NUM_JOINTS
+from atros_wbc.robot.constants import ACTUATOR_NAMES, HIP_IDS, LEGS, NUM_JOINTS
 from atros_wbc.sim.config import ObservationConfig
 from atros_wbc.sim.observations import POLICY_DIM, POLICY_SLICES, critic_terms, term_slices
 from atros_wbc.sim.sensors import COLLISION_BODIES
 
-MIRROR_LEGS: tuple[int, ...] = tuple(
-    LEGS.index(leg[0] + {"R": "L", "L": "R"}[leg[1]]) for leg in LEGS
-)
+
+def _mirror_name(name: str) -> str:
+    """``FR_hip`` -> ``FL_hip`` (a leg-prefixed name on the other side; others unchanged)."""
+    leg, sep, rest = name.partition("_")
+    if leg not in LEGS:
+        return name
+    return leg[0] + {"R": "L", "L": "R"}[leg[1]] + sep + rest
+
+
+MIRROR_LEGS: tuple[int, ...] = tuple(LEGS.index(_mirror_name(leg)) for leg in LEGS)
 """Leg order of the mirrored robot: FR <-> FL, RR <-> RL (indices into ``LEGS``)."""
-_PER_LEG = NUM_JOINTS // len(LEGS)
 MIRROR_JOINTS: np.ndarray = np.array(
-    [MIRROR_LEGS[j // _PER_LEG] * _PER_LEG + j % _PER_LEG for j in range(NUM_JOINTS)]
+    [ACTUATOR_NAMES.index(_mirror_name(n)) for n in ACTUATOR_NAMES]
 )
 """Joint order of the mirrored robot (model order)."""
-MIRROR_JOINT_SIGN: np.ndarray = np.array(
-    [-1.0 if j % _PER_LEG == 0 else 1.0 for j in range(NUM_JOINTS)]
-)
+MIRROR_JOINT_SIGN: np.ndarray = np.where(np.isin(np.arange(NUM_JOINTS), HIP_IDS), -1.0, 1.0)
 """Sign of each joint's angle, speed and action under the mirror: hips (x axis) flip."""
 POLAR = np.array([1.0, -1.0, 1.0])
 AXIAL = np.array([-1.0, 1.0, -1.0])
@@ -44,14 +48,7 @@ COMMAND = np.array([1.0, -1.0, -1.0])  # vx, vy, yaw rate
 
 
 def _body_mirror() -> np.ndarray:
-    index = {name: i for i, name in enumerate(COLLISION_BODIES)}
-    order = []
-    for name in COLLISION_BODIES:
-        leg, _, part = name.partition("_")
-        if leg in LEGS:
-            name = f"{LEGS[MIRROR_LEGS[LEGS.index(leg)]]}_{part}"
-        order.append(index[name])
-    return np.array(order)
+    return np.array([COLLISION_BODIES.index(_mirror_name(n)) for n in COLLISION_BODIES])
 
 
 def mirror_map(terms: dict[str, slice], config: ObservationConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -95,19 +92,24 @@ class Mirror:
     """The mirror of every observation group of the environment and of the actions."""
 
     def __init__(self, config: ObservationConfig) -> None:
-        self.frame = mirror_map(POLICY_SLICES, config)
         critic = {**POLICY_SLICES, **term_slices(critic_terms(config), start=POLICY_DIM)}
-        self.critic = mirror_map(critic, config)
+        self.frame = self._tensors(mirror_map(POLICY_SLICES, config))
+        self.critic = self._tensors(mirror_map(critic, config))
+        self.joints = self._tensors((MIRROR_JOINTS, MIRROR_JOINT_SIGN))
+        self.velocity = self._tensors((np.arange(3), POLAR))
 
     @staticmethod
-    def _apply(x: torch.Tensor, rule: tuple[np.ndarray, np.ndarray]) -> torch.Tensor:
+    def _tensors(rule: tuple[np.ndarray, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
         index, sign = rule
-        return x[..., torch.from_numpy(index)] * torch.from_numpy(sign).to(x.dtype)
+        return torch.from_numpy(index), torch.from_numpy(sign).float()
+
+    @staticmethod
+    def _apply(x: torch.Tensor, rule: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+        index, sign = rule
+        return x[..., index] * sign.to(x.dtype)
 
     def actions(self, actions: torch.Tensor) -> torch.Tensor:
-        return actions[..., torch.from_numpy(MIRROR_JOINTS)] * torch.from_numpy(
-            MIRROR_JOINT_SIGN
-        ).to(actions.dtype)
+        return self._apply(actions, self.joints)
 
     def observations(self, obs: TensorDict) -> TensorDict:
         """Mirrored copy of ``obs`` (groups ``policy``, ``history``, ``critic``,
@@ -119,18 +121,21 @@ class Mirror:
                 "policy": self._apply(obs["policy"], self.frame),
                 "history": self._apply(frames, self.frame).reshape(history.shape),
                 "critic": self._apply(obs["critic"], self.critic),
-                "velocity_target": obs["velocity_target"] * torch.tensor(POLAR).to(history.dtype),
+                "velocity_target": self._apply(obs["velocity_target"], self.velocity),
             },
             batch_size=obs.batch_size,
         )
 
 
-_MIRRORS: dict[int, Mirror] = {}
+_MIRRORS: dict[ObservationConfig, Mirror] = {}
 
 
 def augment(env, obs: TensorDict | None = None, actions: torch.Tensor | None = None):
     """rsl-rl ``data_augmentation_func``: the batch followed by its mirror (twice the rows)."""
-    mirror = _MIRRORS.setdefault(id(env.cfg.observations), Mirror(env.cfg.observations))
+    config = env.cfg.observations
+    if config not in _MIRRORS:  # built once per observation layout, not per mini-batch
+        _MIRRORS[config] = Mirror(config)
+    mirror = _MIRRORS[config]
     if obs is not None:
         obs = torch.cat([obs, mirror.observations(obs)], dim=0)
     if actions is not None:

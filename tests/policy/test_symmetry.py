@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from atros_wbc.policy.symmetry import MIRROR_JOINT_SIGN, MIRROR_JOINTS, Mirror, augment
+from atros_wbc.policy.symmetry import COMMAND, MIRROR_JOINT_SIGN, MIRROR_JOINTS, Mirror, augment
 from atros_wbc.sim import make_env
 from atros_wbc.sim.observations import POLICY_DIM, critic_terms, height_scan_points, term_slices
 
@@ -40,7 +40,7 @@ def test_mirrored_robot_sees_the_mirrored_observations():
     )
     command = np.array([0.8, 0.2, 0.5])
     for _ in range(20):
-        env.commands[:] = [command, command * [1.0, -1.0, -1.0]]
+        env.commands[:] = [command, command * COMMAND]
         a0 = torch.from_numpy(rng.uniform(-0.5, 0.5, (1, 16)).astype(np.float32))
         obs, *_ = env.step(torch.cat([a0, mirror.actions(a0)]))
     env.close()

@@ -9,9 +9,8 @@ rows. A left turn mirrored is a right turn: with :func:`augment` every PPO mini-
 (rsl-rl-lib's ``Symmetry`` extension, Mittal et al., ICRA 2024), so a policy cannot learn to
 turn one way only.
 
-``push_velocity`` (critic only) is in the world frame, which has no mirror without the
-robot's heading: it is mirrored as if the robot faced +x (the critic sees it for 1 s after a
-push).
+The critic's ``push_velocity`` (the velocity change of the last push, seen for 1 s after it) is
+in the body frame, so it mirrors as a polar vector like the rest.
 """
 
 from __future__ import annotations

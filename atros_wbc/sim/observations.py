@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from atros_wbc.robot.constants import DEFAULT_JOINT_POS, NUM_JOINTS, WHEEL_MASK
-from atros_wbc.robot.state import yaw_of
+from atros_wbc.robot.state import quat_rotate_inverse, yaw_of
 from atros_wbc.sim.config import ObservationConfig
 from atros_wbc.sim.ground import Ground
 from atros_wbc.sim.randomization import Domain
@@ -57,7 +57,7 @@ def critic_terms(config: ObservationConfig) -> tuple[tuple[str, int], ...]:
         ("motor_strength", NUM_JOINTS),  # torque scale per joint
         ("gain_scale", 2),  # kp scale, kd scale
         ("delay", 1),  # actuation delay [s] x 50
-        ("push_velocity", 3),  # m/s, world frame, last push while active
+        ("push_velocity", 3),  # m/s, body frame, last push while active
         ("height_scan", len(config.height_scan_x) * len(config.height_scan_y)),
     )
 
@@ -136,7 +136,9 @@ def critic_observation(
     slices: dict[str, slice],
     physics_dt: float,
 ) -> np.ndarray:
-    """``(N, 57 + privileged)``: the noise-free policy frame, then :func:`critic_terms`."""
+    """``(N, 57 + privileged)``: the noise-free policy frame, then :func:`critic_terms`
+    (``push_velocity``: the world-frame velocity change [m/s] of the last push, rotated into
+    the body frame here)."""
     out = np.empty((len(clean_frame), max(s.stop for s in slices.values())), dtype=np.float32)
     out[:, :POLICY_DIM] = clean_frame
     out[:, slices["base_lin_vel"]] = state.base_lin_vel_b * config.lin_vel_scale
@@ -149,6 +151,6 @@ def critic_observation(
     out[:, slices["motor_strength"]] = domain.motor_strength
     out[:, slices["gain_scale"]] = domain.gain_scale
     out[:, slices["delay"]] = domain.delay[:, None] * physics_dt * 50.0
-    out[:, slices["push_velocity"]] = push_velocity
+    out[:, slices["push_velocity"]] = quat_rotate_inverse(state.base_quat, push_velocity)
     out[:, slices["height_scan"]] = scan
     return out

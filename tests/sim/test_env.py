@@ -12,7 +12,13 @@ from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.state import yaw_of
 from atros_wbc.sim import make_env
 from atros_wbc.sim.config import ObservationConfig
-from atros_wbc.sim.observations import POLICY_DIM, POLICY_SLICES, POLICY_TERMS, critic_terms
+from atros_wbc.sim.observations import (
+    POLICY_DIM,
+    POLICY_SLICES,
+    POLICY_TERMS,
+    critic_terms,
+    term_slices,
+)
 from atros_wbc.sim.scenarios import make_scenario
 
 QUIET = {"randomization": {"enabled": False}, "observations": {"noise": False}}
@@ -294,3 +300,25 @@ def test_heading_commands_steer_the_yaw_rate_toward_a_held_heading():
     plain = make_env(4, terrain="flat", seed=5)  # default: yaw-rate commands only
     assert not plain.heading_mode.any()
     plain.close()
+
+
+def test_critic_sees_the_last_push_in_the_body_frame():
+    """A push is a world-frame velocity change; the critic gets it rotated by the robot's
+    heading (so that the left-right mirror of the critic observation is exact)."""
+    env = make_env(16, terrain="flat", seed=11, randomization={"push_interval_s": 0.4})
+    cols = term_slices(critic_terms(ObservationConfig()), POLICY_DIM)["push_velocity"]
+    seen = 0
+    for _ in range(40):
+        obs, *_ = env.step(torch.zeros(16, 16))
+        pushed = np.flatnonzero(np.abs(env.push_velocity).sum(axis=1) > 0)
+        yaw = yaw_of(env.state.base_quat[pushed])
+        world = env.push_velocity[pushed]
+        body_x = np.cos(yaw) * world[:, 0] + np.sin(yaw) * world[:, 1]
+        body_y = -np.sin(yaw) * world[:, 0] + np.cos(yaw) * world[:, 1]
+        got = obs["critic"][pushed][:, cols].numpy()
+        np.testing.assert_allclose(got[:, 0], body_x, atol=0.03)  # roll/pitch stay small
+        np.testing.assert_allclose(got[:, 1], body_y, atol=0.03)
+        seen += pushed.size
+    assert seen > 16  # pushes happened, and the robots face many headings
+    assert np.ptp(yaw_of(env.state.base_quat)) > 1.0
+    env.close()

@@ -5,13 +5,16 @@
 (b) the full environment step (observations, rewards, resets, randomization) with the same
     constant controls, so the physics work equals (a) and b/a isolates the environment's cost;
 (c) the baseline a user would otherwise write: a Gymnasium-style single environment per robot
-    in a synchronous vector (:mod:`atros_wbc.sim.reference_env`), same models and controls.
+    in a synchronous vector (:mod:`atros_wbc.sim.reference_env`), same models and controls;
+
+and where one physics step's time goes (:func:`physics_breakdown`, MuJoCo's own timers).
 """
 
 from __future__ import annotations
 
 import time
 
+import mujoco
 import numpy as np
 import torch
 
@@ -61,6 +64,7 @@ def benchmark_sim(
     physics = _rate(lambda: sim.step(ctrl, no_delay), steps, num_envs)
     sim.state[:] = saved
     environment = _rate(lambda: env.step(zeros), steps, num_envs)
+    breakdown = physics_breakdown(env, ctrl)
     vector = SyncVectorEnv.like(env)
     zero_actions = np.zeros((num_envs, NUM_JOINTS))
     reference = _rate(lambda: vector.step(zero_actions), reference_steps, num_envs)
@@ -73,4 +77,34 @@ def benchmark_sim(
         "c_reference_steps_per_s": reference,
         "b_over_a": environment / physics,
         "b_over_c": environment / reference,
+        **breakdown,
+    }
+
+
+def physics_breakdown(env, ctrl: np.ndarray, samples: int = 8, steps: int = 200) -> dict:
+    """Mean wall time of one ``mj_step`` [us] and the shares of it spent in collision detection
+    (narrow phase: geom pairs, e.g. a tyre against the height field) and in the constraint
+    solver, from MuJoCo's timers on copies of the first ``samples`` environments (their
+    models, terrain windows and current states) stepped single-threaded with ``ctrl (N, nu)``.
+    """
+    timers = mujoco.mjtTimer
+    keys = {"step": timers.mjTIMER_STEP, "narrow": timers.mjTIMER_COL_NARROW}
+    keys["solver"] = timers.mjTIMER_CONSTRAINT
+    total = dict.fromkeys(keys, 0.0)
+    for e in range(min(samples, env.num_envs)):
+        model = env.sim.models[e]
+        data = mujoco.MjData(model)
+        data.qpos[:], data.qvel[:], data.ctrl[:] = env.sim.qpos[e], env.sim.qvel[e], ctrl[e]
+        for _ in range(steps):
+            mujoco.mj_step(model, data)
+        for name, key in keys.items():
+            total[name] += data.timer[int(key)].duration  # s, summed over the steps
+    step = total["step"]
+    if step <= 0.0:  # timers off (no timer callback)
+        return {}
+    n = min(samples, env.num_envs) * steps
+    return {
+        "mj_step_us": step / n * 1e6,
+        "collision_narrow_share": total["narrow"] / step,
+        "constraint_solver_share": total["solver"] / step,
     }

@@ -60,6 +60,12 @@ def main(argv: list[str] | None = None) -> int:
         default=2,
         help="terrain curriculum: environments start at levels 0..this (a continued run: higher)",
     )
+    parser.add_argument(
+        "--promote-distance",
+        type=float,
+        default=None,
+        help="terrain curriculum: metres from the spawn point that promote (default half a tile)",
+    )
     parser.add_argument("--run-dir", type=Path, default=None)
     parser.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR")
     parser.add_argument(
@@ -90,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
                 heading_fraction=args.heading_fraction,
                 estimator_learning_rate=args.estimator_lr,
                 max_init_level=args.max_init_level,
+                promote_distance=args.promote_distance,
                 symmetry=args.symmetry,
                 mirror_loss_coef=args.mirror_loss,
             )

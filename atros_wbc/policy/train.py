@@ -38,6 +38,10 @@ class RunSettings:
     """Terrain curriculum: environments start at levels ``0..max_init_level`` (the
     environment's default 2 in every run before stair stage D). A run continued from a
     curriculum policy can start near the levels it had reached instead of climbing back."""
+    promote_distance: float | None = None
+    """Terrain curriculum: distance from the spawn point [m] that promotes an environment
+    (``CurriculumConfig.promote_distance``); None = half a tile, as in every run before stair
+    stage F (their ``run.json`` has no such field)."""
     symmetry: bool = False
     """Left-right mirror augmentation of every PPO mini-batch (:mod:`atros_wbc.policy.symmetry`):
     off in every run before the mirrored turning stage (their ``run.json`` has no such field)."""
@@ -66,7 +70,10 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
     """Environment + runner for ``settings`` (logs and checkpoints in ``run_dir`` if given)."""
     torch.manual_seed(settings.seed)
     overrides = env_overrides(settings.variant)
-    overrides["curriculum"] = {"max_init_level": settings.max_init_level}
+    overrides["curriculum"] = {
+        "max_init_level": settings.max_init_level,
+        "promote_distance": settings.promote_distance,
+    }
     if settings.heading_fraction:
         commands = {**overrides.get("commands", {}), "heading_fraction": settings.heading_fraction}
         overrides["commands"] = commands

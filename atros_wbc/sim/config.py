@@ -8,6 +8,7 @@ field by name (``episode_length_s=10``) and a nested one with a dict (``rewards=
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -85,6 +86,15 @@ class CurriculumConfig:
 
     enabled: bool = True
     max_init_level: int = 2  # envs start at levels 0..max_init_level
+    promote_distance: float | None = None  # m from the spawn point at the episode's end that
+    # promotes; None: half a tile (legged_gym). From a stair tile's central pit half a tile is
+    # the whole flight (7-10 risers), so the population settles where every riser of it is
+    # climbed and rarely meets higher ones; a shorter distance promotes after a few risers
+
+    def __post_init__(self) -> None:
+        d = self.promote_distance
+        if d is not None and not (d > 0.0 and math.isfinite(d)):
+            raise ValueError(f"CurriculumConfig.promote_distance must be > 0 m or None, got {d}")
 
 
 @dataclass(frozen=True)

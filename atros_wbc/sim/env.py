@@ -485,9 +485,11 @@ class Go2WEnv(VecEnv):
         if self.grid is None or not self.cfg.curriculum.enabled:
             return
         distance = np.linalg.norm(self.state.base_pos[env_ids, :2] - self.spawn_xy[env_ids], axis=1)
-        tile = self.grid.config.tile_size
+        promote = self.cfg.curriculum.promote_distance
+        if promote is None:
+            promote = self.grid.config.tile_size / 2
         commanded = np.linalg.norm(self.commands[env_ids, :2], axis=1) * self.cfg.episode_length_s
-        up = distance > tile / 2
+        up = distance > promote
         down = (distance < 0.5 * commanded) & ~up
         level = self.terrain_level[env_ids] + up.astype(int) - down.astype(int)
         top = self.grid.config.num_levels

@@ -115,6 +115,9 @@ def test_max_init_level_spreads_the_starting_levels():
     for bad in (-1, 1.5):
         with pytest.raises(ValueError, match="max_init_level"):
             RunSettings(max_init_level=bad)
+    settings = RunSettings(num_envs=4, terrain="curriculum-stairs", promote_distance=2.5)
+    env = quiet(build_runner, settings, None).env
+    assert env.cfg.curriculum.promote_distance == 2.5  # reaches the environment
 
 
 def test_a_resumed_curve_keeps_the_columns_it_was_started_with(tmp_path):

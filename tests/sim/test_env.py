@@ -151,6 +151,17 @@ def test_terrain_curriculum_promotes_and_demotes():
     assert env.terrain_level[:3].tolist() == [4, 2, 4]
     assert 0 <= env.terrain_level[3] < env.grid.num_levels
     env.close()
+    # a shorter promotion distance (stair stages): 2.5 m of 2 promotes, 1.5 m demotes
+    short = make_env(2, terrain="curriculum", seed=4, curriculum={"promote_distance": 2.0})
+    short.terrain_level[:] = 3
+    short.commands[:] = (1.0, 0.0, 0.0)
+    short.sim.qpos[:, :2] = short.spawn_xy + np.array([[2.5, 0.0], [1.5, 0.0]])
+    short._read_state()
+    short._update_curriculum(np.arange(2))
+    assert short.terrain_level.tolist() == [4, 2]
+    short.close()
+    with pytest.raises(ValueError, match="promote_distance"):
+        make_env(1, terrain="curriculum", curriculum={"promote_distance": -1.0})
 
 
 def test_terrain_window_follows_the_robot_and_matches_the_height_map():

@@ -21,6 +21,7 @@ import torch
 from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.constants import NUM_JOINTS
 from atros_wbc.sim import make_env
+from atros_wbc.sim.env import Go2WEnv
 from atros_wbc.sim.reference_env import SyncVectorEnv
 
 
@@ -81,7 +82,9 @@ def benchmark_sim(
     }
 
 
-def physics_breakdown(env, ctrl: np.ndarray, samples: int = 8, steps: int = 200) -> dict:
+def physics_breakdown(
+    env: Go2WEnv, ctrl: np.ndarray, samples: int = 8, steps: int = 200
+) -> dict[str, float]:
     """Mean wall time of one ``mj_step`` [us] and the shares of it spent in collision detection
     (narrow phase: geom pairs, e.g. a tyre against the height field) and in the constraint
     solver, from MuJoCo's timers on copies of the first ``samples`` environments (their

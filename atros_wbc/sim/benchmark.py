@@ -91,10 +91,14 @@ def physics_breakdown(
     models, terrain windows and current states) stepped single-threaded with ``ctrl (N, nu)``.
     """
     timers = mujoco.mjtTimer
-    keys = {"step": timers.mjTIMER_STEP, "narrow": timers.mjTIMER_COL_NARROW}
-    keys["solver"] = timers.mjTIMER_CONSTRAINT
+    keys = {
+        "step": timers.mjTIMER_STEP,
+        "narrow": timers.mjTIMER_COL_NARROW,
+        "solver": timers.mjTIMER_CONSTRAINT,
+    }
     total = dict.fromkeys(keys, 0.0)
-    for e in range(min(samples, env.num_envs)):
+    samples = min(samples, env.num_envs)
+    for e in range(samples):
         model = env.sim.models[e]
         data = mujoco.MjData(model)
         data.qpos[:], data.qvel[:], data.ctrl[:] = env.sim.qpos[e], env.sim.qvel[e], ctrl[e]
@@ -105,9 +109,8 @@ def physics_breakdown(
     step = total["step"]
     if step <= 0.0:  # timers off (no timer callback)
         return {}
-    n = min(samples, env.num_envs) * steps
     return {
-        "mj_step_us": step / n * 1e6,
+        "mj_step_us": step / (samples * steps) * 1e6,
         "collision_narrow_share": total["narrow"] / step,
         "constraint_solver_share": total["solver"] / step,
     }

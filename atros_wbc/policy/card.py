@@ -84,10 +84,13 @@ def plot_curve(rows: list[dict[str, float]], path: Path, title: str) -> Path:
 
 
 EVALUATION_HEADING = "## Evaluation"
+STAIR_ROWS = ("stairs", "stairs_backward", "stairs_down")
+"""The card's stair courses (13 cm risers); their rows also report the ascent's completion."""
 
 
 def card_evaluation(policy_dir: Path, variant: str, episodes: int, seed: int) -> dict:
-    """The card's rows: flat at 0.5, 1.0 and 1.5 m/s, the turn course and grass at 1.0 m/s."""
+    """The card's rows: flat at 0.5, 1.0 and 1.5 m/s, the turn course and grass at 1.0 m/s, and
+    the 13 cm stair courses (up and down forwards, up backwards) at 0.5 m/s."""
     braked = variant == "legged"
     evals = {
         f"flat {v} m/s": evaluate_policy(policy_dir, "flat", episodes, seed, v, braked)
@@ -95,6 +98,10 @@ def card_evaluation(policy_dir: Path, variant: str, episodes: int, seed: int) ->
     }
     evals["turn 1.0 m/s"] = evaluate_policy(policy_dir, "turn", episodes, seed, 1.0, braked)
     evals["grass 1.0 m/s"] = evaluate_policy(policy_dir, "grass", episodes, seed, 1.0, braked)
+    for course in STAIR_ROWS:
+        evals[f"{course} 0.5 m/s"] = evaluate_policy(
+            policy_dir, course, episodes, seed, 0.5, braked
+        )
     return evals
 
 
@@ -108,15 +115,17 @@ def evaluation_section(evals: dict, episodes: int, seed: int) -> list[str]:
         "forward speed after a 1 s ramp, the yaw rate holding the course heading (on the turn "
         "course a heading switched +-45 deg, yaw rates to 1 rad/s); errors "
         "averaged after 2 s. The estimator columns compare the encoder's velocity prediction "
-        "with the true base velocity (RMSE over all steps) and with predicting zero.",
+        "with the true base velocity (RMSE over all steps) and with predicting zero. "
+        "Ascent: the share of episodes that climbed the whole flight (stair courses).",
         "",
-        "| scenario | success | falls | speed error m/s | yaw-rate error rad/s | "
+        "| scenario | success | ascent | falls | speed error m/s | yaw-rate error rad/s | "
         "estimator RMSE m/s | zero-predictor RMSE m/s |",
-        "|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, e in evals.items():
+        ascent = f"{e['ascent_completed']:.0%}" if "ascent_completed" in e else "-"
         lines.append(
-            f"| {name} | {e['success_rate']:.0%} | {e['fall_rate']:.0%} | "
+            f"| {name} | {e['success_rate']:.0%} | {ascent} | {e['fall_rate']:.0%} | "
             f"{e['speed_error_mps']:.3f} | {e['yaw_rate_error_radps']:.3f} | "
             f"{e['estimator_velocity_rmse_mps']:.3f} | {e['zero_predictor_rmse_mps']:.3f} |"
         )

@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt
 from atros_wbc.policy.evaluate import evaluate_policy
 from atros_wbc.policy.runner import checkpoint_iteration
 from atros_wbc.robot.constants import ASSETS_DIR
+from atros_wbc.sim.scenarios import DEFAULT_SPEEDS
 
 CHECKPOINTS_DIR = ASSETS_DIR.parent / "checkpoints"
 """The committed runs (policy-only checkpoints, curves, run.json)."""
@@ -90,7 +91,7 @@ STAIR_ROWS = ("stairs", "stairs_backward", "stairs_down")
 
 def card_evaluation(policy_dir: Path, variant: str, episodes: int, seed: int) -> dict:
     """The card's rows: flat at 0.5, 1.0 and 1.5 m/s, the turn course and grass at 1.0 m/s, and
-    the 13 cm stair courses (up and down forwards, up backwards) at 0.5 m/s."""
+    the stair courses (up and down forwards, up backwards) at their default speeds."""
     braked = variant == "legged"
     evals = {
         f"flat {v} m/s": evaluate_policy(policy_dir, "flat", episodes, seed, v, braked)
@@ -99,8 +100,9 @@ def card_evaluation(policy_dir: Path, variant: str, episodes: int, seed: int) ->
     evals["turn 1.0 m/s"] = evaluate_policy(policy_dir, "turn", episodes, seed, 1.0, braked)
     evals["grass 1.0 m/s"] = evaluate_policy(policy_dir, "grass", episodes, seed, 1.0, braked)
     for course in STAIR_ROWS:
-        evals[f"{course} 0.5 m/s"] = evaluate_policy(
-            policy_dir, course, episodes, seed, 0.5, braked
+        speed = DEFAULT_SPEEDS[course]
+        evals[f"{course} {speed} m/s"] = evaluate_policy(
+            policy_dir, course, episodes, seed, speed, braked
         )
     return evals
 

@@ -23,10 +23,10 @@ def test_stair_rows_report_the_ascent_and_other_rows_a_dash():
     lines = evaluation_section(evals, episodes=20, seed=100)
     header = next(line for line in lines if line.startswith("| scenario"))
     columns = [c.strip() for c in header.strip("|").split("|")]
-    rows = {line.split("|")[1].strip(): line for line in lines if line.startswith("| ")}
-    cells = {k: [c.strip() for c in v.strip("|").split("|")] for k, v in rows.items()}
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in lines]
+    cells = {r[0]: r for r in rows if r[0] in evals}
     assert columns[:4] == ["scenario", "success", "ascent", "falls"]
     assert cells["stairs 0.5 m/s"][1:4] == ["35%", "95%", "5%"]
     assert cells["flat 1.0 m/s"][1:4] == ["100%", "-", "5%"]
-    assert all(len(c) == len(columns) for c in cells.values() if c[0] != "scenario")
+    assert all(len(c) == len(columns) for c in cells.values())
     assert "seeds 100-119" in lines[0]

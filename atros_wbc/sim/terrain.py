@@ -197,9 +197,22 @@ STAIRS_CURRICULUM: dict[str, float] = {
 """Proportions of the stair-focused grid (``terrain="curriculum-stairs"``): most columns climb or
 descend stairs, a few keep the flat, grass and slope skills; no rough tiles."""
 
+STAIRS_TRACKING_CURRICULUM: dict[str, float] = {
+    "flat": 0.2,
+    "grass": 0.15,
+    "stairs_up": 0.35,
+    "stairs_down": 0.2,
+    "slope_up": 0.05,
+    "slope_down": 0.05,
+}
+"""Proportions of the stair stage's fine-tuning grid (``terrain="curriculum-stairs-flat"``):
+twice the flat columns and half again the grass of ``STAIRS_CURRICULUM``, so that a policy that
+climbs also tracks the commanded speed on open ground; still 55 % stairs."""
+
 TERRAIN_MIXES: dict[str, dict[str, float]] = {
     "curriculum": _default_proportions(),
     "curriculum-stairs": STAIRS_CURRICULUM,
+    "curriculum-stairs-flat": STAIRS_TRACKING_CURRICULUM,
 }
 """Named multi-type grids: name -> proportions (``curriculum``: TerrainConfig's default)."""
 

@@ -11,6 +11,7 @@ from atros_wbc.robot.constants import WHEEL_RADIUS
 from atros_wbc.sim.terrain import (
     CONTACT_PROFILES,
     STAIRS_CURRICULUM,
+    STAIRS_TRACKING_CURRICULUM,
     SUB_TERRAINS,
     TERRAIN_TYPES,
     TerrainConfig,
@@ -128,19 +129,21 @@ def test_column_types_give_every_positive_type_a_column():
     assert list(column_types({"slope_up": 1.0}, 3)) == [4, 4, 4]
 
 
-def test_stairs_curriculum_is_mostly_stairs_and_reaches_18_cm_risers():
-    cfg = TerrainConfig(proportions=STAIRS_CURRICULUM)
+@pytest.mark.parametrize(
+    ("proportions", "columns"),
+    [
+        (STAIRS_CURRICULUM, (2, 2, 9, 5, 1, 1)),
+        (STAIRS_TRACKING_CURRICULUM, (4, 3, 7, 4, 1, 1)),
+    ],
+    ids=["curriculum-stairs", "curriculum-stairs-flat"],
+)
+def test_stairs_curricula_are_mostly_stairs_and_reach_18_cm_risers(proportions, columns):
+    cfg = TerrainConfig(proportions=proportions)
     counts = np.bincount(column_types(cfg.proportions, cfg.num_cols), minlength=len(TERRAIN_TYPES))
     named = dict(zip(TERRAIN_TYPES, counts, strict=True))
-    assert named == {
-        "flat": 2,
-        "grass": 2,
-        "stairs_up": 9,
-        "stairs_down": 5,
-        "slope_up": 1,
-        "slope_down": 1,
-        "rough": 0,
-    }
+    kinds = ("flat", "grass", "stairs_up", "stairs_down", "slope_up", "slope_down")
+    assert named == {**dict(zip(kinds, columns, strict=True)), "rough": 0}
+    assert named["stairs_up"] + named["stairs_down"] > cfg.num_cols / 2
     # the scenario's 13 cm risers lie inside the curriculum, which goes on past 18 cm
     risers = cfg.difficulties * cfg.max_stair_height
     assert risers.max() >= 0.18 and risers.min() == 0.0

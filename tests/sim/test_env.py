@@ -224,7 +224,8 @@ def test_scenario_env_starts_at_the_scenario_and_follows_its_commands():
 
 
 def test_unknown_names_list_the_valid_ones():
-    with pytest.raises(ValueError, match="valid terrains: curriculum, curriculum-stairs, flat"):
+    valid = "valid terrains: curriculum, curriculum-stairs, curriculum-stairs-flat, flat"
+    with pytest.raises(ValueError, match=valid):
         make_env(1, terrain="lava")
     with pytest.raises(ValueError, match="valid scenarios: flat, grass, stairs"):
         make_env(1, scenario="moon")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import mujoco
 import numpy as np
 import pytest
@@ -11,7 +13,7 @@ from atros_wbc.robot import constants as C
 from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.state import yaw_of
 from atros_wbc.sim import make_env
-from atros_wbc.sim.config import ObservationConfig
+from atros_wbc.sim.config import TERRAIN_CHOICES, ObservationConfig
 from atros_wbc.sim.observations import (
     POLICY_DIM,
     POLICY_SLICES,
@@ -224,8 +226,9 @@ def test_scenario_env_starts_at_the_scenario_and_follows_its_commands():
 
 
 def test_unknown_names_list_the_valid_ones():
-    valid = "valid terrains: curriculum, curriculum-stairs, curriculum-stairs-flat, flat"
-    with pytest.raises(ValueError, match=valid):
+    valid = "valid terrains: " + ", ".join(TERRAIN_CHOICES)  # the mixes, then the types
+    assert {"curriculum-stairs-flat", "grass"} <= set(TERRAIN_CHOICES)
+    with pytest.raises(ValueError, match=re.escape(valid)):
         make_env(1, terrain="lava")
     with pytest.raises(ValueError, match="valid scenarios: flat, grass, stairs"):
         make_env(1, scenario="moon")

@@ -132,17 +132,16 @@ def test_column_types_give_every_positive_type_a_column():
 @pytest.mark.parametrize(
     ("proportions", "columns"),
     [
-        (STAIRS_CURRICULUM, (2, 2, 9, 5, 1, 1)),
-        (STAIRS_TRACKING_CURRICULUM, (4, 3, 7, 4, 1, 1)),
+        (STAIRS_CURRICULUM, (2, 2, 9, 5, 1, 1, 0)),
+        (STAIRS_TRACKING_CURRICULUM, (4, 3, 7, 4, 1, 1, 0)),
     ],
     ids=["curriculum-stairs", "curriculum-stairs-flat"],
 )
 def test_stairs_curricula_are_mostly_stairs_and_reach_18_cm_risers(proportions, columns):
     cfg = TerrainConfig(proportions=proportions)
     counts = np.bincount(column_types(cfg.proportions, cfg.num_cols), minlength=len(TERRAIN_TYPES))
+    assert tuple(counts) == columns  # in TERRAIN_TYPES order; no rough tiles
     named = dict(zip(TERRAIN_TYPES, counts, strict=True))
-    kinds = ("flat", "grass", "stairs_up", "stairs_down", "slope_up", "slope_down")
-    assert named == {**dict(zip(kinds, columns, strict=True)), "rough": 0}
     assert named["stairs_up"] + named["stairs_down"] > cfg.num_cols / 2
     # the scenario's 13 cm risers lie inside the curriculum, which goes on past 18 cm
     risers = cfg.difficulties * cfg.max_stair_height

@@ -13,6 +13,7 @@ Writes TensorBoard logs, ``learning_curve.csv`` and atomic checkpoints ``model_<
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -66,6 +67,13 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="terrain curriculum: metres from the spawn point that promote (default half a tile)",
     )
+    parser.add_argument(
+        "--rewards",
+        type=json.loads,
+        default={},
+        metavar="JSON",
+        help="reward settings over the variant's, e.g. '{\"tracking_sigma\": 0.1}'",
+    )
     parser.add_argument("--run-dir", type=Path, default=None)
     parser.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR")
     parser.add_argument(
@@ -99,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
                 promote_distance=args.promote_distance,
                 symmetry=args.symmetry,
                 mirror_loss_coef=args.mirror_loss,
+                reward_overrides=args.rewards,
             )
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = args.run_dir or Path("runs") / f"{args.variant}-{args.terrain}-{stamp}"

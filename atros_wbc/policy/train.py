@@ -7,14 +7,16 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import torch
 
 from atros_wbc.policy.config import VARIANTS, env_overrides, train_config
 from atros_wbc.policy.runner import PRPNRunner, latest_checkpoint
 from atros_wbc.sim import make_env
+from atros_wbc.sim.config import RewardConfig, with_overrides
 
 
 @dataclass
@@ -50,7 +52,17 @@ class RunSettings:
     the actor's action means on mirrored observations and its mirrored means on the originals
     (action units squared); 0 = augmentation only."""
 
+    reward_overrides: dict[str, Any] = field(default_factory=dict)
+    """Reward settings over the variant's (:class:`~atros_wbc.sim.config.RewardConfig` fields;
+    ``weights`` merged term by term), e.g. ``{"tracking_sigma": 0.1}`` or ``{"weights":
+    {"joint_torques": -1e-4}}``: a fine-tuning stage that charges what the last one did not.
+    Empty (the variant's rewards) in every run before stair stage H."""
+
     def __post_init__(self) -> None:
+        with_overrides(RewardConfig(), self.reward_overrides, path="reward_overrides.")
+        sigma = self.reward_overrides.get("tracking_sigma", 1.0)
+        if not (isinstance(sigma, (int, float)) and sigma > 0.0 and math.isfinite(sigma)):
+            raise ValueError(f"reward_overrides.tracking_sigma must be > 0, got {sigma!r}")
         if self.variant not in VARIANTS:
             raise ValueError(f"unknown variant {self.variant!r}; valid: {', '.join(VARIANTS)}")
         if not 0.0 <= self.heading_fraction <= 1.0:
@@ -66,6 +78,14 @@ class RunSettings:
             raise ValueError(f"estimator_learning_rate must be a positive number, got {lr}")
 
 
+def merge_reward_overrides(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    """``extra`` over ``base`` (``RewardConfig`` override dicts), ``weights`` merged by term."""
+    merged = {**base, **extra}
+    if "weights" in base or "weights" in extra:
+        merged["weights"] = {**base.get("weights", {}), **extra.get("weights", {})}
+    return merged
+
+
 def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
     """Environment + runner for ``settings`` (logs and checkpoints in ``run_dir`` if given)."""
     torch.manual_seed(settings.seed)
@@ -74,6 +94,10 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
         "max_init_level": settings.max_init_level,
         "promote_distance": settings.promote_distance,
     }
+    if settings.reward_overrides:
+        overrides["rewards"] = merge_reward_overrides(
+            overrides.get("rewards", {}), settings.reward_overrides
+        )
     if settings.heading_fraction:
         commands = {**overrides.get("commands", {}), "heading_fraction": settings.heading_fraction}
         overrides["commands"] = commands

@@ -120,6 +120,26 @@ def test_max_init_level_spreads_the_starting_levels():
     assert env.cfg.curriculum.promote_distance == 2.5  # reaches the environment
 
 
+def test_reward_overrides_reach_the_environment_over_the_variants_weights(tmp_path):
+    extra = {"tracking_sigma": 0.1, "weights": {"joint_torques": -1e-4}}
+    settings = RunSettings(num_envs=4, terrain="flat", variant="no-energy", reward_overrides=extra)
+    rewards = quiet(build_runner, settings, None).env.cfg.rewards
+    assert rewards.tracking_sigma == 0.1 and rewards.weights["joint_torques"] == -1e-4
+    assert rewards.weights["energy_legs"] == 0.0  # the variant's own weights stay
+    assert rewards.weights["tracking_lin_vel"] == 1.0  # terms not named keep their defaults
+    run_dir = tmp_path / "run"
+    small = RunSettings(**{**vars(SMOKE), "reward_overrides": {"tracking_sigma": 0.1}})
+    quiet(train, small, 1, run_dir)
+    resumed = quiet(train, RunSettings(), 2, run_dir, resume=True)  # settings from run.json
+    assert resumed.env.cfg.rewards.tracking_sigma == 0.1
+    with pytest.raises(ValueError, match=r"reward_overrides\.tracking_sigmas"):
+        RunSettings(reward_overrides={"tracking_sigmas": 0.1})
+    with pytest.raises(ValueError, match="unknown reward terms"):
+        RunSettings(reward_overrides={"weights": {"torque": -1.0}})
+    with pytest.raises(ValueError, match="tracking_sigma must be > 0"):
+        RunSettings(reward_overrides={"tracking_sigma": 0.0})
+
+
 def test_a_resumed_curve_keeps_the_columns_it_was_started_with(tmp_path):
     quiet(train, SMOKE, 2, tmp_path)
     curve = tmp_path / "learning_curve.csv"

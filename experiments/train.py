@@ -84,6 +84,11 @@ def main(argv: list[str] | None = None) -> int:
         help="start a new run from this checkpoint's networks (e.g. flat -> grass)",
     )
     parser.add_argument(
+        "--init-env",
+        action="store_true",
+        help="with --init-from: start from its environment state too (curriculum levels kept)",
+    )
+    parser.add_argument(
         "--action-std",
         type=float,
         default=None,
@@ -117,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
                 run_dir,
                 init_from=args.init_from,
                 action_std=args.action_std,
+                init_env=args.init_env,
             )
     except (CheckpointError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -245,6 +245,23 @@ class PRPNRunner(OnPolicyRunner):
         return state.get("infos")
 
 
+def load_env_state(runner: PRPNRunner, path: str | Path) -> None:
+    """Put checkpoint ``path``'s environment state (terrain levels, command curriculum, episode
+    progress, randomized models, simulator state) into ``runner``'s environment: a fine-tune
+    then starts where the checkpoint's policy was trained instead of restarting the curricula.
+    The checkpoint must be of the same terrain and number of environments."""
+    state = torch.load(path, weights_only=False)
+    if "env_state" not in state:
+        raise CheckpointError(f"checkpoint {path} holds no environment state (stripped)")
+    saved, ours = state.get("metadata", {}).get("terrain"), runner.metadata.get("terrain")
+    if saved and ours and saved != ours:
+        raise CheckpointError(f"checkpoint {path} was trained on terrain {saved!r}, not {ours!r}")
+    try:
+        runner.env.load_state_dict(state["env_state"])
+    except (ValueError, KeyError) as exc:
+        raise CheckpointError(f"environment state of {path} does not fit: {exc}") from exc
+
+
 def strip_checkpoint(path: str | Path, out: str | Path) -> Path:
     """Write a copy of checkpoint ``path`` without the environment state (a few MB instead of
     tens): enough to continue training with ``--init-from`` (a new run, not bit-identical)."""

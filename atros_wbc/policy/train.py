@@ -14,7 +14,7 @@ from typing import Any
 import torch
 
 from atros_wbc.policy.config import VARIANTS, env_overrides, train_config
-from atros_wbc.policy.runner import PRPNRunner, latest_checkpoint
+from atros_wbc.policy.runner import PRPNRunner, latest_checkpoint, load_env_state
 from atros_wbc.sim import make_env
 from atros_wbc.sim.config import RewardConfig, with_overrides
 
@@ -140,6 +140,7 @@ def train(
     resume: bool = False,
     init_from: Path | None = None,
     action_std: float | None = None,
+    init_env: bool = False,
 ) -> PRPNRunner:
     """Train ``settings`` until ``iterations`` iterations are done, in ``run_dir``.
 
@@ -148,10 +149,14 @@ def train(
     optimizer state (e.g. a flat-ground policy continued on grass), iteration count restarting.
     ``action_std``: set the policy's action noise (every action's std, in action units) at the
     start of a new run, e.g. to explore again after ``init_from`` a policy whose noise has
-    shrunk (PPO learns it on from there).
+    shrunk (PPO learns it on from there). ``init_env``: with ``init_from``, the environment
+    starts in the checkpoint's state too (terrain levels, command curriculum; same terrain and
+    number of environments): a fine-tune of a curriculum policy that keeps its curricula.
     """
     if action_std is not None and not (action_std > 0.0 and math.isfinite(action_std)):
         raise ValueError(f"action_std must be a positive number, got {action_std}")
+    if init_env and init_from is None:
+        raise ValueError("init_env takes the environment state of init_from: give a checkpoint")
     if resume and action_std is not None:
         raise ValueError("action_std starts a new run; a resumed run keeps its learned noise")
     run_dir = Path(run_dir)
@@ -173,6 +178,8 @@ def train(
         if init_from is not None:
             runner.load(str(init_from), restore_env=False)
             runner.current_learning_iteration = 0
+            if init_env:
+                load_env_state(runner, init_from)
             print(f"initialized from {init_from}", flush=True)
         if action_std is not None:
             set_action_std(runner, action_std)
@@ -181,6 +188,7 @@ def train(
             "started": time.strftime("%Y-%m-%d %H:%M:%S"),
             "init_from": str(init_from) if init_from else None,
             "action_std": action_std,
+            "init_env": init_env,
         }
         settings_file.write_text(json.dumps(record, indent=2))
     runner.learn_until(iterations)

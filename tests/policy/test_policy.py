@@ -74,6 +74,37 @@ def test_init_from_with_a_new_action_noise(trained, tmp_path):
         train(SMOKE, 1, tmp_path / "c", resume=True, action_std=0.5)
 
 
+def test_init_env_starts_a_fine_tune_in_the_checkpoints_environment_state(tmp_path):
+    source_dir = tmp_path / "stairs"
+    stairs = RunSettings(num_envs=8, terrain="curriculum-stairs", seed=1, max_init_level=6)
+    quiet(train, RunSettings(**{**vars(stairs), "save_interval": 1}), 1, source_dir)
+    saved = torch.load(latest_checkpoint(source_dir), weights_only=False)["env_state"]
+    fine = RunSettings(**{**vars(stairs), "seed": 7})  # another seed: other levels and draws
+    fresh = quiet(build_runner, fine, None).env
+    assert not np.array_equal(fresh.terrain_level, saved["buffers"]["terrain_level"])
+    runner = quiet(
+        train, fine, 0, tmp_path / "fine", init_from=latest_checkpoint(source_dir), init_env=True
+    )
+    env = runner.env.state_dict()
+    for name, value in saved["domain"].items():  # the randomized robots and terrain levels
+        np.testing.assert_array_equal(env["domain"][name], value)
+    np.testing.assert_array_equal(runner.env.terrain_level, saved["buffers"]["terrain_level"])
+    assert runner.current_learning_iteration == 0  # a new run, counted from 0
+    assert json.loads((tmp_path / "fine" / "run.json").read_text())["init_env"] is True
+    with pytest.raises(ValueError, match="give a checkpoint"):
+        train(fine, 1, tmp_path / "x", init_env=True)
+    other = RunSettings(**{**vars(stairs), "num_envs": 4})
+    with pytest.raises(CheckpointError, match="8 environments"):
+        quiet(
+            train, other, 0, tmp_path / "y", init_from=latest_checkpoint(source_dir), init_env=True
+        )
+    flat = RunSettings(**{**vars(stairs), "terrain": "flat"})
+    with pytest.raises(CheckpointError, match="terrain 'curriculum-stairs'"):
+        quiet(
+            train, flat, 0, tmp_path / "z", init_from=latest_checkpoint(source_dir), init_env=True
+        )
+
+
 def test_estimator_learning_rate_is_the_runs_and_bounds_its_policy_drift(trained, tmp_path):
     run_dir, _ = trained
     source = latest_checkpoint(run_dir)  # saved with the estimator optimizer at 1e-3

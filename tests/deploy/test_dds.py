@@ -381,6 +381,10 @@ def test_policy_drives_the_bridged_robot_over_loopback_dds() -> None:
     # the log integrates over the loop's wall clock; a bridge behind real time (a slow machine)
     # ran less physics: scale by its simulated over its wall time
     estimated *= pace
+    if pace < 0.9:
+        # the loop's clock and the physics drifted apart: the integral is no longer comparable
+        lag_ms = bridge["max_lag_s"] * 1e3
+        pytest.skip(f"bridge at {pace:.2f} x real time (max lag {lag_ms:.0f} ms)")
     assert abs(estimated - bridge["distance_m"]) < 0.25 * bridge["distance_m"]
 
 

@@ -78,14 +78,6 @@ class RunSettings:
             raise ValueError(f"estimator_learning_rate must be a positive number, got {lr}")
 
 
-def merge_reward_overrides(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
-    """``extra`` over ``base`` (``RewardConfig`` override dicts), ``weights`` merged by term."""
-    merged = {**base, **extra}
-    if "weights" in base or "weights" in extra:
-        merged["weights"] = {**base.get("weights", {}), **extra.get("weights", {})}
-    return merged
-
-
 def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
     """Environment + runner for ``settings`` (logs and checkpoints in ``run_dir`` if given)."""
     torch.manual_seed(settings.seed)
@@ -95,9 +87,9 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
         "promote_distance": settings.promote_distance,
     }
     if settings.reward_overrides:
-        overrides["rewards"] = merge_reward_overrides(
-            overrides.get("rewards", {}), settings.reward_overrides
-        )
+        # the variant's rewards, then the run's over them (with_overrides merges the weights)
+        variant_rewards = with_overrides(RewardConfig(), overrides.get("rewards", {}))
+        overrides["rewards"] = with_overrides(variant_rewards, settings.reward_overrides)
     if settings.heading_fraction:
         commands = {**overrides.get("commands", {}), "heading_fraction": settings.heading_fraction}
         overrides["commands"] = commands

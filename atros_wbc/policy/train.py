@@ -60,9 +60,6 @@ class RunSettings:
 
     def __post_init__(self) -> None:
         with_overrides(RewardConfig(), self.reward_overrides, path="reward_overrides.")
-        sigma = self.reward_overrides.get("tracking_sigma", 1.0)
-        if not (isinstance(sigma, (int, float)) and sigma > 0.0 and math.isfinite(sigma)):
-            raise ValueError(f"reward_overrides.tracking_sigma must be > 0, got {sigma!r}")
         if self.variant not in VARIANTS:
             raise ValueError(f"unknown variant {self.variant!r}; valid: {', '.join(VARIANTS)}")
         if not 0.0 <= self.heading_fraction <= 1.0:

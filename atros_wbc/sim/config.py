@@ -108,6 +108,7 @@ class TerminationConfig:
 DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     # HIMLoco structure (Go1 config), Go2W base height from HIMLoco-for-Go2W
     "tracking_lin_vel": 1.0,
+    "tracking_lin_vel_fine": 0.0,  # off by default; stair stage I turns it on
     "tracking_ang_vel": 0.5,
     "lin_vel_z": -2.0,
     "ang_vel_xy": -0.05,
@@ -145,6 +146,7 @@ class RewardConfig:
 
     weights: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_REWARD_WEIGHTS))
     tracking_sigma: float = 0.25  # (m/s)^2 and (rad/s)^2
+    tracking_fine_sigma: float = 0.05  # (m/s)^2, tracking_lin_vel_fine's kernel
     base_height_target: float = 0.40  # m above the terrain
     foot_clearance_target: float = 0.08  # m, wheel bottom above the terrain while swinging
     air_time_target: float = 0.25  # s, feet_air_time pays each swing's air time up to this
@@ -157,6 +159,12 @@ class RewardConfig:
     soft_joint_limit: float = 0.9  # fraction of the joint range before joint_limits penalizes
     only_positive: bool = True  # total clipped at 0 per step (legged_gym): no reward for dying
     scale_by_dt: bool = True  # rewards x control period, as legged_gym / HIMLoco
+
+    def __post_init__(self) -> None:
+        for name in ("tracking_sigma", "tracking_fine_sigma"):
+            sigma = getattr(self, name)
+            if not (isinstance(sigma, (int, float)) and sigma > 0.0 and math.isfinite(sigma)):
+                raise ValueError(f"RewardConfig.{name} must be > 0 (m/s)^2, got {sigma!r}")
 
 
 @dataclass(frozen=True)

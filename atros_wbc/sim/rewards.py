@@ -58,6 +58,14 @@ def tracking_lin_vel(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     return np.exp(-err / c.tracking_sigma)
 
 
+def tracking_lin_vel_fine(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+    """``tracking_lin_vel`` with the narrower ``tracking_fine_sigma``: steep near zero error,
+    where the wide kernel is flat (0.1 m/s slow costs 4 % of it at sigma 0.25, 18 % of this one
+    at 0.05), and ~0 at the large errors of a hard climb, which it leaves to the wide kernel."""
+    err = np.sum((s.command[:, :2] - s.base_lin_vel_b[:, :2]) ** 2, axis=1)
+    return np.exp(-err / c.tracking_fine_sigma)
+
+
 def tracking_ang_vel(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     return np.exp(-((s.command[:, 2] - s.base_ang_vel_b[:, 2]) ** 2) / c.tracking_sigma)
 
@@ -191,6 +199,7 @@ REWARD_TERMS: dict[str, RewardFn] = {
     fn.__name__: fn
     for fn in (
         tracking_lin_vel,
+        tracking_lin_vel_fine,
         tracking_ang_vel,
         lin_vel_z,
         ang_vel_xy,

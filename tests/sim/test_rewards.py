@@ -46,7 +46,7 @@ def ideal() -> R.RewardInputs:
 
 def violate(term: str, s: R.RewardInputs) -> None:
     """Make env 1 violate (or, for rewards, miss) ``term``."""
-    if term == "tracking_lin_vel":
+    if term in ("tracking_lin_vel", "tracking_lin_vel_fine"):
         s.base_lin_vel_b[1, 0] = 0.2
     elif term == "tracking_ang_vel":
         s.base_ang_vel_b[1, 2] = -0.5
@@ -88,6 +88,7 @@ def violate(term: str, s: R.RewardInputs) -> None:
 
 STEPPING = set(LEGGED_STEPPING_WEIGHTS)  # off by default; tested on their own below
 REWARDS = {"tracking_lin_vel", "tracking_ang_vel", "feet_air_time", "trot_contact", "riser_lift"}
+FINE_TUNING = {"tracking_lin_vel_fine": 0.5}  # off by default, a reward where a stage turns it on
 
 
 def test_weights_name_existing_terms_and_penalties_are_negative():
@@ -95,7 +96,8 @@ def test_weights_name_existing_terms_and_penalties_are_negative():
     weights = {**DEFAULT_REWARD_WEIGHTS, **LEGGED_STEPPING_WEIGHTS}
     for name, weight in weights.items():
         assert (weight > 0) == (name in REWARDS), name
-    assert all(DEFAULT_REWARD_WEIGHTS[name] == 0.0 for name in STEPPING)
+    assert all(weight > 0 for weight in FINE_TUNING.values())
+    assert all(DEFAULT_REWARD_WEIGHTS[name] == 0.0 for name in STEPPING | set(FINE_TUNING))
 
 
 @pytest.mark.parametrize("term", sorted(set(R.REWARD_TERMS) - STEPPING - {"riser_lift"}))
@@ -110,8 +112,22 @@ def test_term_sign_on_constructed_case(term):
     else:
         assert values[0] == pytest.approx(0.0, abs=1e-12)
         assert values[1] > 0.0
-    weighted = DEFAULT_REWARD_WEIGHTS[term] * values
+    weighted = (DEFAULT_REWARD_WEIGHTS[term] or FINE_TUNING[term]) * values
     assert weighted[1] < weighted[0]  # violating is always worse
+
+
+def test_fine_tracking_kernel_is_steep_where_the_wide_one_is_flat():
+    """0.1 m/s slow costs the wide kernel (sigma 0.25) 4 %, the fine one (0.05) 18 %; at a hard
+    climb's 0.8 m/s error the fine kernel pays nothing and leaves the gradient to the wide one."""
+    s = ideal()
+    s.base_lin_vel_b[0, 0], s.base_lin_vel_b[1, 0] = 0.9, 0.2
+    wide, fine = R.tracking_lin_vel(s, CFG), R.tracking_lin_vel_fine(s, CFG)
+    np.testing.assert_allclose(wide, np.exp(-np.array([0.01, 0.64]) / 0.25))
+    np.testing.assert_allclose(fine, np.exp(-np.array([0.01, 0.64]) / 0.05))
+    assert 1.0 - wide[0] < 0.04 and 1.0 - fine[0] > 0.18
+    assert fine[1] < 1e-5 < wide[1]
+    with pytest.raises(ValueError, match="tracking_fine_sigma must be > 0"):
+        RewardConfig(tracking_fine_sigma=0.0)
 
 
 def test_energy_terms_are_the_mechanical_power_of_each_group():

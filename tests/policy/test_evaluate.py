@@ -13,7 +13,7 @@ HYBRID = POLICIES_DIR / "hybrid"
 def test_shipped_hybrid_drives_the_flat_course_at_the_commanded_speed():
     result = evaluate_policy(HYBRID, "flat", episodes=2, seed=0, speed=1.0)
     assert result["success_rate"] == 1.0 and result["fall_rate"] == 0.0
-    assert result["speed_error_mps"] < 0.15
+    assert result["speed_error_mps"] < 0.1  # m/s, issue 8's flat target
     assert result["flat_completed"] == 1.0
     # the estimator knows the body velocity far better than guessing zero
     assert result["estimator_velocity_rmse_mps"] < 0.3 * result["zero_predictor_rmse_mps"]

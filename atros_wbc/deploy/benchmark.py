@@ -5,7 +5,8 @@ Two paths, each running the shipped hybrid policy with its safety filter on flat
 ``sim-dds`` (the sim-to-sim bridge in its own process, every state and command over DDS on the
 loopback interface: the hardware code path). Reported: the period's median and 99th percentile,
 the 99th percentile of its deviation from nominal (jitter), the share of periods more than one
-period late, and the loop's own compute per tick (p50, p99) in lockstep simulation.
+period late, and the loop's own compute per tick (p50, p99) in lockstep simulation; and the
+message CRC (:func:`atros_wbc.deploy.unitree.message_crc`) against the SDK's, side by side.
 """
 
 from __future__ import annotations
@@ -24,6 +25,29 @@ def _controller():
     from atros_wbc.policy.runtime import PolicyRuntime
 
     return SafeActionController(PolicyRuntime(ASSETS_DIR / "policies" / "hybrid"), SafetyFilter())
+
+
+def benchmark_crc(repeats: int = 2000) -> dict[str, float]:
+    """Per-message CRC time [ms] of the SDK's ``CRC().Crc`` and of ``message_crc`` on the same
+    ``LowCmd_`` / ``LowState_``, interleaved in rounds (a noisy machine slows both alike)."""
+    from atros_wbc.deploy import unitree as U
+    from atros_wbc.deploy.interface import damping_command
+
+    sdk = U.load_sdk()
+    out: dict[str, float] = {}
+    messages = {"lowcmd": U.encode_lowcmd(damping_command()), "lowstate": sdk.default_lowstate()}
+    for name, msg in messages.items():
+        best = {"sdk": np.inf, "ours": np.inf}
+        for _ in range(5):
+            for key, crc in (("sdk", sdk.crc.Crc), ("ours", U.message_crc)):
+                t0 = time.perf_counter()
+                for _ in range(repeats // 5):
+                    crc(msg)
+                best[key] = min(best[key], (time.perf_counter() - t0) / (repeats // 5) * 1e3)
+        out[f"crc_{name}_sdk_ms"] = best["sdk"]
+        out[f"crc_{name}_ms"] = best["ours"]
+        out[f"crc_{name}_speedup"] = best["sdk"] / best["ours"]
+    return out
 
 
 def benchmark_deploy(duration_s: float = 10.0, backends: tuple[str, ...] = ("sim", "sim-dds")):
@@ -72,4 +96,6 @@ def benchmark_deploy(duration_s: float = 10.0, backends: tuple[str, ...] = ("sim
             policy = result.log.time >= result.policy_start
             pos = result.log.base_pos[policy]
             out[f"{name}_distance_m"] = float(np.linalg.norm(pos[-1, :2] - pos[0, :2]))
+    if "sim-dds" in backends:
+        out.update(benchmark_crc())
     return out

@@ -65,6 +65,8 @@ class BridgeStats:
     wall_time: float = 0.0  # s, wall time running
     max_lag_s: float = 0.0  # s, worst lag of simulation behind real time (before catching up)
     distance_m: float = 0.0  # m, ground truth: horizontal distance of the base from its start
+    physics_wall_s: float = 0.0  # s, wall time spent stepping the physics (and motor law)
+    publish_wall_s: float = 0.0  # s, wall time spent encoding and writing rt/lowstate
 
 
 class SimDDSBridge:
@@ -148,6 +150,7 @@ class SimDDSBridge:
         start_xy = robot.data.qpos[0:2].copy()
         steps = 0  # physics steps since t0
         next_publish = t0
+        physics_wall = publish_wall = 0.0
         while not self._stop.is_set():
             now = time.perf_counter()
             elapsed = now - t0
@@ -163,8 +166,11 @@ class SimDDSBridge:
                 n = min(due, max(1, round(MAX_CATCH_UP_S / dt)))
                 robot.step(n * dt)
                 steps += n
+            stepped = time.perf_counter()
+            physics_wall += stepped - now
             if now >= next_publish:
                 self._publisher.Write(encode_lowstate(robot.read()))
+                publish_wall += time.perf_counter() - stepped
                 with self._lock:
                     self.stats.states_published += 1
                 next_publish += self.state_period
@@ -175,6 +181,8 @@ class SimDDSBridge:
                 self.stats.sim_time = robot.time - sim0
                 self.stats.distance_m = float(np.linalg.norm(robot.data.qpos[0:2] - start_xy))
                 self.stats.wall_time = time.perf_counter() - t0
+                self.stats.physics_wall_s = physics_wall
+                self.stats.publish_wall_s = publish_wall
             next_step = t0 + (steps + max(1, round(COMMAND_PERIOD_S / dt))) * dt
             wait = min(next_step, next_publish) - time.perf_counter()
             if wait > 0.0:

@@ -27,6 +27,11 @@ through.
 from __future__ import annotations
 
 import atexit
+import ctypes
+import dataclasses
+import functools
+import operator
+import struct
 import threading
 import time
 from types import SimpleNamespace
@@ -207,11 +212,67 @@ def _float32(name: str, x: np.ndarray, n: int) -> np.ndarray:
     return a32
 
 
+# The bytes the robot's CRC covers: each message as the C struct of unitree_sdk2 (little-endian,
+# natural alignment), the layout the SDK's Python ``CRC`` packs too (LowCmd_ 812 bytes,
+# LowState_ 1180), every 32-bit word but the last (the ``crc`` field itself).
+_CRC_LAYOUTS = {
+    "unitree_go.msg.dds_.LowCmd_": struct.Struct("<4B4IH2x" + "B3x5f3I" * 20 + "4B" + "55Bx2I"),
+    "unitree_go.msg.dds_.LowState_": struct.Struct(
+        "<4B4IH2x" + "13fb3x" + "B3x7fb3x3I" * 20 + "4BiH4b15H" + "8hI41B3xf2b2x2f4h2I"
+    ),
+}
+
+
+@functools.cache
+def _struct_getter(cls: type) -> operator.attrgetter | None:
+    """One getter of all fields of IDL struct class ``cls``, in declaration order (the order
+    of its C struct); None for other types."""
+    if not dataclasses.is_dataclass(cls):
+        return None
+    return operator.attrgetter(*(f.name for f in dataclasses.fields(cls)))
+
+
+def _leaves(value: Any, out: list[Any]) -> None:
+    """Append the scalar fields of an IDL message to ``out`` in declaration order (the order of
+    its C struct)."""
+    for item in _struct_getter(type(value))(value):
+        if isinstance(item, (list, bytes)):  # arrays (uint8 ones arrive from DDS as bytes)
+            if item and _struct_getter(type(item[0])) is not None:
+                for element in item:
+                    _leaves(element, out)
+            else:
+                out.extend(item)
+        elif _struct_getter(type(item)) is not None:
+            _leaves(item, out)
+        else:
+            out.append(item)
+
+
+def message_crc(msg: LowCmd_ | LowState_) -> int:
+    """The robot's CRC32 of a ``LowCmd_`` or ``LowState_``, equal to the SDK's ``CRC().Crc``.
+
+    The SDK packs field by field in Python, 0.2-0.7 ms a message, a large part of the sim
+    bridge's 500 Hz state stream; here the struct is packed in one call and its words go
+    to the SDK's C CRC core as one array (1.9 x faster, ``experiments/benchmark.py deploy``).
+    Off Linux (no C core) the SDK's own.
+    Raises ``struct.error`` for a field that does not pack, ``KeyError`` for another message."""
+    crc = load_sdk().crc
+    core = getattr(crc, "crc_lib", None)
+    if core is None:
+        return int(crc.Crc(msg))
+    values: list[Any] = []
+    _leaves(msg, values)
+    packed = _CRC_LAYOUTS[msg.__idl_typename__].pack(*values)
+    words = np.frombuffer(packed, dtype="<u4")[:-1].astype(np.uint32)  # native order, owned
+    pointer = words.ctypes.data_as(ctypes.POINTER(ctypes.c_uint32))
+    return int(core.crc32_core(pointer, words.size))
+
+
 def crc_ok(msg: LowCmd_ | LowState_) -> bool:
     """Whether ``msg.crc`` is the CRC32 of the message (``LowCmd_`` or ``LowState_``)."""
     try:
-        return int(load_sdk().crc.Crc(msg)) == int(msg.crc)
-    except (OverflowError, TypeError, ValueError):  # a field that does not pack
+        return message_crc(msg) == int(msg.crc)
+    except (OverflowError, TypeError, ValueError, struct.error):  # a field that does not pack
         return False
 
 
@@ -240,7 +301,7 @@ def encode_lowcmd(cmd: MotorCommand) -> LowCmd_:
         slot.kp = float(fields["kp"][i])
         slot.kd = float(fields["kd"][i])
         slot.tau = float(fields["tau"][i])
-    msg.crc = sdk.crc.Crc(msg)
+    msg.crc = message_crc(msg)
     return msg
 
 
@@ -298,7 +359,7 @@ def encode_lowstate(state: LowState) -> LowState_:
         msg.power_v = float(state.battery_voltage)
     if state.battery_current is not None:
         msg.power_a = float(state.battery_current)
-    msg.crc = sdk.crc.Crc(msg)
+    msg.crc = message_crc(msg)
     return msg
 
 

@@ -106,6 +106,48 @@ def test_lowcmd_crc_detects_corruption() -> None:
     assert not U.crc_ok(msg)
 
 
+def randomize_fields(value, rng: np.random.Generator) -> None:
+    """Every scalar field of an IDL message (nested structs and arrays too) set to a random
+    value of its kind: floats in +-100, integers in 0..100 (inside every field's range)."""
+    import dataclasses
+
+    for f in dataclasses.fields(value):
+        item = getattr(value, f.name)
+        if dataclasses.is_dataclass(item):
+            randomize_fields(item, rng)
+        elif isinstance(item, list):
+            for i, x in enumerate(item):
+                if dataclasses.is_dataclass(x):
+                    randomize_fields(x, rng)
+                else:
+                    item[i] = type(x)(
+                        rng.uniform(-100, 100) if isinstance(x, float) else rng.integers(101)
+                    )
+        elif isinstance(item, float):
+            setattr(value, f.name, float(np.float32(rng.uniform(-100, 100))))
+        else:
+            setattr(value, f.name, int(rng.integers(101)))
+
+
+@needs_sdk
+@pytest.mark.parametrize("kind", ["lowcmd", "lowstate"])
+def test_message_crc_equals_the_sdks_on_every_field(kind: str) -> None:
+    """The one-call packing agrees with the SDK's CRC bit for bit, with every field (reserved
+    ones, BMS, remote, ...) random, so a field out of order or a wrong pad shows."""
+    sdk = U.load_sdk()
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        msg = sdk.default_lowcmd() if kind == "lowcmd" else sdk.default_lowstate()
+        randomize_fields(msg, rng)
+        assert U.message_crc(msg) == int(sdk.crc.Crc(msg))
+        wire = type(msg).deserialize(msg.serialize())  # uint8 arrays come back as bytes
+        assert U.message_crc(wire) == U.message_crc(msg)
+    msg.crc = U.message_crc(msg)
+    assert U.crc_ok(msg)
+    msg.reserve += 1  # the last word the CRC covers (the crc field follows)
+    assert not U.crc_ok(msg)
+
+
 @needs_sdk
 def test_lowcmd_rejects_non_finite_and_decodes_motor_off_as_no_torque() -> None:
     for bad in (np.nan, np.inf, 1e39):  # 1e39 overflows float32
@@ -357,12 +399,18 @@ def test_policy_drives_the_bridged_robot_over_loopback_dds() -> None:
     finally:
         backend.close()
     bridge = backend.meta["bridge"]
+    # where the bridge's wall time went (physics vs encoding + writing states): in the skips
+    spent = (
+        f"physics {bridge['physics_wall_s']:.2f} s for {bridge['sim_time']:.2f} s simulated, "
+        f"{bridge['states_published']} states published in {bridge['publish_wall_s']:.2f} s"
+    )
     rate = bridge["states_published"] / max(bridge["wall_time"], 1e-9)
     if rate < 250.0 and result.reason != "completed":
         # a closed loop on states this late is not the robot's: the policy then fights lag
         pytest.skip(
             f"this machine ran the bridge at {rate:.0f} Hz of states (< 250 Hz; max lag "
-            f"{bridge['max_lag_s'] * 1e3:.0f} ms): too slow for real-time control ({result.detail})"
+            f"{bridge['max_lag_s'] * 1e3:.0f} ms; {spent}): too slow for real-time control "
+            f"({result.detail})"
         )
     assert result.reason == "completed", result.detail
     # loopback DDS delivers the bridge's state stream (its rate is the machine's: a 2-core VM
@@ -384,7 +432,7 @@ def test_policy_drives_the_bridged_robot_over_loopback_dds() -> None:
     if pace < 0.9:
         # the loop's clock and the physics drifted apart: the integral is no longer comparable
         lag_ms = bridge["max_lag_s"] * 1e3
-        pytest.skip(f"bridge at {pace:.2f} x real time (max lag {lag_ms:.0f} ms)")
+        pytest.skip(f"bridge at {pace:.2f} x real time (max lag {lag_ms:.0f} ms; {spent})")
     assert abs(estimated - bridge["distance_m"]) < 0.25 * bridge["distance_m"]
 
 

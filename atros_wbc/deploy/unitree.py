@@ -253,7 +253,7 @@ def message_crc(msg: LowCmd_ | LowState_) -> int:
 
     The SDK packs field by field in Python, 0.2-0.7 ms a message, a large part of the sim
     bridge's 500 Hz state stream; here the struct is packed in one call and its words go
-    to the SDK's C CRC core as one array (1.9 x faster, ``experiments/benchmark.py deploy``).
+    to the SDK's C CRC core as one array (1.7-1.9 x faster: ``benchmark.py deploy``).
     Off Linux (no C core) the SDK's own.
     Raises ``struct.error`` for a field that does not pack, ``KeyError`` for another message."""
     crc = load_sdk().crc

@@ -53,17 +53,20 @@ class RewardInputs:
 RewardFn = Callable[[RewardInputs, RewardConfig], np.ndarray]
 
 
+def _lin_vel_error_sq(s: RewardInputs) -> np.ndarray:
+    """``(N,)`` squared horizontal velocity error [(m/s)^2], command minus base, body frame."""
+    return np.sum((s.command[:, :2] - s.base_lin_vel_b[:, :2]) ** 2, axis=1)
+
+
 def tracking_lin_vel(s: RewardInputs, c: RewardConfig) -> np.ndarray:
-    err = np.sum((s.command[:, :2] - s.base_lin_vel_b[:, :2]) ** 2, axis=1)
-    return np.exp(-err / c.tracking_sigma)
+    return np.exp(-_lin_vel_error_sq(s) / c.tracking_sigma)
 
 
 def tracking_lin_vel_fine(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     """``tracking_lin_vel`` with the narrower ``tracking_fine_sigma``: steep near zero error,
     where the wide kernel is flat (0.1 m/s slow costs 4 % of it at sigma 0.25, 18 % of this one
     at 0.05), and ~0 at the large errors of a hard climb, which it leaves to the wide kernel."""
-    err = np.sum((s.command[:, :2] - s.base_lin_vel_b[:, :2]) ** 2, axis=1)
-    return np.exp(-err / c.tracking_fine_sigma)
+    return np.exp(-_lin_vel_error_sq(s) / c.tracking_fine_sigma)
 
 
 def tracking_ang_vel(s: RewardInputs, c: RewardConfig) -> np.ndarray:

@@ -17,7 +17,10 @@ import numpy as np
 from atros_wbc.energy import report
 from atros_wbc.energy.summary import summarize
 from atros_wbc.evaluation import POLICIES_DIR, EpisodeResult, evaluate
-from atros_wbc.sim.scenarios import make_scenario, segments_reached
+from atros_wbc.sim.scenarios import StairGeometry, make_scenario, segments_reached
+
+PROFILE_STEP = 0.005
+"""Sampling step of the terrain profile under the base-height plot [m]."""
 
 SUMMARY_KEYS = (
     "success_rate",
@@ -104,6 +107,7 @@ def run_comparison(
     progress=None,
     render: bool = False,
     notify=print,
+    stairs: StairGeometry | None = None,
 ) -> list[dict]:
     """Run everything and write the output folder; returns the summary rows. With ``render``,
     offscreen snapshots too (or a note why the machine cannot render)."""
@@ -116,9 +120,17 @@ def run_comparison(
     except OSError as exc:
         raise OSError(f"cannot write the output folder {out_dir}: {exc.strerror or exc}") from exc
     results = evaluate(
-        terrain, controllers, episodes, seed, duration, speed, policies_dir, progress=progress
+        terrain,
+        controllers,
+        episodes,
+        seed,
+        duration,
+        speed,
+        policies_dir,
+        progress=progress,
+        stairs=stairs,
     )
-    scenario = make_scenario(terrain, seed=seed, speed=speed)
+    scenario = make_scenario(terrain, seed=seed, speed=speed, stairs=stairs)
     episode_rows = [episode_row(r, scenario.segments) for r in results]
     rows = summary_rows(episode_rows, controllers)
     for r in results:
@@ -130,13 +142,12 @@ def run_comparison(
     report.plot_cot_bars(runs, partial / "cot.png")
     report.plot_speed_tracking(runs, partial / "speed.png")
     report.plot_mode_usage(runs, partial / "modes.png")
-    hm = scenario.heightmap
-    x0, x1, _, _ = hm.extent
-    xs = np.linspace(x0, x1, 400)
-    profile = hm.height_at(xs, np.zeros_like(xs))
+    x0, x1, _, _ = scenario.terrain.extent
+    xs = np.arange(x0, x1, PROFILE_STEP)  # fine enough to draw a riser as a vertical edge
+    profile = scenario.terrain.height_at(xs, np.zeros_like(xs))
     report.plot_base_height(runs, partial / "base_height.png", xs, profile)
     if render:
-        rendered = render_snapshots(results, terrain, seed, partial)
+        rendered = render_snapshots(results, terrain, seed, partial, stairs=stairs)
         if isinstance(rendered, str):
             notify(rendered)
     if out_dir.exists():
@@ -172,7 +183,12 @@ def format_table(rows: list[dict]) -> str:
 
 
 def render_snapshots(
-    results: list[EpisodeResult], terrain: str, seed: int, out_dir: Path, count: int = 4
+    results: list[EpisodeResult],
+    terrain: str,
+    seed: int,
+    out_dir: Path,
+    count: int = 4,
+    stairs: StairGeometry | None = None,
 ) -> list[Path] | str:
     """Offscreen snapshots of each controller's first episode, replayed from its log (``count``
     evenly spaced times, one PNG strip per controller). Returns the paths, or the reason why
@@ -182,7 +198,7 @@ def render_snapshots(
 
     from atros_wbc.evaluation import ScenarioWorld
 
-    world = ScenarioWorld(make_scenario(terrain, seed=seed))
+    world = ScenarioWorld(make_scenario(terrain, seed=seed, stairs=stairs))
     try:
         renderer = mujoco.Renderer(world.model, height=360, width=480)
     except Exception as exc:  # no GL library / context on this machine

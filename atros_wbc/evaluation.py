@@ -26,8 +26,14 @@ from atros_wbc.robot.constants import (
 from atros_wbc.robot.model import compile_model, load_robot_spec, standing_qpos
 from atros_wbc.robot.state import quat_rotate_inverse, yaw_of
 from atros_wbc.sim.runs import robot_state
-from atros_wbc.sim.scenarios import SCENARIO_NAMES, START_OFFSET_RAD, Scenario, make_scenario
-from atros_wbc.sim.scene import add_heightfield
+from atros_wbc.sim.scenarios import (
+    SCENARIO_NAMES,
+    START_OFFSET_RAD,
+    Scenario,
+    StairGeometry,
+    make_scenario,
+)
+from atros_wbc.sim.scene import add_terrain
 from atros_wbc.sim.sensors import SensorLayout, add_env_sensors
 from atros_wbc.trajectory import TrajectoryLog
 
@@ -83,24 +89,26 @@ class EpisodeResult:
 
 
 class ScenarioWorld:
-    """A scenario's MuJoCo model (torque mode, the whole course as one height field)."""
+    """A scenario's MuJoCo model (torque mode, the whole course as one height field and its
+    box geoms)."""
 
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
         spec = load_robot_spec()
-        geom = add_heightfield(spec, scenario.heightmap, name="ground")
-        geom.priority = 1
-        geom.rgba = [0.55, 0.62, 0.5, 1.0]
+        geoms = add_terrain(spec, scenario.terrain, name="ground")
+        geoms[0].rgba = [0.55, 0.62, 0.5, 1.0]
         spec.worldbody.add_light(
             pos=[0, 0, 5], dir=[0.3, 0.2, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
         )
         profile = scenario.contact_profile
-        geom.friction = [float(np.mean(profile.friction)), 0.005, 0.0001]
-        geom.solref = list(profile.solref)
+        for geom in geoms:
+            geom.priority = 1
+            geom.friction = [float(np.mean(profile.friction)), 0.005, 0.0001]
+            geom.solref = list(profile.solref)
         add_env_sensors(spec)
         self.model = compile_model(spec, "torque")
         self.layout = SensorLayout.from_model(self.model)
-        self.mass = float(mujoco.mj_getTotalmass(self.model))  # the height field is on world
+        self.mass = float(mujoco.mj_getTotalmass(self.model))  # the ground is on world
         wheel_dofs = FLOATING_BASE_NV + WHEEL_IDS
         self.model.dof_frictionloss[wheel_dofs] = profile.wheel_friction_loss(self.mass)
 
@@ -111,7 +119,7 @@ class ScenarioWorld:
         qpos[3:7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
         noise = rng.uniform(-START_OFFSET_RAD, START_OFFSET_RAD, len(LEG_IDS))
         qpos[7 + LEG_IDS] = DEFAULT_JOINT_POS[LEG_IDS] + noise
-        qpos[2] += self.scenario.heightmap.height_at(*self.scenario.start_xy) + 0.005
+        qpos[2] += self.scenario.start_height + 0.005
         return qpos
 
 
@@ -195,7 +203,7 @@ def run_episode(
 def _fell(world: ScenarioWorld, data: mujoco.MjData, sens: np.ndarray) -> bool:
     up = quat_rotate_inverse(data.qpos[3:7], np.array([0.0, 0.0, 1.0]))
     tilted = up[2] < np.cos(np.radians(MAX_TILT_DEG))
-    ground = world.scenario.heightmap.height_at(data.qpos[0], data.qpos[1])
+    ground = world.scenario.terrain.height_at(data.qpos[0], data.qpos[1])
     low = data.qpos[2] - ground < MIN_BASE_HEIGHT
     trunk = sens[world.layout.collision][0] > 0
     return bool(tilted or low or trunk or not np.all(np.isfinite(data.qpos)))
@@ -210,8 +218,10 @@ def evaluate(
     speed: float | None = None,
     policies_dir: Path = POLICIES_DIR,
     progress: Callable[[str], None] | None = None,
+    stairs: StairGeometry | None = None,
 ) -> list[EpisodeResult]:
-    """All ``controllers`` x ``episodes`` seeded episodes of one scenario."""
+    """All ``controllers`` x ``episodes`` seeded episodes of one scenario (``stairs``: the
+    flight of a stair scenario, its default if None)."""
     if scenario_name not in SCENARIO_NAMES:
         raise EvaluationError(
             f"unknown terrain {scenario_name!r}; valid: {', '.join(SCENARIO_NAMES)}"
@@ -224,7 +234,10 @@ def evaluate(
     worlds: dict[int, ScenarioWorld] = {}
     for episode in range(episodes):
         episode_seed = seed + episode
-        scenario = make_scenario(scenario_name, seed=episode_seed, speed=speed)
+        try:
+            scenario = make_scenario(scenario_name, seed=episode_seed, speed=speed, stairs=stairs)
+        except ValueError as exc:
+            raise EvaluationError(str(exc)) from exc
         key = episode_seed if scenario_name == "grass" else 0  # only grass varies by seed
         if key not in worlds:
             worlds[key] = ScenarioWorld(scenario)

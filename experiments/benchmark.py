@@ -1,8 +1,10 @@
 """Benchmarks, measured side by side in one run and printed as rates and ratios.
 
-    python experiments/benchmark.py sim [train] [wbc] [safety] [deploy] [--quick] [--num-envs N]
+    python experiments/benchmark.py sim [terrain] [train] [wbc] [safety] [deploy] [--quick]
+        [--num-envs N] [--terrain NAME] [--symmetry]
 
-Areas: ``sim`` (physics limit vs environment vs per-environment baseline), ``train``
+Areas: ``sim`` (physics limit vs environment vs per-environment baseline), ``terrain`` (the
+box stair curriculum vs the plane vs the same stairs as a 5 cm height field), ``train``
 (environment plus PPO update vs environment alone), ``wbc`` (whole-body QP tick), ``safety``
 (safety-filter call), ``deploy`` (deployment loop period and jitter, in-process simulation and
 over DDS through the sim-to-sim bridge). Results and the commands that produced them
@@ -14,7 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-AREAS = ("sim", "train", "wbc", "safety", "deploy")
+AREAS = ("sim", "terrain", "train", "wbc", "safety", "deploy")
 
 
 def run_sim(args: argparse.Namespace) -> dict:
@@ -26,12 +28,25 @@ def run_sim(args: argparse.Namespace) -> dict:
     return benchmark_sim(n, steps, reference_steps, terrain=terrain, num_threads=args.threads)
 
 
+def run_terrain(args: argparse.Namespace) -> dict:
+    from atros_wbc.sim.benchmark import benchmark_terrains
+
+    n = args.num_envs or 256
+    return benchmark_terrains(n, 12 if args.quick else 30, num_threads=args.threads)
+
+
 def run_train(args: argparse.Namespace) -> dict:
     from atros_wbc.policy.benchmark import benchmark_train
 
     n = args.num_envs or (128 if args.quick else 512)
     terrain = args.terrain or "flat"
-    return benchmark_train(n, 1 if args.quick else 3, terrain=terrain, num_threads=args.threads)
+    return benchmark_train(
+        n,
+        1 if args.quick else 3,
+        terrain=terrain,
+        num_threads=args.threads,
+        symmetry=args.symmetry,
+    )
 
 
 def run_wbc(args: argparse.Namespace) -> dict:
@@ -59,6 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--num-envs", type=int, default=None)
     parser.add_argument("--terrain", default=None, help="sim: curriculum, train: flat")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--symmetry", action="store_true", help="train: mirrored PPO batches")
     args = parser.parse_args(argv)
     unknown = [a for a in args.areas if a not in AREAS]
     if unknown:
@@ -67,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     runners = {
         "sim": run_sim,
+        "terrain": run_terrain,
         "train": run_train,
         "wbc": run_wbc,
         "safety": run_safety,

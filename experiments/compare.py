@@ -4,7 +4,7 @@
         [--terrain flat|grass|stairs|stairs_backward|stairs_down|slope|turn]
         [--controllers hybrid,hybrid+safety,no-energy,legged,wbc-drive,wbc-step] [--episodes 3]
         [--seed 0] [--duration S] [--speed V] [--out results/compare-<terrain>]
-        [--policies assets/policies] [--render]
+        [--policies assets/policies] [--render] [--riser M] [--tread M] [--steps N]
 
 Writes summary.csv, episodes.csv, trajectories/*.csv and PNG plots to the output folder and
 prints the summary table. The README's main job.
@@ -24,6 +24,7 @@ from tqdm import tqdm
 
 from atros_wbc.compare import format_table, run_comparison
 from atros_wbc.evaluation import CONTROLLERS, POLICIES_DIR, EvaluationError
+from atros_wbc.sim.scenarios import add_stair_arguments, stair_geometry_from
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -39,7 +40,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--render", action="store_true", help="offscreen snapshots (MUJOCO_GL=osmesa or egl)"
     )
+    add_stair_arguments(parser)
     args = parser.parse_args(argv)
+    try:
+        stairs = stair_geometry_from(args, args.terrain)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     out = args.out or Path("results") / f"compare-{args.terrain}"
     if args.episodes < 1:
@@ -64,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
             progress=progress,
             render=args.render,
             notify=lambda message: tqdm.write(message),
+            stairs=stairs,
         )
     except (EvaluationError, OSError) as exc:
         bar.close()

@@ -3,6 +3,8 @@
     python experiments/evaluate.py POLICY_DIR --card [--episodes 20] [--seed 100]
     python experiments/evaluate.py POLICY_DIR --robustness [--episodes 20] [--speed 1.0] [--seed 0]
     python experiments/evaluate.py POLICY_DIR --yaw-response [--episodes 4] [--speed 1.0]
+    python experiments/evaluate.py POLICY_DIR --scenario stairs [--riser 0.14] [--tread 0.28]
+        [--steps 5] [--episodes 20] [--speed 0.5] [--seed 0] [--randomized]
 
 ``--card`` re-runs the card's evaluation (flat 0.5/1.0/1.5 m/s, turn and grass 1.0 m/s) and
 replaces the evaluation section of ``training_card.md`` and ``evaluation.json`` (the training
@@ -10,6 +12,10 @@ record stays).
 ``--robustness`` runs ``atros_wbc.policy.evaluate.ROBUSTNESS_CASES`` on flat ground (pushes,
 payload, friction, latency, motor strength; training randomization on, the named quantity
 fixed) and prints a Markdown table.
+``--scenario`` runs one evaluation course in the batched environment (nominal, or with the
+training randomization under ``--randomized``) and prints its success, falls, tracking and the
+share of episodes that completed each segment; the stair courses take ``--riser``, ``--tread``,
+``--steps``.
 ``--yaw-response`` holds constant commands (``--speed``, yaw rates from -1 to 1 rad/s) on flat
 ground and prints the steady yaw rate the policy reaches for each (``yaw_response``).
 """
@@ -18,7 +24,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
+
+from atros_wbc.sim.scenarios import SCENARIO_NAMES, add_stair_arguments, stair_geometry_from
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -27,12 +36,37 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--card", action="store_true")
     parser.add_argument("--robustness", action="store_true")
     parser.add_argument("--yaw-response", action="store_true")
+    parser.add_argument("--scenario", default=None, help=", ".join(SCENARIO_NAMES))
+    parser.add_argument(
+        "--randomized", action="store_true", help="scenario: training randomization"
+    )
+    add_stair_arguments(parser)
     parser.add_argument("--episodes", type=int, default=None, help="default 20 (yaw response 4)")
-    parser.add_argument("--speed", type=float, default=1.0, help="robustness, yaw response: m/s")
+    parser.add_argument(
+        "--speed",
+        type=float,
+        default=None,
+        help="m/s; robustness, yaw response: 1.0, scenario: its own",
+    )
     parser.add_argument("--seed", type=int, default=None, help="card: 100, robustness: 0")
     args = parser.parse_args(argv)
-    if not (args.card or args.robustness or args.yaw_response):
-        parser.error("give --card, --robustness and/or --yaw-response")
+    if not (args.card or args.robustness or args.yaw_response or args.scenario):
+        parser.error("give --card, --robustness, --yaw-response and/or --scenario")
+    if not (args.policy / "policy.json").is_file():
+        print(f"error: no policy.json in {args.policy}", file=sys.stderr)
+        return 2
+    stairs = None
+    if args.scenario is not None:
+        if args.scenario not in SCENARIO_NAMES:
+            valid = ", ".join(SCENARIO_NAMES)
+            print(f"error: unknown scenario {args.scenario!r}; valid: {valid}", file=sys.stderr)
+            return 2
+        try:
+            stairs = stair_geometry_from(args, args.scenario)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    speed = 1.0 if args.speed is None else args.speed
     episodes = 20 if args.episodes is None else args.episodes
     braked = json.loads((args.policy / "policy.json").read_text())["variant"] == "legged"
     if args.card:
@@ -44,8 +78,8 @@ def main(argv: list[str] | None = None) -> int:
         from atros_wbc.policy.evaluate import evaluate_robustness
 
         seed = 0 if args.seed is None else args.seed
-        results = evaluate_robustness(args.policy, episodes, seed, args.speed, braked)
-        print(f"{args.policy} on flat at {args.speed} m/s, {episodes} episodes per case\n")
+        results = evaluate_robustness(args.policy, episodes, seed, speed, braked)
+        print(f"{args.policy} on flat at {speed} m/s, {episodes} episodes per case\n")
         print("| case | success | falls | speed error m/s | yaw-rate error rad/s |")
         print("|---|---|---|---|---|")
         for name, r in results.items():
@@ -58,15 +92,34 @@ def main(argv: list[str] | None = None) -> int:
 
         n = 4 if args.episodes is None else args.episodes
         rows = yaw_response(
-            args.policy, args.speed, episodes=n, seed=args.seed or 0, wheels_braked=braked
+            args.policy, speed, episodes=n, seed=args.seed or 0, wheels_braked=braked
         )
-        print(f"{args.policy} on flat at {args.speed} m/s, {n} episodes per command\n")
+        print(f"{args.policy} on flat at {speed} m/s, {n} episodes per command\n")
         print("| yaw-rate command rad/s | yaw rate rad/s | speed m/s | falls |")
         print("|---|---|---|---|")
         for r in rows:
             print(
                 f"| {r['command_yaw_rate']:+.1f} | {r['yaw_rate']:+.2f} | {r['speed']:.2f} | "
                 f"{r['falls']} |"
+            )
+    if args.scenario is not None:
+        from atros_wbc.policy.evaluate import evaluate_policy
+
+        result = evaluate_policy(
+            args.policy,
+            args.scenario,
+            episodes,
+            seed=args.seed or 0,
+            speed=args.speed,
+            wheels_braked=braked,
+            perturbation=None if args.randomized else {"enabled": False},
+            stairs=stairs,
+        )
+        where = stairs or "default geometry"
+        print(f"{args.policy} on {args.scenario} ({where}), {episodes} episodes")
+        for key, value in result.items():
+            print(
+                f"  {key:32s} {value:.3g}" if isinstance(value, float) else f"  {key:32s} {value}"
             )
     return 0
 

@@ -133,7 +133,7 @@ class SimRobot:
             d.qpos[7 + LEG_IDS] = LYING_JOINT_POS[LEG_IDS]
             mujoco.mj_kinematics(m, d)
             lowest = min(d.geom(name).xpos[2] - m.geom(name).size[0] for name in WHEEL_BODY_NAMES)
-            ground = self.world.scenario.heightmap.height_at(*d.qpos[0:2])
+            ground = self.world.scenario.terrain.height_at(*d.qpos[0:2])
             d.qpos[2] += ground - lowest + 0.002
         mujoco.mj_forward(m, d)
         self.command = damping_command()

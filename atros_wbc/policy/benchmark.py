@@ -13,11 +13,18 @@ from atros_wbc.policy.train import RunSettings, build_runner
 
 
 def benchmark_train(
-    num_envs: int = 512, iterations: int = 3, terrain: str = "flat", num_threads: int = 2
+    num_envs: int = 512,
+    iterations: int = 3,
+    terrain: str = "flat",
+    num_threads: int = 2,
+    symmetry: bool = False,
 ) -> dict[str, float]:
-    """Env-steps/s of the environment alone (random actions) and of full PPO iterations."""
+    """Env-steps/s of the environment alone (random actions) and of full PPO iterations
+    (``symmetry``: mirrored mini-batches, as the stair recipe trains)."""
     torch.set_num_threads(num_threads)
-    settings = RunSettings(num_envs=num_envs, terrain=terrain, num_threads=num_threads)
+    settings = RunSettings(
+        num_envs=num_envs, terrain=terrain, num_threads=num_threads, symmetry=symmetry
+    )
     with contextlib.redirect_stdout(io.StringIO()):
         runner = build_runner(settings, None)
         runner.logger.total_iterations = iterations + 1
@@ -35,6 +42,7 @@ def benchmark_train(
     return {
         "num_envs": num_envs,
         "terrain": terrain,
+        "symmetry": symmetry,
         "env_only_steps_per_s": env_rate,
         "training_steps_per_s": train_rate,
         "training_over_env": train_rate / env_rate,

@@ -18,7 +18,7 @@ import onnxruntime as ort
 import torch
 
 from atros_wbc.sim import make_env
-from atros_wbc.sim.scenarios import make_scenario, segments_reached
+from atros_wbc.sim.scenarios import StairGeometry, make_scenario, segments_reached
 
 ROBUSTNESS_CASES: dict[str, dict] = {
     "nominal": {},
@@ -42,16 +42,18 @@ def evaluate_policy(
     wheels_braked: bool = False,
     settle_s: float = 2.0,
     perturbation: dict | None = None,
+    stairs: StairGeometry | None = None,
 ) -> dict[str, float]:
     """Success rate, speed tracking, estimator error and the share of episodes that completed
     each course segment (``<segment>_completed``) of ``episodes`` seeded episodes.
 
     ``speed``: the scenario's travel speed (m/s); ``settle_s``: tracking errors are averaged
     after this time (the command ramp and the start transient); ``perturbation``: randomization
-    overrides (e.g. a :data:`ROBUSTNESS_CASES` entry; pushes are off unless it sets them).
+    overrides (e.g. a :data:`ROBUSTNESS_CASES` entry; pushes are off unless it sets them);
+    ``stairs``: the flight of a stair scenario (its default if None).
     """
     session = _session(policy_dir)
-    course = make_scenario(scenario, seed=seed, speed=speed)
+    course = make_scenario(scenario, seed=seed, speed=speed, stairs=stairs)
     env = make_env(
         episodes,
         seed=seed,
@@ -59,6 +61,7 @@ def evaluate_policy(
         episode_length_s=course.duration,
         wheels_braked=wheels_braked,
         scenario_speed=speed,
+        scenario_stairs=None if stairs is None else (stairs.riser, stairs.tread, stairs.steps),
         randomization={"push_velocity": 0.0, **(perturbation or {})},
     )
     obs = env.get_observations()

@@ -12,6 +12,7 @@ and where one physics step's time goes (:func:`physics_breakdown`, MuJoCo's own 
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import mujoco
@@ -114,3 +115,46 @@ def physics_breakdown(
         "collision_narrow_share": total["narrow"] / step,
         "constraint_solver_share": total["solver"] / step,
     }
+
+
+TERRAIN_CASES: dict[str, dict] = {
+    "plane": {"terrain": "flat"},
+    "stairs (boxes)": {"terrain": "curriculum-stairs"},
+    "stairs (height field, 5 cm)": {"terrain": "curriculum-stairs", "terrain_sampled": True},
+}
+"""The worlds of :func:`benchmark_terrains`: the plane, the stair curriculum with box stairs,
+and the same curriculum with its boxes burnt into a 5 cm height field (the ramp stairs this
+project trained on before)."""
+
+
+def benchmark_terrains(
+    num_envs: int = 256, steps: int = 30, num_threads: int = 2, seed: int = 0
+) -> dict[str, float]:
+    """Env-steps/s of the full environment step in each :data:`TERRAIN_CASES` world, side by
+    side, under two protocols: ``standing`` (constant zero actions, pushes off: the physics of
+    robots standing, as :func:`benchmark_sim`) and ``random`` (actions ~ N(0, 0.5), robots
+    falling and resetting as early in training); and each rate over the plane's."""
+    torch.set_num_threads(1)
+    out: dict[str, float] = {"num_envs": num_envs, "threads": num_threads}
+    for name, kwargs in TERRAIN_CASES.items():
+        env = make_env(
+            num_envs,
+            seed=seed,
+            num_threads=num_threads,
+            randomization={"push_velocity": 0.0},
+            **kwargs,
+        )
+        zeros = torch.zeros(num_envs, NUM_JOINTS)
+        for _ in range(5):
+            env.step(zeros)
+        out[f"standing {name}"] = _rate(lambda e=env, a=zeros: e.step(a), steps, num_envs)
+        gen = torch.Generator().manual_seed(seed)
+        actions = [torch.randn(num_envs, NUM_JOINTS, generator=gen) * 0.5 for _ in range(8)]
+        cycle = itertools.cycle(actions)
+        out[f"random {name}"] = _rate(lambda e=env, c=cycle: e.step(next(c)), steps, num_envs)
+        env.close()
+    for protocol in ("standing", "random"):
+        plane = out[f"{protocol} plane"]
+        for name in list(TERRAIN_CASES)[1:]:
+            out[f"{protocol} {name} / plane"] = out[f"{protocol} {name}"] / plane
+    return out

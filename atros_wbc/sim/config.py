@@ -176,6 +176,7 @@ class EnvConfig:
     terrain: str = "curriculum"  # TERRAIN_CHOICES; "flat" is an infinite plane (fastest)
     scenario: str | None = None  # evaluation scenario name (overrides terrain and commands)
     scenario_speed: float | None = None  # the scenario's travel speed [m/s]; None: its default
+    scenario_stairs: tuple | None = None  # (riser [m], tread [m], steps) of a stair scenario
     episode_length_s: float = 20.0
     physics_dt: float = PHYSICS_DT
     decimation: int = DECIMATION
@@ -184,6 +185,7 @@ class EnvConfig:
     wheel_brake_kd: float = 5.0  # N m s/rad, wheel velocity gain while braked
     terrain_window_m: float = 8.0  # side of the height-field window each env carries
     terrain_window_recenter_m: float = 2.0  # recentre when the base is this far from its centre
+    terrain_sampled: bool = False  # benchmarks only: boxes burnt into the height field (ramps)
     observations: ObservationConfig = field(default_factory=ObservationConfig)
     commands: CommandConfig = field(default_factory=CommandConfig)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)

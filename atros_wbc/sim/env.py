@@ -37,7 +37,13 @@ from atros_wbc.sim.observations import (
 )
 from atros_wbc.sim.randomization import Domain, NominalModel, randomize
 from atros_wbc.sim.rewards import RewardInputs, advance_air_time, compute_rewards
-from atros_wbc.sim.scenarios import START_OFFSET_RAD, Scenario, heading_rate, make_scenario
+from atros_wbc.sim.scenarios import (
+    START_OFFSET_RAD,
+    Scenario,
+    StairGeometry,
+    heading_rate,
+    make_scenario,
+)
 from atros_wbc.sim.sensors import SensorLayout, add_env_sensors
 from atros_wbc.sim.sim_state import SimState
 from atros_wbc.sim.terrain import (
@@ -67,15 +73,20 @@ class Go2WEnv(VecEnv):
         self.scenario: Scenario | None = None
         self.grid: TerrainGrid | None = None
         if cfg.scenario is not None:
-            self.scenario = make_scenario(cfg.scenario, seed=cfg.seed, speed=cfg.scenario_speed)
-            heightmap = self.scenario.heightmap
+            stairs = None if cfg.scenario_stairs is None else StairGeometry(*cfg.scenario_stairs)
+            self.scenario = make_scenario(
+                cfg.scenario, seed=cfg.seed, speed=cfg.scenario_speed, stairs=stairs
+            )
+            terrain = self.scenario.terrain
         elif cfg.terrain == "flat":
-            heightmap = None
+            terrain = None
         else:
             mix = TERRAIN_MIXES.get(cfg.terrain, {cfg.terrain: 1.0})
             self.grid = generate_terrain(TerrainConfig(proportions=mix), seed=cfg.seed)
-            heightmap = self.grid.heightmap
-        self.ground = Ground(heightmap, cfg.terrain_window_m, cfg.terrain_window_recenter_m)
+            terrain = self.grid.terrain
+        if cfg.terrain_sampled and terrain is not None:
+            terrain = terrain.sampled()
+        self.ground = Ground(terrain, cfg.terrain_window_m, cfg.terrain_window_recenter_m)
 
         # --- the model and the batch ----------------------------------------------------------
         spec = load_robot_spec()
@@ -85,7 +96,7 @@ class Go2WEnv(VecEnv):
         self.sim = BatchedSim(model, n, cfg.decimation, cfg.num_threads)
         self.ground.bind(self.sim.models)
         self.sensors = SensorLayout.from_model(model)
-        self._nominal = NominalModel.from_model(model, self.ground.geom_id(model))
+        self._nominal = NominalModel.from_model(model, self.ground.geom_ids(model))
         self._qpos_stand = standing_qpos(model)
         self._kd_nominal = cfg.motor_kd
 
@@ -255,7 +266,8 @@ class Go2WEnv(VecEnv):
                 "substep_state": sim.substep_state.copy(),
                 "substep_sensors": sim.substep_sensors.copy(),
             },
-            "window_index": getattr(self.ground, "window_index", None),
+            "window_index": None if self.ground.is_plane else self.ground.window_index.copy(),
+            "box_center": None if self.ground.is_plane else self.ground.box_center.copy(),
             "obs": {k: v.numpy().copy() for k, v in self._obs.items()},
             "models": {
                 f: np.stack([getattr(m, f) for m in sim.models]) for f in self._MODEL_FIELDS
@@ -286,9 +298,9 @@ class Go2WEnv(VecEnv):
                 getattr(model, f)[...] = value
         if state["window_index"] is not None:
             ids = np.arange(self.num_envs)
-            hm = self.ground.heightmap
-            centre = np.asarray(hm.origin) + state["window_index"] * hm.resolution
-            self.ground.recenter(ids, centre + self.ground._half)
+            self.ground.recenter(ids, self.ground.window_start(state["window_index"]))
+            if self.ground.num_slots:
+                self.ground.recenter_boxes(ids, state["box_center"])
         self._read_state()
         self._obs = TensorDict(
             {k: torch.from_numpy(v.copy()) for k, v in state["obs"].items()},
@@ -312,9 +324,9 @@ class Go2WEnv(VecEnv):
         )
 
     def _out_of_bounds(self) -> np.ndarray:
-        if self.ground.heightmap is None:
+        if self.ground.is_plane:
             return np.zeros(self.num_envs, dtype=bool)
-        x0, x1, y0, y1 = self.ground.heightmap.extent
+        x0, x1, y0, y1 = self.ground.terrain.extent
         margin = 1.0
         x, y = self.state.base_pos[:, 0], self.state.base_pos[:, 1]
         return (x < x0 + margin) | (x > x1 - margin) | (y < y0 + margin) | (y > y1 - margin)

@@ -1,14 +1,24 @@
-"""The ground under a batch of robots: an infinite plane, or a height map carried as a window.
+"""The ground under a batch of robots: a plane, or a :class:`Terrain` carried as windows.
 
-Each environment's MuJoCo model holds a square height-field *window* of the world height map
-(``window_m`` wide) centred near its robot; when the robot moves ``recenter_m`` away from the
-window centre, the window is rewritten around it (a slice copy into ``model.hfield_data`` and a
-move of the static body that carries the geom). The robot's world coordinates never jump, the
-terrain it sees is the world terrain, and each model stays small (an 8 m window at 5 cm is
-161 x 161 samples, about 100 kB), so 1024 independently randomized models fit in memory.
+Each environment's MuJoCo model holds
 
-The ground geom has priority 1, so its friction and solref define every robot-ground contact and
-domain randomization of the ground only touches the ground geom.
+* a square height-field *window* of the world height map (``window_m`` wide) centred near its
+  robot; when the robot moves ``recenter_m`` away from the window centre, the window is
+  rewritten around it (a slice copy into ``model.hfield_data`` and a move of the static body
+  that carries the geom). An 8 m window at 5 cm is 161 x 161 samples, about 100 kB;
+* a *pool* of box geoms on a second static body, posed as the world's boxes (stairs, curbs)
+  that overlap a smaller square (``box_window_m``) around the robot, clipped to it, and
+  re-posed when the robot moves ``box_recenter_m`` from its centre. Unused geoms are parked
+  below the window with collisions off. After a re-pose the body's bounding-volume hierarchy
+  (MuJoCo's mid-phase) is refitted, so collision pruning stays exact. Where the height-field
+  window is hidden under boxes around the robot it is lowered out of reach of the robot
+  (nothing to collide with), which keeps stair tiles as fast as boxes alone.
+
+The robot's world coordinates never jump, the terrain it touches is the world terrain, and each
+model stays small, so 1024 independently randomized models fit in memory.
+
+Every ground geom has priority 1, so its friction and solref define every robot-ground contact
+and domain randomization of the ground only touches the ground geoms (:meth:`geom_ids`).
 """
 
 from __future__ import annotations
@@ -16,23 +26,50 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from atros_wbc.sim.boxes import Boxes, pool_size
 from atros_wbc.sim.scene import TERRAIN_BASE_THICKNESS, add_flat_ground
-from atros_wbc.sim.terrain import HeightMap
+from atros_wbc.sim.terrain import Terrain
 
 GROUND_NAME = "ground"
+BOXES_NAME = "ground_boxes"
+GROUND_RGBA = [0.45, 0.5, 0.45, 1]
+BOX_RGBA = [0.6, 0.58, 0.52, 1]
+PARK_DEPTH = 5.0
+"""How far below the lowest terrain point parked box geoms and a lowered height field lie [m]."""
+CONTACT_REACH = 0.6
+"""Horizontal reach [m] from the base centre within which the robot can touch the ground (legs
+and wheels; the Go2W's wheel centres sit about 0.36 m from it); the box window is re-posed
+before it leaves this margin."""
 
 
 class Ground:
-    """A plane (``heightmap=None``) or a world height map with per-environment windows."""
+    """The plane (``terrain=None``) or a world terrain with per-environment windows."""
 
     def __init__(
-        self, heightmap: HeightMap | None, window_m: float = 8.0, recenter_m: float = 2.0
+        self,
+        terrain: Terrain | None,
+        window_m: float = 8.0,
+        recenter_m: float = 2.0,
+        box_window_m: float = 3.0,
+        box_recenter_m: float = 0.8,
     ) -> None:
-        self.heightmap = heightmap
+        self.terrain = terrain
         self.recenter_m = recenter_m
-        self._geom_id = -1
-        if heightmap is None:
+        self._geom_ids: np.ndarray | None = None
+        self.window_index: np.ndarray = np.zeros((0, 2), dtype=np.intp)  # per env (ix0, iy0)
+        self.box_center: np.ndarray = np.zeros((0, 2))  # per env world (x, y) [m]
+        self.boxes = Boxes.empty() if terrain is None else terrain.boxes
+        self.num_slots = pool_size(self.boxes, box_window_m)
+        if self.num_slots and box_recenter_m + CONTACT_REACH > box_window_m / 2:
+            raise ValueError(
+                f"box_window_m {box_window_m} m is too small for box_recenter_m "
+                f"{box_recenter_m} m: the robot would reach past the posed boxes"
+            )
+        self.box_half = box_window_m / 2
+        self.box_recenter_m = box_recenter_m
+        if terrain is None:
             return
+        heightmap = terrain.heightmap
         ny, nx = heightmap.shape
         res = heightmap.resolution
         n = min(round(window_m / res) + 1, nx, ny)
@@ -42,74 +79,147 @@ class Ground:
         self._normalized = ((heightmap.heights - self._low) / self._elevation).astype(np.float32)
         self._half = (n - 1) * res / 2
         self._max_index = np.array([nx - n, ny - n])
-        self.window_index: np.ndarray = np.zeros((0, 2), dtype=np.intp)  # per env (ix0, iy0)
+        lowest = min(self._low, float(self.boxes.bottom.min()) if len(self.boxes) else 0.0)
+        self._park_z = lowest - PARK_DEPTH
+        self._hidden = self._hidden_samples() if len(self.boxes) else None
 
     @property
     def is_plane(self) -> bool:
-        return self.heightmap is None
+        return self.terrain is None
 
+    @property
+    def heightmap(self):
+        return None if self.terrain is None else self.terrain.heightmap
+
+    def _hidden_samples(self) -> np.ndarray:
+        """``(ny, nx)`` bool: height-map samples strictly below a box top (nothing there for the
+        robot to touch)."""
+        hm = self.terrain.heightmap
+        ny, nx = hm.shape
+        x = hm.origin[0] + np.arange(nx) * hm.resolution
+        y = hm.origin[1] + np.arange(ny) * hm.resolution
+        hidden = np.empty((ny, nx), dtype=bool)
+        for row in range(0, ny, 256):  # in bands: the grid has millions of samples
+            gx, gy = np.meshgrid(x, y[row : row + 256])
+            hidden[row : row + 256] = self.boxes.top_at(gx, gy) > hm.heights[row : row + 256]
+        return hidden
+
+    # --- the model ------------------------------------------------------------------------
     def add_to_spec(self, spec: mujoco.MjSpec) -> None:
-        """Add the ground geom (plane or height-field window) to ``spec``."""
-        if self.heightmap is None:
+        """Add the ground geoms (plane, or height-field window and box pool) to ``spec``."""
+        if self.terrain is None:
             add_flat_ground(spec)
-        else:
-            n = self.window_samples
-            spec.add_hfield(
-                name=GROUND_NAME,
-                size=[self._half, self._half, self._elevation, TERRAIN_BASE_THICKNESS],
-                nrow=n,
-                ncol=n,
-                userdata=np.zeros(n * n).tolist(),
-            )
-            spec.worldbody.add_light(
-                pos=[0, 0, 3], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
-            )
-            # on a static body: MuJoCo recomputes body poses every step but computes world-body
-            # geom poses only once per MjData, and the rollout threads' MjData are shared
-            body = spec.worldbody.add_body(name=GROUND_NAME)
-            body.add_geom(
-                name=GROUND_NAME,
-                type=mujoco.mjtGeom.mjGEOM_HFIELD,
-                hfieldname=GROUND_NAME,
-                condim=3,
-                rgba=[0.45, 0.5, 0.45, 1],
-            )
-        spec.geom(GROUND_NAME).priority = 1
+            spec.geom(GROUND_NAME).priority = 1
+            return
+        n = self.window_samples
+        spec.add_hfield(
+            name=GROUND_NAME,
+            size=[self._half, self._half, self._elevation, TERRAIN_BASE_THICKNESS],
+            nrow=n,
+            ncol=n,
+            userdata=np.zeros(n * n).tolist(),
+        )
+        spec.worldbody.add_light(
+            pos=[0, 0, 3], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+        )
+        # on static bodies: MuJoCo recomputes body poses every step but computes world-body
+        # geom poses only once per MjData, and the rollout threads' MjData are shared
+        body = spec.worldbody.add_body(name=GROUND_NAME)
+        body.add_geom(
+            name=GROUND_NAME,
+            type=mujoco.mjtGeom.mjGEOM_HFIELD,
+            hfieldname=GROUND_NAME,
+            condim=3,
+            priority=1,
+            rgba=GROUND_RGBA,
+        )
+        if self.num_slots:
+            pool = spec.worldbody.add_body(name=BOXES_NAME)
+            pool.explicitinertial = True  # massless, inertial frame = body frame (the BVH's)
+            pool.mass, pool.ipos, pool.inertia = 0.0, [0, 0, 0], [0, 0, 0]
+            for k in range(self.num_slots):  # along x: the compiled BVH splits them in order
+                pool.add_geom(
+                    name=f"{BOXES_NAME}_{k}",
+                    type=mujoco.mjtGeom.mjGEOM_BOX,
+                    size=[0.01, 0.01, 0.01],
+                    pos=[0.1 * (k + 1), 0.0, 0.0],
+                    condim=3,
+                    priority=1,
+                    rgba=BOX_RGBA,
+                )
 
-    def geom_id(self, model: mujoco.MjModel) -> int:
-        if self._geom_id < 0:
-            self._geom_id = model.geom(GROUND_NAME).id
-        return self._geom_id
+    def geom_ids(self, model: mujoco.MjModel) -> np.ndarray:
+        """Ids of every ground geom in ``model`` (height field or plane, then the box pool)."""
+        if self._geom_ids is None:
+            ids = [model.geom(GROUND_NAME).id]
+            ids += [model.geom(f"{BOXES_NAME}_{k}").id for k in range(self.num_slots)]
+            self._geom_ids = np.array(ids, dtype=np.intp)
+        return self._geom_ids
 
+    # --- queries --------------------------------------------------------------------------
     def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """World ground height [m] at ``x, y`` [m] (any equal shapes)."""
-        if self.heightmap is None:
+        """World ground height [m] at ``x, y`` [m] (any equal shapes), as MuJoCo's geometry."""
+        if self.terrain is None:
             return np.zeros(np.shape(x))
-        return self.heightmap.height_at(x, y)
-
-    def nearest_height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """World height [m] of the nearest height-map sample (plane: 0)."""
-        if self.heightmap is None:
-            return np.zeros(np.shape(x))
-        return self.heightmap.nearest_height(x, y)
+        return self.terrain.height_at(x, y)
 
     # --- windows --------------------------------------------------------------------------
     def bind(self, models: list[mujoco.MjModel]) -> None:
         """Remember the models whose windows this ground manages (one per environment)."""
         self._models = models
-        if self.heightmap is not None:
-            self.window_index = np.zeros((len(models), 2), dtype=np.intp)
+        if self.terrain is None:
+            return
+        self.window_index = np.zeros((len(models), 2), dtype=np.intp)
+        self.box_center = np.zeros((len(models), 2))
+        self._hfield_raised = np.ones(len(models), dtype=bool)
+        if self.num_slots:
+            self._bind_pool(models[0])
+
+    def _bind_pool(self, model: mujoco.MjModel) -> None:
+        body = model.body(BOXES_NAME).id
+        self._pool_body = body
+        adr, num = int(model.body_bvhadr[body]), int(model.body_bvhnum[body])
+        child = model.bvh_child[adr : adr + num]
+        node_geom = model.bvh_nodeid[adr : adr + num]
+        first = int(self.geom_ids(model)[1])
+        order: list[int] = []  # slots in the tree's in-order leaf sequence
+        internal: list[int] = []  # internal nodes, children before parents
+        stack = [(0, False)]
+        while stack:
+            node, expanded = stack.pop()
+            left, right = child[node]
+            if left < 0 and right < 0:
+                order.append(int(node_geom[node]) - first)
+            elif expanded:
+                internal.append(node)
+            else:
+                stack.append((node, True))
+                stack += [(c, False) for c in (right, left) if c >= 0]
+        self._slot_order = np.array(order, dtype=np.intp)
+        self._leaf_nodes = np.flatnonzero((child[:, 0] < 0) & (child[:, 1] < 0))
+        self._leaf_slots = node_geom[self._leaf_nodes] - first
+        depth = model.bvh_depth[adr : adr + num]
+        internal = np.array(internal, dtype=np.intp)
+        self._internal_by_depth = [  # deepest first: children are ready before their parent
+            internal[depth[internal] == d] for d in sorted(set(depth[internal]), reverse=True)
+        ]
+        self._bvh = slice(adr, adr + num)
+        self._child = child.copy()
+        for m in self._models:  # poses come from geom_pos, never the body's frame alone
+            m.geom_sameframe[self.geom_ids(m)[1:]] = 0
 
     def recenter(self, env_ids: np.ndarray, xy: np.ndarray) -> None:
-        """Rewrite the windows of ``env_ids`` centred at world ``xy (k, 2)`` [m]."""
-        if self.heightmap is None or len(env_ids) == 0:
+        """Rewrite the windows (height field and boxes) of ``env_ids`` centred at world
+        ``xy (k, 2)`` [m]."""
+        env_ids = np.atleast_1d(env_ids)
+        if self.terrain is None or len(env_ids) == 0:
             return
-        hm = self.heightmap
+        hm = self.terrain.heightmap
         n = self.window_samples
         centre = np.rint((xy - np.asarray(hm.origin)) / hm.resolution).astype(np.intp)
         start = np.clip(centre - (n - 1) // 2, 0, self._max_index)
         body = self._models[0].body(GROUND_NAME).id
-        for env, (ix0, iy0) in zip(np.atleast_1d(env_ids), start, strict=True):
+        for env, (ix0, iy0) in zip(env_ids, start, strict=True):
             model = self._models[env]
             model.hfield_data[:] = self._normalized[iy0 : iy0 + n, ix0 : ix0 + n].ravel()
             model.body_pos[body] = (
@@ -118,19 +228,109 @@ class Ground:
                 self._low,
             )
         self.window_index[env_ids] = start
+        self._hfield_raised[env_ids] = True
+        if self.num_slots:
+            self.recenter_boxes(env_ids, xy)
+
+    def recenter_boxes(self, env_ids: np.ndarray, xy: np.ndarray) -> None:
+        """Pose the box pools of ``env_ids`` for the squares of side ``box_window_m`` centred
+        at world ``xy (k, 2)`` [m]; lower the height field where it is hidden there."""
+        h = self.box_half
+        for env, (cx, cy) in zip(np.atleast_1d(env_ids), xy, strict=True):
+            model = self._models[env]
+            local = self.boxes.overlapping(cx - h, cx + h, cy - h, cy + h)
+            if len(local) > self.num_slots:  # cannot happen for windows up to a tile wide
+                raise RuntimeError(
+                    f"{len(local)} boxes overlap a window; the pool has {self.num_slots}"
+                )
+            self._pose_pool(model, local, (cx, cy))
+            self._place_hfield(env, model, (cx, cy))
+        self.box_center[env_ids] = xy
+
+    def _pose_pool(self, model: mujoco.MjModel, boxes: Boxes, centre) -> None:
+        k = len(boxes)
+        ids = self.geom_ids(model)[1:]
+        slots = self._slot_order
+        order = np.argsort(0.5 * (boxes.lo[:, 0] + boxes.hi[:, 0]), kind="stable")
+        pos = np.empty((self.num_slots, 3))
+        size = np.empty((self.num_slots, 3))
+        used = slots[:k]
+        pos[used, :2] = 0.5 * (boxes.lo + boxes.hi)[order]
+        pos[used, 2] = 0.5 * (boxes.top + boxes.bottom)[order]
+        size[used, :2] = 0.5 * (boxes.hi - boxes.lo)[order]
+        size[used, 2] = 0.5 * (boxes.top - boxes.bottom)[order]
+        parked = slots[k:]
+        pos[parked] = (centre[0], centre[1], self._park_z)
+        size[parked] = 0.01
+        model.body_pos[self._pool_body] = 0.0
+        model.geom_pos[ids] = pos
+        model.geom_size[ids] = size
+        model.geom_aabb[ids, :3] = 0.0
+        model.geom_aabb[ids, 3:] = size
+        model.geom_rbound[ids] = np.linalg.norm(size, axis=1)
+        on = np.zeros(self.num_slots, dtype=np.int32)
+        on[used] = 1
+        model.geom_contype[ids] = on
+        model.geom_conaffinity[ids] = on
+        # refit the mid-phase tree: leaves are the geoms' boxes, parents the union of children
+        aabb = model.bvh_aabb[self._bvh]
+        lo = np.empty((len(aabb), 3))
+        hi = np.empty((len(aabb), 3))
+        leaf_slots = self._leaf_slots
+        lo[self._leaf_nodes] = pos[leaf_slots] - size[leaf_slots]
+        hi[self._leaf_nodes] = pos[leaf_slots] + size[leaf_slots]
+        for nodes in self._internal_by_depth:
+            a, b = self._child[nodes, 0], self._child[nodes, 1]
+            lo[nodes] = np.minimum(lo[a], lo[b])
+            hi[nodes] = np.maximum(hi[a], hi[b])
+        aabb[:, :3] = 0.5 * (lo + hi)
+        aabb[:, 3:] = 0.5 * (hi - lo)
+        model.bvh_aabb[self._bvh] = aabb
+
+    def _place_hfield(self, env: int, model: mujoco.MjModel, centre) -> None:
+        """Raise the height field of ``env`` into place, or lower it out of reach where every
+        sample the robot can touch from the box window is hidden under boxes."""
+        hm = self.terrain.heightmap
+        res = hm.resolution
+        reach = self.box_recenter_m + CONTACT_REACH + res
+        ix0, iy0 = (
+            int(np.floor((c - reach - o) / res)) for c, o in zip(centre, hm.origin, strict=True)
+        )
+        ix1, iy1 = (
+            int(np.ceil((c + reach - o) / res)) + 1 for c, o in zip(centre, hm.origin, strict=True)
+        )
+        ny, nx = hm.shape
+        patch = self._hidden[max(iy0, 0) : min(iy1, ny), max(ix0, 0) : min(ix1, nx)]
+        body = model.body(GROUND_NAME).id
+        hidden = patch.size > 0 and bool(patch.all())
+        model.body_pos[body, 2] = self._park_z - self._elevation if hidden else self._low
+        self._hfield_raised[env] = not hidden
 
     def window_center(self) -> np.ndarray:
-        """World ``(N, 2)`` centres of the current windows [m]."""
-        hm = self.heightmap
-        assert hm is not None
+        """World ``(N, 2)`` centres of the current height-field windows [m]."""
+        hm = self.terrain.heightmap
         return np.asarray(hm.origin) + self.window_index * hm.resolution + self._half
 
+    def window_start(self, centre_xy: np.ndarray) -> np.ndarray:
+        """World ``(N, 2)`` points that :meth:`recenter` maps back onto the windows whose
+        sample indices are ``centre_xy`` as stored in :attr:`window_index`."""
+        hm = self.terrain.heightmap
+        return np.asarray(hm.origin) + centre_xy * hm.resolution + self._half
+
     def follow(self, base_xy: np.ndarray) -> int:
-        """Recentre the windows whose robot moved ``recenter_m`` from the centre; returns how
-        many were rewritten."""
-        if self.heightmap is None:
+        """Recentre the height-field windows whose robot moved ``recenter_m`` from the centre,
+        and the box windows whose robot moved ``box_recenter_m``; returns how many windows of
+        either kind were rewritten."""
+        if self.terrain is None:
             return 0
         far = np.abs(base_xy - self.window_center()).max(axis=1) > self.recenter_m
         ids = np.flatnonzero(far)
         self.recenter(ids, base_xy[ids])
-        return len(ids)
+        count = len(ids)
+        if self.num_slots:
+            near = np.abs(base_xy - self.box_center).max(axis=1) > self.box_recenter_m
+            near[ids] = False
+            box_ids = np.flatnonzero(near)
+            self.recenter_boxes(box_ids, base_xy[box_ids])
+            count += len(box_ids)
+        return count

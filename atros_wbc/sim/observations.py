@@ -122,7 +122,7 @@ def height_scan(
     px, py = points[:, 0], points[:, 1]
     wx = state.base_pos[:, :1] + c * px - s * py
     wy = state.base_pos[:, 1:2] + s * px + c * py
-    rel = state.base_pos[:, 2:3] - ground.nearest_height(wx, wy)
+    rel = state.base_pos[:, 2:3] - ground.height_at(wx, wy)
     return np.clip(rel - nominal_height, -1.0, 1.0)
 
 

@@ -57,18 +57,18 @@ class NominalModel:
     inertia: np.ndarray
     ipos: np.ndarray
     base_body: int
-    ground_geom: int
+    ground_geoms: np.ndarray  # ids of the ground geoms (height field or plane, box pool)
     robot_bodies: np.ndarray  # (nbody,) bool: the robot's bodies (not the terrain's static body)
 
     @classmethod
-    def from_model(cls, model: mujoco.MjModel, ground_geom: int) -> NominalModel:
+    def from_model(cls, model: mujoco.MjModel, ground_geoms: np.ndarray) -> NominalModel:
         base = model.body(BASE_BODY_NAME).id
         return cls(
             mass=model.body_mass.copy(),
             inertia=model.body_inertia.copy(),
             ipos=model.body_ipos.copy(),
             base_body=base,
-            ground_geom=ground_geom,
+            ground_geoms=np.atleast_1d(np.asarray(ground_geoms, dtype=np.intp)),
             robot_bodies=model.body_rootid == model.body_rootid[base],
         )
 
@@ -114,9 +114,9 @@ def randomize(
         model.body_ipos[base] = nominal.ipos[base] + com
         friction_range = cfg.friction or profile.friction
         friction = rng.uniform(*friction_range) if on else float(np.mean(friction_range))
-        model.geom_friction[nominal.ground_geom, 0] = friction
+        model.geom_friction[nominal.ground_geoms, 0] = friction
         restitution = rng.uniform(*cfg.restitution) if on else 0.0
-        model.geom_solref[nominal.ground_geom] = (profile.solref[0], damping_ratio(restitution))
+        model.geom_solref[nominal.ground_geoms] = (profile.solref[0], damping_ratio(restitution))
         robot_mass = model.body_mass[nominal.robot_bodies].sum()  # not the terrain's body
         model.dof_frictionloss[wheel_dofs] = profile.wheel_friction_loss(robot_mass)
         strength = rng.uniform(*cfg.motor_strength, NUM_JOINTS) if on else np.ones(NUM_JOINTS)

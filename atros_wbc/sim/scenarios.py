@@ -1,4 +1,4 @@
-"""Named evaluation scenarios: a height map, a start pose, a velocity command and a goal.
+"""Named evaluation scenarios: a terrain, a start pose, a velocity command and a goal.
 
 Every scenario is deterministic by seed (only the grass texture is random) and runs along +x
 world (world frame: x forward, y left, z up; metres, radians, seconds). The robot starts at
@@ -10,7 +10,8 @@ Map extent: 3 m behind the start, 3 m past the goal and 4 m each side of the pat
 the training grid's 5 cm resolution. Stairs and ramps are straight bands
 :data:`FEATURE_WIDTH` wide across the path (|y| <= 2 m); beside them the ground stays at the
 approach level (z = 0), so a robot drifting more than 2 m sideways meets a side drop, as on an
-outdoor staircase without walls.
+outdoor staircase without walls. Stairs are box geoms (:class:`StairGeometry`: exactly
+vertical risers, flat treads); grass and the ramps are height fields.
 """
 
 from __future__ import annotations
@@ -20,7 +21,14 @@ from itertools import pairwise
 
 import numpy as np
 
-from atros_wbc.sim.terrain import CONTACT_PROFILES, ContactProfile, HeightMap, TerrainConfig
+from atros_wbc.sim.boxes import Boxes
+from atros_wbc.sim.terrain import (
+    CONTACT_PROFILES,
+    ContactProfile,
+    HeightMap,
+    Terrain,
+    TerrainConfig,
+)
 from atros_wbc.sim.terrain import grass_terrain as _grass_terrain
 
 SCENARIO_NAMES: tuple[str, ...] = (
@@ -67,11 +75,51 @@ GRASS_BLEND = 1.0
 """Distance over which the start pad blends into the grass [m]."""
 
 STAIR_RISER = 0.13
-"""Riser height of the ``stairs`` scenario [m] (outdoor steps)."""
+"""Default riser height of the stair scenarios [m] (outdoor steps)."""
 STAIR_TREAD = 0.30
-"""Tread depth of the ``stairs`` scenario [m]."""
+"""Default tread depth of the stair scenarios [m]."""
 STAIR_STEPS = 5
-"""Steps up, and again steps down, of the ``stairs`` scenario."""
+"""Default steps up, and again steps down, of the stair scenarios."""
+RISER_RANGE = (0.01, 0.30)
+"""Riser heights a stair scenario accepts [m] (a 30 cm riser is over the Go2W's knee)."""
+TREAD_RANGE = (0.15, 1.5)
+"""Tread depths a stair scenario accepts [m] (the Go2W is 0.7 m long)."""
+STEPS_RANGE = (1, 20)
+"""Numbers of steps a stair scenario accepts."""
+BOX_SKIRT = 0.1
+"""How far the stair boxes reach below the lowest ground [m]."""
+
+
+@dataclass(frozen=True)
+class StairGeometry:
+    """A straight flight: ``steps`` vertical risers of ``riser`` [m], ``tread`` [m] apart."""
+
+    riser: float = STAIR_RISER
+    tread: float = STAIR_TREAD
+    steps: int = STAIR_STEPS
+
+    def __post_init__(self) -> None:
+        lo, hi = RISER_RANGE
+        if not (np.isfinite(self.riser) and lo <= self.riser <= hi):
+            raise ValueError(f"riser must be in [{lo}, {hi}] m, got {self.riser}")
+        lo, hi = TREAD_RANGE
+        if not (np.isfinite(self.tread) and lo <= self.tread <= hi):
+            raise ValueError(f"tread must be in [{lo}, {hi}] m, got {self.tread}")
+        lo, hi = STEPS_RANGE
+        if (
+            isinstance(self.steps, bool)
+            or not isinstance(self.steps, (int, np.integer))
+            or not lo <= self.steps <= hi
+        ):
+            raise ValueError(f"steps must be an integer in [{lo}, {hi}], got {self.steps!r}")
+
+    def risers_from(self, first_x: float) -> np.ndarray:
+        """World x [m] of the risers when the first stands at ``first_x`` [m]."""
+        return first_x + self.tread * np.arange(self.steps)
+
+
+STAIR_SCENARIOS: tuple[str, ...] = ("stairs", "stairs_backward", "stairs_down")
+"""The scenarios a :class:`StairGeometry` shapes."""
 APPROACH = 2.0
 """Level approach from the start to the first feature [m]."""
 LANDING = 2.0
@@ -124,7 +172,7 @@ class Scenario:
     """
 
     name: str
-    heightmap: HeightMap
+    terrain: Terrain
     terrain_type: str
     """Key into CONTACT_PROFILES for the ground contact."""
     start_xy: tuple[float, float]
@@ -160,7 +208,7 @@ class Scenario:
         times = [t for t, _ in self.headings]
         if times != sorted(times):
             raise ValueError(f"headings must be in time order, got times {times}")
-        x_min, x_max, _, _ = self.heightmap.extent
+        x_min, x_max, _, _ = self.terrain.extent
         if not x_min < self.goal_x < x_max:
             raise ValueError(f"goal_x {self.goal_x} outside the map x range [{x_min}, {x_max}]")
 
@@ -172,7 +220,7 @@ class Scenario:
     @property
     def start_height(self) -> float:
         """Ground height under the start point [m]."""
-        return float(self.heightmap.height_at(*self.start_xy))
+        return float(self.terrain.height_at(*self.start_xy))
 
     def command(self, t: np.ndarray, yaw: np.ndarray | None = None) -> np.ndarray:
         """Commanded body-frame velocity ``(..., 3)`` = (vx [m/s], vy [m/s], yaw rate [rad/s])
@@ -206,12 +254,7 @@ class Scenario:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Scenario):
             return NotImplemented
-        a, b = self.heightmap, other.heightmap
-        same_map = (
-            a.resolution == b.resolution
-            and tuple(a.origin) == tuple(b.origin)
-            and np.array_equal(a.heights, b.heights)
-        )
+        same_map = self.terrain.equals(other.terrain)
         fields = ("name", "terrain_type", "start_xy", "start_yaw", "duration", "goal_x")
         return (
             same_map
@@ -259,15 +302,17 @@ def _course(
     path: float | None = None,
     headings: tuple[tuple[float, float], ...] = (),
     max_yaw_rate: float = HEADING_MAX_RATE,
+    boxes: Boxes | None = None,
 ) -> Scenario:
     """A course from world (0, 0) to the end of its last segment, driven at ``speed`` [m/s]
     toward +x (``backward``: facing -x, a negative body vx). ``path``: the length driven [m]
     when it is longer than the course (turns), for the time limit; ``headings`` and
-    ``max_yaw_rate``: the :class:`Scenario` fields."""
+    ``max_yaw_rate``: the :class:`Scenario` fields; ``boxes``: box geometry on the map."""
     goal = list(segments.values())[-1][1]
+    heightmap = HeightMap(heights.astype(np.float32), RESOLUTION, origin)
     return Scenario(
         name=name,
-        heightmap=HeightMap(heights.astype(np.float32), RESOLUTION, origin),
+        terrain=Terrain(heightmap, Boxes.empty() if boxes is None else boxes),
         terrain_type=terrain_type,
         start_xy=(0.0, 0.0),
         start_yaw=float(np.pi) if backward else 0.0,
@@ -278,12 +323,6 @@ def _course(
         headings=headings,
         max_yaw_rate=max_yaw_rate,
     )
-
-
-def _risers(ix: np.ndarray, first_x: float) -> np.ndarray:
-    """Number of the STAIR_STEPS risers (the first at world x ``first_x`` [m], one per tread)
-    at or behind each sample index ``ix``."""
-    return sum((ix >= _idx(first_x + k * STAIR_TREAD)).astype(float) for k in range(STAIR_STEPS))
 
 
 def _flat(seed: int, speed: float) -> Scenario:
@@ -316,14 +355,14 @@ def segments_reached(
     return {name: farthest_x >= end for name, (_, end) in segments.items()}
 
 
-def stair_layout() -> dict[str, tuple[float, float]]:
+def stair_layout(stairs: StairGeometry = StairGeometry()) -> dict[str, tuple[float, float]]:
     """World-x segments [m] of the staircase course: ``approach`` (start to first riser),
     ``ascent`` (first to last riser up), ``landing``, ``descent`` (first to last riser down),
-    ``runout`` (to the goal). A riser at x lies between the samples at x - 0.05 and x."""
+    ``runout`` (to the goal). Risers are vertical faces at the segment marks."""
     up = APPROACH
-    top = up + (STAIR_STEPS - 1) * STAIR_TREAD
+    top = up + (stairs.steps - 1) * stairs.tread
     down = top + LANDING
-    bottom = down + (STAIR_STEPS - 1) * STAIR_TREAD
+    bottom = down + (stairs.steps - 1) * stairs.tread
     goal = bottom + RUNOUT
     return {
         "approach": (0.0, up),
@@ -334,33 +373,60 @@ def stair_layout() -> dict[str, tuple[float, float]]:
     }
 
 
-def _stairs(seed: int, speed: float, backward: bool) -> Scenario:
-    segments = stair_layout()
+def _band(x0: float, x1: float, top: float, bottom: float) -> Boxes:
+    """One box across the feature band (|y| <= FEATURE_WIDTH / 2) from x0 to x1 [m]."""
+    w = FEATURE_WIDTH / 2
+    return Boxes(np.array([[x0, -w]]), np.array([[x1, w]]), np.array([top]), np.array([bottom]))
+
+
+def _stairs(seed: int, speed: float, backward: bool, stairs: StairGeometry) -> Scenario:
+    """Up ``steps`` risers, a landing, down as many: level ``k`` (``k * riser`` high) is one
+    box from the ``k``-th riser up to the riser down that leaves it."""
+    segments = stair_layout(stairs)
     goal = segments["runout"][1]
-    heights, ix, origin = _course_map(goal)
-    steps = _risers(ix, segments["ascent"][0]) - _risers(ix, segments["descent"][0])
-    heights[_feature_rows(heights.shape[0])] = steps * STAIR_RISER
+    heights, _, origin = _course_map(goal)
+    up = stairs.risers_from(segments["ascent"][0])
+    down = stairs.risers_from(segments["descent"][0])
+    n = stairs.steps
+    boxes = Boxes.concat(
+        [_band(up[k - 1], down[n - k], k * stairs.riser, -BOX_SKIRT) for k in range(1, n + 1)]
+    )
     name = "stairs_backward" if backward else "stairs"
-    return _course(name, heights, origin, segments, speed, backward=backward)
+    return _course(name, heights, origin, segments, speed, backward=backward, boxes=boxes)
 
 
-def stair_down_layout() -> dict[str, tuple[float, float]]:
+def stair_down_layout(stairs: StairGeometry = StairGeometry()) -> dict[str, tuple[float, float]]:
     """World-x segments [m] of the descent-only course: ``approach`` (start to the first riser
     down), ``descent`` (first to last riser), ``runout`` (to the goal)."""
     down = APPROACH
-    bottom = down + (STAIR_STEPS - 1) * STAIR_TREAD
+    bottom = down + (stairs.steps - 1) * stairs.tread
     return {"approach": (0.0, down), "descent": (down, bottom), "runout": (bottom, bottom + RUNOUT)}
 
 
-def _stairs_down(seed: int, speed: float) -> Scenario:
-    """The staircase's descent on its own: the start on the top level (z = 0), 5 risers down
-    to -5 x 13 cm. The full ``stairs`` course reaches its descent only after the ascent; this
-    measures descending (on wheels, in the paper) whatever the ascent does."""
-    segments = stair_down_layout()
+def _stairs_down(seed: int, speed: float, stairs: StairGeometry) -> Scenario:
+    """The staircase's descent on its own: the start on the top level (z = 0), ``steps``
+    risers down to ``-steps * riser``, the lowest level being the height field. Beside the band
+    the ground stays at z = 0 (two boxes the length of the map). The full ``stairs`` course
+    reaches its descent only after the ascent; this measures descending (on wheels, in the
+    paper) whatever the ascent does."""
+    segments = stair_down_layout(stairs)
     goal = segments["runout"][1]
-    heights, ix, origin = _course_map(goal)
-    heights[_feature_rows(heights.shape[0])] = -_risers(ix, segments["descent"][0]) * STAIR_RISER
-    return _course("stairs_down", heights, origin, segments, speed)
+    heights, _, origin = _course_map(goal)
+    floor = -stairs.steps * stairs.riser
+    heights[:] = floor
+    bottom = floor - BOX_SKIRT
+    x0, x1 = origin[0], origin[0] + (heights.shape[1] - 1) * RESOLUTION
+    w, edge = FEATURE_WIDTH / 2, -origin[1]
+    sides = Boxes(
+        np.array([[x0, -edge], [x0, w]]),
+        np.array([[x1, -w], [x1, edge]]),
+        np.zeros(2),
+        np.full(2, bottom),
+    )
+    risers = stairs.risers_from(segments["descent"][0])
+    levels = [_band(x0, r, -k * stairs.riser, bottom) for k, r in enumerate(risers)]
+    boxes = Boxes.concat([sides, *levels])
+    return _course("stairs_down", heights, origin, segments, speed, boxes=boxes)
 
 
 def _slope(seed: int, speed: float) -> Scenario:
@@ -404,13 +470,20 @@ def _turn(seed: int, speed: float) -> Scenario:
     )
 
 
-def make_scenario(name: str, seed: int = 0, speed: float | None = None) -> Scenario:
+def make_scenario(
+    name: str,
+    seed: int = 0,
+    speed: float | None = None,
+    stairs: StairGeometry | None = None,
+) -> Scenario:
     """Build scenario ``name`` (one of :data:`SCENARIO_NAMES`).
 
     ``seed`` (>= 0) changes only the random parts (the grass texture); the other scenarios are
     identical for every seed. ``speed`` [m/s] is the travel speed toward +x world (> 0;
     :data:`DEFAULT_SPEEDS` if None); ``stairs_backward`` commands it as a negative body vx. The
-    time limit is ``RAMP_TIME + DURATION_FACTOR * course length / speed``.
+    time limit is ``RAMP_TIME + DURATION_FACTOR * course length / speed``. ``stairs``: the
+    flight of the stair scenarios (:data:`STAIR_SCENARIOS`; default 13 cm risers, 0.30 m
+    treads, 5 steps); ``ValueError`` for any other scenario.
     """
     if name not in SCENARIO_NAMES:
         raise ValueError(f"unknown scenario {name!r}; valid names: {', '.join(SCENARIO_NAMES)}")
@@ -419,14 +492,41 @@ def make_scenario(name: str, seed: int = 0, speed: float | None = None) -> Scena
     speed = DEFAULT_SPEEDS[name] if speed is None else float(speed)
     if not (np.isfinite(speed) and speed > 0.0):
         raise ValueError(f"speed must be a positive travel speed [m/s] toward +x, got {speed}")
+    if stairs is not None and name not in STAIR_SCENARIOS:
+        raise ValueError(
+            f"stair geometry applies to {', '.join(STAIR_SCENARIOS)} only, not {name!r}"
+        )
+    stairs = StairGeometry() if stairs is None else stairs
     if name == "flat":
         return _flat(seed, speed)
     if name == "grass":
         return _grass(seed, speed)
     if name in ("stairs", "stairs_backward"):
-        return _stairs(seed, speed, backward=name == "stairs_backward")
+        return _stairs(seed, speed, name == "stairs_backward", stairs)
     if name == "stairs_down":
-        return _stairs_down(seed, speed)
+        return _stairs_down(seed, speed, stairs)
     if name == "turn":
         return _turn(seed, speed)
     return _slope(seed, speed)
+
+
+def add_stair_arguments(parser) -> None:
+    """Add ``--riser``, ``--tread``, ``--steps`` (the stair scenarios' flight) to an
+    ``argparse`` parser."""
+    parser.add_argument("--riser", type=float, default=None, help=f"m, default {STAIR_RISER}")
+    parser.add_argument("--tread", type=float, default=None, help=f"m, default {STAIR_TREAD}")
+    parser.add_argument("--steps", type=int, default=None, help=f"default {STAIR_STEPS}")
+
+
+def stair_geometry_from(args, scenario: str) -> StairGeometry | None:
+    """The :class:`StairGeometry` that parsed ``--riser/--tread/--steps`` give (None when none
+    is set); ``ValueError`` for impossible values or a scenario without stairs."""
+    given = {k: getattr(args, k) for k in ("riser", "tread", "steps")}
+    given = {k: v for k, v in given.items() if v is not None}
+    if not given:
+        return None
+    if scenario not in STAIR_SCENARIOS:
+        raise ValueError(
+            f"--{next(iter(given))} applies to {', '.join(STAIR_SCENARIOS)} only, not {scenario!r}"
+        )
+    return StairGeometry(**given)

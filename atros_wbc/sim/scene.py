@@ -15,7 +15,8 @@ import numpy as np
 from atros_wbc.robot.actuation import ActuationMode
 from atros_wbc.robot.constants import MODEL_PATH, POLICY_KD, POLICY_KP
 from atros_wbc.robot.model import compile_model, load_robot_spec
-from atros_wbc.sim.terrain import HeightMap
+from atros_wbc.sim.boxes import Boxes
+from atros_wbc.sim.terrain import HeightMap, Terrain
 
 GROUND_FRICTION = (0.8, 0.005, 0.0001)
 """Sliding, torsional [m], rolling [m] friction of hard flat ground."""
@@ -81,3 +82,31 @@ def add_heightfield(
         condim=3,
         rgba=[0.45, 0.5, 0.45, 1],
     )
+
+
+def add_boxes(spec: mujoco.MjSpec, boxes: Boxes, name: str = "terrain_box") -> list[mujoco.MjsGeom]:
+    """Add ``boxes`` to ``spec``'s world body as box geoms ``{name}_{k}`` (in place)."""
+    geoms = []
+    for k in range(len(boxes)):
+        centre = [*(0.5 * (boxes.lo[k] + boxes.hi[k])), 0.5 * (boxes.top[k] + boxes.bottom[k])]
+        half = [*(0.5 * (boxes.hi[k] - boxes.lo[k])), 0.5 * (boxes.top[k] - boxes.bottom[k])]
+        geoms.append(
+            spec.worldbody.add_geom(
+                name=f"{name}_{k}",
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                pos=centre,
+                size=half,
+                condim=3,
+                rgba=[0.6, 0.58, 0.52, 1],
+            )
+        )
+    return geoms
+
+
+def add_terrain(
+    spec: mujoco.MjSpec, terrain: Terrain, name: str = "ground"
+) -> list[mujoco.MjsGeom]:
+    """Add the whole ``terrain`` to ``spec``: its height map as the geom ``name`` and its boxes
+    as ``{name}_box_{k}``; returns the geoms, the height field first."""
+    field = add_heightfield(spec, terrain.heightmap, name=name)
+    return [field, *add_boxes(spec, terrain.boxes, name=f"{name}_box")]

@@ -1,8 +1,12 @@
-"""Terrain: height maps, the sub-terrain generators and the difficulty-ordered terrain grid.
+"""Terrain: height maps, box geometry, the sub-terrain generators and the terrain grid.
 
-A :class:`HeightMap` is the one description of the ground used by everything: MuJoCo height
-fields are written from it (:mod:`atros_wbc.sim.scene`), height scans and the terrain profile
-are read from it. World frame: x forward, y left, z up; heights in metres.
+A :class:`Terrain` is the one description of the ground used by everything: a
+:class:`HeightMap` for what is continuous (grass, slopes, rough ground) and
+:class:`~atros_wbc.sim.boxes.Boxes` for edges (stairs, curbs: vertical risers, flat treads).
+MuJoCo height fields and box geoms are written from it (:mod:`atros_wbc.sim.scene`,
+:mod:`atros_wbc.sim.ground`); height scans, clearances, spawn heights and the terrain profile
+are read from it, and the two agree with a ray cast on the compiled model. World frame: x
+forward, y left, z up; heights in metres.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from atros_wbc.robot.constants import GRAVITY, WHEEL_RADIUS
+from atros_wbc.sim.boxes import Boxes, terraces
 
 
 @dataclass(frozen=True)
@@ -50,8 +55,10 @@ class HeightMap:
         return x0, x0 + (nx - 1) * self.resolution, y0, y0 + (ny - 1) * self.resolution
 
     def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Bilinear ground height [m] at world points ``x, y`` (any equal shapes); points outside
-        the map take the height of the nearest border sample."""
+        """Ground height [m] at world points ``x, y`` (any equal shapes), on MuJoCo's own
+        surface: each cell is split into two triangles along the diagonal from sample
+        ``(ix, iy)`` to ``(ix + 1, iy + 1)`` and the height is linear on each. Points outside
+        the map take the height of the nearest border point."""
         ny, nx = self.heights.shape
         fx = np.clip((np.asarray(x) - self.origin[0]) / self.resolution, 0.0, nx - 1.000001)
         fy = np.clip((np.asarray(y) - self.origin[1]) / self.resolution, 0.0, ny - 1.000001)
@@ -60,19 +67,12 @@ class HeightMap:
         tx = fx - ix
         ty = fy - iy
         h = self.heights
-        bottom = h[iy, ix] * (1 - tx) + h[iy, ix + 1] * tx
-        top = h[iy + 1, ix] * (1 - tx) + h[iy + 1, ix + 1] * tx
-        return bottom * (1 - ty) + top * ty
-
-    def nearest_height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Height [m] of the nearest sample to world points ``x, y`` (about 4x cheaper than
-        :meth:`height_at`; used for height scans). Points outside take the border sample."""
-        ny, nx = self.heights.shape
-        ix = np.rint((np.asarray(x) - self.origin[0]) / self.resolution).astype(np.intp)
-        iy = np.rint((np.asarray(y) - self.origin[1]) / self.resolution).astype(np.intp)
-        np.clip(ix, 0, nx - 1, out=ix)
-        np.clip(iy, 0, ny - 1, out=iy)
-        return self.heights[iy, ix]
+        h00, h11 = h[iy, ix], h[iy + 1, ix + 1]
+        lower = tx >= ty  # the triangle (00, 10, 11)
+        side = np.where(lower, h[iy, ix + 1], h[iy + 1, ix])
+        a = np.where(lower, tx, ty)
+        b = np.where(lower, ty, tx)
+        return h00 + a * (side - h00) + b * (h11 - side)
 
 
 def flat_heightmap(
@@ -82,6 +82,54 @@ def flat_heightmap(
     nx = round(size_x / resolution) + 1
     ny = round(size_y / resolution) + 1
     return HeightMap(np.full((ny, nx), z, dtype=np.float32), resolution, origin)
+
+
+@dataclass(frozen=True, eq=False)
+class Terrain:
+    """The ground: a height map (continuous surfaces) and boxes (edges) on it.
+
+    The ground height at a point is the higher of the height map's surface and the highest box
+    top there, exactly as MuJoCo sees the height field and the box geoms. The height map also
+    defines the world's extent.
+    """
+
+    heightmap: HeightMap
+    boxes: Boxes = field(default_factory=Boxes.empty)
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        return self.heightmap.extent
+
+    def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Ground height [m] at world points ``x, y`` (any equal shapes)."""
+        surface = self.heightmap.height_at(x, y)
+        if len(self.boxes) == 0:
+            return surface
+        return np.maximum(surface, self.boxes.top_at(x, y))
+
+    def sampled(self) -> Terrain:
+        """The boxes burnt into the height map at its samples (no boxes left): the sampled
+        representation this project used before box geometry, in which a riser becomes a
+        ramp one sample wide. For speed comparisons only (``experiments/benchmark.py sim``)."""
+        hm = self.heightmap
+        ny, nx = hm.shape
+        x = hm.origin[0] + np.arange(nx) * hm.resolution
+        y = hm.origin[1] + np.arange(ny) * hm.resolution
+        heights = hm.heights.copy()
+        for row in range(0, ny, 256):
+            gx, gy = np.meshgrid(x, y[row : row + 256])
+            band = heights[row : row + 256]
+            np.maximum(band, self.boxes.top_at(gx, gy).astype(np.float32), out=band)
+        return Terrain(HeightMap(heights, hm.resolution, hm.origin))
+
+    def equals(self, other: Terrain) -> bool:
+        a, b = self.heightmap, other.heightmap
+        return (
+            a.resolution == b.resolution
+            and tuple(a.origin) == tuple(b.origin)
+            and np.array_equal(a.heights, b.heights)
+            and self.boxes.equals(other.boxes)
+        )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -95,10 +143,16 @@ TERRAIN_TYPES: tuple[str, ...] = (
     "slope_up",
     "slope_down",
     "rough",
+    "curbs",
 )
 """Sub-terrain types. Up/down is seen from the robot leaving the tile centre: ``stairs_up`` and
 ``slope_up`` have the centre in a pit and climb outward, ``*_down`` have a raised centre and
-descend outward. ``rough`` is discrete rectangular obstacles on small roughness."""
+descend outward. ``rough`` is discrete rectangular obstacles on small roughness; ``curbs`` are
+single steps up and down of random height, wide terraces apart. Stairs and curbs are boxes
+(:data:`BOX_TERRAINS`: vertical risers), the others height fields."""
+
+BOX_TERRAINS: tuple[str, ...] = ("stairs_up", "stairs_down", "curbs")
+"""The terrain types built from box geoms."""
 
 
 def terrain_type_index(name: str) -> int:
@@ -188,14 +242,16 @@ def _default_proportions() -> dict[str, float]:
 
 STAIRS_CURRICULUM: dict[str, float] = {
     "flat": 0.1,
-    "grass": 0.1,
-    "stairs_up": 0.45,
+    "grass": 0.05,
+    "stairs_up": 0.4,
     "stairs_down": 0.25,
+    "curbs": 0.1,
     "slope_up": 0.05,
     "slope_down": 0.05,
 }
 """Proportions of the stair-focused grid (``terrain="curriculum-stairs"``): most columns climb or
-descend stairs, a few keep the flat, grass and slope skills; no rough tiles."""
+descend box stairs or cross curbs, a few keep the flat, grass and slope skills; no rough
+tiles."""
 
 STAIRS_TRACKING_CURRICULUM: dict[str, float] = {
     "flat": 0.2,
@@ -211,6 +267,7 @@ climbs also tracks the commanded speed on open ground; still 55 % stairs."""
 
 TERRAIN_MIXES: dict[str, dict[str, float]] = {
     "curriculum": _default_proportions(),
+    "curriculum-all": dict.fromkeys(TERRAIN_TYPES, 1.0),
     "curriculum-stairs": STAIRS_CURRICULUM,
     "curriculum-stairs-flat": STAIRS_TRACKING_CURRICULUM,
 }
@@ -227,14 +284,15 @@ def _samples(value: float, resolution: float, name: str) -> int:
     return k
 
 
-def _tread_samples(tread: tuple[float, float], resolution: float) -> tuple[int, int]:
+def _tread_samples(
+    tread: tuple[float, float], resolution: float, name: str = "stair_tread"
+) -> tuple[int, int]:
     """The smallest and largest tread [samples] whose length lies inside ``tread`` [m]."""
     lo = max(int(np.ceil(tread[0] / resolution - 1e-6)), 1)
     hi = int(np.floor(tread[1] / resolution + 1e-6))
     if lo > hi:
         raise ValueError(
-            f"TerrainConfig.stair_tread {tread} m holds no multiple of the resolution "
-            f"{resolution} m"
+            f"TerrainConfig.{name} {tread} m holds no multiple of the resolution {resolution} m"
         )
     return lo, hi
 
@@ -260,10 +318,16 @@ class TerrainConfig:
     """Width of the flat (z = 0) border around the whole grid [m]; a multiple of resolution."""
     proportions: dict[str, float] = field(default_factory=_default_proportions)
     """Share of the columns per terrain type (keys from TERRAIN_TYPES, missing = 0)."""
+    min_stair_height: float = 0.02
+    """Stair riser height at difficulty 0 [m]."""
     max_stair_height: float = 0.22
-    """Stair riser height at difficulty 1 [m]."""
-    stair_tread: tuple[float, float] = (0.25, 0.35)
+    """Stair riser height at difficulty 1 [m]; linear in the difficulty in between."""
+    stair_tread: tuple[float, float] = (0.25, 0.40)
     """Range of the stair tread depth [m], drawn per tile on the grid's multiples."""
+    max_curb_height: float = 0.18
+    """Largest curb height at difficulty 1 [m]; each curb is U(0.5, 1) of the tile's height."""
+    curb_tread: tuple[float, float] = (0.6, 1.2)
+    """Range of the terrace depth between two curbs [m], per terrace on the grid's multiples."""
     max_slope_deg: float = 25.0
     """Pyramid slope angle at difficulty 1 [deg]."""
     max_grass_roughness: float = 0.06
@@ -307,7 +371,9 @@ class TerrainConfig:
         object.__setattr__(self, "proportions", {k: float(v) for k, v in self.proportions.items()})
 
         for name in (
+            "min_stair_height",
             "max_stair_height",
+            "max_curb_height",
             "max_grass_roughness",
             "max_grass_pit_depth",
             "max_obstacle_height",
@@ -324,6 +390,16 @@ class TerrainConfig:
                 f"TerrainConfig.stair_tread must be a range 0 < low <= high, got {self.stair_tread}"
             )
         _tread_samples(self.stair_tread, self.resolution)
+        if self.min_stair_height > self.max_stair_height:
+            raise ValueError(
+                f"TerrainConfig.min_stair_height ({self.min_stair_height}) must not exceed "
+                f"max_stair_height ({self.max_stair_height})"
+            )
+        if len(self.curb_tread) != 2 or not 0.0 < self.curb_tread[0] <= self.curb_tread[1]:
+            raise ValueError(
+                f"TerrainConfig.curb_tread must be a range 0 < low <= high, got {self.curb_tread}"
+            )
+        _tread_samples(self.curb_tread, self.resolution, "curb_tread")
         if not 0.0 <= self.platform_size < self.tile_size:
             raise ValueError(
                 f"TerrainConfig.platform_size must be in [0, tile_size), got {self.platform_size}"
@@ -354,7 +430,9 @@ class TerrainConfig:
 # neighbouring tiles meet without cliffs: stairs_down/slope_down rise to a raised centre,
 # stairs_up/slope_up sink to a central pit, both from an outer ring at z = 0.
 # ---------------------------------------------------------------------------------------------
-SubTerrain = Callable[[float, np.random.Generator, int, float, TerrainConfig], np.ndarray]
+SubTerrain = Callable[
+    [float, np.random.Generator, int, float, TerrainConfig], "np.ndarray | BoxTile"
+]
 
 EDGE_RING = 0.25
 """Width of the flat z = 0 ring kept at the outer edge of slope tiles [m]."""
@@ -489,42 +567,111 @@ def grass_terrain(
     return heights.astype(np.float32)
 
 
-def _stair_levels(
+@dataclass(frozen=True, eq=False)
+class BoxTile:
+    """A box-geom sub-terrain: ``boxes`` in tile-local coordinates (the tile's sample (0, 0) at
+    the origin) and the ``heights`` (n, n) of the height field under them, which stays below
+    every box top except along the tile's first sample row and column, kept at the outer level
+    (z = 0) so that the neighbour's height field meets the tile without a gap."""
+
+    heights: np.ndarray
+    boxes: Boxes
+
+
+BOX_BASE_DEPTH = 0.1
+"""How far the height field under a box tile lies below its lowest box top [m]."""
+BOX_SKIRT = 0.2
+"""How far every box of a tile reaches below its lowest box top [m] (so none floats)."""
+OUTER_RING_MIN = 0.3
+"""Narrowest outer ring (at z = 0) of stair and curb tiles [m]."""
+
+
+def _box_tile(n: int, resolution: float, half_sizes: list[float], levels: list[float]) -> BoxTile:
+    """Terraces (centre first, outer ring last at z = 0 to the tile edge) on a tile of ``n``
+    samples, and the height field under them."""
+    low = min(levels) - BOX_BASE_DEPTH
+    half_tile = n * resolution / 2
+    boxes = terraces(
+        np.array([*half_sizes, half_tile]),
+        np.array([*levels, 0.0]),
+        (half_tile, half_tile),
+        min(*levels, 0.0) - BOX_SKIRT,
+    )
+    heights = np.full((n, n), min(low, -BOX_BASE_DEPTH), np.float32)
+    heights[0, :] = 0.0
+    heights[:, 0] = 0.0
+    return BoxTile(heights, boxes)
+
+
+def _stair_rings(
     rng: np.random.Generator, n: int, resolution: float, config: TerrainConfig
-) -> np.ndarray:
-    """Step level of every sample of pyramid stairs: 0 on the outer ring, ``N`` on the central
-    platform, one level per tread; the tread [samples] is drawn uniformly from the multiples of
-    ``resolution`` inside ``config.stair_tread``. The outer ring at level 0 is at least one
-    tread wide."""
+) -> tuple[list[float], int]:
+    """Half sides [m] of the central platform and of each stair ring, and the number of steps
+    ``N``; the tread is drawn uniformly from the multiples of ``resolution`` inside
+    ``config.stair_tread``, and the outer ring (z = 0) stays at least ``OUTER_RING_MIN`` wide."""
     lo, hi = _tread_samples(config.stair_tread, resolution)
-    tread = int(rng.integers(lo, hi + 1))
-    half_platform = round(config.platform_size / 2 / resolution)
-    reach = n / 2 - 1 - half_platform  # samples from the platform edge to the nearer tile edge
-    num_steps = max(int(reach // tread), 0)
-    outward = np.floor((_chebyshev(n) - half_platform) / tread) + 1  # risers passed going out
-    return num_steps - np.clip(outward, 0, num_steps)
+    tread = int(rng.integers(lo, hi + 1)) * resolution
+    half_platform = round(config.platform_size / 2 / resolution) * resolution
+    reach = n * resolution / 2 - half_platform - OUTER_RING_MIN
+    steps = max(int(np.floor(reach / tread + 1e-9)), 0)
+    return [half_platform + k * tread for k in range(steps)], steps
+
+
+def stair_riser(difficulty: float, config: TerrainConfig) -> float:
+    """Riser height [m] of the stair tiles at ``difficulty``: linear from ``min_stair_height``
+    to ``max_stair_height``."""
+    lo, hi = config.min_stair_height, config.max_stair_height
+    return lo + difficulty * (hi - lo)
 
 
 def stairs_up_terrain(
     difficulty: float, rng: np.random.Generator, n: int, resolution: float, config: TerrainConfig
-) -> np.ndarray:
-    """Pyramid stairs climbing outward from a central pit platform of side ``platform_size``:
-    risers of ``difficulty * max_stair_height`` [m], each a jump between neighbouring samples,
-    up to the outer ring at z = 0."""
+) -> BoxTile:
+    """Pyramid stairs of box geoms climbing outward from a central pit platform of side
+    ``platform_size``: ``N`` vertical risers of :func:`stair_riser` [m], one per tread, up to
+    the outer ring at z = 0."""
     _check_difficulty(difficulty)
-    step = difficulty * config.max_stair_height
-    return (-step * _stair_levels(rng, n, resolution, config)).astype(np.float32)
+    step = stair_riser(difficulty, config)
+    half_sizes, steps = _stair_rings(rng, n, resolution, config)
+    return _box_tile(n, resolution, half_sizes, [-step * (steps - k) for k in range(steps)])
 
 
 def stairs_down_terrain(
     difficulty: float, rng: np.random.Generator, n: int, resolution: float, config: TerrainConfig
-) -> np.ndarray:
-    """Pyramid stairs descending outward from a raised central platform of side
-    ``platform_size``: risers of ``difficulty * max_stair_height`` [m] down to the outer ring at
-    z = 0."""
+) -> BoxTile:
+    """Pyramid stairs of box geoms descending outward from a raised central platform of side
+    ``platform_size``: ``N`` vertical risers of :func:`stair_riser` [m] down to the outer ring
+    at z = 0."""
     _check_difficulty(difficulty)
-    step = difficulty * config.max_stair_height
-    return (step * _stair_levels(rng, n, resolution, config)).astype(np.float32)
+    step = stair_riser(difficulty, config)
+    half_sizes, steps = _stair_rings(rng, n, resolution, config)
+    return _box_tile(n, resolution, half_sizes, [step * (steps - k) for k in range(steps)])
+
+
+def curbs_terrain(
+    difficulty: float, rng: np.random.Generator, n: int, resolution: float, config: TerrainConfig
+) -> BoxTile:
+    """Single curbs: concentric terraces ``curb_tread`` deep (drawn per terrace on the
+    resolution's multiples) around a central platform of side ``platform_size``; walking out,
+    each terrace edge is a vertical step up or down (sign at random) of
+    ``U(0.5, 1) * difficulty * max_curb_height`` [m], and the outer ring is at z = 0. The random
+    draws do not depend on the difficulty."""
+    _check_difficulty(difficulty)
+    lo, hi = _tread_samples(config.curb_tread, resolution, "curb_tread")
+    half_platform = round(config.platform_size / 2 / resolution) * resolution
+    reach = n * resolution / 2 - OUTER_RING_MIN
+    half_sizes = [half_platform]
+    while True:
+        nxt = half_sizes[-1] + int(rng.integers(lo, hi + 1)) * resolution
+        if nxt > reach:
+            break
+        half_sizes.append(nxt)
+    # levels from the outer ring (z = 0) inward: each edge a step of random sign and height
+    edges = len(half_sizes)
+    heights = rng.uniform(0.5, 1.0, edges) * difficulty * config.max_curb_height
+    signs = rng.choice([-1.0, 1.0], edges)
+    levels = np.cumsum((signs * heights)[::-1])[::-1]  # levels[k]: terrace k (0 = centre)
+    return _box_tile(n, resolution, half_sizes, [float(z) for z in levels])
 
 
 def _slope_run(n: int, resolution: float, config: TerrainConfig) -> np.ndarray:
@@ -586,8 +733,9 @@ SUB_TERRAINS: dict[str, SubTerrain] = {
     "slope_up": slope_up_terrain,
     "slope_down": slope_down_terrain,
     "rough": rough_terrain,
+    "curbs": curbs_terrain,
 }
-"""Generator of every terrain type."""
+"""Generator of every terrain type (box types return a :class:`BoxTile`)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -625,8 +773,8 @@ class TerrainGrid:
     height map starts at world (0, 0), the outer corner of the flat border.
     """
 
-    heightmap: HeightMap
-    """The whole grid including the border."""
+    terrain: Terrain
+    """The whole grid including the border: height map and box geometry."""
     config: TerrainConfig
     tile_types: np.ndarray
     """``(num_levels, num_cols)`` int indices into TERRAIN_TYPES."""
@@ -635,6 +783,11 @@ class TerrainGrid:
     tile_origins: np.ndarray
     """``(num_levels, num_cols, 3)`` world spawn point of each tile [m]: the tile centre, z on
     the ground there."""
+
+    @property
+    def heightmap(self) -> HeightMap:
+        """The height-field part of :attr:`terrain`."""
+        return self.terrain.heightmap
 
     @property
     def num_levels(self) -> int:
@@ -668,7 +821,8 @@ class TerrainGrid:
 
 def generate_terrain(config: TerrainConfig = TerrainConfig(), seed: int = 0) -> TerrainGrid:
     """Generate the terrain grid of ``config``; the same ``seed`` (>= 0) gives bit-identical
-    heights. Each tile draws from its own generator seeded by ``(seed, level, col)``."""
+    heights and boxes. Each tile draws from its own generator seeded by ``(seed, level, col)``.
+    Box tiles' boxes carry the tile's index ``level * num_cols + col`` as their group."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
     n, nb = config.tile_samples, config.border_samples
@@ -676,15 +830,21 @@ def generate_terrain(config: TerrainConfig = TerrainConfig(), seed: int = 0) -> 
     heights = np.zeros((2 * nb + cols * n + 1, 2 * nb + levels * n + 1), np.float32)
     types = np.tile(column_types(config.proportions, cols), (levels, 1))
     difficulty = config.difficulties
+    boxes = []
     for i in range(levels):
         for j in range(cols):
             rng = np.random.default_rng([int(seed), i, j])
             generator = SUB_TERRAINS[TERRAIN_TYPES[types[i, j]]]
             tile = generator(float(difficulty[i]), rng, n, config.resolution, config)
+            if isinstance(tile, BoxTile):
+                x0 = config.border + i * config.tile_size
+                y0 = config.border + j * config.tile_size
+                boxes.append(tile.boxes.shifted(x0, y0, group=i * cols + j))
+                tile = tile.heights
             heights[nb + j * n : nb + (j + 1) * n, nb + i * n : nb + (i + 1) * n] = tile
-    heightmap = HeightMap(heights, config.resolution, (0.0, 0.0))
+    terrain = Terrain(HeightMap(heights, config.resolution, (0.0, 0.0)), Boxes.concat(boxes))
     cx = config.border + (np.arange(levels) + 0.5) * config.tile_size
     cy = config.border + (np.arange(cols) + 0.5) * config.tile_size
     x, y = np.meshgrid(cx, cy, indexing="ij")
-    origins = np.stack([x, y, heightmap.height_at(x, y)], axis=-1)
-    return TerrainGrid(heightmap, config, types, difficulty, origins)
+    origins = np.stack([x, y, terrain.height_at(x, y)], axis=-1)
+    return TerrainGrid(terrain, config, types, difficulty, origins)

@@ -197,7 +197,7 @@ def test_domain_randomization_changes_models_within_ranges():
     assert masses.std() > 0.1
     nominal = env._nominal.mass.sum()
     assert np.all(masses > 0.9 * (nominal - 6.9) + 6.9 * 0.9 - 1.0 - 1e-9)
-    frictions = np.array([m.geom_friction[env._nominal.ground_geom, 0] for m in env.sim.models])
+    frictions = np.array([m.geom_friction[env._nominal.ground_geoms[0], 0] for m in env.sim.models])
     np.testing.assert_allclose(frictions, env.domain.friction)
     assert frictions.min() >= 0.4 and frictions.max() <= 1.1  # grass profile
     assert set(np.unique(env.domain.delay)) <= set(range(5))

@@ -1,0 +1,212 @@
+"""One ground truth: the height query agrees with MuJoCo's compiled geometry (ray casts), box
+risers are vertical, robots stand on every terrain type, and the re-posed box pool collides as a
+freshly compiled model of the same boxes does."""
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from atros_wbc.robot.constants import NUM_JOINTS
+from atros_wbc.robot.model import compile_model, load_robot_spec
+from atros_wbc.sim import make_env
+from atros_wbc.sim.ground import Ground
+from atros_wbc.sim.scenarios import STAIR_SCENARIOS, StairGeometry, make_scenario
+from atros_wbc.sim.scene import add_terrain
+from atros_wbc.sim.terrain import (
+    BOX_TERRAINS,
+    TERRAIN_TYPES,
+    TerrainConfig,
+    generate_terrain,
+)
+
+ALL_TYPES = TerrainConfig(
+    num_levels=3, num_cols=len(TERRAIN_TYPES), proportions=dict.fromkeys(TERRAIN_TYPES, 1.0)
+)
+FAR = np.array([-500.0, -500.0])  # where the robot is parked while rays are cast
+
+
+@pytest.fixture(scope="module")
+def world():
+    grid = generate_terrain(ALL_TYPES, seed=3)
+    ground = Ground(grid.terrain)
+    spec = load_robot_spec()
+    ground.add_to_spec(spec)
+    model = compile_model(spec, "pd")
+    ground.bind([model])
+    return grid, ground, model
+
+
+def ray_heights(model: mujoco.MjModel, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Height of the first surface a vertical ray from z = 10 m meets at each point."""
+    data = mujoco.MjData(model)
+    data.qpos[:2] = FAR
+    mujoco.mj_forward(model, data)
+    geom = np.zeros(1, np.int32)
+    out = np.empty(len(x))
+    for i, (px, py) in enumerate(zip(x, y, strict=True)):
+        d = mujoco.mj_ray(
+            model, data, np.array([px, py, 10.0]), np.array([0, 0, -1.0]), None, 1, -1, geom
+        )
+        out[i] = 10.0 - d if d >= 0 else -np.inf
+    return out
+
+
+def window_points(ground: Ground, centre: np.ndarray, rng: np.random.Generator, count: int):
+    """``count`` random points a robot at the box window's centre can touch, plus points 1-9 mm
+    either side of every box edge there."""
+    reach = ground.box_recenter_m + 0.55
+    pts = centre + rng.uniform(-reach, reach, (count, 2))
+    h = ground.box_half
+    local = ground.boxes.overlapping(
+        *(centre[0] + np.array([-reach, reach])), *(centre[1] + np.array([-reach, reach]))
+    )
+    edges = []
+    for lo, hi in zip(local.lo, local.hi, strict=True):
+        for axis in (0, 1):
+            for edge in (lo[axis], hi[axis]):
+                if abs(edge - centre[axis]) >= h - 0.01:
+                    continue  # clipped to the window: no real edge
+                for offset in (-0.009, -0.004, -0.001, 0.001, 0.004, 0.009):
+                    p = rng.uniform(-reach, reach, 2) + centre
+                    p[axis] = edge + offset
+                    edges.append(p)
+    return np.vstack([pts, *([np.array(edges)] if edges else [])])
+
+
+@pytest.mark.parametrize("name", TERRAIN_TYPES)
+def test_ray_cast_equals_height_query_on_every_terrain_type(world, name):
+    grid, ground, model = world
+    rng = np.random.default_rng(0)
+    col = list(grid.tile_types[0]).index(TERRAIN_TYPES.index(name))
+    checked = near_edge = 0
+    for level in range(grid.num_levels):
+        centre = grid.tile_origins[level, col, :2] + rng.uniform(-3.0, 3.0, 2)
+        ground.recenter(np.array([0]), centre[None])
+        pts = window_points(ground, centre, rng, 400)
+        ray = ray_heights(model, pts[:, 0], pts[:, 1])
+        query = ground.height_at(pts[:, 0], pts[:, 1])
+        np.testing.assert_allclose(ray, query, atol=1e-3, err_msg=f"{name} level {level}")
+        checked += len(pts)
+        near_edge += len(pts) - 400
+    assert checked >= 1000
+    if name in BOX_TERRAINS:
+        assert near_edge >= 100
+
+
+def test_box_riser_is_one_vertical_jump(world):
+    grid, ground, model = world
+    col = list(grid.tile_types[0]).index(TERRAIN_TYPES.index("stairs_down"))
+    level = grid.num_levels - 1
+    cx, cy = grid.tile_origins[level, col, :2]
+    half_platform = ALL_TYPES.platform_size / 2
+    ground.recenter(np.array([0]), np.array([[cx + half_platform, cy]]))
+    x = cx + half_platform + np.array([-0.0005, 0.0005])
+    h = ray_heights(model, x, np.full(2, cy + 0.3))
+    riser = ALL_TYPES.max_stair_height
+    assert h[0] - h[1] == pytest.approx(riser, abs=1e-3)
+    # flat on either side
+    wide = ray_heights(
+        model, cx + half_platform + np.array([-0.2, -0.01, 0.01, 0.2]), np.full(4, cy)
+    )
+    assert abs(wide[0] - wide[1]) < 1e-6 and abs(wide[2] - wide[3]) < 1e-6
+
+
+@pytest.mark.parametrize("name", STAIR_SCENARIOS)
+def test_stair_scenarios_are_box_risers_of_the_asked_geometry(name):
+    stairs = StairGeometry(riser=0.14, tread=0.28, steps=6)
+    sc = make_scenario(name, stairs=stairs)
+    spec = load_robot_spec()
+    add_terrain(spec, sc.terrain)
+    model = compile_model(spec, "torque")
+    first = sc.segments["descent" if name == "stairs_down" else "ascent"][0]
+    risers = stairs.risers_from(first)
+    x = np.concatenate([risers - 0.0005, risers + 0.0005])
+    h = ray_heights(model, x, np.zeros_like(x))
+    jumps = h[len(risers) :] - h[: len(risers)]
+    sign = -1.0 if name == "stairs_down" else 1.0
+    np.testing.assert_allclose(jumps, sign * 0.14, atol=1e-3)
+    xs = np.linspace(-2.5, sc.goal_x + 2.5, 1500)
+    ys = np.random.default_rng(1).uniform(-3.5, 3.5, xs.size)
+    np.testing.assert_allclose(ray_heights(model, xs, ys), sc.terrain.height_at(xs, ys), atol=1e-3)
+
+
+def test_robots_stand_on_every_terrain_type_without_penetration():
+    n = 20  # one environment per column: every type
+    env = make_env(n, terrain="curriculum-all", seed=5, randomization={"enabled": False})
+    zeros = torch.zeros(n, NUM_JOINTS)
+    for _ in range(100):  # 2 s
+        env.step(zeros)
+        assert not env._log.get("/episode/fall_rate", 0.0)
+    st = env.state
+    types = {TERRAIN_TYPES[i] for i in env.grid.tile_types[env.terrain_level, env.terrain_col]}
+    assert types == set(TERRAIN_TYPES)
+    assert st.base_height.min() > 0.2
+    assert st.wheel_clearance.min() > -0.005
+    data = mujoco.MjData(env.sim.models[0])
+    for e in range(n):
+        model = env.sim.models[e]
+        data.qpos[:], data.qvel[:] = env.sim.qpos[e], env.sim.qvel[e]
+        mujoco.mj_forward(model, data)
+        depth = [-c.dist for c in data.contact[: data.ncon]]
+        assert max(depth, default=0.0) < 0.005, f"env {e} penetrates {max(depth):.4f} m"
+    env.close()
+
+
+def test_reposed_pool_steps_like_a_compiled_model_of_the_same_boxes():
+    """The pool's geoms and refitted mid-phase tree collide exactly as MuJoCo's own compile of
+    the same boxes: 1 s of a robot dropped onto a riser, both ways."""
+    grid = generate_terrain(ALL_TYPES, seed=3)
+    ground = Ground(grid.terrain)
+    spec = load_robot_spec()
+    ground.add_to_spec(spec)
+    model = compile_model(spec, "pd")
+    ground.bind([model])
+    col = list(grid.tile_types[0]).index(TERRAIN_TYPES.index("stairs_up"))
+    cx, cy = grid.tile_origins[2, col, :2]
+    start = np.array([cx + ALL_TYPES.platform_size / 2 + 0.1, cy + 0.2])
+    ground.recenter(np.array([0]), start[None])
+    ids = ground.geom_ids(model)[1:]
+    on = model.geom_contype[ids] > 0
+    local = ground.boxes.overlapping(
+        *(start[0] + np.array([-1.5, 1.5])), *(start[1] + np.array([-1.5, 1.5]))
+    )
+    assert on.sum() == len(local)
+
+    ref_spec = load_robot_spec()
+    for k in np.flatnonzero(on):
+        g = ids[k]
+        ref_spec.worldbody.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=model.geom_pos[g],
+            size=model.geom_size[g],
+            condim=3,
+            priority=1,
+        )
+    reference = compile_model(ref_spec, "pd")
+    runs = []
+    for m in (model, reference):
+        d = mujoco.MjData(m)
+        d.qpos[:] = m.qpos0
+        d.qpos[:2] = start
+        d.qpos[2] = ground.height_at(start[0], start[1]) + 0.55
+        mujoco.mj_forward(m, d)
+        for _ in range(200):
+            mujoco.mj_step(m, d)
+        runs.append(d.qpos.copy())
+    np.testing.assert_allclose(runs[0], runs[1], atol=1e-6)
+
+
+def test_same_seed_same_run_on_the_stair_curriculum():
+    def run():
+        env = make_env(6, terrain="curriculum-stairs", seed=7)
+        actions = torch.from_numpy(
+            np.random.default_rng(0).normal(0, 0.5, (30, 6, NUM_JOINTS))
+        ).float()
+        for a in actions:
+            env.step(a)
+        out = env.sim.state.copy()
+        env.close()
+        return out
+
+    np.testing.assert_array_equal(run(), run())

@@ -168,7 +168,7 @@ class Scenario:
     The command is ``(speed * min(t / ramp, 1), 0, 0)`` in the body frame (vx [m/s],
     vy [m/s], yaw rate [rad/s]), zero for ``t < 0``. ``speed`` is the signed body-frame vx; it is
     negative when the robot drives backward (``start_yaw = pi``) so the base still moves toward
-    +x world. Equality compares every field, the height map by value.
+    +x world. Equality compares every field, the terrain by value.
     """
 
     name: str

@@ -25,8 +25,8 @@ class HeightMap:
     """Ground heights on a regular grid.
 
     ``heights[iy, ix]`` [m] is the ground height at world ``(origin[0] + ix * resolution,
-    origin[1] + iy * resolution)``. Between samples the ground is interpolated (MuJoCo
-    triangulates; :meth:`height_at` interpolates bilinearly, equal on the sample lines).
+    origin[1] + iy * resolution)``. Between samples the ground is linear on MuJoCo's two
+    triangles per cell (:meth:`height_at`).
     """
 
     heights: np.ndarray  # (ny, nx) float32 [m]
@@ -422,7 +422,8 @@ class TerrainConfig:
 
 
 # ---------------------------------------------------------------------------------------------
-# Sub-terrain generators: (difficulty, rng, n, resolution, config) -> (n, n) float32 heights [m]
+# Sub-terrain generators: (difficulty, rng, n, resolution, config) -> (n, n) float32 heights [m],
+# or for the box types (BOX_TERRAINS) a BoxTile: boxes plus the height field under them.
 #
 # A tile array is indexed ``[iy, ix]`` like HeightMap.heights; sample (iy, ix) lies at tile-local
 # (ix * resolution, iy * resolution) [m], the tile centre at (n / 2, n / 2) samples. Every tile
@@ -608,7 +609,8 @@ def _stair_rings(
 ) -> tuple[list[float], int]:
     """Half sides [m] of the central platform and of each stair ring, and the number of steps
     ``N``; the tread is drawn uniformly from the multiples of ``resolution`` inside
-    ``config.stair_tread``, and the outer ring (z = 0) stays at least ``OUTER_RING_MIN`` wide."""
+    ``config.stair_tread``, and the outer ring (z = 0) stays at least ``OUTER_RING_MIN`` plus
+    one tread wide."""
     lo, hi = _tread_samples(config.stair_tread, resolution)
     tread = int(rng.integers(lo, hi + 1)) * resolution
     half_platform = round(config.platform_size / 2 / resolution) * resolution

@@ -11,6 +11,7 @@ reaches for each commanded one (does it turn at all, and how far short of the co
 
 from __future__ import annotations
 
+from dataclasses import astuple
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +62,7 @@ def evaluate_policy(
         episode_length_s=course.duration,
         wheels_braked=wheels_braked,
         scenario_speed=speed,
-        scenario_stairs=None if stairs is None else (stairs.riser, stairs.tread, stairs.steps),
+        scenario_stairs=None if stairs is None else astuple(stairs),
         randomization={"push_velocity": 0.0, **(perturbation or {})},
     )
     obs = env.get_observations()

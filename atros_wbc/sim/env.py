@@ -298,7 +298,7 @@ class Go2WEnv(VecEnv):
                 getattr(model, f)[...] = value
         if state["window_index"] is not None:
             ids = np.arange(self.num_envs)
-            self.ground.recenter(ids, self.ground.window_start(state["window_index"]))
+            self.ground.recenter(ids, self.ground.window_center(state["window_index"]))
             if self.ground.num_slots:
                 self.ground.recenter_boxes(ids, state["box_center"])
         self._read_state()

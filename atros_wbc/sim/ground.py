@@ -27,13 +27,11 @@ import mujoco
 import numpy as np
 
 from atros_wbc.sim.boxes import Boxes, pool_size
-from atros_wbc.sim.scene import TERRAIN_BASE_THICKNESS, add_flat_ground
+from atros_wbc.sim.scene import BOX_RGBA, GROUND_RGBA, TERRAIN_BASE_THICKNESS, add_flat_ground
 from atros_wbc.sim.terrain import Terrain
 
 GROUND_NAME = "ground"
 BOXES_NAME = "ground_boxes"
-GROUND_RGBA = [0.45, 0.5, 0.45, 1]
-BOX_RGBA = [0.6, 0.58, 0.52, 1]
 PARK_DEPTH = 5.0
 """How far below the lowest terrain point parked box geoms and a lowered height field lie [m]."""
 CONTACT_REACH = 0.6
@@ -87,22 +85,10 @@ class Ground:
     def is_plane(self) -> bool:
         return self.terrain is None
 
-    @property
-    def heightmap(self):
-        return None if self.terrain is None else self.terrain.heightmap
-
     def _hidden_samples(self) -> np.ndarray:
         """``(ny, nx)`` bool: height-map samples strictly below a box top (nothing there for the
         robot to touch)."""
-        hm = self.terrain.heightmap
-        ny, nx = hm.shape
-        x = hm.origin[0] + np.arange(nx) * hm.resolution
-        y = hm.origin[1] + np.arange(ny) * hm.resolution
-        hidden = np.empty((ny, nx), dtype=bool)
-        for row in range(0, ny, 256):  # in bands: the grid has millions of samples
-            gx, gy = np.meshgrid(x, y[row : row + 256])
-            hidden[row : row + 256] = self.boxes.top_at(gx, gy) > hm.heights[row : row + 256]
-        return hidden
+        return self.terrain.box_tops_at_samples() > self.terrain.heightmap.heights
 
     # --- the model ------------------------------------------------------------------------
     def add_to_spec(self, spec: mujoco.MjSpec) -> None:
@@ -171,7 +157,6 @@ class Ground:
             return
         self.window_index = np.zeros((len(models), 2), dtype=np.intp)
         self.box_center = np.zeros((len(models), 2))
-        self._hfield_raised = np.ones(len(models), dtype=bool)
         if self.num_slots:
             self._bind_pool(models[0])
 
@@ -228,7 +213,6 @@ class Ground:
                 self._low,
             )
         self.window_index[env_ids] = start
-        self._hfield_raised[env_ids] = True
         if self.num_slots:
             self.recenter_boxes(env_ids, xy)
 
@@ -244,7 +228,7 @@ class Ground:
                     f"{len(local)} boxes overlap a window; the pool has {self.num_slots}"
                 )
             self._pose_pool(model, local, (cx, cy))
-            self._place_hfield(env, model, (cx, cy))
+            self._place_hfield(model, (cx, cy))
         self.box_center[env_ids] = xy
 
     def _pose_pool(self, model: mujoco.MjModel, boxes: Boxes, centre) -> None:
@@ -287,8 +271,8 @@ class Ground:
         aabb[:, 3:] = 0.5 * (hi - lo)
         model.bvh_aabb[self._bvh] = aabb
 
-    def _place_hfield(self, env: int, model: mujoco.MjModel, centre) -> None:
-        """Raise the height field of ``env`` into place, or lower it out of reach where every
+    def _place_hfield(self, model: mujoco.MjModel, centre) -> None:
+        """Raise the height field of ``model`` into place, or lower it out of reach where every
         sample the robot can touch from the box window is hidden under boxes."""
         hm = self.terrain.heightmap
         res = hm.resolution
@@ -304,18 +288,14 @@ class Ground:
         body = model.body(GROUND_NAME).id
         hidden = patch.size > 0 and bool(patch.all())
         model.body_pos[body, 2] = self._park_z - self._elevation if hidden else self._low
-        self._hfield_raised[env] = not hidden
 
-    def window_center(self) -> np.ndarray:
-        """World ``(N, 2)`` centres of the current height-field windows [m]."""
+    def window_center(self, window_index: np.ndarray | None = None) -> np.ndarray:
+        """World ``(N, 2)`` centres [m] of the height-field windows that start at the sample
+        indices ``window_index`` (default: the current :attr:`window_index`); :meth:`recenter`
+        at these centres rebuilds those windows."""
         hm = self.terrain.heightmap
-        return np.asarray(hm.origin) + self.window_index * hm.resolution + self._half
-
-    def window_start(self, centre_xy: np.ndarray) -> np.ndarray:
-        """World ``(N, 2)`` points that :meth:`recenter` maps back onto the windows whose
-        sample indices are ``centre_xy`` as stored in :attr:`window_index`."""
-        hm = self.terrain.heightmap
-        return np.asarray(hm.origin) + centre_xy * hm.resolution + self._half
+        index = self.window_index if window_index is None else window_index
+        return np.asarray(hm.origin) + index * hm.resolution + self._half
 
     def follow(self, base_xy: np.ndarray) -> int:
         """Recentre the height-field windows whose robot moved ``recenter_m`` from the centre,

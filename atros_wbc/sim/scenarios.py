@@ -23,6 +23,7 @@ import numpy as np
 
 from atros_wbc.sim.boxes import Boxes
 from atros_wbc.sim.terrain import (
+    BOX_SKIRT,
     CONTACT_PROFILES,
     ContactProfile,
     HeightMap,
@@ -86,8 +87,6 @@ TREAD_RANGE = (0.15, 1.5)
 """Tread depths a stair scenario accepts [m] (the Go2W is 0.7 m long)."""
 STEPS_RANGE = (1, 20)
 """Numbers of steps a stair scenario accepts."""
-BOX_SKIRT = 0.1
-"""How far the stair boxes reach below the lowest ground [m]."""
 
 
 @dataclass(frozen=True)

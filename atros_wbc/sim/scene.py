@@ -20,6 +20,10 @@ from atros_wbc.sim.terrain import HeightMap, Terrain
 
 GROUND_FRICTION = (0.8, 0.005, 0.0001)
 """Sliding, torsional [m], rolling [m] friction of hard flat ground."""
+GROUND_RGBA = [0.45, 0.5, 0.45, 1]
+"""Colour of the plane and the height field."""
+BOX_RGBA = [0.6, 0.58, 0.52, 1]
+"""Colour of box geometry (stairs, curbs)."""
 
 
 def add_flat_ground(
@@ -35,7 +39,7 @@ def add_flat_ground(
         size=[0, 0, 0.05],
         friction=list(friction),
         condim=3,
-        rgba=[0.45, 0.5, 0.45, 1],
+        rgba=GROUND_RGBA,
     )
 
 
@@ -80,7 +84,7 @@ def add_heightfield(
         hfieldname=name,
         pos=[(x_min + x_max) / 2, (y_min + y_max) / 2, low],
         condim=3,
-        rgba=[0.45, 0.5, 0.45, 1],
+        rgba=GROUND_RGBA,
     )
 
 
@@ -97,7 +101,7 @@ def add_boxes(spec: mujoco.MjSpec, boxes: Boxes, name: str = "terrain_box") -> l
                 pos=centre,
                 size=half,
                 condim=3,
-                rgba=[0.6, 0.58, 0.52, 1],
+                rgba=BOX_RGBA,
             )
         )
     return geoms

@@ -107,19 +107,25 @@ class Terrain:
             return surface
         return np.maximum(surface, self.boxes.top_at(x, y))
 
-    def sampled(self) -> Terrain:
-        """The boxes burnt into the height map at its samples (no boxes left): the sampled
-        representation this project used before box geometry, in which a riser becomes a
-        ramp one sample wide. For speed comparisons only (``experiments/benchmark.py sim``)."""
+    def box_tops_at_samples(self) -> np.ndarray:
+        """``(ny, nx)`` highest box top [m] over every height-map sample (-inf where none)."""
         hm = self.heightmap
         ny, nx = hm.shape
         x = hm.origin[0] + np.arange(nx) * hm.resolution
         y = hm.origin[1] + np.arange(ny) * hm.resolution
-        heights = hm.heights.copy()
-        for row in range(0, ny, 256):
+        tops = np.empty((ny, nx), dtype=np.float32)
+        for row in range(0, ny, 256):  # in bands: the grid has millions of samples
             gx, gy = np.meshgrid(x, y[row : row + 256])
-            band = heights[row : row + 256]
-            np.maximum(band, self.boxes.top_at(gx, gy).astype(np.float32), out=band)
+            tops[row : row + 256] = self.boxes.top_at(gx, gy)
+        return tops
+
+    def sampled(self) -> Terrain:
+        """The boxes burnt into the height map at its samples (no boxes left): the sampled
+        representation this project used before box geometry, in which a riser becomes a
+        ramp one sample wide. For speed comparisons only (``experiments/benchmark.py
+        terrain``)."""
+        hm = self.heightmap
+        heights = np.maximum(hm.heights, self.box_tops_at_samples())
         return Terrain(HeightMap(heights, hm.resolution, hm.origin))
 
     def equals(self, other: Terrain) -> bool:
@@ -582,7 +588,7 @@ class BoxTile:
 BOX_BASE_DEPTH = 0.1
 """How far the height field under a box tile lies below its lowest box top [m]."""
 BOX_SKIRT = 0.2
-"""How far every box of a tile reaches below its lowest box top [m] (so none floats)."""
+"""How far box geometry reaches below the lowest ground around it [m] (so none floats)."""
 OUTER_RING_MIN = 0.3
 """Narrowest outer ring (at z = 0) of stair and curb tiles [m]."""
 

@@ -26,8 +26,8 @@ ALL_TYPES = TerrainConfig(
 FAR = np.array([-500.0, -500.0])  # where the robot is parked while rays are cast
 
 
-@pytest.fixture(scope="module")
-def world():
+def build_world():
+    """A grid of every terrain type and one model whose ground follows it."""
     grid = generate_terrain(ALL_TYPES, seed=3)
     ground = Ground(grid.terrain)
     spec = load_robot_spec()
@@ -35,6 +35,11 @@ def world():
     model = compile_model(spec, "pd")
     ground.bind([model])
     return grid, ground, model
+
+
+@pytest.fixture(scope="module")
+def world():
+    return build_world()
 
 
 def ray_heights(model: mujoco.MjModel, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -156,12 +161,7 @@ def test_robots_stand_on_every_terrain_type_without_penetration():
 def test_reposed_pool_steps_like_a_compiled_model_of_the_same_boxes():
     """The pool's geoms and refitted mid-phase tree collide exactly as MuJoCo's own compile of
     the same boxes: 1 s of a robot dropped onto a riser, both ways."""
-    grid = generate_terrain(ALL_TYPES, seed=3)
-    ground = Ground(grid.terrain)
-    spec = load_robot_spec()
-    ground.add_to_spec(spec)
-    model = compile_model(spec, "pd")
-    ground.bind([model])
+    grid, ground, model = build_world()  # its own: the fixture's windows move between tests
     col = list(grid.tile_types[0]).index(TERRAIN_TYPES.index("stairs_up"))
     cx, cy = grid.tile_origins[2, col, :2]
     start = np.array([cx + ALL_TYPES.platform_size / 2 + 0.1, cy + 0.2])

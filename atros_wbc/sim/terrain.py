@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -101,11 +102,54 @@ class Terrain:
         return self.heightmap.extent
 
     def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Ground height [m] at world points ``x, y`` (any equal shapes)."""
-        surface = self.heightmap.height_at(x, y)
+        """Ground height [m] at world points ``x, y`` (any equal shapes).
+
+        Inside a cell of :attr:`_resolved` the answer is one lookup; on cell edges, off the
+        boxes and where the height field may rise above them, it is the full query."""
         if len(self.boxes) == 0:
-            return surface
-        return np.maximum(surface, self.boxes.top_at(x, y))
+            return self.heightmap.height_at(x, y)
+        resolved = self._resolved
+        if resolved is None:
+            return self._full_height(x, y)
+        tops, origin, res = resolved
+        x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        fx = (x - origin[0]) / res
+        fy = (y - origin[1]) / res
+        ix = np.floor(fx).astype(np.intp)
+        iy = np.floor(fy).astype(np.intp)
+        ny, nx = tops.shape
+        inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        out = np.array(tops[np.clip(iy, 0, ny - 1), np.clip(ix, 0, nx - 1)], dtype=float)
+        edge = 1e-9  # a point on a cell edge also touches the neighbour cell
+        slow = ~inside | np.isnan(out)
+        slow |= (fx - ix < edge) | (fx - ix > 1 - edge) | (fy - iy < edge) | (fy - iy > 1 - edge)
+        if slow.any():
+            out[slow] = self._full_height(x[slow], y[slow])
+        return out
+
+    def _full_height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return np.maximum(self.heightmap.height_at(x, y), self.boxes.top_at(x, y))
+
+    @cached_property
+    def _resolved(self) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """``(tops (ny, nx) float32, origin (2,), resolution)``: on the box raster's cells
+        (when they are the height map's own cells), the box top where the height field lies
+        at or below it over the whole cell (all four corner samples), NaN elsewhere."""
+        raster = self.boxes._raster
+        hm = self.heightmap
+        if raster is None or abs(raster[2] - hm.resolution) > 1e-12:
+            return None
+        tops, origin, res = raster
+        offset = (origin - np.asarray(hm.origin)) / res
+        if np.abs(offset - np.rint(offset)).max() > 1e-6:
+            return None
+        ox, oy = (int(v) for v in np.rint(offset))
+        ny, nx = tops.shape
+        if ox < 0 or oy < 0 or oy + ny + 1 > hm.shape[0] or ox + nx + 1 > hm.shape[1]:
+            return None
+        h = hm.heights[oy : oy + ny + 1, ox : ox + nx + 1]
+        corners = np.maximum(np.maximum(h[:-1, :-1], h[:-1, 1:]), np.maximum(h[1:, :-1], h[1:, 1:]))
+        return np.where(corners <= tops, tops, np.float32(np.nan)), origin, res
 
     def box_tops_at_samples(self) -> np.ndarray:
         """``(ny, nx)`` highest box top [m] over every height-map sample (-inf where none)."""
@@ -154,11 +198,11 @@ TERRAIN_TYPES: tuple[str, ...] = (
 """Sub-terrain types. Up/down is seen from the robot leaving the tile centre: ``stairs_up`` and
 ``slope_up`` have the centre in a pit and climb outward, ``*_down`` have a raised centre and
 descend outward. ``rough`` is discrete rectangular obstacles on small roughness; ``curbs`` are
-single steps up and down of random height, wide terraces apart. Stairs and curbs are boxes
-(:data:`BOX_TERRAINS`: vertical risers), the others height fields."""
+single steps up and down of random height, wide terraces apart. Flat tiles, stairs and curbs
+are boxes (:data:`BOX_TERRAINS`: vertical risers, flat treads), the others height fields."""
 
-BOX_TERRAINS: tuple[str, ...] = ("stairs_up", "stairs_down", "curbs")
-"""The terrain types built from box geoms."""
+BOX_TERRAINS: tuple[str, ...] = ("flat", "stairs_up", "stairs_down", "curbs")
+"""The terrain types built from box geoms (on the grid; ``terrain="flat"`` is a plane)."""
 
 
 def terrain_type_index(name: str) -> int:
@@ -522,10 +566,11 @@ def fractal_noise(
 
 def flat_terrain(
     difficulty: float, rng: np.random.Generator, n: int, resolution: float, config: TerrainConfig
-) -> np.ndarray:
-    """Level ground at z = 0 (the difficulty changes nothing)."""
+) -> BoxTile:
+    """Level ground at z = 0 (the difficulty changes nothing): one box the size of the tile,
+    which MuJoCo collides with faster than with a height field."""
     _check_difficulty(difficulty)
-    return np.zeros((n, n), np.float32)
+    return _box_tile(n, resolution, [], [])
 
 
 def grass_terrain(
@@ -596,15 +641,15 @@ OUTER_RING_MIN = 0.3
 def _box_tile(n: int, resolution: float, half_sizes: list[float], levels: list[float]) -> BoxTile:
     """Terraces (centre first, outer ring last at z = 0 to the tile edge) on a tile of ``n``
     samples, and the height field under them."""
-    low = min(levels) - BOX_BASE_DEPTH
+    lowest = min([*levels, 0.0])
     half_tile = n * resolution / 2
     boxes = terraces(
         np.array([*half_sizes, half_tile]),
         np.array([*levels, 0.0]),
         (half_tile, half_tile),
-        min(*levels, 0.0) - BOX_SKIRT,
+        lowest - BOX_SKIRT,
     )
-    heights = np.full((n, n), min(low, -BOX_BASE_DEPTH), np.float32)
+    heights = np.full((n, n), lowest - BOX_BASE_DEPTH, np.float32)
     heights[0, :] = 0.0
     heights[:, 0] = 0.0
     return BoxTile(heights, boxes)

@@ -95,7 +95,7 @@ def test_ray_cast_equals_height_query_on_every_terrain_type(world, name):
         checked += len(pts)
         near_edge += len(pts) - 400
     assert checked >= 1000
-    if name in BOX_TERRAINS:
+    if name in BOX_TERRAINS and name != "flat":  # a flat tile has no riser
         assert near_edge >= 100
 
 
@@ -210,3 +210,15 @@ def test_same_seed_same_run_on_the_stair_curriculum():
         return out
 
     np.testing.assert_array_equal(run(), run())
+
+
+def test_one_lookup_height_equals_the_full_query_on_cells_edges_and_height_fields():
+    terrain = generate_terrain(ALL_TYPES, seed=3).terrain
+    assert terrain._resolved is not None  # the grid's boxes sit on its own 5 cm cells
+    rng = np.random.default_rng(2)
+    x0, x1, y0, y1 = terrain.extent
+    x, y = rng.uniform(x0, x1, 40_000), rng.uniform(y0, y1, 40_000)
+    x[:8000] = np.round(x[:8000] / 0.05) * 0.05  # on cell edges: the neighbour cell counts too
+    y[4000:12000] = np.round(y[4000:12000] / 0.05) * 0.05
+    np.testing.assert_array_equal(terrain.height_at(x, y), terrain._full_height(x, y))
+    assert terrain.height_at(x[0], y[0]) == terrain._full_height(x[:1], y[:1])[0]

@@ -131,14 +131,14 @@ def test_default_grid_has_levels_as_rows_and_every_type(grid):
     assert grid.heightmap.shape == (2 * 120 + 20 * 160 + 1, 2 * 120 + 10 * 160 + 1)
     assert grid.terrain.extent == pytest.approx((0.0, 92.0, 0.0, 172.0))
     assert grid.heightmap.heights.dtype == np.float32
-    # boxes on the stair tiles only, each box carrying its tile's index as group
+    # boxes on the flat and stair tiles only, each box carrying its tile's index as group
     box_tiles = {
         i * grid.num_cols + j
         for i in range(grid.num_levels)
         for j in range(grid.num_cols)
         if grid.type_name(i, j) in BOX_TERRAINS
     }
-    assert len(box_tiles) == 10 * 6
+    assert len(box_tiles) == 10 * (2 + 6)  # 2 flat, 3 stairs up, 3 stairs down columns
     assert set(np.unique(grid.terrain.boxes.group)) == box_tiles
 
 
@@ -334,7 +334,7 @@ def test_stairs_are_crisp_pyramids_with_treads_in_range(name):
     assert len(seen) >= 2  # the tread is drawn per tile
 
 
-@pytest.mark.parametrize("name", BOX_TERRAINS)
+@pytest.mark.parametrize("name", [t for t in BOX_TERRAINS if t != "flat"])  # flat: no riser
 def test_box_tiles_in_mujoco_equal_height_at_and_risers_are_vertical(name):
     """A MuJoCo model of the tile (height field + box geoms): vertical ray casts give
     terrain.height_at, and 0.5 mm either side of every riser they differ by all of it."""
@@ -493,7 +493,7 @@ def test_contact_profiles():
 
 def test_terrain_type_index():
     assert [terrain_type_index(n) for n in TERRAIN_TYPES] == list(range(8))
-    assert set(BOX_TERRAINS) == {"stairs_up", "stairs_down", "curbs"} <= set(TERRAIN_TYPES)
+    assert set(BOX_TERRAINS) == {"flat", "stairs_up", "stairs_down", "curbs"} <= set(TERRAIN_TYPES)
     with pytest.raises(ValueError, match="stairs_down") as err:
         terrain_type_index("lava")
     assert "lava" in str(err.value) and all(n in str(err.value) for n in TERRAIN_TYPES)

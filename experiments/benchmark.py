@@ -29,10 +29,17 @@ def run_sim(args: argparse.Namespace) -> dict:
 
 
 def run_terrain(args: argparse.Namespace) -> dict:
-    from atros_wbc.sim.benchmark import benchmark_terrains
+    from atros_wbc.sim.benchmark import (
+        benchmark_terrains,
+        physics_by_terrain_type,
+        wheel_shape_rates,
+    )
 
     n = args.num_envs or 256
-    return benchmark_terrains(n, 12 if args.quick else 30, num_threads=args.threads)
+    steps = 12 if args.quick else 30
+    rates = benchmark_terrains(n, steps, num_threads=args.threads)
+    shapes = wheel_shape_rates(500 if args.quick else 2000)
+    return {**rates, **physics_by_terrain_type(steps=steps), **shapes}
 
 
 def run_train(args: argparse.Namespace) -> dict:

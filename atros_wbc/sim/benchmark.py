@@ -13,6 +13,7 @@ and where one physics step's time goes (:func:`physics_breakdown`, MuJoCo's own 
 from __future__ import annotations
 
 import itertools
+import resource
 import time
 
 import mujoco
@@ -46,7 +47,9 @@ def benchmark_sim(
     num_threads: int = 2,
     seed: int = 0,
 ) -> dict[str, float]:
-    """Env-steps/s of (a), (b), (c) and the ratios; see the module docstring."""
+    """Env-steps/s of (a), (b), (c) and the ratios; see the module docstring. Also the
+    process's peak resident memory once the ``num_envs`` environments are built and stepped
+    (MB; the process's imports included)."""
     torch.set_num_threads(1)
     env = make_env(
         num_envs,
@@ -63,6 +66,7 @@ def benchmark_sim(
     no_delay = np.zeros(num_envs, dtype=np.int64)
     saved = sim.state.copy()
 
+    peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: kB
     physics = _rate(lambda: sim.step(ctrl, no_delay), steps, num_envs)
     sim.state[:] = saved
     environment = _rate(lambda: env.step(zeros), steps, num_envs)
@@ -79,6 +83,7 @@ def benchmark_sim(
         "c_reference_steps_per_s": reference,
         "b_over_a": environment / physics,
         "b_over_c": environment / reference,
+        "peak_rss_mb_after_build": peak_rss_mb,
         **breakdown,
     }
 
@@ -157,4 +162,89 @@ def benchmark_terrains(
         plane = out[f"{protocol} plane"]
         for name in list(TERRAIN_CASES)[1:]:
             out[f"{protocol} {name} / plane"] = out[f"{protocol} {name}"] / plane
+    return out
+
+
+def physics_by_terrain_type(
+    num_envs: int = 32, steps: int = 30, num_threads: int = 1, seed: int = 0
+) -> dict[str, float]:
+    """Physics-only env-steps/s (``mujoco.rollout`` of the environment's models with constant
+    zero-action controls, robots standing) on the plane and on a grid of each terrain type
+    alone, with each rate over the plane's: where a mixed curriculum's physics time goes."""
+    from atros_wbc.sim.terrain import TERRAIN_TYPES
+
+    torch.set_num_threads(1)
+    out: dict[str, float] = {}
+    ctrl = np.tile(action_to_ctrl(np.zeros(NUM_JOINTS)), (num_envs, 1))
+    no_delay = np.zeros(num_envs, dtype=np.int64)
+    for name in ("flat-plane", *TERRAIN_TYPES):
+        terrain = "flat" if name == "flat-plane" else name
+        env = make_env(
+            num_envs,
+            terrain=terrain,
+            seed=seed,
+            num_threads=num_threads,
+            randomization={"push_velocity": 0.0},
+        )
+        zeros = torch.zeros(num_envs, NUM_JOINTS)
+        for _ in range(10):
+            env.step(zeros)
+        sim = env.sim
+        out[f"physics {name}"] = _rate(lambda s=sim: s.step(ctrl, no_delay), steps, num_envs)
+        env.close()
+    plane = out["physics flat-plane"]
+    for name in TERRAIN_TYPES:
+        out[f"physics {name} / plane"] = out[f"physics {name}"] / plane
+    return out
+
+
+WHEEL_SHAPES: tuple[str, ...] = ("cylinder", "sphere", "capsule")
+"""Wheel collision shapes :func:`wheel_shape_rates` compares (the model's is the cylinder)."""
+
+
+def wheel_shape_rates(steps: int = 2000) -> dict[str, float]:
+    """Single-thread ``mj_step`` rates [steps/s] of the Go2W standing with the standing gains on
+    the plane and on the landing of the box ``stairs`` course, with the wheels' collision geom
+    as the model's cylinder, a sphere of the tyre radius, or a capsule of the tyre radius: the
+    measurement behind keeping cylinders (docs/model.md). Each rate is the best of three."""
+    from atros_wbc.robot.actuation import configure_actuators
+    from atros_wbc.robot.constants import STAND_KD, STAND_KP, WHEEL_BODY_NAMES, WHEEL_RADIUS
+    from atros_wbc.robot.model import load_robot_spec, standing_qpos
+    from atros_wbc.sim.scenarios import make_scenario
+    from atros_wbc.sim.scene import add_flat_ground, add_terrain
+
+    stairs = make_scenario("stairs")
+    on_landing = 0.5 * sum(stairs.segments["landing"])
+    out: dict[str, float] = {}
+    for shape in WHEEL_SHAPES:
+        for world in ("plane", "boxes"):
+            spec = load_robot_spec()
+            for name in WHEEL_BODY_NAMES:
+                geom = spec.geom(name)
+                if shape == "sphere":
+                    geom.type, geom.size = mujoco.mjtGeom.mjGEOM_SPHERE, [WHEEL_RADIUS, 0, 0]
+                elif shape == "capsule":  # axis along the axle: radius, half length of the core
+                    geom.type, geom.size = mujoco.mjtGeom.mjGEOM_CAPSULE, [WHEEL_RADIUS, 1e-3, 0]
+            if world == "plane":
+                add_flat_ground(spec)
+            else:
+                for geom in add_terrain(spec, stairs.terrain):
+                    geom.priority = 1
+            model = spec.compile()  # not compile_model: its check asks for cylinder wheels
+            configure_actuators(model, "pd", kp=STAND_KP, kd=STAND_KD)
+            data = mujoco.MjData(model)
+            data.qpos[:] = standing_qpos(model)
+            if world == "boxes":
+                data.qpos[0] = on_landing
+                data.qpos[2] += stairs.terrain.height_at(on_landing, 0.0)
+            data.ctrl[:] = action_to_ctrl(np.zeros(NUM_JOINTS))  # the default pose, wheels at 0
+            for _ in range(400):  # settle
+                mujoco.mj_step(model, data)
+            best = 0.0
+            for _ in range(3):
+                start = time.perf_counter()
+                for _ in range(steps):
+                    mujoco.mj_step(model, data)
+                best = max(best, steps / (time.perf_counter() - start))
+            out[f"{shape} on {world}"] = best
     return out

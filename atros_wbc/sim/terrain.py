@@ -378,6 +378,12 @@ class TerrainConfig:
     """Largest curb height at difficulty 1 [m]; each curb is U(0.5, 1) of the tile's height."""
     curb_tread: tuple[float, float] = (0.6, 1.2)
     """Range of the terrace depth between two curbs [m], per terrace on the grid's multiples."""
+    narrow_flight_share: float = 0.25
+    """Share of the ``stairs_up`` tiles (drawn per tile) whose four flights are narrow: cut
+    between walls at z = 0, so the pit is a cross of straight flights."""
+    narrow_flight_width: tuple[float, float] = (1.0, 2.0)
+    """Range of the width of a narrow flight [m], drawn per tile (its half on the grid's
+    multiples) and at most the platform's side."""
     max_slope_deg: float = 25.0
     """Pyramid slope angle at difficulty 1 [deg]."""
     max_grass_roughness: float = 0.06
@@ -450,6 +456,17 @@ class TerrainConfig:
                 f"TerrainConfig.curb_tread must be a range 0 < low <= high, got {self.curb_tread}"
             )
         _tread_samples(self.curb_tread, self.resolution, "curb_tread")
+        if not 0.0 <= self.narrow_flight_share <= 1.0:
+            raise ValueError(
+                "TerrainConfig.narrow_flight_share must be in [0, 1], got "
+                f"{self.narrow_flight_share}"
+            )
+        width = self.narrow_flight_width
+        if len(width) != 2 or not 0.0 < width[0] <= width[1]:
+            raise ValueError(
+                f"TerrainConfig.narrow_flight_width must be a range 0 < low <= high, got {width}"
+            )
+        _tread_samples((width[0] / 2, width[1] / 2), self.resolution, "narrow_flight_width")
         if not 0.0 <= self.platform_size < self.tile_size:
             raise ValueError(
                 f"TerrainConfig.platform_size must be in [0, tile_size), got {self.platform_size}"
@@ -682,11 +699,37 @@ def stairs_up_terrain(
 ) -> BoxTile:
     """Pyramid stairs of box geoms climbing outward from a central pit platform of side
     ``platform_size``: ``N`` vertical risers of :func:`stair_riser` [m], one per tread, up to
-    the outer ring at z = 0."""
+    the outer ring at z = 0. In ``narrow_flight_share`` of the tiles (drawn per tile) the
+    stairs are four narrow flights instead, ``narrow_flight_width`` wide, one up each side of
+    the platform between vertical walls that rise to z = 0."""
     _check_difficulty(difficulty)
     step = stair_riser(difficulty, config)
     half_sizes, steps = _stair_rings(rng, n, resolution, config)
-    return _box_tile(n, resolution, half_sizes, [-step * (steps - k) for k in range(steps)])
+    tile = _box_tile(n, resolution, half_sizes, [-step * (steps - k) for k in range(steps)])
+    if rng.random() >= config.narrow_flight_share or steps == 0:
+        return tile
+    half_width = tuple(w / 2 for w in config.narrow_flight_width)
+    lo, hi = _tread_samples(half_width, resolution, "narrow_flight_width")
+    edge, platform, c = n * resolution / 2, half_sizes[0], n * resolution / 2
+    # half width of a flight, on the grid's multiples (box edges stay on the height map's cells)
+    arm = min(int(rng.integers(lo, hi + 1)) * resolution, platform)
+    bottom = float(tile.boxes.bottom.min())
+    # per quadrant two boxes (overlapping in the corner) outside the flights and the platform
+    quadrant_lo = np.array([[arm, platform], [platform, arm]])
+    quadrant_hi = np.array([[edge, edge], [edge, edge]])
+    lo_xy, hi_xy = [], []
+    for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1)):
+        sign = np.array([sx, sy])
+        a, b = quadrant_lo * sign, quadrant_hi * sign
+        lo_xy.append(np.minimum(a, b))
+        hi_xy.append(np.maximum(a, b))
+    walls = Boxes(
+        np.concatenate(lo_xy) + c,
+        np.concatenate(hi_xy) + c,
+        np.zeros(8),
+        np.full(8, bottom),
+    )
+    return BoxTile(tile.heights, Boxes.concat([tile.boxes, walls]))
 
 
 def stairs_down_terrain(

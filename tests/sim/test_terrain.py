@@ -50,14 +50,18 @@ def all_grid():
     return generate_terrain(ALL, seed=0)
 
 
-def tile(name: str, difficulty: float, seed: int = 7) -> np.ndarray | BoxTile:
-    return SUB_TERRAINS[name](difficulty, np.random.default_rng(seed), N, RES, CFG)
+def tile(
+    name: str, difficulty: float, seed: int = 7, config: TerrainConfig = CFG
+) -> np.ndarray | BoxTile:
+    return SUB_TERRAINS[name](difficulty, np.random.default_rng(seed), N, RES, config)
 
 
-def tile_terrain(name: str, difficulty: float, seed: int = 7) -> Terrain:
+def tile_terrain(
+    name: str, difficulty: float, seed: int = 7, config: TerrainConfig = CFG
+) -> Terrain:
     """The tile as a :class:`Terrain` in tile-local coordinates (box tiles: height field plus
     boxes, as generate_terrain places them)."""
-    t = tile(name, difficulty, seed)
+    t = tile(name, difficulty, seed, config)
     if isinstance(t, BoxTile):
         return Terrain(HeightMap(t.heights, RES), t.boxes)
     return Terrain(HeightMap(t, RES))
@@ -300,6 +304,12 @@ def test_stair_height_grows_strictly_with_difficulty(name):
     assert steps[0] == pytest.approx(CFG.min_stair_height) and steps[-1] >= 0.22 - 1e-6
 
 
+PYRAMIDS = dataclasses.replace(CFG, narrow_flight_share=0.0)
+"""Stairs up as full pyramids only (no narrow flights)."""
+FLIGHTS = dataclasses.replace(CFG, narrow_flight_share=1.0)
+"""Stairs up as narrow flights only."""
+
+
 @pytest.mark.parametrize("name", ["stairs_up", "stairs_down"])
 def test_stairs_are_crisp_pyramids_with_treads_in_range(name):
     sign = 1.0 if name == "stairs_down" else -1.0
@@ -307,7 +317,7 @@ def test_stairs_are_crisp_pyramids_with_treads_in_range(name):
     gx, gy = np.meshgrid(centres, centres)
     seen = set()
     for seed in range(8):
-        terrain = tile_terrain(name, 1.0, seed)
+        terrain = tile_terrain(name, 1.0, seed, PYRAMIDS)
         g = terrain.height_at(gx, gy)
         assert np.array_equal(g, g.T) and np.array_equal(g, g[::-1, ::-1])  # a square pyramid
         edges, jumps = vertical_edges(terrain)  # every riser vertical in terrain.height_at
@@ -325,13 +335,46 @@ def test_stairs_are_crisp_pyramids_with_treads_in_range(name):
         assert down[0] - up[-1] == pytest.approx(CFG.platform_size, abs=1e-9)
         centre = terrain.height_at(SIDE / 2, SIDE / 2)
         assert centre == pytest.approx(sign * 0.22 * len(up), abs=1e-6)
-        assert len(tile(name, 1.0, seed).boxes) == 1 + 4 * len(up)  # platform + a ring per level
+        boxes = tile(name, 1.0, seed, PYRAMIDS).boxes
+        assert len(boxes) == 1 + 4 * len(up)  # platform + a ring per level
         # outer ring at z = 0, at least OUTER_RING_MIN wide and no room for two more treads
         x, h = profile(terrain)
         assert np.all(h[(x < up[0]) | (x > down[-1])] == 0.0)
         assert OUTER_RING_MIN - 1e-9 <= up[0] < OUTER_RING_MIN + 2 * treads[0]
         np.testing.assert_allclose(SIDE - down[-1], up[0], atol=1e-9)
     assert len(seen) >= 2  # the tread is drawn per tile
+
+
+def test_narrow_flights_climb_out_of_the_pit_between_walls():
+    """Narrow flights: each side of the pit platform one straight flight of vertical risers,
+    narrow_flight_width wide, between walls at z = 0; the share of such tiles is as set."""
+    widths = set()
+    for seed in range(6):
+        terrain = tile_terrain("stairs_up", 1.0, seed, FLIGHTS)
+        pyramid = tile_terrain("stairs_up", 1.0, seed, PYRAMIDS)
+        # along a flight (through the centre) the same risers as the full pyramid
+        e_flight, j_flight = vertical_edges(terrain, y=MID)
+        e_pyr, j_pyr = vertical_edges(pyramid, y=MID)
+        np.testing.assert_allclose(e_flight, e_pyr, atol=1e-9)
+        np.testing.assert_allclose(j_flight, j_pyr, atol=1e-9)
+        # across a flight, outside the platform: a trench, walls up to z = 0 either side
+        x_cross = SIDE / 2 + CFG.platform_size / 2 + 0.3 + 0.013
+        y = np.arange(0.0005, SIDE, 0.001)
+        h = terrain.height_at(np.full_like(y, x_cross), y)
+        inside = h < 0.0
+        width = (inside.sum()) * 0.001
+        assert 1.0 - 2e-3 <= width <= 2.0 + 2e-3
+        widths.add(round(width, 2))
+        assert np.all(h[~inside] == 0.0)
+        rows = np.flatnonzero(inside)
+        assert np.all(np.diff(rows) == 1)  # one trench, centred on the flight
+        assert (y[rows[0]] + y[rows[-1]]) / 2 == pytest.approx(SIDE / 2, abs=1e-3)
+        # the platform is the whole pit square
+        c = SIDE / 2 + CFG.platform_size / 2 - 0.01
+        assert terrain.height_at(c, c) == pyramid.height_at(c, c) < 0.0
+    assert len(widths) >= 2  # the width is drawn per tile
+    shares = [(tile("stairs_up", 1.0, seed).boxes.top == 0.0).sum() > 4 for seed in range(200)]
+    assert abs(np.mean(shares) - CFG.narrow_flight_share) < 0.08
 
 
 @pytest.mark.parametrize("name", [t for t in BOX_TERRAINS if t != "flat"])  # flat: no riser

@@ -79,6 +79,10 @@ def test_compare_writes_complete_reports(tmp_path):
         (["--terrain", "lava"], "unknown terrain 'lava'; valid: flat, grass, stairs"),
         (["--controllers", "hybrid,magic"], "unknown controller 'magic'; valid: hybrid"),
         (["--policies", "/nonexistent/policies"], "policy file not found"),
+        (["--terrain", "stairs", "--riser", "0.5"], "riser must be in [0.01, 0.3] m, got 0.5"),
+        (["--terrain", "stairs", "--tread", "0.05"], "tread must be in [0.15, 1.5] m, got 0.05"),
+        (["--terrain", "stairs_down", "--steps", "0"], "steps must be an integer in [1, 20]"),
+        (["--terrain", "flat", "--riser", "0.14"], "--riser applies to stairs, stairs_backward"),
     ],
 )
 def test_bad_input_gives_a_one_line_error(tmp_path, capsys, args, message):
@@ -120,3 +124,54 @@ def test_render_writes_snapshots_or_says_why_not(tmp_path, capsys):
     else:
         assert "rendering unavailable" in capsys.readouterr().out
     assert (out / "summary.csv").exists()
+
+
+def test_compare_runs_box_stairs_of_the_asked_flight(tmp_path):
+    """--riser/--tread/--steps shape the box staircase: the segment marks, the terrain profile
+    under the base-height plot and every summary column follow them."""
+    out = tmp_path / "stairs"
+    args = ["--terrain", "stairs", "--riser", "0.14", "--tread", "0.28", "--steps", "6"]
+    code = compare.main(
+        [
+            *args,
+            "--controllers",
+            "wbc-drive",
+            "--episodes",
+            "1",
+            "--duration",
+            "2",
+            "--out",
+            str(out),
+        ]
+    )
+    assert code == 0
+    row = read_csv(out / "summary.csv")[0]
+    for key in ("success_rate", "ascent/completed", "runout/completed", "cot_elec"):
+        assert key in row
+    from atros_wbc.sim.scenarios import StairGeometry, make_scenario
+
+    scenario = make_scenario("stairs", stairs=StairGeometry(0.14, 0.28, 6))
+    up, top = scenario.segments["ascent"]
+    assert top - up == pytest.approx(5 * 0.28)
+    assert scenario.terrain.height_at(top + 0.01, 0.0) == pytest.approx(6 * 0.14)
+    assert (out / "base_height.png").read_bytes().startswith(PNG_SIGNATURE)
+
+
+def test_evaluate_scenario_takes_the_stair_flight_and_rejects_bad_values(capsys):
+    import evaluate as evaluate_cli
+
+    policy = str(ROOT / "assets" / "policies" / "hybrid")
+    assert evaluate_cli.main([policy, "--scenario", "stairs", "--riser", "0.5"]) == 2
+    assert "riser must be in" in capsys.readouterr().err.strip().splitlines()[-1]
+    assert evaluate_cli.main([policy, "--scenario", "flat", "--tread", "0.3"]) == 2
+    assert "--tread applies to" in capsys.readouterr().err
+    assert evaluate_cli.main([policy, "--scenario", "moon"]) == 2
+    assert "unknown scenario 'moon'" in capsys.readouterr().err
+    code = evaluate_cli.main(
+        [policy, "--scenario", "stairs_down", "--riser", "0.10", "--steps", "2", "--episodes", "2"]
+    )
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "StairGeometry(riser=0.1, tread=0.3, steps=2)" in text
+    rate = float(text.split("descent_completed")[1].split()[0])
+    assert rate == 1.0  # two 10 cm steps down on the wheels: the shipped policy descends

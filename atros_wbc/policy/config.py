@@ -26,6 +26,15 @@ LEGGED_INITIAL_COMMANDS = ((-1.0, 1.0), (-0.3, 0.3), (-1.0, 1.0))
 at the speeds a Go2 trots; the command curriculum widens them."""
 
 
+ENERGY_TERMS: tuple[str, ...] = (
+    "energy_legs",
+    "energy_wheels",
+    "electrical_legs",
+    "electrical_wheels",
+)
+"""The energy-aware reward terms (mechanical and electrical power); ``no-energy`` turns all off."""
+
+
 def env_overrides(variant: str) -> dict[str, Any]:
     """Environment overrides (:func:`atros_wbc.sim.make_env` keywords) of a variant.
 
@@ -42,7 +51,7 @@ def env_overrides(variant: str) -> dict[str, Any]:
             "commands": {"initial_ranges": LEGGED_INITIAL_COMMANDS},
         }
     if variant == "no-energy":
-        return {"rewards": {"weights": {"energy_legs": 0.0, "energy_wheels": 0.0}}}
+        return {"rewards": {"weights": dict.fromkeys(ENERGY_TERMS, 0.0)}}
     return {}
 
 

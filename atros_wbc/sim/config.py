@@ -136,6 +136,9 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     # the paper's energy-aware term: mechanical power sum |tau * dq| by group
     "energy_legs": -2e-5,
     "energy_wheels": -2e-5,
+    # its electrical counterpart (mechanical power + copper loss, energy.motors): off by default
+    "electrical_legs": 0.0,
+    "electrical_wheels": 0.0,
     "termination": -2.0,
 }
 

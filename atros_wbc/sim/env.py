@@ -578,6 +578,7 @@ def reward_inputs(
         dq_prev=dq_prev,
         tau=state.tau,
         mech_power=state.mech_power,
+        elec_power=state.elec_power,
         action=actions,
         last_action=last_actions,
         last_last_action=last_last_actions,

@@ -3,7 +3,8 @@
 HIMLoco's structure (velocity tracking, base height and orientation, vertical and roll-pitch
 rates, joint accelerations and torques, action smoothness, collisions, foot clearance) plus wheel
 terms (lateral wheel slip, wheel acceleration) and the paper's energy-aware term (mechanical power
-sum |tau * dq| for the leg and the wheel groups). Every function returns ``(N,)``; its sign is
+sum |tau * dq| for the leg and the wheel groups), and its electrical counterpart (the motors' bus
+power, copper loss included). Every function returns ``(N,)``; its sign is
 positive for terms meant as rewards and the weight carries the sign of a penalty.
 """
 
@@ -35,6 +36,7 @@ class RewardInputs:
     dq_prev: np.ndarray  # (N, 16) rad/s, one policy step earlier
     tau: np.ndarray  # (N, 16) N m, applied at the last physics step
     mech_power: np.ndarray  # (N, 16) W, mean over the physics steps of |tau * dq|
+    elec_power: np.ndarray  # (N, 16) W, mean over the physics steps of the motors' bus power
     action: np.ndarray  # (N, 16)
     last_action: np.ndarray  # (N, 16)
     last_last_action: np.ndarray  # (N, 16)
@@ -194,6 +196,19 @@ def energy_wheels(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     return np.sum(s.mech_power[:, WHEEL_IDS], axis=1)
 
 
+def electrical_legs(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+    """Electrical power the 12 leg motors draw [W]: mechanical power plus copper loss
+    (``alpha tau^2``), generation clipped per joint, from the one motor model of
+    :mod:`atros_wbc.energy.motors` (mean over the policy step). Holding torque costs here even
+    where it does no work."""
+    return np.sum(s.elec_power[:, LEG_IDS], axis=1)
+
+
+def electrical_wheels(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+    """Electrical power the 4 wheel motors draw [W] (as :func:`electrical_legs`)."""
+    return np.sum(s.elec_power[:, WHEEL_IDS], axis=1)
+
+
 def termination(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     return s.terminated.astype(float)
 
@@ -224,6 +239,8 @@ REWARD_TERMS: dict[str, RewardFn] = {
         wheel_acc,
         energy_legs,
         energy_wheels,
+        electrical_legs,
+        electrical_wheels,
         termination,
     )
 }

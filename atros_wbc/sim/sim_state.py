@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from atros_wbc.energy.motors import DEFAULT_MOTORS
 from atros_wbc.robot.constants import FLOATING_BASE_NQ, FLOATING_BASE_NV
 from atros_wbc.robot.state import quat_rotate_inverse
 from atros_wbc.sim.ground import Ground
@@ -36,6 +37,7 @@ class SimState:
     dq: np.ndarray  # (N, 16) rad/s
     tau: np.ndarray  # (N, 16) N m at the last physics step
     mech_power: np.ndarray  # (N, 16) W, mean |tau * dq| over the policy step's physics steps
+    elec_power: np.ndarray  # (N, 16) W, mean bus power over them (energy.motors.DEFAULT_MOTORS)
     wheel_pos: np.ndarray  # (N, 4, 3) m, wheel centres
     wheel_vel: np.ndarray  # (N, 4, 3) m/s
     wheel_axle: np.ndarray  # (N, 4, 3) unit axle directions
@@ -79,6 +81,7 @@ class SimState:
             dq=qvel[:, FLOATING_BASE_NV:],
             tau=sensors[:, layout.torque],
             mech_power=np.abs(torque * joint_vel).mean(axis=1),
+            elec_power=DEFAULT_MOTORS.joint_bus_power(torque, joint_vel).mean(axis=1),
             wheel_pos=wheel_pos,
             wheel_vel=sensors[:, layout.wheel_vel].reshape(-1, 4, 3),
             wheel_axle=sensors[:, layout.wheel_axle].reshape(-1, 4, 3),

@@ -28,6 +28,7 @@ def ideal() -> R.RewardInputs:
         dq_prev=zeros16.copy(),
         tau=zeros16.copy(),
         mech_power=zeros16.copy(),
+        elec_power=zeros16.copy(),
         action=zeros16.copy(),
         last_action=zeros16.copy(),
         last_last_action=zeros16.copy(),
@@ -80,6 +81,10 @@ def violate(term: str, s: R.RewardInputs) -> None:
         s.mech_power[1, C.LEG_IDS] = 4.0
     elif term == "energy_wheels":
         s.mech_power[1, C.WHEEL_IDS] = 4.0
+    elif term == "electrical_legs":
+        s.elec_power[1, C.LEG_IDS] = 4.0
+    elif term == "electrical_wheels":
+        s.elec_power[1, C.WHEEL_IDS] = 4.0
     elif term == "termination":
         s.terminated[1] = True
     else:
@@ -89,6 +94,7 @@ def violate(term: str, s: R.RewardInputs) -> None:
 STEPPING = set(LEGGED_STEPPING_WEIGHTS)  # off by default; tested on their own below
 REWARDS = {"tracking_lin_vel", "tracking_ang_vel", "feet_air_time", "trot_contact", "riser_lift"}
 FINE_TUNING = {"tracking_lin_vel_fine": 0.5}  # off by default, a reward where a stage turns it on
+ELECTRICAL = {"electrical_legs": -2e-5, "electrical_wheels": -2e-5}  # off by default, penalties
 
 
 def test_weights_name_existing_terms_and_penalties_are_negative():
@@ -97,7 +103,10 @@ def test_weights_name_existing_terms_and_penalties_are_negative():
     for name, weight in weights.items():
         assert (weight > 0) == (name in REWARDS), name
     assert all(weight > 0 for weight in FINE_TUNING.values())
-    assert all(DEFAULT_REWARD_WEIGHTS[name] == 0.0 for name in STEPPING | set(FINE_TUNING))
+    assert all(
+        DEFAULT_REWARD_WEIGHTS[name] == 0.0
+        for name in STEPPING | set(FINE_TUNING) | set(ELECTRICAL)
+    )
 
 
 @pytest.mark.parametrize("term", sorted(set(R.REWARD_TERMS) - STEPPING - {"riser_lift"}))
@@ -112,7 +121,7 @@ def test_term_sign_on_constructed_case(term):
     else:
         assert values[0] == pytest.approx(0.0, abs=1e-12)
         assert values[1] > 0.0
-    weighted = (DEFAULT_REWARD_WEIGHTS[term] or FINE_TUNING[term]) * values
+    weighted = (DEFAULT_REWARD_WEIGHTS[term] or {**FINE_TUNING, **ELECTRICAL}[term]) * values
     assert weighted[1] < weighted[0]  # violating is always worse
 
 
@@ -135,6 +144,47 @@ def test_energy_terms_are_the_mechanical_power_of_each_group():
     s.mech_power[:] = np.arange(16.0)
     np.testing.assert_allclose(R.energy_legs(s, CFG), np.arange(16.0)[C.LEG_IDS].sum())
     np.testing.assert_allclose(R.energy_wheels(s, CFG), np.arange(16.0)[C.WHEEL_IDS].sum())
+
+
+def test_electrical_terms_are_the_motor_models_bus_power_of_each_group():
+    """The electrical terms read the bus power of energy.motors' model: a hip held at 7 N m
+    without moving costs alpha * 49 W there, and nothing in the mechanical term."""
+    from atros_wbc.energy.motors import DEFAULT_MOTORS
+
+    tau = np.zeros((1, 4, 16))
+    tau[..., C.LEG_IDS[0]] = 7.0  # a hip holding, 4 physics steps
+    dq = np.zeros((1, 4, 16))
+    p = DEFAULT_MOTORS.joint_bus_power(tau, dq).mean(axis=1)
+    s = ideal()
+    s.elec_power[:] = p[0]
+    alpha = DEFAULT_MOTORS.joule_coefficient[C.LEG_IDS[0]]
+    np.testing.assert_allclose(R.electrical_legs(s, CFG), alpha * 49.0)
+    np.testing.assert_allclose(R.electrical_wheels(s, CFG), 0.0)
+    np.testing.assert_allclose(R.energy_legs(s, CFG), 0.0)
+
+
+def test_standing_robots_draw_electrical_power_beyond_their_mechanical_power():
+    """In the environment, robots holding their pose do almost no work but their legs' motors
+    draw copper loss: the electrical leg power exceeds the mechanical one by alpha tau^2."""
+    import torch
+
+    from atros_wbc.energy.motors import DEFAULT_MOTORS
+    from atros_wbc.sim import make_env
+
+    env = make_env(2, terrain="flat", seed=0, randomization={"enabled": False})
+    for _ in range(50):
+        env.step(torch.zeros(2, 16))
+    st = env.state
+    legs = C.LEG_IDS
+    copper = (
+        DEFAULT_MOTORS.joule_coefficient * env.sim.substep_sensors[:, :, env.sensors.torque] ** 2
+    ).mean(axis=1)
+    elec, mech = st.elec_power[:, legs].sum(axis=1), st.mech_power[:, legs].sum(axis=1)
+    # per joint max(tau dq + alpha tau^2, 0): within the mechanical power of the copper loss
+    assert np.all(copper[:, legs].sum(axis=1) - mech - 1e-9 <= elec)
+    assert np.all(elec <= copper[:, legs].sum(axis=1) + mech + 1e-9)
+    assert np.all(elec > 3.0 * mech)  # 1 s in, the legs still sag a little (about 30 W of work)
+    env.close()
 
 
 def test_total_is_the_dt_scaled_weighted_sum_and_zero_weights_are_skipped():

@@ -5,9 +5,14 @@
         [--resume RUN_DIR] [--init-from CHECKPOINT] [--action-std 0.8] [--heading-fraction 0.75]
         [--estimator-lr 1e-4] [--max-init-level 6] [--symmetry [--mirror-loss 1.0]]
 
-Writes TensorBoard logs, ``learning_curve.csv`` and atomic checkpoints ``model_<it>.pt`` every
-``--save-interval`` iterations into the run directory; ``--resume RUN_DIR`` continues the run
-(same settings, from its latest checkpoint) until ``--iterations`` iterations are done.
+    python experiments/train.py --recipe hybrid|no-energy|legged [--run-dir runs/<recipe>]
+
+``--recipe`` runs a named recipe's stages end to end (``atros_wbc.policy.recipes``: each stage
+in its own folder, resumable after a kill, skipped once done; run the same command again to
+continue). Writes TensorBoard logs, ``learning_curve.csv`` and atomic checkpoints
+``model_<it>.pt`` every ``--save-interval`` iterations into the run directory; ``--resume
+RUN_DIR`` continues the run (same settings, from its latest checkpoint) until ``--iterations``
+iterations are done.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import time
 from pathlib import Path
 
 from atros_wbc.policy.config import VARIANTS
+from atros_wbc.policy.recipes import RECIPES, run_recipe
 from atros_wbc.policy.runner import CheckpointError
 from atros_wbc.policy.train import RunSettings, train
 
@@ -94,9 +100,24 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="a new run's initial action noise std (e.g. explore again after --init-from)",
     )
+    parser.add_argument("--recipe", default=None, help=f"one of: {', '.join(RECIPES)}")
     args = parser.parse_args(argv)
+    if args.recipe is not None:
+        if args.recipe not in RECIPES:
+            print(
+                f"error: unknown recipe {args.recipe!r}; valid: {', '.join(RECIPES)}",
+                file=sys.stderr,
+            )
+            return 2
+        if args.resume is not None or args.init_from is not None:
+            print("error: --recipe runs its own stages; drop --resume/--init-from", file=sys.stderr)
+            return 2
     try:
-        if args.resume is not None:
+        if args.recipe is not None:
+            run_dir = args.run_dir or Path("runs") / args.recipe
+            final = run_recipe(RECIPES[args.recipe], run_dir)
+            print(f"recipe {args.recipe} done: {final}")
+        elif args.resume is not None:
             train(RunSettings(), args.iterations, args.resume, resume=True)
         else:
             settings = RunSettings(

@@ -1,0 +1,87 @@
+"""Recipes: a tiny one end to end, resumed after a kill, skipped once done, never run into a
+folder that holds another run."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from atros_wbc.policy.recipes import RECIPES, TINY, RecipeError, run_recipe
+from atros_wbc.policy.train import train
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "experiments"))
+
+import train as train_cli  # noqa: E402
+
+
+def curve_iterations(stage_dir: Path) -> list[int]:
+    lines = (stage_dir / "learning_curve.csv").read_text().splitlines()[1:]
+    return [int(line.split(",")[0]) for line in lines]
+
+
+def test_tiny_recipe_runs_every_stage_and_hands_each_checkpoint_on(tmp_path):
+    final = run_recipe(TINY, tmp_path / "run")
+    first, second = TINY.stage_dirs(tmp_path / "run")
+    assert final.parent == second
+    for stage, stage_dir in zip(TINY.stages, (first, second), strict=True):
+        record = json.loads((stage_dir / "stage.json").read_text())
+        assert record["stage"] == stage.name and record["iterations"] == stage.iterations
+        assert curve_iterations(stage_dir) == list(range(stage.iterations))
+        run = json.loads((stage_dir / "run.json").read_text())
+        assert run["settings"]["terrain"] == stage.settings.terrain
+    run = json.loads((second / "run.json").read_text())
+    assert run["init_from"] == str(
+        first / json.loads((first / "stage.json").read_text())["final_checkpoint"]
+    )
+    assert run["action_std"] == 0.8
+    # done stages are skipped: nothing is rewritten
+    before = {p: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("*") if p.is_file()}
+    assert run_recipe(TINY, tmp_path / "run") == final
+    after = {p: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("*") if p.is_file()}
+    assert before == after
+
+
+def test_a_killed_stage_resumes_bit_identical(tmp_path):
+    whole = run_recipe(TINY, tmp_path / "whole")
+    # a kill after the second stage's first checkpoint: its folder holds model_0 only
+    run_dir = tmp_path / "killed"
+    first_dir, second_dir = TINY.stage_dirs(run_dir)
+    first_final = run_recipe(replace(TINY, stages=TINY.stages[:1]), run_dir)
+    stage = TINY.stages[1]
+    train(stage.settings, 1, second_dir, init_from=first_final, action_std=stage.action_std)
+    assert not (second_dir / "stage.json").exists()
+    resumed = run_recipe(TINY, run_dir)
+    a, b = (torch.load(p, weights_only=False) for p in (whole, resumed))
+    for part in ("actor_state_dict", "critic_state_dict"):
+        assert a[part].keys() == b[part].keys()
+        assert all(torch.equal(a[part][k], b[part][k]) for k in a[part]), part
+    assert a["iter"] == b["iter"]
+
+
+def test_a_folder_of_another_run_is_refused(tmp_path):
+    run_dir = tmp_path / "run"
+    first_dir = TINY.stage_dirs(run_dir)[0]
+    other = replace(TINY.stages[0].settings, seed=9)
+    train(other, 1, first_dir)
+    with pytest.raises(RecipeError, match="other settings"):
+        run_recipe(TINY, run_dir)
+
+
+def test_recipes_cover_the_variants_and_the_cli_checks_its_input(capsys):
+    assert {"hybrid", "no-energy", "legged"} <= set(RECIPES)
+    assert (
+        RECIPES["hybrid"].command
+        == "python experiments/train.py --recipe hybrid --run-dir runs/hybrid"
+    )
+    for name in ("hybrid", "no-energy", "legged"):  # a variant's recipe trains that variant
+        assert {s.settings.variant for s in RECIPES[name].stages} == {name}
+    assert train_cli.main(["--recipe", "gourmet"]) == 2
+    assert "unknown recipe 'gourmet'" in capsys.readouterr().err
+    assert train_cli.main(["--recipe", "tiny", "--resume", "runs/x"]) == 2
+    assert "drop --resume" in capsys.readouterr().err

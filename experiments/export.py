@@ -8,15 +8,11 @@ Writes OUT_DIR/policy.onnx, policy.pt and policy.json (see atros_wbc.policy.expo
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
-import json
 import sys
 from pathlib import Path
 
-from atros_wbc.policy.export import export_policy, policy_metadata
-from atros_wbc.policy.runner import CheckpointError, latest_checkpoint
-from atros_wbc.policy.train import RunSettings, build_runner
+from atros_wbc.policy.export import export_checkpoint
+from atros_wbc.policy.runner import CheckpointError
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -29,23 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     try:
-        record = json.loads((args.run_dir / "run.json").read_text())
-        settings = RunSettings(**{**record["settings"], "num_envs": 1, "num_threads": 1})
-        checkpoint = (
-            args.run_dir / args.checkpoint if args.checkpoint else latest_checkpoint(args.run_dir)
-        )
-        with contextlib.redirect_stdout(io.StringIO()):
-            runner = build_runner(settings, None)
-            runner.load(str(checkpoint), restore_env=False)
-        extra = {
-            "training": {
-                "checkpoint": checkpoint.name,
-                "iterations": runner.current_learning_iteration,
-                "terrain": settings.terrain,
-            }
-        }
-        meta = policy_metadata(runner.env.cfg, settings.variant, extra)
-        paths = export_policy(runner.alg.get_policy(), meta, args.out_dir)
+        paths = export_checkpoint(args.run_dir, args.out_dir, args.checkpoint)
     except (OSError, CheckpointError, KeyError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -106,3 +106,32 @@ def export_policy(actor: PRPNActor, metadata: dict, out_dir: str | Path) -> dict
     paths["metadata"] = out / "policy.json"
     paths["metadata"].write_text(json.dumps(metadata, indent=2))
     return paths
+
+
+def export_checkpoint(
+    run_dir: str | Path, out_dir: str | Path, checkpoint: str | Path | None = None
+) -> dict[str, Path]:
+    """Export checkpoint ``checkpoint`` (a file name inside ``run_dir``; its latest if None) of
+    the training run in ``run_dir`` (its ``run.json`` rebuilds the policy) into ``out_dir``."""
+    import contextlib
+    import io
+
+    from atros_wbc.policy.runner import latest_checkpoint
+    from atros_wbc.policy.train import RunSettings, build_runner
+
+    run_dir = Path(run_dir)
+    record = json.loads((run_dir / "run.json").read_text())
+    settings = RunSettings(**{**record["settings"], "num_envs": 1, "num_threads": 1})
+    path = run_dir / checkpoint if checkpoint else latest_checkpoint(run_dir)
+    with contextlib.redirect_stdout(io.StringIO()):
+        runner = build_runner(settings, None)
+        runner.load(str(path), restore_env=False)
+    extra = {
+        "training": {
+            "checkpoint": path.name,
+            "iterations": runner.current_learning_iteration,
+            "terrain": settings.terrain,
+        }
+    }
+    meta = policy_metadata(runner.env.cfg, settings.variant, extra)
+    return export_policy(runner.alg.get_policy(), meta, out_dir)

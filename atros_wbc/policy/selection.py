@@ -1,0 +1,74 @@
+"""Checkpoint selection that cannot fool itself: screening has its own seeds.
+
+Screening (choosing a checkpoint of a run) runs on seeds from :data:`SCREEN_SEED` up; the numbers
+a card or ``docs/results.md`` reports run on seeds below it (``compare.py`` from 0, cards from
+100), so no reported episode ever chose the checkpoint it reports. :func:`screen_run` exports
+each asked checkpoint of a run and evaluates it on the stair courses in the batched
+environment, with the training randomization on (the deployment condition) unless told
+otherwise; :func:`neighbours` names the saved checkpoints either side of a choice, which are
+reported the same way.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from atros_wbc.policy.evaluate import evaluate_policy
+from atros_wbc.policy.export import export_checkpoint
+from atros_wbc.policy.runner import checkpoint_iteration
+
+SCREEN_SEED = 1000
+"""First seed of screening episodes; reported episodes use seeds below it."""
+
+SCREEN_COURSES: tuple[tuple[str, str], ...] = (
+    ("stairs", "ascent"),
+    ("stairs_backward", "ascent"),
+    ("stairs_down", "descent"),
+)
+"""The screened courses and the segment each is scored on (box stairs, 13 cm, 0.30 m)."""
+
+
+def saved_iterations(run_dir: str | Path) -> list[int]:
+    """Iterations of the checkpoints saved in ``run_dir``, ascending."""
+    found = (checkpoint_iteration(p) for p in Path(run_dir).glob("model_*.pt"))
+    return sorted(i for i in found if i is not None)
+
+
+def neighbours(run_dir: str | Path, iteration: int) -> tuple[int | None, int | None]:
+    """The saved checkpoints just before and just after ``iteration`` (None at either end)."""
+    saved = saved_iterations(run_dir)
+    before = [i for i in saved if i < iteration]
+    after = [i for i in saved if i > iteration]
+    return (before[-1] if before else None, after[0] if after else None)
+
+
+def screen_run(
+    run_dir: str | Path,
+    iterations: list[int],
+    episodes: int = 10,
+    seed: int = SCREEN_SEED,
+    randomized: bool = True,
+    courses: tuple[tuple[str, str], ...] = SCREEN_COURSES,
+) -> list[dict[str, float]]:
+    """One row per checkpoint of ``iterations``: the share of ``episodes`` episodes (seeds
+    ``seed`` on) that completed each course's scored segment, and the falls."""
+    if seed < SCREEN_SEED:
+        raise ValueError(f"screening seeds start at {SCREEN_SEED} (below are report seeds)")
+    rows = []
+    for iteration in iterations:
+        row: dict[str, float] = {"iteration": iteration}
+        with tempfile.TemporaryDirectory() as tmp:
+            export_checkpoint(run_dir, tmp, f"model_{iteration}.pt")
+            for course, segment in courses:
+                result = evaluate_policy(
+                    tmp,
+                    course,
+                    episodes,
+                    seed=seed,
+                    perturbation=None if randomized else {"enabled": False},
+                )
+                row[f"{course} {segment}"] = result[f"{segment}_completed"]
+                row[f"{course} falls"] = result["fall_rate"]
+        rows.append(row)
+    return rows

@@ -1,0 +1,73 @@
+"""Screen a training run's checkpoints on the box stair courses, on screening seeds only.
+
+    python experiments/screen.py RUN_DIR [--iterations 100,150 | --every 50] [--episodes 10]
+        [--seed 1000] [--nominal]
+
+Exports each checkpoint, runs ``stairs`` (ascent), ``stairs_backward`` (ascent) and
+``stairs_down`` (descent) in the batched environment with the training randomization (or
+nominal) on seeds from 1000 (``atros_wbc.policy.selection``: report seeds lie below), and
+prints a Markdown table. Choose a checkpoint here, then report it and its neighbours on report
+seeds (``compare.py``, ``evaluate.py --card``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from atros_wbc.policy.selection import SCREEN_SEED, saved_iterations, screen_run
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--iterations", default=None, help="comma-separated checkpoint iterations")
+    parser.add_argument("--every", type=int, default=None, help="every Nth saved iteration")
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=SCREEN_SEED)
+    parser.add_argument("--nominal", action="store_true", help="randomization off")
+    args = parser.parse_args(argv)
+    saved = saved_iterations(args.run_dir)
+    if not saved:
+        print(f"error: no checkpoint (model_<iteration>.pt) in {args.run_dir}", file=sys.stderr)
+        return 2
+    if args.episodes < 1:
+        print("error: --episodes must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        if args.iterations:
+            iterations = [int(v) for v in args.iterations.split(",") if v.strip()]
+        elif args.every:
+            if args.every < 1:
+                raise ValueError("--every must be at least 1")
+            iterations = [i for i in saved if i % args.every == 0]
+        else:
+            iterations = saved[-1:]
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    missing = [i for i in iterations if i not in saved]
+    if missing or not iterations:
+        print(f"error: no checkpoint for iterations {missing} in {args.run_dir}", file=sys.stderr)
+        return 2
+    try:
+        rows = screen_run(
+            args.run_dir, iterations, args.episodes, args.seed, randomized=not args.nominal
+        )
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    keys = [k for k in rows[0] if k != "iteration"]
+    condition = "nominal" if args.nominal else "randomized"
+    print(f"{args.run_dir}: {args.episodes} episodes per cell, seeds {args.seed}+, {condition}\n")
+    print("| iteration | " + " | ".join(keys) + " |")
+    print("|---" * (len(keys) + 1) + "|")
+    for row in rows:
+        cells = [f"{row[k]:.0%}" for k in keys]
+        print(f"| {row['iteration']} | " + " | ".join(cells) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,52 @@
+"""Screening: its own seeds, the checkpoints it is asked for, the neighbours of a choice."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+from atros_wbc.policy.selection import (
+    SCREEN_COURSES,
+    SCREEN_SEED,
+    neighbours,
+    saved_iterations,
+    screen_run,
+)
+from atros_wbc.policy.train import RunSettings, train
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "experiments"))
+
+import screen as screen_cli  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("screen") / "run"
+    settings = RunSettings(num_envs=8, terrain="flat", save_interval=2, num_steps_per_env=8)
+    train(settings, 4, run_dir)
+    return run_dir
+
+
+def test_saved_iterations_and_neighbours(tiny_run):
+    saved = saved_iterations(tiny_run)
+    assert saved == sorted(saved) and 2 in saved
+    assert neighbours(tiny_run, 2) == (saved[saved.index(2) - 1], saved[saved.index(2) + 1])
+    assert neighbours(tiny_run, saved[0])[0] is None
+    assert neighbours(tiny_run, saved[-1])[1] is None
+
+
+def test_screening_scores_every_course_on_its_own_seeds(tiny_run, capsys):
+    with pytest.raises(ValueError, match="screening seeds start at 1000"):
+        screen_run(tiny_run, [2], episodes=1, seed=0)
+    rows = screen_run(tiny_run, [2], episodes=1, seed=SCREEN_SEED)
+    assert [r["iteration"] for r in rows] == [2]
+    for course, segment in SCREEN_COURSES:
+        assert 0.0 <= rows[0][f"{course} {segment}"] <= 1.0
+        assert 0.0 <= rows[0][f"{course} falls"] <= 1.0
+    assert screen_cli.main([str(tiny_run), "--iterations", "3,99"]) == 2
+    assert "no checkpoint for iterations [99]" in capsys.readouterr().err
+    assert screen_cli.main([str(tiny_run), "--seed", "5"]) == 2
+    assert "screening seeds start at 1000" in capsys.readouterr().err

@@ -19,6 +19,8 @@ from atros_wbc.energy.summary import summarize
 from atros_wbc.evaluation import POLICIES_DIR, EpisodeResult, evaluate
 from atros_wbc.sim.scenarios import StairGeometry, make_scenario, segments_reached
 
+OUTPUT_MARKER = ".compare-output"
+"""File that marks a folder written by :func:`run_comparison` (which alone may replace it)."""
 PROFILE_STEP = 0.005
 """Sampling step of the terrain profile under the base-height plot [m]."""
 
@@ -110,13 +112,22 @@ def run_comparison(
     stairs: StairGeometry | None = None,
 ) -> list[dict]:
     """Run everything and write the output folder; returns the summary rows. With ``render``,
-    offscreen snapshots too (or a note why the machine cannot render)."""
+    offscreen snapshots too (or a note why the machine cannot render). An existing ``out_dir``
+    (or its ``.partial``) is replaced only if an earlier comparison wrote it (its
+    :data:`OUTPUT_MARKER`); anything else there is refused before any episode runs."""
     out_dir = Path(out_dir)
     partial = out_dir.with_name(out_dir.name + ".partial")
+    for path in (out_dir, partial):
+        if path.exists() and not (path / OUTPUT_MARKER).is_file():
+            raise FileExistsError(
+                f"{path} exists and is not a compare.py output folder: choose another --out "
+                "(nothing was changed)"
+            )
     try:
         if partial.exists():
             shutil.rmtree(partial)
         (partial / "trajectories").mkdir(parents=True)
+        (partial / OUTPUT_MARKER).write_text("written by experiments/compare.py\n")
     except OSError as exc:
         raise OSError(f"cannot write the output folder {out_dir}: {exc.strerror or exc}") from exc
     results = evaluate(

@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
                 action_std=args.action_std,
                 init_env=args.init_env,
             )
-    except (CheckpointError, FileNotFoundError, ValueError) as exc:
+    except (CheckpointError, FileNotFoundError, FileExistsError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0

@@ -93,6 +93,11 @@ def run_recipe(recipe: Recipe, run_dir: Path, iterations_scale: float = 1.0) -> 
                     f"recipe {recipe.name!r}; use another --run-dir"
                 )
             has_checkpoint = any(stage_dir.glob("model_*.pt"))
+            if not has_checkpoint:
+                raise RecipeError(
+                    f"{stage_dir} was begun but holds no checkpoint to resume from: remove it "
+                    "to start the stage again"
+                )
         else:
             has_checkpoint = False
         print(f"recipe {recipe.name}: stage {stage_dir.name} ({iterations} iterations)", flush=True)

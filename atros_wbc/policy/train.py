@@ -116,6 +116,15 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
     return PRPNRunner(env, cfg, log_dir=log_dir, device="cpu", metadata=metadata)
 
 
+def used_run_dir(run_dir: Path) -> bool:
+    """Whether ``run_dir`` holds a run's results (settings, curve or checkpoints), which a new
+    run there would overwrite or mix with its own."""
+    run_dir = Path(run_dir)
+    return any((run_dir / name).exists() for name in ("run.json", "learning_curve.csv")) or any(
+        run_dir.glob("model_*.pt")
+    )
+
+
 def set_action_std(runner: PRPNRunner, std: float) -> None:
     """Set every action's noise std of the runner's actor to ``std`` (action units)."""
     with torch.no_grad():
@@ -150,6 +159,10 @@ def train(
         raise ValueError("action_std starts a new run; a resumed run keeps its learned noise")
     run_dir = Path(run_dir)
     settings_file = run_dir / "run.json"
+    if not resume and used_run_dir(run_dir):
+        raise FileExistsError(
+            f"{run_dir} holds a training run already: --resume it, or give a new --run-dir"
+        )
     if resume:
         if not settings_file.exists():
             raise FileNotFoundError(f"cannot resume: {settings_file} not found")

@@ -175,3 +175,21 @@ def test_evaluate_scenario_takes_the_stair_flight_and_rejects_bad_values(capsys)
     assert "StairGeometry(riser=0.1, tread=0.3, steps=2)" in text
     rate = float(text.split("descent_completed")[1].split()[0])
     assert rate == 1.0  # two 10 cm steps down on the wheels: the shipped policy descends
+
+
+def test_an_existing_folder_that_compare_did_not_write_is_never_replaced(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    notes = out / "notes.txt"
+    notes.write_text("my notes")
+    args = ["--controllers", "wbc-drive", "--episodes", "1", "--duration", "0.5"]
+    assert compare.main([*args, "--out", str(out)]) == 2
+    errors = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+    assert len(errors) == 1 and "is not a compare.py output folder" in errors[0]
+    assert notes.read_text() == "my notes" and sorted(out.iterdir()) == [notes]
+    # a folder compare.py wrote is replaced by the next run into it
+    ours = tmp_path / "ours"
+    assert compare.main([*args, "--out", str(ours)]) == 0
+    first = (ours / "summary.csv").stat().st_mtime_ns
+    assert compare.main([*args, "--out", str(ours)]) == 0
+    assert (ours / "summary.csv").stat().st_mtime_ns > first

@@ -85,3 +85,17 @@ def test_recipes_cover_the_variants_and_the_cli_checks_its_input(capsys):
     assert "unknown recipe 'gourmet'" in capsys.readouterr().err
     assert train_cli.main(["--recipe", "tiny", "--resume", "runs/x"]) == 2
     assert "drop --resume" in capsys.readouterr().err
+
+
+def test_a_used_run_folder_needs_resume(tmp_path, capsys):
+    settings = TINY.stages[0].settings
+    train(settings, 1, tmp_path / "run")
+    curve = (tmp_path / "run" / "learning_curve.csv").read_text()
+    with pytest.raises(FileExistsError, match="holds a training run already"):
+        train(settings, 2, tmp_path / "run")
+    assert (tmp_path / "run" / "learning_curve.csv").read_text() == curve
+    code = train_cli.main(
+        ["--num-envs", "8", "--iterations", "1", "--run-dir", str(tmp_path / "run")]
+    )
+    assert code == 2
+    assert "--resume it, or give a new --run-dir" in capsys.readouterr().err

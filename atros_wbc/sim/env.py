@@ -7,6 +7,7 @@ Arrays are numpy float64 on the hot path; the rsl-rl boundary converts to float3
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import torch
 from rsl_rl.env import VecEnv
@@ -296,6 +297,11 @@ class Go2WEnv(VecEnv):
         for f, values in state["models"].items():
             for model, value in zip(self.sim.models, values, strict=True):
                 getattr(model, f)[...] = value
+        # the constants MuJoCo derives from the masses (subtree masses, dof_M0, invweight0,
+        # actuator_acc0, the inertial-frame bounding boxes), as randomize() left them
+        scratch = mujoco.MjData(self.sim.models[0])
+        for model in self.sim.models:
+            mujoco.mj_setConst(model, scratch)
         if state["window_index"] is not None:
             ids = np.arange(self.num_envs)
             self.ground.recenter(ids, self.ground.window_center(state["window_index"]))

@@ -47,10 +47,19 @@ def test_smoke_training_writes_checkpoints_and_finite_losses(trained):
     assert json.loads((run_dir / "run.json").read_text())["settings"]["variant"] == "hybrid"
 
 
-def test_resume_continues_at_the_right_iteration_with_identical_results(tmp_path):
-    straight = quiet(train, SMOKE, 4, tmp_path / "a")
-    quiet(train, SMOKE, 2, tmp_path / "b")
-    resumed = quiet(train, SMOKE, 4, tmp_path / "b", resume=True)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_resume_continues_at_the_right_iteration_with_identical_results(tmp_path, seed):
+    """2 + 2 iterations equal 4 bit for bit, at seed 0 with environments reset (re-randomized)
+    before the checkpoint: the restored models equal the live ones, derived constants
+    included."""
+    settings = RunSettings(**{**vars(SMOKE), "seed": seed, "num_steps_per_env": 24})
+    straight = quiet(train, settings, 4, tmp_path / "a")
+    quiet(train, settings, 2, tmp_path / "b")
+    with (tmp_path / "b" / "learning_curve.csv").open() as f:
+        lengths = [float(row["mean_episode_length_s"]) for row in csv.DictReader(f)]
+    if seed == 0:  # at seed 0 episodes end (robots re-randomized) before the checkpoint
+        assert math.isfinite(lengths[-1])
+    resumed = quiet(train, settings, 4, tmp_path / "b", resume=True)
     assert resumed.current_learning_iteration == straight.current_learning_iteration == 4
     assert latest_checkpoint(tmp_path / "b").name == "model_3.pt"
     a, b = straight.alg.actor.state_dict(), resumed.alg.actor.state_dict()

@@ -146,6 +146,10 @@ class Go2WEnv(VecEnv):
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         action = np.clip(np.asarray(actions.detach().cpu(), dtype=float), -ACTION_CLIP, ACTION_CLIP)
+        # a non-finite action is a fault of that environment, whatever its actuation delay: it
+        # is reset this step and never reaches the motors, the observation or the reward
+        bad_action = ~np.isfinite(action).all(axis=1)
+        action[bad_action] = 0.0
         if self.cfg.wheels_braked:
             action[:, WHEEL_MASK] = 0.0  # velocity target 0 with the brake gain
         self.last_last_actions[:] = self.last_actions
@@ -153,7 +157,7 @@ class Go2WEnv(VecEnv):
         self.actions[:] = action
         self.dq_prev[:] = self.sim.qvel[:, FLOATING_BASE_NV:]
 
-        diverged = self.sim.step(action_to_ctrl(action), self.domain.delay)
+        diverged = self.sim.step(action_to_ctrl(action), self.domain.delay) | bad_action
         self.episode_length_buf += 1
         self._read_state()
         self.ground.follow(self.state.base_pos[:, :2])

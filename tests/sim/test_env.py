@@ -127,6 +127,23 @@ def test_nan_in_one_environment_resets_only_that_one():
     env.close()
 
 
+def test_a_nan_action_resets_its_environment_that_step_even_with_a_whole_step_of_delay():
+    env = make_env(4, terrain="flat", seed=1)
+    env.domain.delay[:] = env.cfg.decimation  # the new targets reach the motors next step only
+    for _ in range(3):
+        env.step(torch.zeros(4, 16))
+    actions = torch.zeros(4, 16)
+    actions[1, 5] = float("nan")
+    obs, reward, done, extras = env.step(actions)
+    assert done.tolist() == [False, True, False, False] and extras["terminal"]["diverged"][1]
+    assert torch.isfinite(reward).all()
+    for group in obs.values():
+        assert torch.isfinite(group).all()
+    obs, reward, done, _ = env.step(torch.zeros(4, 16))  # and nothing of it is left a step later
+    assert np.isfinite(env.sim.state).all() and torch.isfinite(reward).all() and not done.any()
+    env.close()
+
+
 def test_time_outs_and_episode_sums_are_reported():
     env = make_env(4, terrain="flat", seed=2, episode_length_s=0.2, **QUIET)  # 10 steps
     for _ in range(10):

@@ -201,9 +201,15 @@ class PRPNRunner(OnPolicyRunner):
         state["metadata"] = self.metadata
         state["env_state"] = self.env.state_dict()
         state["torch_rng"] = torch.get_rng_state()
+        log = self.logger
         state["logger"] = {
-            "tot_timesteps": self.logger.tot_timesteps,
-            "tot_time": self.logger.tot_time,
+            "tot_timesteps": log.tot_timesteps,
+            "tot_time": log.tot_time,
+            # the episode statistics a resumed run goes on averaging (rsl-rl's Logger)
+            "rewbuffer": list(log.rewbuffer),
+            "lenbuffer": list(log.lenbuffer),
+            "cur_reward_sum": log.cur_reward_sum.clone(),
+            "cur_episode_length": log.cur_episode_length.clone(),
         }
         tmp = f"{path}.tmp"
         torch.save(state, tmp)
@@ -240,8 +246,14 @@ class PRPNRunner(OnPolicyRunner):
         if restore_env and "env_state" in state:
             self.env.load_state_dict(state["env_state"])
             torch.set_rng_state(state["torch_rng"])
-            self.logger.tot_timesteps = state["logger"]["tot_timesteps"]
-            self.logger.tot_time = state["logger"]["tot_time"]
+            saved, log = state["logger"], self.logger
+            log.tot_timesteps = saved["tot_timesteps"]
+            log.tot_time = saved["tot_time"]
+            if "rewbuffer" in saved:  # checkpoints before 2026-12-17 lack the episode statistics
+                log.rewbuffer.extend(saved["rewbuffer"])
+                log.lenbuffer.extend(saved["lenbuffer"])
+                log.cur_reward_sum.copy_(saved["cur_reward_sum"])
+                log.cur_episode_length.copy_(saved["cur_episode_length"])
         return state.get("infos")
 
 

@@ -65,6 +65,13 @@ def test_resume_continues_at_the_right_iteration_with_identical_results(tmp_path
     a, b = straight.alg.actor.state_dict(), resumed.alg.actor.state_dict()
     for key in a:
         torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
+    # the episode statistics go on as if never interrupted (the logger's buffers are saved)
+    curves = []
+    for run in ("a", "b"):
+        with (tmp_path / run / "learning_curve.csv").open() as f:
+            rows = list(csv.DictReader(f))
+        curves.append([(r["mean_reward"], r["mean_episode_length_s"]) for r in rows])
+    assert curves[0] == curves[1]
 
 
 def test_init_from_with_a_new_action_noise(trained, tmp_path):

@@ -121,12 +121,16 @@ def _curve_header(path: Path) -> list[str]:
 
 def _truncate_curve(path: Path, next_iteration: int) -> None:
     """Drop the learning-curve rows of iterations >= ``next_iteration`` (kept: header and the
-    rows up to the checkpoint a run resumes from)."""
+    rows up to the checkpoint a run resumes from) and torn rows (a kill mid-write: fewer
+    fields than the header, or an iteration that is no number)."""
     if not path.exists():
         return
     with path.open(newline="") as f:
         rows = list(csv.reader(f))
-    kept = rows[:1] + [r for r in rows[1:] if r and int(r[0]) < next_iteration]
+    width = len(rows[0]) if rows else 0
+    kept = rows[:1] + [
+        r for r in rows[1:] if len(r) == width and r[0].isdigit() and int(r[0]) < next_iteration
+    ]
     if len(kept) < len(rows):
         tmp = path.with_suffix(".csv.tmp")
         with tmp.open("w", newline="") as f:

@@ -74,6 +74,19 @@ def test_resume_continues_at_the_right_iteration_with_identical_results(tmp_path
     assert curves[0] == curves[1]
 
 
+def test_a_torn_last_curve_row_is_dropped_on_resume(tmp_path):
+    from atros_wbc.policy.runner import _truncate_curve
+
+    curve = tmp_path / "learning_curve.csv"
+    curve.write_text("iteration,env_steps,mean_reward\n0,64,0.1\n1,128,0.2\n2,19\n1")
+    _truncate_curve(curve, 3)
+    assert curve.read_text().splitlines() == [
+        "iteration,env_steps,mean_reward",
+        "0,64,0.1",
+        "1,128,0.2",
+    ]
+
+
 def test_init_from_with_a_new_action_noise(trained, tmp_path):
     run_dir, _ = trained
     source = latest_checkpoint(run_dir)

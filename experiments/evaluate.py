@@ -27,48 +27,12 @@ import json
 import sys
 from pathlib import Path
 
+from atros_wbc.policy.runtime import PolicyLoadError
 from atros_wbc.sim.scenarios import SCENARIO_NAMES, add_stair_arguments, stair_geometry_from
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("policy", type=Path)
-    parser.add_argument("--card", action="store_true")
-    parser.add_argument("--robustness", action="store_true")
-    parser.add_argument("--yaw-response", action="store_true")
-    parser.add_argument("--scenario", default=None, help=", ".join(SCENARIO_NAMES))
-    parser.add_argument(
-        "--randomized", action="store_true", help="scenario: training randomization"
-    )
-    add_stair_arguments(parser)
-    parser.add_argument("--episodes", type=int, default=None, help="default 20 (yaw response 4)")
-    parser.add_argument(
-        "--speed",
-        type=float,
-        default=None,
-        help="m/s; robustness, yaw response: 1.0, scenario: its own",
-    )
-    parser.add_argument("--seed", type=int, default=None, help="card: 100, robustness: 0")
-    args = parser.parse_args(argv)
-    if not (args.card or args.robustness or args.yaw_response or args.scenario):
-        parser.error("give --card, --robustness, --yaw-response and/or --scenario")
-    if not (args.policy / "policy.json").is_file():
-        print(f"error: no policy.json in {args.policy}", file=sys.stderr)
-        return 2
-    stairs = None
-    if args.scenario is not None:
-        if args.scenario not in SCENARIO_NAMES:
-            valid = ", ".join(SCENARIO_NAMES)
-            print(f"error: unknown scenario {args.scenario!r}; valid: {valid}", file=sys.stderr)
-            return 2
-        try:
-            stairs = stair_geometry_from(args, args.scenario)
-        except ValueError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-    speed = 1.0 if args.speed is None else args.speed
-    episodes = 20 if args.episodes is None else args.episodes
-    braked = json.loads((args.policy / "policy.json").read_text())["variant"] == "legged"
+def run(args, episodes: int, speed: float, braked: bool, stairs) -> None:
+    """The evaluations asked for on the command line, printed."""
     if args.card:
         from atros_wbc.policy.card import refresh_evaluation
 
@@ -121,6 +85,52 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"  {key:32s} {value:.3g}" if isinstance(value, float) else f"  {key:32s} {value}"
             )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("policy", type=Path)
+    parser.add_argument("--card", action="store_true")
+    parser.add_argument("--robustness", action="store_true")
+    parser.add_argument("--yaw-response", action="store_true")
+    parser.add_argument("--scenario", default=None, help=", ".join(SCENARIO_NAMES))
+    parser.add_argument(
+        "--randomized", action="store_true", help="scenario: training randomization"
+    )
+    add_stair_arguments(parser)
+    parser.add_argument("--episodes", type=int, default=None, help="default 20 (yaw response 4)")
+    parser.add_argument(
+        "--speed",
+        type=float,
+        default=None,
+        help="m/s; robustness, yaw response: 1.0, scenario: its own",
+    )
+    parser.add_argument("--seed", type=int, default=None, help="card: 100, robustness: 0")
+    args = parser.parse_args(argv)
+    if not (args.card or args.robustness or args.yaw_response or args.scenario):
+        parser.error("give --card, --robustness, --yaw-response and/or --scenario")
+    if not (args.policy / "policy.json").is_file():
+        print(f"error: no policy.json in {args.policy}", file=sys.stderr)
+        return 2
+    stairs = None
+    if args.scenario is not None:
+        if args.scenario not in SCENARIO_NAMES:
+            valid = ", ".join(SCENARIO_NAMES)
+            print(f"error: unknown scenario {args.scenario!r}; valid: {valid}", file=sys.stderr)
+            return 2
+        try:
+            stairs = stair_geometry_from(args, args.scenario)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    speed = 1.0 if args.speed is None else args.speed
+    episodes = 20 if args.episodes is None else args.episodes
+    braked = json.loads((args.policy / "policy.json").read_text())["variant"] == "legged"
+    try:
+        run(args, episodes, speed, braked, stairs)
+    except PolicyLoadError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -11,6 +11,7 @@ reaches for each commanded one (does it turn at all, and how far short of the co
 
 from __future__ import annotations
 
+import json
 from dataclasses import astuple
 from pathlib import Path
 
@@ -18,6 +19,7 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
+from atros_wbc.policy.runtime import check_onnx_digest
 from atros_wbc.sim import make_env
 from atros_wbc.sim.scenarios import StairGeometry, make_scenario, segments_reached
 
@@ -180,7 +182,9 @@ def yaw_response(
 
 
 def _session(policy_dir: str | Path) -> ort.InferenceSession:
-    return ort.InferenceSession(str(Path(policy_dir) / "policy.onnx"))
+    onnx_path = Path(policy_dir) / "policy.onnx"
+    check_onnx_digest(onnx_path, json.loads(onnx_path.with_name("policy.json").read_text()))
+    return ort.InferenceSession(str(onnx_path))
 
 
 def _act(session: ort.InferenceSession, obs) -> tuple[np.ndarray, np.ndarray]:

@@ -9,11 +9,13 @@ physics rates, joint order (model and hardware), and the ONNX input/output names
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import torch
 
 from atros_wbc.policy.prpn import PRPNActor
+from atros_wbc.policy.runtime import file_digest
 from atros_wbc.robot.constants import (
     ACTION_SCALE,
     CONTROL_DT,
@@ -86,25 +88,36 @@ def policy_metadata(env_cfg: EnvConfig, variant: str, extra: dict | None = None)
 
 
 def export_policy(actor: PRPNActor, metadata: dict, out_dir: str | Path) -> dict[str, Path]:
-    """Write ``policy.onnx``, ``policy.pt`` (TorchScript) and ``policy.json`` into ``out_dir``."""
+    """Write ``policy.onnx``, ``policy.pt`` (TorchScript) and ``policy.json`` into ``out_dir``.
+
+    Each file is written under a temporary name and renamed into place, ``policy.json`` last;
+    it records the SHA-256 of ``policy.onnx`` (``onnx_sha256``), so an export interrupted
+    between two renames leaves a pair that every loader refuses instead of a silent mismatch."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     module = actor.as_onnx().to("cpu").eval()
     inputs = module.get_dummy_inputs()
-    paths = {"onnx": out / "policy.onnx", "torchscript": out / "policy.pt"}
+    paths = {
+        "onnx": out / "policy.onnx",
+        "torchscript": out / "policy.pt",
+        "metadata": out / "policy.json",
+    }
+    tmp = {kind: path.with_name(f".{path.name}.tmp") for kind, path in paths.items()}
     torch.onnx.export(
         module,
         inputs,
-        str(paths["onnx"]),
+        str(tmp["onnx"]),
         input_names=list(module.input_names),
         output_names=list(module.output_names),
         dynamic_axes={"obs": {0: "batch"}, "history": {0: "batch"}},
         opset_version=18,
         dynamo=False,
     )
-    torch.jit.trace(module, inputs).save(str(paths["torchscript"]))
-    paths["metadata"] = out / "policy.json"
-    paths["metadata"].write_text(json.dumps(metadata, indent=2))
+    torch.jit.trace(module, inputs).save(str(tmp["torchscript"]))
+    metadata = {**metadata, "onnx_sha256": file_digest(tmp["onnx"])}
+    tmp["metadata"].write_text(json.dumps(metadata, indent=2))
+    for kind in ("onnx", "torchscript", "metadata"):
+        os.replace(tmp[kind], paths[kind])
     return paths
 
 

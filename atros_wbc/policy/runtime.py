@@ -9,6 +9,7 @@ Nothing here reads the training code or the robot constants: the metadata is the
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -22,6 +23,22 @@ class PolicyLoadError(RuntimeError):
     """Missing or inconsistent exported policy files."""
 
 
+def file_digest(path: str | Path) -> str:
+    """SHA-256 of a file's bytes (hex)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def check_onnx_digest(onnx_path: Path, metadata: dict) -> None:
+    """Raise :class:`PolicyLoadError` if ``policy.onnx`` is not the network ``policy.json`` was
+    exported with (its ``onnx_sha256``; exports before 2026-12-17 carry none)."""
+    expected = metadata.get("onnx_sha256")
+    if expected is not None and file_digest(onnx_path) != expected:
+        raise PolicyLoadError(
+            f"{onnx_path} is not the network {onnx_path.with_name('policy.json')} describes "
+            "(SHA-256 differs): an export was interrupted or mixed; export again"
+        )
+
+
 class PolicyRuntime:
     """An exported policy as a controller. ``policy_dir`` holds policy.onnx and policy.json."""
 
@@ -33,6 +50,7 @@ class PolicyRuntime:
                 raise PolicyLoadError(f"policy file not found: {path}")
         self.metadata = json.loads(meta_path.read_text())
         meta = self.metadata
+        check_onnx_digest(onnx_path, meta)
         obs, act, motor = meta["observation"], meta["action"], meta["motor"]
         self.control_dt = float(meta["control_dt"])
         self.history_length = int(obs["history_length"])

@@ -363,3 +363,25 @@ def test_staged_curve_follows_init_from_through_every_stage(tmp_path):
     assert rows[-1]["estimator_policy_kl"] == 0.4 and "estimator_policy_kl" not in rows[0]
     with pytest.raises(FileNotFoundError, match=r"no learning_curve\.csv"):
         staged_curve(tmp_path / "missing", 0)
+
+
+def test_an_interrupted_export_is_refused_by_every_loader(exported, tmp_path):
+    """policy.json carries policy.onnx's SHA-256 and is renamed into place last: a network
+    that is not the one the metadata describes (an export cut between two renames) is refused
+    by the runtime and the batched evaluation alike, with one line."""
+    import shutil
+
+    from atros_wbc.policy.evaluate import evaluate_policy
+
+    out, _ = exported
+    meta = json.loads((out / "policy.json").read_text())
+    assert len(meta["onnx_sha256"]) == 64
+    assert not list(out.glob(".*.tmp"))  # no temporary file left
+    mixed = tmp_path / "mixed"
+    shutil.copytree(out, mixed)
+    (mixed / "policy.json").write_text(json.dumps({**meta, "onnx_sha256": "0" * 64}))
+    with pytest.raises(PolicyLoadError, match="an export was interrupted or mixed"):
+        PolicyRuntime(mixed)
+    with pytest.raises(PolicyLoadError, match="SHA-256 differs"):
+        evaluate_policy(mixed, "flat", episodes=1)
+    PolicyRuntime(out)  # the intact export loads

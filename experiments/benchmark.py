@@ -16,6 +16,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from atros_wbc.cli import ArgumentParser, positive_int
+
 AREAS = ("sim", "terrain", "train", "wbc", "safety", "deploy")
 
 
@@ -75,18 +77,24 @@ def run_deploy(args: argparse.Namespace) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("areas", nargs="+", help=f"one or more of: {', '.join(AREAS)}")
     parser.add_argument("--quick", action="store_true", help="a smaller run, under a minute")
-    parser.add_argument("--num-envs", type=int, default=None)
+    parser.add_argument("--num-envs", type=positive_int, default=None)
     parser.add_argument("--terrain", default=None, help="sim: curriculum, train: flat")
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--threads", type=positive_int, default=2)
     parser.add_argument("--symmetry", action="store_true", help="train: mirrored PPO batches")
     args = parser.parse_args(argv)
     unknown = [a for a in args.areas if a not in AREAS]
     if unknown:
         valid = ", ".join(AREAS)
         print(f"error: unknown benchmark {unknown[0]!r}; valid: {valid}", file=sys.stderr)
+        return 2
+    from atros_wbc.sim.config import TERRAIN_CHOICES
+
+    if args.terrain is not None and args.terrain not in TERRAIN_CHOICES:
+        valid = ", ".join(TERRAIN_CHOICES)
+        print(f"error: unknown terrain {args.terrain!r}; valid: {valid}", file=sys.stderr)
         return 2
     runners = {
         "sim": run_sim,

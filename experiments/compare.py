@@ -12,7 +12,6 @@ prints the summary table. The README's main job.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from pathlib import Path
@@ -22,19 +21,24 @@ if "--render" in sys.argv:  # MuJoCo picks its GL backend when it is first impor
 
 from tqdm import tqdm
 
+from atros_wbc.cli import ArgumentParser, nonnegative_int, positive_float, positive_int
 from atros_wbc.compare import format_table, run_comparison
 from atros_wbc.evaluation import CONTROLLERS, POLICIES_DIR, EvaluationError
 from atros_wbc.sim.scenarios import add_stair_arguments, stair_geometry_from
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--terrain", default="flat", help="scenario name")
     parser.add_argument("--controllers", default=",".join(CONTROLLERS))
-    parser.add_argument("--episodes", type=int, default=3)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--duration", type=float, default=None, help="s, default: the scenario's")
-    parser.add_argument("--speed", type=float, default=None, help="m/s, default: the scenario's")
+    parser.add_argument("--episodes", type=positive_int, default=3)
+    parser.add_argument("--seed", type=nonnegative_int, default=0)
+    parser.add_argument(
+        "--duration", type=positive_float, default=None, help="s, default: the scenario's"
+    )
+    parser.add_argument(
+        "--speed", type=positive_float, default=None, help="m/s, default: the scenario's"
+    )
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--policies", type=Path, default=POLICIES_DIR)
     parser.add_argument(
@@ -49,8 +53,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     out = args.out or Path("results") / f"compare-{args.terrain}"
-    if args.episodes < 1:
-        print("error: --episodes must be at least 1", file=sys.stderr)
+    if not controllers:
+        print("error: --controllers names no controller", file=sys.stderr)
         return 2
     bar = tqdm(total=args.episodes * len(controllers), desc=f"compare {args.terrain}", unit="ep")
 

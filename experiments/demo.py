@@ -9,7 +9,6 @@ This is the README's main job until ``experiments/compare.py`` exists.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -19,16 +18,19 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from atros_wbc.cli import ArgumentParser, finite_float, nonnegative_float
 from atros_wbc.robot.constants import WHEEL_IDS, WHEEL_RADIUS
 from atros_wbc.sim.runs import stand_then_roll
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("results/demo"), help="output folder")
-    parser.add_argument("--stand", type=float, default=2.0, help="standing time [s]")
-    parser.add_argument("--roll", type=float, default=4.0, help="rolling time [s]")
-    parser.add_argument("--wheel-speed", type=float, default=5.0, help="wheel target [rad/s]")
+    parser.add_argument("--stand", type=nonnegative_float, default=2.0, help="standing time [s]")
+    parser.add_argument("--roll", type=nonnegative_float, default=4.0, help="rolling time [s]")
+    parser.add_argument(
+        "--wheel-speed", type=finite_float, default=5.0, help="wheel target [rad/s]"
+    )
     args = parser.parse_args(argv)
     try:
         args.out.mkdir(parents=True, exist_ok=True)

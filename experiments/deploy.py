@@ -13,11 +13,11 @@ On the real robot (``go2w``) read docs/deploy.md first.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
 
+from atros_wbc.cli import ArgumentParser, nonnegative_int, positive_float
 from atros_wbc.deploy.backends import BACKENDS, open_backend
 from atros_wbc.deploy.commands import CommandFileError, CommandSchedule, KeyboardCommands
 from atros_wbc.deploy.loop import DeployLoop, LoopConfig
@@ -37,17 +37,17 @@ def build_controller(policy_dir: Path, safety: bool):
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--backend", choices=BACKENDS, default="sim")
     parser.add_argument("--policy", type=Path, default=DEFAULT_POLICY)
     parser.add_argument("--safety", choices=("on", "off"), default="on")
     parser.add_argument("--commands", type=Path, default=None, help="CSV time,vx,vy,yaw_rate")
-    parser.add_argument("--duration", type=float, default=None, help="s of policy control")
+    parser.add_argument("--duration", type=positive_float, default=None, help="s of policy control")
     parser.add_argument("--scenario", default="flat", help="sim, sim-dds: the world")
     parser.add_argument("--interface", default=None, help="network interface (go2w: required)")
-    parser.add_argument("--domain", type=int, default=None, help="DDS domain id")
+    parser.add_argument("--domain", type=nonnegative_int, default=None, help="DDS domain id")
     parser.add_argument("--realtime", action="store_true", help="sim: pace with the wall clock")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=nonnegative_int, default=0)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
     try:

@@ -22,11 +22,11 @@ ground and prints the steady yaw rate the policy reaches for each (``yaw_respons
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
+from atros_wbc.cli import ArgumentParser, nonnegative_int, positive_float, positive_int
 from atros_wbc.policy.runtime import PolicyLoadError
 from atros_wbc.sim.scenarios import SCENARIO_NAMES, add_stair_arguments, stair_geometry_from
 
@@ -88,7 +88,7 @@ def run(args, episodes: int, speed: float, braked: bool, stairs) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("policy", type=Path)
     parser.add_argument("--card", action="store_true")
     parser.add_argument("--robustness", action="store_true")
@@ -98,14 +98,18 @@ def main(argv: list[str] | None = None) -> int:
         "--randomized", action="store_true", help="scenario: training randomization"
     )
     add_stair_arguments(parser)
-    parser.add_argument("--episodes", type=int, default=None, help="default 20 (yaw response 4)")
+    parser.add_argument(
+        "--episodes", type=positive_int, default=None, help="default 20 (yaw response 4)"
+    )
     parser.add_argument(
         "--speed",
-        type=float,
+        type=positive_float,
         default=None,
         help="m/s; robustness, yaw response: 1.0, scenario: its own",
     )
-    parser.add_argument("--seed", type=int, default=None, help="card: 100, robustness: 0")
+    parser.add_argument(
+        "--seed", type=nonnegative_int, default=None, help="card: 100, robustness: 0"
+    )
     args = parser.parse_args(argv)
     if not (args.card or args.robustness or args.yaw_response or args.scenario):
         parser.error("give --card, --robustness, --yaw-response and/or --scenario")

@@ -7,16 +7,16 @@ Writes OUT_DIR/policy.onnx, policy.pt and policy.json (see atros_wbc.policy.expo
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
+from atros_wbc.cli import ArgumentParser
 from atros_wbc.policy.export import export_checkpoint
 from atros_wbc.policy.runner import CheckpointError
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("out_dir", type=Path)
     parser.add_argument("--checkpoint", default=None, help="file name inside RUN_DIR")

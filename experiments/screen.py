@@ -12,20 +12,22 @@ seeds (``compare.py``, ``evaluate.py --card``).
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
+from atros_wbc.cli import ArgumentParser, nonnegative_int, positive_int
 from atros_wbc.policy.selection import SCREEN_SEED, saved_iterations, screen_run
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--iterations", default=None, help="comma-separated checkpoint iterations")
-    parser.add_argument("--every", type=int, default=None, help="every Nth saved iteration")
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=SCREEN_SEED)
+    parser.add_argument(
+        "--every", type=positive_int, default=None, help="every Nth saved iteration"
+    )
+    parser.add_argument("--episodes", type=positive_int, default=10)
+    parser.add_argument("--seed", type=nonnegative_int, default=SCREEN_SEED)
     parser.add_argument("--nominal", action="store_true", help="randomization off")
     args = parser.parse_args(argv)
     saved = saved_iterations(args.run_dir)

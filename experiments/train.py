@@ -17,12 +17,19 @@ iterations are done.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
 from pathlib import Path
 
+from atros_wbc.cli import (
+    ArgumentParser,
+    finite_float,
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+)
 from atros_wbc.policy.config import VARIANTS
 from atros_wbc.policy.recipes import RECIPES, run_recipe
 from atros_wbc.policy.runner import CheckpointError
@@ -30,23 +37,25 @@ from atros_wbc.policy.train import RunSettings, train
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variant", default="hybrid", choices=VARIANTS)
-    parser.add_argument("--num-envs", type=int, default=512)
-    parser.add_argument("--iterations", type=int, default=500, help="total iterations of the run")
+    parser.add_argument("--num-envs", type=positive_int, default=512)
+    parser.add_argument(
+        "--iterations", type=positive_int, default=500, help="total iterations of the run"
+    )
     parser.add_argument("--terrain", default="flat")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--save-interval", type=int, default=25)
+    parser.add_argument("--seed", type=nonnegative_int, default=0)
+    parser.add_argument("--threads", type=positive_int, default=2)
+    parser.add_argument("--save-interval", type=positive_int, default=25)
     parser.add_argument(
         "--heading-fraction",
-        type=float,
+        type=finite_float,
         default=0.0,
         help="share of moving commands that hold a random heading (the robot crosses the terrain)",
     )
     parser.add_argument(
         "--estimator-lr",
-        type=float,
+        type=positive_float,
         default=1e-3,
         help="Adam learning rate of the PRPN estimator (stair stage D: 1e-4)",
     )
@@ -57,19 +66,19 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--mirror-loss",
-        type=float,
+        type=nonnegative_float,
         default=0.0,
         help="with --symmetry: weight of the mirror loss (the actor's asymmetry, action units^2)",
     )
     parser.add_argument(
         "--max-init-level",
-        type=int,
+        type=nonnegative_int,
         default=2,
         help="terrain curriculum: environments start at levels 0..this (a continued run: higher)",
     )
     parser.add_argument(
         "--promote-distance",
-        type=float,
+        type=positive_float,
         default=None,
         help="terrain curriculum: metres from the spawn point that promote (default half a tile)",
     )
@@ -96,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--action-std",
-        type=float,
+        type=positive_float,
         default=None,
         help="a new run's initial action noise std (e.g. explore again after --init-from)",
     )

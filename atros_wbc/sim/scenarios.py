@@ -512,9 +512,15 @@ def make_scenario(
 def add_stair_arguments(parser) -> None:
     """Add ``--riser``, ``--tread``, ``--steps`` (the stair scenarios' flight) to an
     ``argparse`` parser."""
-    parser.add_argument("--riser", type=float, default=None, help=f"m, default {STAIR_RISER}")
-    parser.add_argument("--tread", type=float, default=None, help=f"m, default {STAIR_TREAD}")
-    parser.add_argument("--steps", type=int, default=None, help=f"default {STAIR_STEPS}")
+    from atros_wbc.cli import finite_float, positive_int
+
+    parser.add_argument(
+        "--riser", type=finite_float, default=None, help=f"m, default {STAIR_RISER}"
+    )
+    parser.add_argument(
+        "--tread", type=finite_float, default=None, help=f"m, default {STAIR_TREAD}"
+    )
+    parser.add_argument("--steps", type=positive_int, default=None, help=f"default {STAIR_STEPS}")
 
 
 def stair_geometry_from(args, scenario: str) -> StairGeometry | None:

@@ -81,13 +81,17 @@ def test_compare_writes_complete_reports(tmp_path):
         (["--policies", "/nonexistent/policies"], "policy file not found"),
         (["--terrain", "stairs", "--riser", "0.5"], "riser must be in [0.01, 0.3] m, got 0.5"),
         (["--terrain", "stairs", "--tread", "0.05"], "tread must be in [0.15, 1.5] m, got 0.05"),
-        (["--terrain", "stairs_down", "--steps", "0"], "steps must be an integer in [1, 20]"),
+        (["--terrain", "stairs_down", "--steps", "0"], "argument --steps: 0 must be at least 1"),
+        (["--terrain", "stairs", "--steps", "21"], "steps must be an integer in [1, 20]"),
         (["--terrain", "flat", "--riser", "0.14"], "--riser applies to stairs, stairs_backward"),
     ],
 )
 def test_bad_input_gives_a_one_line_error(tmp_path, capsys, args, message):
     out = tmp_path / "out"
-    code = compare.main([*args, "--episodes", "1", "--duration", "0.5", "--out", str(out)])
+    try:
+        code = compare.main([*args, "--episodes", "1", "--duration", "0.5", "--out", str(out)])
+    except SystemExit as exc:  # a bad argument, one line from atros_wbc.cli.ArgumentParser
+        code = exc.code
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) >= 1 and message in err[-1]

@@ -1,0 +1,67 @@
+"""Bad input to every command-line script: one line naming the problem, exit code 2, and no
+file that existed before is changed."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "experiments"))
+
+POLICY = str(ROOT / "assets" / "policies" / "hybrid")
+
+BAD_INPUTS = [
+    ("compare", ["--speed", "nan"], "argument --speed: 'nan' is not a finite number"),
+    ("compare", ["--speed", "inf"], "argument --speed: 'inf' is not a finite number"),
+    ("compare", ["--speed", "-1"], "argument --speed: -1 must be > 0"),
+    ("compare", ["--duration", "nan"], "argument --duration: 'nan' is not a finite number"),
+    ("compare", ["--duration", "-5"], "argument --duration: -5 must be > 0"),
+    ("compare", ["--episodes", "0"], "argument --episodes: 0 must be at least 1"),
+    ("compare", ["--seed", "-1"], "argument --seed: -1 must be >= 0"),
+    ("compare", ["--controllers", ","], "--controllers names no controller"),
+    (
+        "evaluate",
+        [POLICY, "--card", "--episodes", "0"],
+        "argument --episodes: 0 must be at least 1",
+    ),
+    ("evaluate", [POLICY, "--yaw-response", "--speed", "inf"], "'inf' is not a finite number"),
+    ("evaluate", [POLICY, "--scenario", "stairs", "--steps", "x"], "'x' is not an integer"),
+    ("train", ["--iterations", "0"], "argument --iterations: 0 must be at least 1"),
+    ("train", ["--iterations", "-1"], "argument --iterations: -1 must be at least 1"),
+    ("train", ["--save-interval", "0"], "argument --save-interval: 0 must be at least 1"),
+    ("train", ["--threads", "0"], "argument --threads: 0 must be at least 1"),
+    ("train", ["--promote-distance", "nan"], "'nan' is not a finite number"),
+    ("train", ["--action-std", "-0.5"], "argument --action-std: -0.5 must be > 0"),
+    ("benchmark", ["sim", "--num-envs", "0"], "argument --num-envs: 0 must be at least 1"),
+    ("benchmark", ["sim", "--num-envs", "-5"], "argument --num-envs: -5 must be at least 1"),
+    ("benchmark", ["sim", "--terrain", "moon"], "unknown terrain 'moon'"),
+    ("demo", ["--stand", "-1"], "argument --stand: -1 must be >= 0"),
+    ("demo", ["--wheel-speed", "nan"], "argument --wheel-speed: 'nan' is not a finite number"),
+    ("deploy", ["--duration", "nan"], "argument --duration: 'nan' is not a finite number"),
+    ("deploy", ["--duration", "-5"], "argument --duration: -5 must be > 0"),
+    ("screen", ["runs/none", "--episodes", "0"], "argument --episodes: 0 must be at least 1"),
+]
+
+
+def run(script: str, args: list[str]) -> int:
+    module = importlib.import_module(script)
+    try:
+        return module.main(args)
+    except SystemExit as exc:  # argparse's exit, through cli.ArgumentParser
+        return int(exc.code)
+
+
+@pytest.mark.parametrize(("script", "args", "message"), BAD_INPUTS)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys, script, args, message):
+    monkeypatch.chdir(tmp_path)  # every default output folder lands here, and must not appear
+    before = sorted(tmp_path.rglob("*"))
+    assert run(script, args) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    errors = [line for line in err if line.startswith("error")]
+    assert len(errors) == 1 and message in errors[0], err
+    assert "Traceback" not in "\n".join(err)
+    assert sorted(tmp_path.rglob("*")) == before

@@ -39,6 +39,39 @@ def check_onnx_digest(onnx_path: Path, metadata: dict) -> None:
         )
 
 
+JOINT_ARRAYS: tuple[tuple[str, str], ...] = (
+    ("action", "scale"),
+    ("action", "default_joint_pos"),
+    ("action", "velocity_target"),
+    ("motor", "kp"),
+    ("motor", "kd"),
+    ("motor", "torque_limit"),
+)
+"""The per-joint arrays of ``policy.json`` (one entry per ``joint_names`` entry)."""
+
+
+def check_joint_arrays(meta_path: Path, metadata: dict) -> None:
+    """Raise :class:`PolicyLoadError` naming the first per-joint array of ``policy.json`` that
+    is missing, of another length than ``joint_names``, or not finite (gains and limits also
+    not negative)."""
+    try:
+        joints = len(metadata["joint_names"])
+        for group, key in JOINT_ARRAYS:
+            values = np.asarray(metadata[group][key], dtype=float)
+            if values.shape != (joints,):
+                raise PolicyLoadError(
+                    f"{meta_path}: {group}.{key} has {values.size} entries, joint_names {joints}"
+                )
+            if not np.all(np.isfinite(values)):
+                raise PolicyLoadError(f"{meta_path}: {group}.{key} is not finite")
+            if group == "motor" and np.any(values < 0.0):
+                raise PolicyLoadError(f"{meta_path}: {group}.{key} has negative entries")
+    except KeyError as exc:
+        raise PolicyLoadError(f"{meta_path}: missing key {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise PolicyLoadError(f"{meta_path}: malformed per-joint array ({exc})") from None
+
+
 class PolicyRuntime:
     """An exported policy as a controller. ``policy_dir`` holds policy.onnx and policy.json."""
 
@@ -48,8 +81,12 @@ class PolicyRuntime:
         for path in (onnx_path, meta_path):
             if not path.is_file():
                 raise PolicyLoadError(f"policy file not found: {path}")
-        self.metadata = json.loads(meta_path.read_text())
+        try:
+            self.metadata = json.loads(meta_path.read_text())
+        except json.JSONDecodeError as exc:
+            raise PolicyLoadError(f"{meta_path} is not valid JSON: {exc}") from None
         meta = self.metadata
+        check_joint_arrays(meta_path, meta)
         check_onnx_digest(onnx_path, meta)
         obs, act, motor = meta["observation"], meta["action"], meta["motor"]
         self.control_dt = float(meta["control_dt"])

@@ -385,3 +385,30 @@ def test_an_interrupted_export_is_refused_by_every_loader(exported, tmp_path):
     with pytest.raises(PolicyLoadError, match="SHA-256 differs"):
         evaluate_policy(mixed, "flat", episodes=1)
     PolicyRuntime(out)  # the intact export loads
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda m: m["motor"]["kp"].__setitem__(0, float("nan")), "motor.kp is not finite"),
+        (lambda m: m["motor"].__setitem__("kp", m["motor"]["kp"][:12]), "motor.kp has 12 entries"),
+        (lambda m: m["action"].__setitem__("scale", [1.0] * 12), "action.scale has 12 entries"),
+        (lambda m: m["motor"].pop("kd"), "missing key 'kd'"),
+        (lambda m: m["motor"]["kd"].__setitem__(3, -1.0), "motor.kd has negative entries"),
+    ],
+)
+def test_bad_policy_metadata_is_refused_naming_the_field(tmp_path, change, message):
+    import shutil
+    from pathlib import Path
+
+    shipped = Path(__file__).resolve().parents[2] / "assets" / "policies" / "hybrid"
+    policy = tmp_path / "policy"
+    shutil.copytree(shipped, policy)
+    meta = json.loads((policy / "policy.json").read_text())
+    change(meta)
+    (policy / "policy.json").write_text(json.dumps(meta))
+    with pytest.raises(PolicyLoadError, match=message.replace("(", r"\(")):
+        PolicyRuntime(policy)
+    (policy / "policy.json").write_text("{not json")
+    with pytest.raises(PolicyLoadError, match="is not valid JSON"):
+        PolicyRuntime(policy)

@@ -22,6 +22,8 @@ over DDS.) The run is logged in the shared trajectory schema at the command rate
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -42,8 +44,25 @@ from atros_wbc.robot.constants import (
 from atros_wbc.robot.state import quat_rotate
 from atros_wbc.trajectory import TrajectoryLog
 
-FAULTS: tuple[str, ...] = ("stale_state", "non_finite", "safety_failure", "tilt", "interrupted")
-"""Reasons a run ends in damping before its time ("completed" otherwise)."""
+FAULTS: tuple[str, ...] = (
+    "stale_state",
+    "non_finite",
+    "safety_failure",
+    "tilt",
+    "interrupted",
+    "terminated",
+    "exception",
+)
+"""Reasons a run ends in damping before its time ("completed" otherwise): ``terminated`` is
+SIGTERM, ``exception`` any error raised inside the loop (controller, robot read or write)."""
+
+
+class TerminatedError(Exception):
+    """SIGTERM, raised in the loop's thread so that the run ends in damping."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise TerminatedError("SIGTERM")
 
 
 @dataclass(frozen=True)
@@ -243,6 +262,8 @@ class DeployLoop:
         t0 = clock.now()
         k = 0
         ending_at: float | None = None  # loop time when damping ends
+        main_thread = threading.current_thread() is threading.main_thread()
+        previous_sigterm = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
         while True:
             t_nominal = k * period
             try:
@@ -296,16 +317,22 @@ class DeployLoop:
                 if phase == "damping" and damping_time is None:
                     damping_time = now
                 rec.add(now, state, out, phase, self._velocity_estimate())
-            except KeyboardInterrupt:
+            except (KeyboardInterrupt, Exception) as exc:  # every fault path ends in damping
                 if ending_at is None:
-                    reason, detail = "interrupted", "Ctrl-C"
+                    if isinstance(exc, KeyboardInterrupt):
+                        reason, detail = "interrupted", "Ctrl-C"
+                    elif isinstance(exc, TerminatedError):
+                        reason, detail = "terminated", "SIGTERM"
+                    else:
+                        reason, detail = "exception", f"{type(exc).__name__}: {exc}"
                     fault_time = clock.now() - t0
                     ending_at = fault_time + cfg.damping_s
-                self.robot.write(damping)
-                if damping_time is None:
+                if self._write_damping(damping) and damping_time is None:
                     damping_time = clock.now() - t0
             k += 1
-        self.robot.write(damping)
+        self._write_damping(damping)
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous_sigterm)
         meta = {
             **self.meta,
             "reason": reason,
@@ -326,6 +353,15 @@ class DeployLoop:
             interventions=interventions,
             policy_steps=policy_steps,
         )
+
+    def _write_damping(self, damping: MotorCommand) -> bool:
+        """Write the damping command; a robot whose write raises is tried again on the next
+        tick (never a reason to leave the loop). Returns whether the write went through."""
+        try:
+            self.robot.write(damping)
+        except Exception:
+            return False
+        return True
 
     # -----------------------------------------------------------------------------------------
     def _wait_first_state(self, t0: float) -> LowState | None:

@@ -4,6 +4,8 @@ limits, and the sim-to-sim check against the training simulator."""
 from __future__ import annotations
 
 import dataclasses
+import os
+import signal
 
 import mujoco
 import numpy as np
@@ -197,12 +199,22 @@ class FailsAt:
                 self.last_report = dataclasses.replace(self.last_report, solver_failed=True)
             elif self.kind == "ctrl-c":
                 raise KeyboardInterrupt
+            elif self.kind == "raise":
+                raise RuntimeError("onnxruntime failed")
+            elif self.kind == "sigterm":
+                os.kill(os.getpid(), signal.SIGTERM)
         return cmd
 
 
 @pytest.mark.parametrize(
     ("kind", "reason"),
-    [("nan", "non_finite"), ("solver", "safety_failure"), ("ctrl-c", "interrupted")],
+    [
+        ("nan", "non_finite"),
+        ("solver", "safety_failure"),
+        ("ctrl-c", "interrupted"),
+        ("raise", "exception"),
+        ("sigterm", "terminated"),
+    ],
 )
 def test_faults_end_in_damping(kind, reason):
     result, _ = run_loop(FailsAt(kind, step=20), LoopConfig(standup_s=1.0, duration_s=3.0))
@@ -211,6 +223,46 @@ def test_faults_end_in_damping(kind, reason):
     assert result.damping_time - result.fault_time <= 0.003
     assert_damped_from(result, result.damping_time)
     assert np.all(np.isfinite(result.written["q"]))  # the NaN command never reached a motor
+
+
+class FailingRobot:
+    """Wraps a robot; from ``at`` s on, ``write`` raises (a failed DDS write) ``times`` times,
+    or ``read`` returns None (no state)."""
+
+    def __init__(self, sim: SimRobot, at: float, kind: str, times: int = 3) -> None:
+        self.sim, self.at, self.kind, self.left = sim, at, kind, times
+
+    def read(self):
+        if self.kind == "read-none" and self.sim.time >= self.at:
+            return None
+        return self.sim.read()
+
+    def write(self, command) -> None:
+        if self.kind == "write" and self.sim.time >= self.at and self.left > 0:
+            self.left -= 1
+            raise OSError("DDS write failed")
+        self.sim.write(command)
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("kind", ["write", "read-none"])
+def test_robot_faults_end_in_damping_within_60_ms_and_keep_the_log(kind):
+    sim = SimRobot(SimRobotConfig(seed=3))
+    at = 2.5  # s: in the policy phase
+    policy = PolicyRuntime(POLICIES / "hybrid")
+    result, _ = run_loop(
+        policy,
+        LoopConfig(standup_s=1.0, duration_s=3.0),
+        robot=FailingRobot(sim, at, kind),
+        sim=sim,
+    )
+    assert result.reason in ("exception", "stale_state")
+    assert at <= result.fault_time <= at + 0.060
+    assert 0.0 <= result.damping_time - result.fault_time <= 0.060
+    assert_damped_from(result, result.damping_time)
+    assert result.log is not None and len(result.log) > 0
 
 
 def test_tilt_watchdog():

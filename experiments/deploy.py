@@ -63,6 +63,20 @@ def main(argv: list[str] | None = None) -> int:
     except (CommandFileError, RuntimeError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    out = args.out or Path("runs") / "deploy" / f"{args.backend}-{time.strftime('%Y%m%d-%H%M%S')}"
+    try:  # before the robot moves: a run whose log cannot be written is not started
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        print(
+            f"error: cannot write the output folder {out}: {exc.strerror or exc}", file=sys.stderr
+        )
+        return 2
+    if (out / "trajectory.csv").exists():
+        print(f"error: {out} holds a run already: choose another --out", file=sys.stderr)
+        return 2
     duration = args.duration
     if duration is None:
         duration = commands.duration if isinstance(commands, CommandSchedule) else 60.0
@@ -86,8 +100,6 @@ def main(argv: list[str] | None = None) -> int:
         result = loop.run()
     finally:
         backend.close()
-    out = args.out or Path("runs") / "deploy" / f"{args.backend}-{time.strftime('%Y%m%d-%H%M%S')}"
-    out.mkdir(parents=True, exist_ok=True)
     print(f"run ended: {result.reason}{' (' + result.detail + ')' if result.detail else ''}")
     if result.log is None:
         return 1

@@ -19,7 +19,7 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
-from atros_wbc.policy.runtime import check_onnx_digest
+from atros_wbc.policy.runtime import check_onnx_digest, open_session
 from atros_wbc.sim import make_env
 from atros_wbc.sim.scenarios import StairGeometry, make_scenario, segments_reached
 
@@ -184,7 +184,7 @@ def yaw_response(
 def _session(policy_dir: str | Path) -> ort.InferenceSession:
     onnx_path = Path(policy_dir) / "policy.onnx"
     check_onnx_digest(onnx_path, json.loads(onnx_path.with_name("policy.json").read_text()))
-    return ort.InferenceSession(str(onnx_path))
+    return open_session(onnx_path)
 
 
 def _act(session: ort.InferenceSession, obs) -> tuple[np.ndarray, np.ndarray]:

@@ -72,6 +72,15 @@ def check_joint_arrays(meta_path: Path, metadata: dict) -> None:
         raise PolicyLoadError(f"{meta_path}: malformed per-joint array ({exc})") from None
 
 
+def open_session(onnx_path: Path) -> ort.InferenceSession:
+    """An onnxruntime session of ``onnx_path`` (CPU), or :class:`PolicyLoadError` for a file
+    that is no ONNX network (empty, truncated)."""
+    try:
+        return ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own exception types
+        raise PolicyLoadError(f"{onnx_path} is not a readable ONNX network: {exc}") from None
+
+
 class PolicyRuntime:
     """An exported policy as a controller. ``policy_dir`` holds policy.onnx and policy.json."""
 
@@ -105,7 +114,7 @@ class PolicyRuntime:
         self.action_clip = float(act["clip"])
         self.kp = np.asarray(motor["kp"], dtype=float)
         self.kd = np.asarray(motor["kd"], dtype=float)
-        self.session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+        self.session = open_session(onnx_path)
         inputs = [i.name for i in self.session.get_inputs()]
         if inputs != list(meta["onnx"]["inputs"]):
             raise PolicyLoadError(

@@ -4,6 +4,8 @@ file that existed before is changed."""
 from __future__ import annotations
 
 import importlib
+import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -65,3 +67,29 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys, script,
     assert len(errors) == 1 and message in errors[0], err
     assert "Traceback" not in "\n".join(err)
     assert sorted(tmp_path.rglob("*")) == before
+
+
+def test_a_truncated_network_or_an_unwritable_deploy_folder_is_one_line(tmp_path, capsys):
+    policy = tmp_path / "policy"
+    shutil.copytree(Path(POLICY), policy)
+    data = (policy / "policy.onnx").read_bytes()
+    (policy / "policy.onnx").write_bytes(data[: len(data) // 3])
+    meta = (policy / "policy.json").read_text()
+    (policy / "policy.json").write_text(json.dumps({**json.loads(meta), "onnx_sha256": None}))
+    for script, args in (
+        (
+            "compare",
+            ["--controllers", "hybrid", "--policies", str(tmp_path), "--out", str(tmp_path / "o")],
+        ),
+        ("evaluate", [str(policy), "--scenario", "flat", "--episodes", "1"]),
+    ):
+        if script == "compare":
+            (tmp_path / "hybrid").symlink_to(policy)
+        assert run(script, args) == 2
+        errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error")]
+        assert len(errors) == 1 and "is not a readable ONNX network" in errors[0], errors
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert run("deploy", ["--out", str(blocker / "run"), "--duration", "1"]) == 2
+    errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error")]
+    assert len(errors) == 1 and "cannot write the output folder" in errors[0]

@@ -139,6 +139,11 @@ _STAIRS = RunSettings(
     mirror_loss_coef=1.0,
 )
 
+_FINE = replace(
+    _STAIRS, promote_distance=2.5, reward_overrides={"weights": {"tracking_lin_vel_fine": 0.5}}
+)
+"""Stair stage I's settings: the narrow tracking kernel beside the wide one."""
+
 HYBRID = Recipe(
     name="hybrid",
     description=(
@@ -159,29 +164,8 @@ HYBRID = Recipe(
         ),
         Stage("stairs5", _STAIRS, 426),
         Stage("stairs6", replace(_STAIRS, promote_distance=2.5), 701),
-        Stage(
-            "stairs11",
-            replace(
-                _STAIRS,
-                promote_distance=2.5,
-                seed=4,
-                save_interval=5,
-                reward_overrides={"weights": {"tracking_lin_vel_fine": 0.5}},
-            ),
-            51,
-            init_env=True,
-        ),
-        Stage(
-            "boxstairs1",
-            replace(
-                _STAIRS,
-                max_init_level=3,
-                promote_distance=2.5,
-                seed=5,
-                reward_overrides={"weights": {"tracking_lin_vel_fine": 0.5}},
-            ),
-            3000,
-        ),
+        Stage("stairs11", replace(_FINE, seed=4, save_interval=5), 51, init_env=True),
+        Stage("boxstairs1", replace(_FINE, max_init_level=3, seed=5), 3000),
     ),
 )
 

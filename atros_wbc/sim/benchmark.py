@@ -122,6 +122,17 @@ def physics_breakdown(
     }
 
 
+def _settled_env(num_envs: int, seed: int, num_threads: int, settle: int, **kwargs) -> Go2WEnv:
+    """An environment without pushes, stepped ``settle`` times with zero actions."""
+    env = make_env(
+        num_envs, seed=seed, num_threads=num_threads, randomization={"push_velocity": 0.0}, **kwargs
+    )
+    zeros = torch.zeros(num_envs, NUM_JOINTS)
+    for _ in range(settle):
+        env.step(zeros)
+    return env
+
+
 TERRAIN_CASES: dict[str, dict] = {
     "plane": {"terrain": "flat"},
     "stairs (boxes)": {"terrain": "curriculum-stairs"},
@@ -141,17 +152,9 @@ def benchmark_terrains(
     falling and resetting as early in training); and each rate over the plane's."""
     torch.set_num_threads(1)
     out: dict[str, float] = {"num_envs": num_envs, "threads": num_threads}
+    zeros = torch.zeros(num_envs, NUM_JOINTS)
     for name, kwargs in TERRAIN_CASES.items():
-        env = make_env(
-            num_envs,
-            seed=seed,
-            num_threads=num_threads,
-            randomization={"push_velocity": 0.0},
-            **kwargs,
-        )
-        zeros = torch.zeros(num_envs, NUM_JOINTS)
-        for _ in range(5):
-            env.step(zeros)
+        env = _settled_env(num_envs, seed, num_threads, 5, **kwargs)
         out[f"standing {name}"] = _rate(lambda e=env, a=zeros: e.step(a), steps, num_envs)
         gen = torch.Generator().manual_seed(seed)
         actions = [torch.randn(num_envs, NUM_JOINTS, generator=gen) * 0.5 for _ in range(8)]
@@ -179,16 +182,7 @@ def physics_by_terrain_type(
     no_delay = np.zeros(num_envs, dtype=np.int64)
     for name in ("flat-plane", *TERRAIN_TYPES):
         terrain = "flat" if name == "flat-plane" else name
-        env = make_env(
-            num_envs,
-            terrain=terrain,
-            seed=seed,
-            num_threads=num_threads,
-            randomization={"push_velocity": 0.0},
-        )
-        zeros = torch.zeros(num_envs, NUM_JOINTS)
-        for _ in range(10):
-            env.step(zeros)
+        env = _settled_env(num_envs, seed, num_threads, 10, terrain=terrain)
         sim = env.sim
         out[f"physics {name}"] = _rate(lambda s=sim: s.step(ctrl, no_delay), steps, num_envs)
         env.close()

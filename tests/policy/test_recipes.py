@@ -99,3 +99,35 @@ def test_a_used_run_folder_needs_resume(tmp_path, capsys):
     )
     assert code == 2
     assert "--resume it, or give a new --run-dir" in capsys.readouterr().err
+
+
+def test_the_hybrid_recipe_is_the_committed_lineage():
+    """Each stage of the hybrid recipe has the settings of the committed run it transcribes
+    (checkpoints/<run>/run.json; threads aside: they do not change results) and hands on the
+    checkpoint the next run started from."""
+    from atros_wbc.policy.train import RunSettings
+
+    runs = {
+        "flat": "hybrid-flat",
+        "grass": "hybrid-grass",
+        "curriculum": "hybrid-curriculum",
+        "curriculum2": "hybrid-curriculum2",
+        "stairs": "hybrid-stairs",
+        "stairs2": "hybrid-stairs2",
+        "stairs3": "hybrid-stairs3",
+        "stairs5": "hybrid-stairs5",
+        "stairs6": "hybrid-stairs6",
+        "stairs11": "hybrid-stairs11",
+    }
+    stages = {s.name: s for s in RECIPES["hybrid"].stages}
+    names = list(stages)
+    for name, run in runs.items():
+        record = json.loads((ROOT / "checkpoints" / run / "run.json").read_text())
+        saved = RunSettings(**{**record["settings"], "num_threads": 2})
+        assert saved == stages[name].settings, name
+        assert record.get("action_std") == stages[name].action_std, name
+        assert bool(record.get("init_env")) == stages[name].init_env, name
+        previous = names.index(name) - 1
+        if previous >= 0:  # started from the previous stage's last checkpoint
+            last = stages[names[previous]].iterations - 1
+            assert record["init_from"].endswith(f"model_{last}.pt"), (name, record["init_from"])

@@ -68,9 +68,9 @@ def make_controller(name: str, policies_dir: Path = POLICIES_DIR) -> Controller:
             raise EvaluationError(str(exc)) from exc
         if name != "hybrid+safety":
             return runtime
-        from atros_wbc.baseline.safety import SafeActionController, SafetyFilter
+        from atros_wbc.baseline.safety import SafeActionController
 
-        return SafeActionController(runtime, SafetyFilter())
+        return SafeActionController(runtime)
     from atros_wbc.baseline.wbc import WbcConfig, WholeBodyController
 
     return WholeBodyController(WbcConfig(mode=name.split("-")[1]))

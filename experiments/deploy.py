@@ -29,11 +29,11 @@ DEFAULT_POLICY = Path(__file__).resolve().parents[1] / "assets" / "policies" / "
 
 
 def build_controller(policy_dir: Path, safety: bool):
-    from atros_wbc.baseline.safety import SafeActionController, SafetyFilter
+    from atros_wbc.baseline.safety import SafeActionController
     from atros_wbc.policy.runtime import PolicyRuntime
 
     runtime = PolicyRuntime(policy_dir)
-    return SafeActionController(runtime, SafetyFilter()) if safety else runtime
+    return SafeActionController(runtime) if safety else runtime
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,6 +4,7 @@
         [--terrain flat|curriculum|grass|...] [--seed 0] [--run-dir runs/hybrid] \\
         [--resume RUN_DIR] [--init-from CHECKPOINT] [--action-std 0.8] [--heading-fraction 0.75]
         [--estimator-lr 1e-4] [--max-init-level 6] [--symmetry [--mirror-loss 1.0]]
+        [--rewards JSON] [--commands JSON]
 
     python experiments/train.py --recipe hybrid|no-energy|legged [--run-dir runs/<recipe>]
 
@@ -89,6 +90,13 @@ def main(argv: list[str] | None = None) -> int:
         metavar="JSON",
         help="reward settings over the variant's, e.g. '{\"tracking_sigma\": 0.1}'",
     )
+    parser.add_argument(
+        "--commands",
+        type=json.loads,
+        default={},
+        metavar="JSON",
+        help="command settings over the variant's, e.g. '{\"stair_speed\": [0.3, 0.8]}'",
+    )
     parser.add_argument("--run-dir", type=Path, default=None)
     parser.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR")
     parser.add_argument(
@@ -143,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
                 symmetry=args.symmetry,
                 mirror_loss_coef=args.mirror_loss,
                 reward_overrides=args.rewards,
+                command_overrides=args.commands,
             )
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = args.run_dir or Path("runs") / f"{args.variant}-{args.terrain}-{stamp}"

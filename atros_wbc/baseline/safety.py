@@ -83,6 +83,8 @@ class SafetyConfig:
     kd: np.ndarray = field(default_factory=lambda: POLICY_KD.copy())  # N m s/rad
     control_dt: float = CONTROL_DT  # s, the policy period (the target is held this long)
     torque_limit: np.ndarray = field(default_factory=lambda: TORQUE_LIMIT.copy())  # N m
+    action_scale: np.ndarray = field(default_factory=lambda: ACTION_SCALE.copy())  # rad, rad/s
+    default_joint_pos: np.ndarray = field(default_factory=lambda: DEFAULT_JOINT_POS.copy())  # rad
     wheel_speed_limit: np.ndarray = field(default_factory=lambda: VELOCITY_LIMIT.copy())  # rad/s
     position_margin: float = 0.05  # fraction of each leg joint's range kept free at both ends
     joint_inertia: np.ndarray = field(default_factory=lambda: JOINT_INERTIA.copy())  # kg m^2
@@ -109,7 +111,12 @@ class SafetyConfig:
             raise ValueError("SafetyConfig.max_action_rate must be > 0 or None")
         if self.tilt_limit is not None and not 0.0 < self.tilt_limit < np.pi / 2:
             raise ValueError(f"SafetyConfig.tilt_limit must be in (0, pi/2), got {self.tilt_limit}")
-        for name in ("kp", "kd", "torque_limit", "wheel_speed_limit", "joint_inertia", "weights"):
+        names = ("kp", "kd", "torque_limit", "wheel_speed_limit", "joint_inertia", "weights")
+        if np.asarray(self.default_joint_pos, dtype=float).shape != (NUM_JOINTS,):
+            raise ValueError("SafetyConfig.default_joint_pos must have shape (16,)")
+        if not np.all(np.asarray(self.action_scale, dtype=float) > 0):
+            raise ValueError("SafetyConfig.action_scale must be positive")
+        for name in (*names, "action_scale"):
             value = np.asarray(getattr(self, name), dtype=float)
             if value.shape not in ((), (NUM_JOINTS,)):
                 raise ValueError(f"SafetyConfig.{name} must be a scalar or shape (16,)")
@@ -119,6 +126,22 @@ class SafetyConfig:
             raise ValueError("SafetyConfig.kp must be 0 for the wheels (velocity-controlled)")
         if np.any(np.asarray(self.weights, dtype=float) <= 0):
             raise ValueError("SafetyConfig.weights must be positive")
+
+    @classmethod
+    def for_policy(cls, policy, **overrides) -> SafetyConfig:
+        """The filter's model of an exported policy (a ``PolicyRuntime``): its metadata's motor
+        gains, torque limits, action scale, default pose and control period, so the filter
+        bounds the motor law the policy was trained with (a legged policy's braked wheels:
+        kd 5, not the rolling policy's 0.5). ``overrides``: any other field."""
+        return cls(
+            kp=policy.kp.copy(),
+            kd=policy.kd.copy(),
+            torque_limit=policy.torque_limit.copy(),
+            action_scale=policy.action_scale.copy(),
+            default_joint_pos=policy.default_pos.copy(),
+            control_dt=float(policy.control_dt),
+            **overrides,
+        )
 
 
 @dataclass(frozen=True)
@@ -203,7 +226,8 @@ class SafetyFilter:
     def __init__(self, config: SafetyConfig | None = None) -> None:
         self.config = cfg = SafetyConfig() if config is None else config
         self.kp, self.kd = _vec(cfg.kp), _vec(cfg.kd)
-        self.scale = ACTION_SCALE.copy()
+        self.scale = _vec(cfg.action_scale)
+        self.default_pos = q0 = _vec(cfg.default_joint_pos)
         tau = _vec(cfg.torque_limit)
         legs = ~WHEEL_MASK
         self._legs = legs
@@ -212,8 +236,8 @@ class SafetyFilter:
         lo_q, hi_q = JOINT_RANGE[:, 0].copy(), JOINT_RANGE[:, 1].copy()
         margin = cfg.position_margin * np.where(legs, hi_q - lo_q, 0.0)
         self._q_lo, self._q_hi = np.where(legs, lo_q, 0.0), np.where(legs, hi_q, 0.0)
-        box_lo = np.where(legs, lo_q + margin - DEFAULT_JOINT_POS, -_vec(cfg.wheel_speed_limit))
-        box_hi = np.where(legs, hi_q - margin - DEFAULT_JOINT_POS, _vec(cfg.wheel_speed_limit))
+        box_lo = np.where(legs, lo_q + margin - q0, -_vec(cfg.wheel_speed_limit))
+        box_hi = np.where(legs, hi_q - margin - q0, _vec(cfg.wheel_speed_limit))
         self.box_lo, self.box_hi = box_lo / self.scale, box_hi / self.scale
         # family 3: one-period joint response
         inertia = np.maximum(_vec(cfg.joint_inertia), 1e-6)
@@ -238,7 +262,7 @@ class SafetyFilter:
         barrier, legs: ``phi_q q + phi_v dq + gamma q* <= q_hi - keep (q_hi - q)`` (and mirrored).
         A zero gain or a wheel's barrier gives an infinite bound.
         """
-        legs, s, q0 = self._legs, self.scale, DEFAULT_JOINT_POS
+        legs, s, q0 = self._legs, self.scale, self.default_pos
         kp_on, kd_on = (self.kp > 0) & legs, (self.kd > 0) & ~legs
         kp = np.where(kp_on, self.kp, 1.0)
         kd = np.where(kd_on, self.kd, 1.0)
@@ -395,7 +419,7 @@ class SafetyFilter:
     def _tilt_rows(self, q: np.ndarray, quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds on ``T S a`` (2,): ``-limit - c <= T S a <= limit - c``."""
         T = self._tilt.T
-        c = quat_to_rpy(quat / np.linalg.norm(quat))[:2] + T @ (DEFAULT_JOINT_POS - q)[LEG_IDS]
+        c = quat_to_rpy(quat / np.linalg.norm(quat))[:2] + T @ (self.default_pos - q)[LEG_IDS]
         limit = self.config.tilt_limit
         return -limit - c, limit - c
 
@@ -444,15 +468,20 @@ class SafeActionController:
     """A :class:`~atros_wbc.control.Controller` that runs ``policy`` behind a :class:`SafetyFilter`.
 
     ``policy`` needs ``control_dt``, ``reset(state)`` and ``compute_action(state, command) ->
-    (16,)``. The filtered action becomes a :class:`MotorCommand` through ``action_to_targets``
-    with the filter's gains (POLICY_KP/POLICY_KD by default). ``last_report`` holds the
-    filter's report of the latest step; ``last_action`` the policy's raw action.
+    (16,)``. The filtered action becomes a :class:`MotorCommand` through the policy's own
+    ``motor_command`` where it has one (an exported policy: its metadata's action mapping and
+    gains), else through ``action_to_targets`` with the filter's gains. ``safety`` None: a
+    filter built for the policy (:meth:`SafetyConfig.for_policy` where the policy carries its
+    motor model, the defaults otherwise). ``last_report`` holds the filter's report of the
+    latest step; ``last_action`` the policy's raw action.
     """
 
     def __init__(self, policy, safety: SafetyFilter | SafetyConfig | None = None) -> None:
         self.policy = policy
         if isinstance(safety, SafetyFilter):
             self.safety = safety
+        elif safety is None and hasattr(policy, "motor_command"):
+            self.safety = SafetyFilter(SafetyConfig.for_policy(policy))
         else:
             self.safety = SafetyFilter(safety)
         self.control_dt = float(policy.control_dt)
@@ -468,5 +497,7 @@ class SafeActionController:
         action = np.asarray(self.policy.compute_action(state, command), dtype=float)
         self.last_action = action
         safe, self.last_report = self.safety.filter(state, action)
+        if hasattr(self.policy, "motor_command"):
+            return self.policy.motor_command(safe)
         q_des, dq_des = action_to_targets(safe)
         return MotorCommand(q=q_des, dq=dq_des, kp=self.safety.kp.copy(), kd=self.safety.kd.copy())

@@ -21,10 +21,10 @@ from atros_wbc.robot.constants import ASSETS_DIR
 
 
 def _controller():
-    from atros_wbc.baseline.safety import SafeActionController, SafetyFilter
+    from atros_wbc.baseline.safety import SafeActionController
     from atros_wbc.policy.runtime import PolicyRuntime
 
-    return SafeActionController(PolicyRuntime(ASSETS_DIR / "policies" / "hybrid"), SafetyFilter())
+    return SafeActionController(PolicyRuntime(ASSETS_DIR / "policies" / "hybrid"))
 
 
 def benchmark_crc(repeats: int = 2000) -> dict[str, float]:

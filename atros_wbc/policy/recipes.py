@@ -144,11 +144,21 @@ _FINE = replace(
 )
 """Stair stage I's settings: the narrow tracking kernel beside the wide one."""
 
+_BOX2 = replace(
+    _FINE,
+    max_init_level=3,
+    seed=6,
+    command_overrides={"stair_speed": (0.3, 0.8)},
+    reward_overrides={"weights": {"tracking_lin_vel_fine": 0.5, "riser_lift": 1.0}},
+)
+"""Box stair stage 2: on step tiles, commands square to the risers at 0.3-0.8 m/s forwards or
+backwards (the ranges elsewhere reach 2 m/s at any heading), and riser_lift doubled."""
+
 HYBRID = Recipe(
     name="hybrid",
     description=(
         "The shipped hybrid's lineage (checkpoints/hybrid-flat ... hybrid-stairs11), then the "
-        "first stage on box stairs (hybrid-boxstairs1)."
+        "stages on box stairs (hybrid-boxstairs1, -boxstairs2)."
     ),
     stages=(
         Stage("flat", RunSettings(num_envs=512, terrain="flat"), 301),
@@ -165,7 +175,8 @@ HYBRID = Recipe(
         Stage("stairs5", _STAIRS, 426),
         Stage("stairs6", replace(_STAIRS, promote_distance=2.5), 701),
         Stage("stairs11", replace(_FINE, seed=4, save_interval=5), 51, init_env=True),
-        Stage("boxstairs1", replace(_FINE, max_init_level=3, seed=5), 3000),
+        Stage("boxstairs1", replace(_FINE, max_init_level=3, seed=5), 651),
+        Stage("boxstairs2", _BOX2, 3000),
     ),
 )
 

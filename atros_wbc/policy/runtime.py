@@ -114,6 +114,7 @@ class PolicyRuntime:
         self.action_clip = float(act["clip"])
         self.kp = np.asarray(motor["kp"], dtype=float)
         self.kd = np.asarray(motor["kd"], dtype=float)
+        self.torque_limit = np.asarray(motor["torque_limit"], dtype=float)
         self.session = open_session(onnx_path)
         inputs = [i.name for i in self.session.get_inputs()]
         if inputs != list(meta["onnx"]["inputs"]):

@@ -16,7 +16,7 @@ import torch
 from atros_wbc.policy.config import VARIANTS, env_overrides, train_config
 from atros_wbc.policy.runner import PRPNRunner, latest_checkpoint, load_env_state
 from atros_wbc.sim import make_env
-from atros_wbc.sim.config import RewardConfig, with_overrides
+from atros_wbc.sim.config import CommandConfig, RewardConfig, with_overrides
 
 
 @dataclass
@@ -52,6 +52,10 @@ class RunSettings:
     the actor's action means on mirrored observations and its mirrored means on the originals
     (action units squared); 0 = augmentation only."""
 
+    command_overrides: dict[str, Any] = field(default_factory=dict)
+    """Command settings over the variant's (:class:`~atros_wbc.sim.config.CommandConfig`
+    fields), e.g. ``{"stair_speed": (0.3, 0.8)}``; empty in every run before box stair stage 2."""
+
     reward_overrides: dict[str, Any] = field(default_factory=dict)
     """Reward settings over the variant's (:class:`~atros_wbc.sim.config.RewardConfig` fields;
     ``weights`` merged term by term), e.g. ``{"tracking_sigma": 0.1}`` or ``{"weights":
@@ -60,6 +64,11 @@ class RunSettings:
 
     def __post_init__(self) -> None:
         with_overrides(RewardConfig(), self.reward_overrides, path="reward_overrides.")
+        # JSON (run.json) gives lists where the config holds tuples: one form for comparisons
+        self.command_overrides = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in self.command_overrides.items()
+        }
+        with_overrides(CommandConfig(), self.command_overrides, path="command_overrides.")
         if self.variant not in VARIANTS:
             raise ValueError(f"unknown variant {self.variant!r}; valid: {', '.join(VARIANTS)}")
         if not 0.0 <= self.heading_fraction <= 1.0:
@@ -87,8 +96,10 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
         # the variant's rewards, then the run's over them (with_overrides merges the weights)
         variant_rewards = with_overrides(RewardConfig(), overrides.get("rewards", {}))
         overrides["rewards"] = with_overrides(variant_rewards, settings.reward_overrides)
-    if settings.heading_fraction:
-        commands = {**overrides.get("commands", {}), "heading_fraction": settings.heading_fraction}
+    if settings.heading_fraction or settings.command_overrides:
+        commands = {**overrides.get("commands", {}), **settings.command_overrides}
+        if settings.heading_fraction:
+            commands["heading_fraction"] = settings.heading_fraction
         overrides["commands"] = commands
     env = make_env(
         settings.num_envs,

@@ -54,9 +54,21 @@ class CommandConfig:
     heading_fraction: float = 0.0  # share of moving commands that hold a random heading (the
     # yaw rate then steers toward it, scenarios.heading_rate, up to the yaw range): the robot
     # crosses the terrain in a line, as legged_gym's heading commands, instead of circling
+    stair_speed: tuple[float, float] | None = None  # on stair and curb tiles (STEP_TERRAINS):
+    # |vx| drawn in this range [m/s] with a random sign, no vy, and a heading held square to the
+    # tile's risers (a random tile axis +- stair_heading_noise); None: the commands above
+    # everywhere. Peers cap stair commands (|vx| <= 1 m/s, go2_rl_gym); the ranges above reach
+    # 2 m/s sideways on a pyramid, which no blind robot climbs
+    stair_heading_noise: float = 0.3  # rad
     curriculum: bool = True
     curriculum_step: float = 0.1  # progress gained per promotion (0 -> initial, 1 -> final)
     curriculum_threshold: float = 0.8  # tracking reward share of its maximum that promotes
+
+
+    def __post_init__(self) -> None:
+        speed = self.stair_speed
+        if speed is not None and not (0.0 <= speed[0] <= speed[1] and math.isfinite(speed[1])):
+            raise ValueError(f"CommandConfig.stair_speed must be 0 <= low <= high m/s, got {speed}")
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,7 @@ from atros_wbc.sim.scenarios import (
 from atros_wbc.sim.sensors import SensorLayout, add_env_sensors
 from atros_wbc.sim.sim_state import SimState
 from atros_wbc.sim.terrain import (
+    STEP_TERRAINS,
     TERRAIN_MIXES,
     TERRAIN_TYPES,
     TerrainConfig,
@@ -85,6 +86,7 @@ class Go2WEnv(VecEnv):
             mix = TERRAIN_MIXES.get(cfg.terrain, {cfg.terrain: 1.0})
             self.grid = generate_terrain(TerrainConfig(proportions=mix), seed=cfg.seed)
             terrain = self.grid.terrain
+        self._step_type_ids = [TERRAIN_TYPES.index(name) for name in STEP_TERRAINS]
         if cfg.terrain_sampled and terrain is not None:
             terrain = terrain.sampled()
         self.ground = Ground(terrain, cfg.terrain_window_m, cfg.terrain_window_recenter_m)
@@ -403,8 +405,27 @@ class Go2WEnv(VecEnv):
             heading = (self.rng.random(env_ids.size) < c.heading_fraction) & ~standing
             self.heading_mode[env_ids] = heading
             self.heading_target[env_ids] = self.rng.uniform(-np.pi, np.pi, env_ids.size)
+        if c.stair_speed is not None and self.grid is not None:
+            self._stair_commands(env_ids[~standing])
         period = round(c.resample_interval_s / self.dt)
         self._command_timer[env_ids] = period
+
+    def _stair_commands(self, env_ids: np.ndarray) -> None:
+        """Commands of the moving environments ``env_ids`` on step tiles (``STEP_TERRAINS``):
+        ``|vx|`` in ``CommandConfig.stair_speed`` forwards or backwards, no ``vy``, a heading
+        square to the risers (the tiles' flights run along the world axes)."""
+        types = self.grid.tile_types[self.terrain_level[env_ids], self.terrain_col[env_ids]]
+        ids = env_ids[np.isin(types, self._step_type_ids)]
+        if ids.size == 0:
+            return
+        c = self.cfg.commands
+        speed = self.rng.uniform(*c.stair_speed, ids.size)
+        sign = np.where(self.rng.random(ids.size) < 0.5, -1.0, 1.0)
+        self.commands[ids, :2] = np.stack([sign * speed, np.zeros(ids.size)], axis=1)
+        self.heading_mode[ids] = True
+        side = self.rng.integers(0, 4, ids.size) * (np.pi / 2)
+        noise = self.rng.uniform(-c.stair_heading_noise, c.stair_heading_noise, ids.size)
+        self.heading_target[ids] = np.angle(np.exp(1j * (side + noise)))
 
     def _steer_headings(self) -> None:
         """Yaw-rate commands of the heading-mode environments, from their current yaw."""

@@ -205,6 +205,10 @@ BOX_TERRAINS: tuple[str, ...] = ("flat", "stairs_up", "stairs_down", "curbs")
 """The terrain types built from box geoms (on the grid; ``terrain="flat"`` is a plane)."""
 
 
+STEP_TERRAINS: tuple[str, ...] = ("stairs_up", "stairs_down", "curbs")
+"""The terrain types with vertical risers (``CommandConfig.stair_speed`` applies on them)."""
+
+
 def terrain_type_index(name: str) -> int:
     """Index of terrain type ``name`` in :data:`TERRAIN_TYPES` (``ValueError`` if unknown)."""
     try:

@@ -3,6 +3,8 @@ admissible actions, the optional tilt constraint, and the Controller wrapper in 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -280,3 +282,37 @@ def test_safe_action_controller_runs_a_policy_in_simulation():
     assert np.abs(trace.tau).max() <= C.TORQUE_LIMIT.max()
     w, x, y, z = trace.base_quat[-1]
     assert w * w - x * x - y * y + z * z > 0.9  # still upright
+
+
+def test_an_exported_policy_is_filtered_with_its_own_motor_model():
+    """Behind the filter, the legged policy keeps its metadata's braked-wheel kd (5, not the
+    rolling policy's 0.5) and gains; the filter bounds that motor law, and a filtered
+    admissible action maps to the same targets as the policy's own mapping."""
+    from atros_wbc.policy.runtime import PolicyRuntime
+
+    runtime = PolicyRuntime(C.ASSETS_DIR / "policies" / "legged")
+    ctl = SafeActionController(runtime)
+    assert np.array_equal(ctl.safety.kd, runtime.kd) and ctl.safety.kd[C.WHEEL_IDS[0]] == 5.0
+    assert np.array_equal(ctl.safety.kp, runtime.kp)
+    state = RobotState(
+        time=0.0,
+        quat=np.array([1.0, 0.0, 0.0, 0.0]),
+        gyro=np.zeros(3),
+        accel=np.array([0.0, 0.0, 9.81]),
+        q=C.DEFAULT_JOINT_POS.copy(),
+        dq=np.zeros(C.NUM_JOINTS),
+        tau=np.zeros(C.NUM_JOINTS),
+    )
+    ctl.reset(state)
+    command = ctl.act(state, np.array([0.3, 0.0, 0.0]))
+    assert np.array_equal(command.kd, runtime.kd) and np.array_equal(command.kp, runtime.kp)
+    expected = runtime.motor_command(ctl.last_action)
+    if not ctl.last_report.intervened:
+        assert np.allclose(command.q, expected.q) and np.allclose(command.dq, expected.dq)
+    # the torque bound is the metadata's law: a wheel spinning at 20 rad/s with kd 5 may be
+    # asked for at most tau / kd = 4.74 rad/s of change
+    spinning = dataclasses.replace(state, dq=np.where(C.WHEEL_MASK, 20.0, 0.0))
+    safe, _ = ctl.safety.filter(spinning, np.zeros(C.NUM_JOINTS))
+    wheel_target = runtime.action_scale[C.WHEEL_IDS] * safe[C.WHEEL_IDS]
+    tau = runtime.kd[C.WHEEL_IDS] * (wheel_target - 20.0)
+    assert np.all(np.abs(tau) <= runtime.torque_limit[C.WHEEL_IDS] + 1e-6)

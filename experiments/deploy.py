@@ -60,6 +60,11 @@ def main(argv: list[str] | None = None) -> int:
             commands = CommandSchedule.from_csv(DEFAULT_COMMANDS)
             print(f"no terminal and no --commands: using {DEFAULT_COMMANDS.name}")
         controller = build_controller(args.policy, args.safety == "on")
+        ranges = getattr(controller, "policy", controller).command_ranges
+        if isinstance(commands, CommandSchedule):
+            commands.check_ranges(ranges)
+        else:
+            commands.limit_to(ranges)
     except (CommandFileError, RuntimeError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -59,6 +59,21 @@ class CommandSchedule:
         data = np.array(rows)
         return cls(data[:, 0], data[:, 1:], source=str(path))
 
+    def check_ranges(self, ranges: np.ndarray) -> None:
+        """Raise :class:`CommandFileError` naming the first row whose command lies outside
+        ``ranges`` ``(3, 2)`` (vx, vy, yaw rate x low, high: the policy's training commands,
+        ``policy.json`` ``command.ranges``): a policy asked for what it never saw is not run."""
+        ranges = np.asarray(ranges, dtype=float)
+        outside = (self.commands < ranges[:, 0]) | (self.commands > ranges[:, 1])
+        if outside.any():
+            row, axis = np.argwhere(outside)[0]
+            name = COMMAND_COLUMNS[1 + axis]
+            lo, hi = ranges[axis]
+            raise CommandFileError(
+                f"{self.source}: row {row + 1}: {name} = {self.commands[row, axis]:g} is outside "
+                f"the policy's command range [{lo:g}, {hi:g}]"
+            )
+
     @property
     def duration(self) -> float:
         """Time of the last row [s]."""
@@ -85,6 +100,7 @@ class KeyboardCommands:
         if read_stdin and not sys.stdin.isatty():
             raise RuntimeError("keyboard commands need a terminal on stdin; pass --commands FILE")
         self.command = np.zeros(3)
+        self.limits = KEYBOARD_LIMITS.copy()
         self._lock = threading.Lock()
         if read_stdin:
             threading.Thread(target=self._read, daemon=True).start()
@@ -97,7 +113,13 @@ class KeyboardCommands:
             elif key in self.STEPS:
                 axis, step = self.STEPS[key]
                 value = round(self.command[axis] + step, 3)
-                self.command[axis] = np.clip(value, -KEYBOARD_LIMITS[axis], KEYBOARD_LIMITS[axis])
+                self.command[axis] = np.clip(value, -self.limits[axis], self.limits[axis])
+
+    def limit_to(self, ranges: np.ndarray) -> None:
+        """Clamp the keys inside ``ranges`` ``(3, 2)`` too (a policy's training commands)."""
+        ranges = np.asarray(ranges, dtype=float)
+        inner = np.minimum(-ranges[:, 0], ranges[:, 1])
+        self.limits = np.clip(np.minimum(self.limits, inner), 0.0, None)
 
     def _read(self) -> None:
         import termios

@@ -11,7 +11,6 @@ reaches for each commanded one (does it turn at all, and how far short of the co
 
 from __future__ import annotations
 
-import json
 from dataclasses import astuple
 from pathlib import Path
 
@@ -19,6 +18,7 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
+from atros_wbc.policy.metadata import read_metadata
 from atros_wbc.policy.runtime import check_onnx_digest, open_session
 from atros_wbc.sim import make_env
 from atros_wbc.sim.scenarios import StairGeometry, make_scenario, segments_reached
@@ -183,7 +183,7 @@ def yaw_response(
 
 def _session(policy_dir: str | Path) -> ort.InferenceSession:
     onnx_path = Path(policy_dir) / "policy.onnx"
-    check_onnx_digest(onnx_path, json.loads(onnx_path.with_name("policy.json").read_text()))
+    check_onnx_digest(onnx_path, read_metadata(onnx_path.with_name("policy.json")))
     return open_session(onnx_path)
 
 

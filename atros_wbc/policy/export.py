@@ -12,38 +12,58 @@ import json
 import os
 from pathlib import Path
 
+import mujoco
 import torch
 
+from atros_wbc.policy.metadata import FORMAT_VERSION, validate_metadata
 from atros_wbc.policy.prpn import PRPNActor
 from atros_wbc.policy.runtime import file_digest
 from atros_wbc.robot.constants import (
     ACTION_SCALE,
-    CONTROL_DT,
     DEFAULT_JOINT_POS,
     HARDWARE_MOTOR_NAMES,
     JOINT_NAMES,
     MODEL_FROM_HARDWARE,
-    PHYSICS_DT,
     POLICY_KP,
     TORQUE_LIMIT,
     WHEEL_MASK,
 )
+from atros_wbc.robot.model import load_mujoco_model
 from atros_wbc.sim.config import EnvConfig
+from atros_wbc.sim.env import ACTION_CLIP
 from atros_wbc.sim.observations import POLICY_TERMS
-
-METADATA_VERSION = 1
+from atros_wbc.sim.scenarios import HEADING_GAIN
+from atros_wbc.sim.terrain import GRASS_GROUND, HARD_GROUND
 
 
 def policy_metadata(env_cfg: EnvConfig, variant: str, extra: dict | None = None) -> dict:
-    """The ``policy.json`` content for a policy trained with ``env_cfg``."""
+    """The ``policy.json`` content (format :data:`~atros_wbc.policy.metadata.FORMAT_VERSION`,
+    ``policy.schema.json``) for a policy trained with ``env_cfg``, ``onnx_sha256`` aside."""
     obs = env_cfg.observations
     kd = env_cfg.motor_kd
+    commands = env_cfg.commands
+    rand = env_cfg.randomization
+    delay = [rand.delay_steps[0] * env_cfg.physics_dt, rand.delay_steps[1] * env_cfg.physics_dt]
+    model = load_mujoco_model()
+    wheel_dof = model.jnt_dofadr[
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, JOINT_NAMES[3])
+    ]
+    profiles = {"grass": GRASS_GROUND, "other terrain types": HARD_GROUND}
     return {
-        "format_version": METADATA_VERSION,
+        "format_version": FORMAT_VERSION,
         "variant": variant,
         "joint_names": list(JOINT_NAMES),
         "hardware_motor_names": list(HARDWARE_MOTOR_NAMES),
         "model_from_hardware": MODEL_FROM_HARDWARE.tolist(),
+        "mjcf": {
+            "qpos_start": 7,
+            "qvel_start": 6,
+            "joint_order": (
+                "joint_names is the MJCF's joint order after the free joint: joint k is "
+                "qpos[7 + k], qvel[6 + k], actuator k; model_from_hardware[i] is the model "
+                "index of SDK2 motor slot i"
+            ),
+        },
         "observation": {
             "terms": [{"name": n, "dim": d} for n, d in POLICY_TERMS],
             "dim": sum(d for _, d in POLICY_TERMS),
@@ -59,11 +79,31 @@ def policy_metadata(env_cfg: EnvConfig, variant: str, extra: dict | None = None)
             "joint_pos_offset": DEFAULT_JOINT_POS.tolist(),
             "history_length": obs.history_length,
             "history_order": "oldest_first",
+            "history_includes_current": True,
+            "history_reset": "first_frame",
+            "last_action": "clipped",
+            "base_ang_vel_source": (
+                "training: the free joint's angular velocity, base frame (an ideal gyro "
+                "aligned with the trunk); robot: the IMU gyroscope"
+            ),
+            "normalization": "in_graph",
             "frames": {
                 "command": "body frame (vx m/s, vy m/s, yaw rate rad/s)",
-                "base_ang_vel": "body frame rad/s (gyro)",
+                "base_ang_vel": "body frame rad/s",
                 "projected_gravity": "unit gravity direction in the body frame",
+                "joint_pos": "q - joint_pos_offset, rad, joint_names order",
+                "joint_vel": "dq, rad/s, joint_names order",
             },
+            "training_noise": (
+                {
+                    "base_ang_vel_radps": obs.ang_vel_noise,
+                    "projected_gravity": obs.gravity_noise,
+                    "joint_pos_rad": obs.joint_pos_noise,
+                    "joint_vel_radps": obs.joint_vel_noise,
+                }
+                if obs.noise
+                else {}
+            ),
         },
         "action": {
             "dim": len(JOINT_NAMES),
@@ -71,17 +111,57 @@ def policy_metadata(env_cfg: EnvConfig, variant: str, extra: dict | None = None)
             "default_joint_pos": DEFAULT_JOINT_POS.tolist(),
             "velocity_target": [bool(w) for w in WHEEL_MASK],
             "ignored": [bool(w and env_cfg.wheels_braked) for w in WHEEL_MASK],
-            "clip": 100.0,
-            "law": "legs: q* = default + scale * a, dq* = 0; wheels: dq* = scale * a (q* unused)",
+            "clip": ACTION_CLIP,
+            "law": (
+                "a = clip(network output, +-clip), ignored joints 0; legs: q* = default + "
+                "scale * a, dq* = 0; wheels: dq* = scale * a (q* unused)"
+            ),
         },
         "motor": {
             "kp": POLICY_KP.tolist(),
             "kd": kd.tolist(),
             "torque_limit": TORQUE_LIMIT.tolist(),
             "law": "tau = clip(kp (q* - q) + kd (dq* - dq), -limit, limit)",
+            "rate_hz": 1.0 / env_cfg.physics_dt,
+            "implementation": (
+                f"MuJoCo {mujoco.__version__} general actuators (legs: gain kp, bias -kp q - kd "
+                "dq; wheels: gain kd, bias -kd dq; forcerange = torque_limit), evaluated every "
+                "physics step, implicitfast integrator; targets held for control_dt"
+            ),
+            "delay_s": delay,
         },
-        "control_dt": CONTROL_DT,
-        "physics_dt": PHYSICS_DT,
+        "control_dt": env_cfg.control_dt,
+        "physics_dt": env_cfg.physics_dt,
+        "command": {
+            "ranges": [list(r) for r in commands.final_ranges],
+            "resample_interval_s": commands.resample_interval_s,
+            "standing_fraction": commands.standing_fraction,
+            "heading_gain": HEADING_GAIN,
+            "heading": (
+                "heading commands: yaw rate = clip(heading_gain * wrap(target yaw - yaw), "
+                "+-ranges[2]) in training; a deployment sends the yaw rate directly"
+            ),
+        },
+        "initial_state": {
+            "joint_pos": DEFAULT_JOINT_POS.tolist(),
+            "last_action": "zeros",
+            "training_reset": {
+                "joint_offset_rad": rand.init_joint_offset,
+                "base_velocity_mps": rand.init_base_velocity,
+                "roll_pitch_rad": rand.init_roll_pitch,
+            },
+            "deployment": (
+                "stand up to joint_pos with a PD ramp, wheels still; the first policy frame "
+                "fills the whole history"
+            ),
+        },
+        "world": {
+            "simulator": f"MuJoCo {mujoco.__version__}, physics_dt, elliptic cones, impratio 10",
+            "terrain": env_cfg.terrain,
+            "friction": {k: list(rand.friction or p.friction) for k, p in profiles.items()},
+            "rolling_resistance": {k: p.rolling_resistance for k, p in profiles.items()},
+            "wheel_frictionloss_Nm": float(model.dof_frictionloss[wheel_dof]),
+        },
         "onnx": {"inputs": ["obs", "history"], "outputs": ["actions", "velocity", "latent"]},
         **(extra or {}),
     }
@@ -115,6 +195,7 @@ def export_policy(actor: PRPNActor, metadata: dict, out_dir: str | Path) -> dict
     )
     torch.jit.trace(module, inputs).save(str(tmp["torchscript"]))
     metadata = {**metadata, "onnx_sha256": file_digest(tmp["onnx"])}
+    validate_metadata(metadata, "the exported policy.json")
     tmp["metadata"].write_text(json.dumps(metadata, indent=2))
     for kind in ("onnx", "torchscript", "metadata"):
         os.replace(tmp[kind], paths[kind])

@@ -10,17 +10,13 @@ Nothing here reads the training code or the robot constants: the metadata is the
 from __future__ import annotations
 
 import hashlib
-import json
 from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
 
 from atros_wbc.control import MotorCommand, RobotState
-
-
-class PolicyLoadError(RuntimeError):
-    """Missing or inconsistent exported policy files."""
+from atros_wbc.policy.metadata import PolicyLoadError, read_metadata
 
 
 def file_digest(path: str | Path) -> str:
@@ -30,46 +26,12 @@ def file_digest(path: str | Path) -> str:
 
 def check_onnx_digest(onnx_path: Path, metadata: dict) -> None:
     """Raise :class:`PolicyLoadError` if ``policy.onnx`` is not the network ``policy.json`` was
-    exported with (its ``onnx_sha256``; exports before 2026-12-17 carry none)."""
-    expected = metadata.get("onnx_sha256")
-    if expected is not None and file_digest(onnx_path) != expected:
+    exported with (its ``onnx_sha256``)."""
+    if file_digest(onnx_path) != metadata["onnx_sha256"]:
         raise PolicyLoadError(
             f"{onnx_path} is not the network {onnx_path.with_name('policy.json')} describes "
             "(SHA-256 differs): an export was interrupted or mixed; export again"
         )
-
-
-JOINT_ARRAYS: tuple[tuple[str, str], ...] = (
-    ("action", "scale"),
-    ("action", "default_joint_pos"),
-    ("action", "velocity_target"),
-    ("motor", "kp"),
-    ("motor", "kd"),
-    ("motor", "torque_limit"),
-)
-"""The per-joint arrays of ``policy.json`` (one entry per ``joint_names`` entry)."""
-
-
-def check_joint_arrays(meta_path: Path, metadata: dict) -> None:
-    """Raise :class:`PolicyLoadError` naming the first per-joint array of ``policy.json`` that
-    is missing, of another length than ``joint_names``, or not finite (gains and limits also
-    not negative)."""
-    try:
-        joints = len(metadata["joint_names"])
-        for group, key in JOINT_ARRAYS:
-            values = np.asarray(metadata[group][key], dtype=float)
-            if values.shape != (joints,):
-                raise PolicyLoadError(
-                    f"{meta_path}: {group}.{key} has {values.size} entries, joint_names {joints}"
-                )
-            if not np.all(np.isfinite(values)):
-                raise PolicyLoadError(f"{meta_path}: {group}.{key} is not finite")
-            if group == "motor" and np.any(values < 0.0):
-                raise PolicyLoadError(f"{meta_path}: {group}.{key} has negative entries")
-    except KeyError as exc:
-        raise PolicyLoadError(f"{meta_path}: missing key {exc}") from None
-    except (TypeError, ValueError) as exc:
-        raise PolicyLoadError(f"{meta_path}: malformed per-joint array ({exc})") from None
 
 
 def open_session(onnx_path: Path) -> ort.InferenceSession:
@@ -87,21 +49,16 @@ class PolicyRuntime:
     def __init__(self, policy_dir: str | Path) -> None:
         policy_dir = Path(policy_dir)
         onnx_path, meta_path = policy_dir / "policy.onnx", policy_dir / "policy.json"
-        for path in (onnx_path, meta_path):
-            if not path.is_file():
-                raise PolicyLoadError(f"policy file not found: {path}")
-        try:
-            self.metadata = json.loads(meta_path.read_text())
-        except json.JSONDecodeError as exc:
-            raise PolicyLoadError(f"{meta_path} is not valid JSON: {exc}") from None
-        meta = self.metadata
-        check_joint_arrays(meta_path, meta)
+        if not onnx_path.is_file():
+            raise PolicyLoadError(f"policy file not found: {onnx_path}")
+        self.metadata = meta = read_metadata(meta_path)
         check_onnx_digest(onnx_path, meta)
         obs, act, motor = meta["observation"], meta["action"], meta["motor"]
         self.control_dt = float(meta["control_dt"])
         self.history_length = int(obs["history_length"])
-        if obs["history_order"] != "oldest_first":
-            raise PolicyLoadError(f"unsupported history order {obs['history_order']!r}")
+        self.command_ranges = np.asarray(meta["command"]["ranges"], dtype=float)
+        """``(3, 2)`` the commands the policy was trained on: (vx [m/s], vy [m/s], yaw rate
+        [rad/s]) x (low, high)."""
         self._terms = [(t["name"], int(t["dim"])) for t in obs["terms"]]
         self.frame_dim = int(obs["dim"])
         self._scales = obs["scales"]
@@ -110,14 +67,14 @@ class PolicyRuntime:
         self.action_scale = np.asarray(act["scale"], dtype=float)
         self.default_pos = np.asarray(act["default_joint_pos"], dtype=float)
         self.velocity_joint = np.asarray(act["velocity_target"], dtype=bool)
-        self.ignored = np.asarray(act.get("ignored", [False] * len(self.action_scale)), dtype=bool)
+        self.ignored = np.asarray(act["ignored"], dtype=bool)
         self.action_clip = float(act["clip"])
         self.kp = np.asarray(motor["kp"], dtype=float)
         self.kd = np.asarray(motor["kd"], dtype=float)
         self.torque_limit = np.asarray(motor["torque_limit"], dtype=float)
         self.session = open_session(onnx_path)
         inputs = [i.name for i in self.session.get_inputs()]
-        if inputs != list(meta["onnx"]["inputs"]):
+        if inputs != meta["onnx"]["inputs"]:
             raise PolicyLoadError(
                 f"{onnx_path} inputs {inputs} != metadata {meta['onnx']['inputs']}"
             )

@@ -307,6 +307,10 @@ def test_keyboard_keys_step_and_clamp_the_command():
     np.testing.assert_allclose(keys(0.0)[0], -KEYBOARD_LIMITS[0])
     keys.press(" ")
     np.testing.assert_array_equal(keys(0.0), 0.0)
+    keys.limit_to(np.array([[-0.3, 1.0], [-0.8, 0.8], [-1.5, 1.5]]))  # a policy's ranges
+    for _ in range(20):
+        keys.press("w")
+    np.testing.assert_allclose(keys(0.0)[0], 0.3)
 
 
 def test_deploy_cli_writes_a_log_the_energy_report_reads(tmp_path, capsys):

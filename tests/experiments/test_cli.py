@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from atros_wbc.policy.runtime import file_digest
+
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "experiments"))
 
@@ -46,6 +48,11 @@ BAD_INPUTS = [
     ("deploy", ["--duration", "nan"], "argument --duration: 'nan' is not a finite number"),
     ("deploy", ["--duration", "-5"], "argument --duration: -5 must be > 0"),
     ("screen", ["runs/none", "--episodes", "0"], "argument --episodes: 0 must be at least 1"),
+    (
+        "deploy",
+        ["--commands", str(ROOT / "tests" / "data" / "commands_too_fast.csv")],
+        "row 2: vx = 50 is outside the policy's command range [-2, 2]",
+    ),
 ]
 
 
@@ -74,8 +81,9 @@ def test_a_truncated_network_or_an_unwritable_deploy_folder_is_one_line(tmp_path
     shutil.copytree(Path(POLICY), policy)
     data = (policy / "policy.onnx").read_bytes()
     (policy / "policy.onnx").write_bytes(data[: len(data) // 3])
-    meta = (policy / "policy.json").read_text()
-    (policy / "policy.json").write_text(json.dumps({**json.loads(meta), "onnx_sha256": None}))
+    meta = json.loads((policy / "policy.json").read_text())
+    digest = file_digest(policy / "policy.onnx")  # truncated at export: the digest agrees
+    (policy / "policy.json").write_text(json.dumps({**meta, "onnx_sha256": digest}))
     for script, args in (
         (
             "compare",

@@ -391,10 +391,18 @@ def test_an_interrupted_export_is_refused_by_every_loader(exported, tmp_path):
     ("change", "message"),
     [
         (lambda m: m["motor"]["kp"].__setitem__(0, float("nan")), "motor.kp is not finite"),
-        (lambda m: m["motor"].__setitem__("kp", m["motor"]["kp"][:12]), "motor.kp has 12 entries"),
-        (lambda m: m["action"].__setitem__("scale", [1.0] * 12), "action.scale has 12 entries"),
-        (lambda m: m["motor"].pop("kd"), "missing key 'kd'"),
+        (lambda m: m["motor"].__setitem__("kp", m["motor"]["kp"][:12]), "motor.kp: has 12 entries"),
+        (lambda m: m["action"].__setitem__("scale", [1.0] * 12), "action.scale: has 12 entries"),
+        (lambda m: m["motor"].pop("kd"), "motor: 'kd' is a required property"),
         (lambda m: m["motor"]["kd"].__setitem__(3, -1.0), "motor.kd has negative entries"),
+        (lambda m: m["motor"]["kp"].__setitem__(1, 0.0), "motor.kp must be > 0 on joints"),
+        (lambda m: m.__setitem__("format_version", 1), "format_version 1, this runtime reads 2"),
+        (lambda m: m["observation"].__setitem__("history_order", "newest_first"), "history_order"),
+        (lambda m: m["observation"]["terms"][0].__setitem__("dim", 4), "command has dim 4"),
+        (lambda m: m["observation"].__setitem__("dim", 58), "add up to 57, dim says 58"),
+        (lambda m: m["command"]["ranges"][0].__setitem__(0, 3.0), "command.ranges has a range"),
+        (lambda m: m.pop("world"), "'world' is a required property"),
+        (lambda m: m.__setitem__("physics_dt", 0.003), "not a whole number of physics_dt"),
     ],
 )
 def test_bad_policy_metadata_is_refused_naming_the_field(tmp_path, change, message):

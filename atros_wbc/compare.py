@@ -45,12 +45,27 @@ SUMMARY_KEYS = (
 )
 
 
-def segments_completed(log, segments: dict[str, tuple[float, float]]) -> dict[str, int]:
-    """``{"<segment>/completed": 0 or 1}``: whether the base reached each segment's end
-    (world x [m]); for stairs, ``ascent/completed`` is the ascent's success whatever follows."""
-    farthest = float(np.max(log.base_pos[:, 0])) if len(log) else -math.inf
+SEGMENT_KEYS = ("completed", "time_to_end_s", "legs_lifted_fraction", "step_events")
+"""Per-segment keys averaged into the summary (``"<segment>/<key>"``)."""
+
+COURSE_SEGMENTS = ("ascent", "descent")
+"""Segments of the stair courses that :func:`format_segment_table` reports."""
+
+
+def segments_completed(log, segments: dict[str, tuple[float, float]]) -> dict[str, float]:
+    """``{"<segment>/completed": 0 or 1, "<segment>/time_to_end_s": t}``: whether the base
+    reached each segment's end (world x [m]; for stairs, ``ascent/completed`` is the ascent's
+    success whatever follows) and when it first did [s from the start] (NaN if never)."""
+    x = log.base_pos[:, 0] if len(log) else np.zeros(0)
+    farthest = float(np.max(x)) if x.size else -math.inf
     reached = segments_reached(farthest, segments)
-    return {f"{name}/completed": int(done) for name, done in reached.items()}
+    out: dict[str, float] = {}
+    for name, done in reached.items():
+        out[f"{name}/completed"] = int(done)
+        end = segments[name][1]
+        first = np.flatnonzero(x >= end)
+        out[f"{name}/time_to_end_s"] = float(log.time[first[0]]) if first.size else math.nan
+    return out
 
 
 def episode_row(result: EpisodeResult, segments: dict) -> dict:
@@ -80,6 +95,14 @@ def summary_rows(episodes: list[dict], controllers: list[str]) -> list[dict]:
         completed = [k for k in mine[0] if k.endswith("/completed")] if mine else []
         for key in completed:
             row[key] = float(np.mean([e[key] for e in mine]))
+        per_segment = [
+            k for k in (mine[0] if mine else {}) if "/" in k and k.split("/", 1)[1] in SEGMENT_KEYS
+        ]
+        for key in per_segment:
+            if key in row:
+                continue
+            finite = [float(e[key]) for e in mine if math.isfinite(float(e.get(key, math.nan)))]
+            row[key] = float(np.mean(finite)) if finite else math.nan
         for key in SUMMARY_KEYS:
             if key in row:
                 continue
@@ -156,7 +179,9 @@ def run_comparison(
     x0, x1, _, _ = scenario.terrain.extent
     xs = np.arange(x0, x1, PROFILE_STEP)  # fine enough to draw a riser as a vertical edge
     profile = scenario.terrain.height_at(xs, np.zeros_like(xs))
-    report.plot_base_height(runs, partial / "base_height.png", xs, profile)
+    report.plot_base_height(
+        runs, partial / "base_height.png", xs, profile, segments=scenario.segments
+    )
     if render:
         rendered = render_snapshots(results, terrain, seed, partial, stairs=stairs)
         if isinstance(rendered, str):
@@ -167,9 +192,10 @@ def run_comparison(
     return rows
 
 
-def format_table(rows: list[dict]) -> str:
-    """The summary as a fixed-width text table."""
-    cols = [
+def format_table(rows: list[dict], cols: list[tuple[str, str, str]] | None = None) -> str:
+    """The summary as a fixed-width text table (``cols``: (key, title, format); the energy and
+    tracking columns by default)."""
+    cols = cols or [
         ("success_rate", "success", "{:.0%}"),
         ("mean_speed_mps", "speed m/s", "{:.2f}"),
         ("tracking_rmse_lin_mps", "err m/s", "{:.2f}"),
@@ -191,6 +217,27 @@ def format_table(rows: list[dict]) -> str:
             cells.append((fmt.format(value) if finite else "n/a").rjust(9))
         lines.append(str(row["controller"]).ljust(14) + " ".join(cells))
     return "\n".join(lines)
+
+
+def format_segment_table(rows: list[dict]) -> str:
+    """The stair-course columns per controller: success of the ascent, the descent and the
+    whole course, time to the end of the ascent (the landing) [s], the share of each of those
+    segments' time with a leg lifted, and step events, means over episodes (time and shares
+    over the episodes that reached the segment). Empty if the course has no such segment."""
+    present = [s for s in COURSE_SEGMENTS if any(f"{s}/completed" in r for r in rows)]
+    if not present:
+        return ""
+    cols: list[tuple[str, str, str]] = []
+    for seg in present:
+        cols.append((f"{seg}/completed", seg[:7], "{:.0%}"))
+    cols.append(("success_rate", "course", "{:.0%}"))
+    if "ascent" in present:
+        cols.append(("ascent/time_to_end_s", "landing s", "{:.1f}"))
+    for seg in present:
+        cols.append((f"{seg}/legs_lifted_fraction", f"lift {seg[:3]}", "{:.0%}"))
+    for seg in present:
+        cols.append((f"{seg}/step_events", f"steps {seg[:3]}", "{:.1f}"))
+    return format_table(rows, cols)
 
 
 def render_snapshots(

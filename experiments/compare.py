@@ -22,7 +22,7 @@ if "--render" in sys.argv:  # MuJoCo picks its GL backend when it is first impor
 from tqdm import tqdm
 
 from atros_wbc.cli import ArgumentParser, nonnegative_int, positive_float, positive_int
-from atros_wbc.compare import format_table, run_comparison
+from atros_wbc.compare import format_segment_table, format_table, run_comparison
 from atros_wbc.evaluation import CONTROLLERS, POLICIES_DIR, EvaluationError
 from atros_wbc.sim.scenarios import add_stair_arguments, stair_geometry_from
 
@@ -83,6 +83,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     bar.close()
     print(format_table(rows))
+    segment_table = format_segment_table(rows)
+    if segment_table:
+        print(f"\nstair course ({args.terrain}):\n{segment_table}")
     print(f"wrote {out}/ (summary.csv, episodes.csv, trajectories/, *.png)")
     return 0
 

@@ -1,13 +1,35 @@
-"""Shared fixtures: models are loaded once per session; every random draw is seeded."""
+"""Shared fixtures: models are loaded once per session; every random draw is seeded.
+
+Test tiers (markers registered in pyproject.toml): ``slow`` tests run in the full suite (CI,
+the README's command) and not in the everyday ``pytest -m "not slow"``; ``hardware`` tests need
+the hardware extra (Unitree SDK2 + cyclonedds) and skip only when it is absent. Hypothesis runs
+its full 10,000 cases per property in the full suite and :data:`DEV_EXAMPLES` in the fast tier
+(profile ``dev``; ``--hypothesis-profile`` overrides either).
+"""
 
 from __future__ import annotations
 
 import mujoco
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 
 from atros_wbc.robot import constants as C
 from atros_wbc.robot.model import load_mujoco_model, load_pinocchio_model
+
+FULL_EXAMPLES = 10_000
+DEV_EXAMPLES = 300
+_PROFILE = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow], "derandomize": True}
+settings.register_profile("ci", max_examples=FULL_EXAMPLES, **_PROFILE)
+settings.register_profile("dev", max_examples=DEV_EXAMPLES, **_PROFILE)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """The fast tier (a marker expression that leaves the slow tests out) samples fewer cases."""
+    if config.getoption("hypothesis_profile", None):
+        return
+    fast = "not slow" in (config.option.markexpr or "")
+    settings.load_profile("dev" if fast else "ci")
 
 
 @pytest.fixture(scope="session")

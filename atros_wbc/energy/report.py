@@ -274,10 +274,15 @@ def plot_mode_usage(
 
 
 def plot_base_height(
-    runs: Runs, path: str | Path, terrain_x: np.ndarray, terrain_z: np.ndarray
+    runs: Runs,
+    path: str | Path,
+    terrain_x: np.ndarray,
+    terrain_z: np.ndarray,
+    segments: dict[str, tuple[float, float]] | None = None,
 ) -> Path:
     """Base height ``base_pos_z`` [m] against ``base_pos_x`` [m] per label (first episode),
-    over the terrain profile ``terrain_z (K,)`` [m] at ``terrain_x (K,)`` [m] (world x)."""
+    over the terrain profile ``terrain_z (K,)`` [m] at ``terrain_x (K,)`` [m] (world x), with
+    the course ``segments`` (name -> world-x interval [m]) shaded in turn and named."""
     terrain_x = np.asarray(terrain_x, dtype=float)
     terrain_z = np.asarray(terrain_z, dtype=float)
     if terrain_x.ndim != 1 or terrain_x.shape != terrain_z.shape or terrain_x.size < 2:
@@ -294,6 +299,13 @@ def plot_base_height(
     for color, (label, logs) in zip(_colors(len(groups)), groups.items(), strict=True):
         log = logs[0]
         ax.plot(log.base_pos[:, 0], log.base_pos[:, 2], color=color, label=label)
+    if segments and len(segments) > 1:
+        top = ax.get_ylim()[1]
+        for k, (name, (x0, x1)) in enumerate(segments.items()):
+            if k % 2:
+                ax.axvspan(x0, x1, color="0.5", alpha=0.08, linewidth=0)
+            ax.axvline(x0, color="0.5", linewidth=0.6, linestyle=":")
+            ax.text((x0 + x1) / 2, top, name, ha="center", va="top", fontsize="x-small")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("height [m]")
     ax.set_title("Base height over the terrain")

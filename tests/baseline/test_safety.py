@@ -7,7 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -108,7 +108,6 @@ def inputs(draw):
     return q, dq, first, action
 
 
-@settings(max_examples=10_000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(inputs())
 def test_output_is_finite_and_inside_every_hard_limit(data):
     q, dq, first, action = data
@@ -137,7 +136,6 @@ def admissible(draw):
     return q, dq, rng.uniform(-1.0, 1.0, C.NUM_JOINTS), u
 
 
-@settings(max_examples=10_000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(admissible())
 def test_admissible_input_is_returned_unchanged(data):
     q, dq, first, u = data

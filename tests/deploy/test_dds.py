@@ -29,7 +29,13 @@ from atros_wbc.robot.constants import (
 )
 
 HAVE_SDK = importlib.util.find_spec("unitree_sdk2py") is not None
-needs_sdk = pytest.mark.skipif(not HAVE_SDK, reason='needs pip install -e ".[hardware]"')
+_skip_without_sdk = pytest.mark.skipif(not HAVE_SDK, reason='needs pip install -e ".[hardware]"')
+
+
+def needs_sdk(test):
+    """A test of the hardware tier: marked ``hardware``, skipped only without the extra."""
+    return pytest.mark.hardware(_skip_without_sdk(test))
+
 
 if HAVE_SDK:
     from atros_wbc.deploy import unitree as U

@@ -253,21 +253,39 @@ def test_unknown_names_list_the_valid_ones():
         make_env(1, bogus=3)
 
 
-def test_1024_environments_1000_random_steps_no_crash_bounded_memory():
+def _current_rss_mb() -> float:
+    """The process's resident memory now [MB] (Linux /proc; elsewhere the peak, converted
+    from getrusage's unit: bytes on macOS, KiB on Linux)."""
     import resource
+    import sys
 
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 2**20 if sys.platform == "darwin" else peak / 1024
+
+
+@pytest.mark.slow
+def test_1024_environments_random_steps_no_crash_bounded_memory():
+    """1024 environments on the full curriculum, 300 random-action steps (thousands of resets):
+    finite observations and rewards, and resident memory (now, not the process peak) grows by
+    under 100 MB between step 100 and the end."""
     env = make_env(1024, terrain="curriculum", seed=9)
     gen = torch.Generator().manual_seed(0)
     rss = []
     dones = 0
-    for step in range(1000):
+    for step in range(300):
         obs, reward, done, extras = env.step(torch.randn(1024, 16, generator=gen))
         dones += int(done.sum())
-        if step in (100, 999):
-            rss.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+        if step in (100, 299):
+            rss.append(_current_rss_mb())
     assert torch.isfinite(obs["critic"]).all() and torch.isfinite(reward).all()
-    assert dones > 0  # resets happened along the way
-    assert rss[1] - rss[0] < 200, f"memory grew from {rss[0]:.0f} to {rss[1]:.0f} MB"
+    assert dones > 1024  # resets happened along the way, more than one per environment
+    assert rss[1] - rss[0] < 100, f"memory grew from {rss[0]:.0f} to {rss[1]:.0f} MB"
     assert rss[1] < 4096
     env.close()
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from atros_wbc.energy import report
 from atros_wbc.energy.summary import summarize
-from atros_wbc.evaluation import POLICIES_DIR, EpisodeResult, evaluate
+from atros_wbc.evaluation import POLICIES_DIR, EpisodeResult, evaluate, make_controller
 from atros_wbc.sim.scenarios import StairGeometry, make_scenario, segments_reached
 
 OUTPUT_MARKER = ".compare-output"
@@ -138,6 +138,8 @@ def run_comparison(
     offscreen snapshots too (or a note why the machine cannot render). An existing ``out_dir``
     (or its ``.partial``) is replaced only if an earlier comparison wrote it (its
     :data:`OUTPUT_MARKER`); anything else there is refused before any episode runs."""
+    for name in controllers:  # a controller that cannot load fails before any file is made
+        make_controller(name, policies_dir)
     out_dir = Path(out_dir)
     partial = out_dir.with_name(out_dir.name + ".partial")
     for path in (out_dir, partial):

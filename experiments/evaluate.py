@@ -22,12 +22,11 @@ ground and prints the steady yaw rate the policy reaches for each (``yaw_respons
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 from atros_wbc.cli import ArgumentParser, nonnegative_int, positive_float, positive_int
-from atros_wbc.policy.runtime import PolicyLoadError
+from atros_wbc.policy.metadata import PolicyLoadError, read_metadata
 from atros_wbc.sim.scenarios import SCENARIO_NAMES, add_stair_arguments, stair_geometry_from
 
 
@@ -129,8 +128,8 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     speed = 1.0 if args.speed is None else args.speed
     episodes = 20 if args.episodes is None else args.episodes
-    braked = json.loads((args.policy / "policy.json").read_text())["variant"] == "legged"
     try:
+        braked = read_metadata(args.policy / "policy.json")["variant"] == "legged"
         run(args, episodes, speed, braked, stairs)
     except PolicyLoadError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -101,3 +101,49 @@ def test_a_truncated_network_or_an_unwritable_deploy_folder_is_one_line(tmp_path
     assert run("deploy", ["--out", str(blocker / "run"), "--duration", "1"]) == 2
     errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error")]
     assert len(errors) == 1 and "cannot write the output folder" in errors[0]
+
+
+CORRUPTIONS = [
+    ("bad JSON", lambda meta: "{not json", "is not valid JSON"),
+    ("missing key", lambda meta: {k: v for k, v in meta.items() if k != "motor"}, "'motor'"),
+    (
+        "wrong length",
+        lambda meta: {**meta, "motor": {**meta["motor"], "kp": meta["motor"]["kp"][:12]}},
+        "motor.kp: has 12 entries, expected 16",
+    ),
+    (
+        "NaN gain",
+        lambda meta: {**meta, "motor": {**meta["motor"], "kp": [float("nan")] * 16}},
+        "motor.kp is not finite",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("kind", "corrupt", "message"), CORRUPTIONS, ids=[c[0] for c in CORRUPTIONS]
+)
+@pytest.mark.parametrize("script", ["compare", "evaluate", "deploy"])
+def test_bad_policy_metadata_is_one_line_in_every_script(
+    tmp_path, monkeypatch, capsys, script, kind, corrupt, message
+):
+    """compare, evaluate and deploy refuse a corrupted policy.json with one line naming the
+    field, exit 2, before anything runs (deploy: before the robot moves) and change nothing."""
+    policies = tmp_path / "policies"
+    policy = policies / "hybrid"
+    shutil.copytree(Path(POLICY), policy)
+    meta = json.loads((policy / "policy.json").read_text())
+    bad = corrupt(meta)
+    (policy / "policy.json").write_text(bad if isinstance(bad, str) else json.dumps(bad))
+    args = {
+        "compare": ["--controllers", "hybrid", "--policies", str(policies), "--episodes", "1"],
+        "evaluate": [str(policy), "--scenario", "flat", "--episodes", "1"],
+        "deploy": ["--policy", str(policy), "--duration", "1"],
+    }[script]
+    monkeypatch.chdir(tmp_path)
+    before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*")}
+    assert run(script, args) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    errors = [line for line in err if line.startswith("error")]
+    assert len(errors) == 1 and message in errors[0], err
+    assert "Traceback" not in "\n".join(err)
+    assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*")} == before

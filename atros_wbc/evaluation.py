@@ -129,8 +129,16 @@ def run_episode(
     world: ScenarioWorld,
     seed: int,
     duration: float | None = None,
+    command_source: Callable[[float, float], np.ndarray] | None = None,
+    on_step: Callable[[mujoco.MjData], bool] | None = None,
 ) -> EpisodeResult:
-    """Run one episode; stops at the goal, at a fall, or after ``duration`` (scenario's)."""
+    """Run one episode; stops at the goal, at a fall, or after ``duration`` (scenario's).
+
+    Hooks for interactive use (``experiments/play.py``'s viewer), both None by default:
+    ``command_source(t, yaw)`` replaces the scenario's command, ``(vx [m/s], vy [m/s], yaw rate
+    [rad/s])`` in the base frame from the time [s] and the base's world yaw [rad];
+    ``on_step(data)`` is called after every physics step and ends the episode by returning True.
+    """
     scenario, model = world.scenario, world.model
     rng = np.random.default_rng(seed)
     data = mujoco.MjData(model)
@@ -148,7 +156,11 @@ def run_episode(
     motor = None
     for k in range(steps):
         if k % every == 0:
-            command = scenario.command(np.array([data.time]), yaw_of(data.qpos[3:7])[None])[0]
+            if command_source is None:
+                command = scenario.command(np.array([data.time]), yaw_of(data.qpos[3:7])[None])[0]
+            else:
+                yaw = float(yaw_of(data.qpos[3:7]))
+                command = np.asarray(command_source(data.time, yaw), dtype=float)
             motor = controller.act(robot_state(model, data), command)
             report = getattr(controller, "last_report", None)
             interventions += int(bool(getattr(report, "intervened", False)))
@@ -170,6 +182,8 @@ def run_episode(
             reached = data.qpos[0] >= scenario.goal_x
             if fell or reached:
                 break
+        if on_step is not None and on_step(data):
+            break
     log = TrajectoryLog(
         time=np.array(rec["time"]),
         base_pos=np.array(rec["pos"]),

@@ -5,9 +5,16 @@
         [--controllers hybrid,hybrid+safety,no-energy,legged,wbc-drive,wbc-step] [--episodes 3]
         [--seed 0] [--duration S] [--speed V] [--out results/compare-<terrain>]
         [--policies assets/policies] [--render] [--riser M] [--tread M] [--steps N]
+        [--video PATH.mp4]
 
 Writes summary.csv, episodes.csv, trajectories/*.csv and PNG plots to the output folder and
 prints the summary table. The README's main job.
+
+With --video PATH.mp4, each controller's first episode is also recorded offscreen (replayed
+from its trajectory, atros_wbc.video) into its own MP4 beside PATH, named after PATH's stem and
+the controller ('+' written '_'): ``--video results/stairs.mp4`` writes results/stairs_hybrid.mp4,
+results/stairs_hybrid_safety.mp4, ... Any of those files that exists already is refused before
+an episode runs, as is a machine without offscreen GL (MUJOCO_GL=egl unless set).
 """
 
 from __future__ import annotations
@@ -16,6 +23,8 @@ import os
 import sys
 from pathlib import Path
 
+if any(arg == "--video" or arg.startswith("--video=") for arg in sys.argv[1:]):
+    os.environ.setdefault("MUJOCO_GL", "egl")  # before --render's default: Mesa EGL needs no GPU
 if "--render" in sys.argv:  # MuJoCo picks its GL backend when it is first imported
     os.environ.setdefault("MUJOCO_GL", "osmesa")
 
@@ -23,8 +32,50 @@ from tqdm import tqdm
 
 from atros_wbc.cli import ArgumentParser, nonnegative_int, positive_float, positive_int
 from atros_wbc.compare import format_segment_table, format_table, run_comparison
-from atros_wbc.evaluation import CONTROLLERS, POLICIES_DIR, EvaluationError
-from atros_wbc.sim.scenarios import add_stair_arguments, stair_geometry_from
+from atros_wbc.evaluation import CONTROLLERS, POLICIES_DIR, EvaluationError, ScenarioWorld
+from atros_wbc.sim.scenarios import (
+    StairGeometry,
+    add_stair_arguments,
+    make_scenario,
+    stair_geometry_from,
+)
+from atros_wbc.trajectory import TrajectoryLog
+from atros_wbc.video import (
+    VideoError,
+    check_encoder,
+    check_output,
+    check_suffix,
+    probe_offscreen,
+    record_log,
+)
+
+
+def video_paths(path: Path, controllers: list[str]) -> dict[str, Path]:
+    """The MP4 of each controller's first episode: ``<stem>_<controller><suffix>`` beside
+    ``path`` (``+`` in a controller's name written ``_``)."""
+    return {
+        name: path.with_name(f"{path.stem}_{name.replace('+', '_')}{path.suffix}")
+        for name in controllers
+    }
+
+
+def record_videos(
+    videos: dict[str, Path], terrain: str, seed: int, out: Path, stairs: StairGeometry | None = None
+) -> list[tuple[Path, int]]:
+    """Replay each controller's first episode (seed ``seed``) from ``out/trajectories`` into
+    its video; returns (path, frames) per video."""
+    world = ScenarioWorld(make_scenario(terrain, seed=seed, stairs=stairs))
+    written = []
+    for name, path in videos.items():
+        log = TrajectoryLog.from_csv(out / "trajectories" / f"{name}_seed{seed}.csv")
+        with tqdm(desc=f"video {path.name}", unit="frame", leave=False) as bar:
+
+            def progress(done: int, total: int, bar=bar) -> None:
+                bar.total = total
+                bar.update(done - bar.n)
+
+            written.append((path, record_log(world.model, log, path, progress=progress)))
+    return written
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -44,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--render", action="store_true", help="offscreen snapshots (MUJOCO_GL=osmesa or egl)"
     )
+    parser.add_argument(
+        "--video", type=Path, default=None, help="PATH.mp4: MP4 of each controller's episode 1"
+    )
     add_stair_arguments(parser)
     args = parser.parse_args(argv)
     try:
@@ -56,6 +110,17 @@ def main(argv: list[str] | None = None) -> int:
     if not controllers:
         print("error: --controllers names no controller", file=sys.stderr)
         return 2
+    videos = video_paths(args.video, controllers) if args.video is not None else {}
+    if videos:
+        try:  # before any episode: refuse existing files and a machine that cannot render
+            check_suffix(args.video)
+            for path in videos.values():
+                check_output(path)
+            check_encoder()
+            probe_offscreen()
+        except VideoError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     bar = tqdm(total=args.episodes * len(controllers), desc=f"compare {args.terrain}", unit="ep")
 
     def progress(message: str) -> None:
@@ -87,6 +152,14 @@ def main(argv: list[str] | None = None) -> int:
     if segment_table:
         print(f"\nstair course ({args.terrain}):\n{segment_table}")
     print(f"wrote {out}/ (summary.csv, episodes.csv, trajectories/, *.png)")
+    if videos:
+        try:
+            written = record_videos(videos, args.terrain, args.seed, out, stairs=stairs)
+        except VideoError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        for path, frames in written:
+            print(f"wrote {path} ({frames} frames)")
     return 0
 
 

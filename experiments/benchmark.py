@@ -3,12 +3,14 @@
     python experiments/benchmark.py sim [terrain] [train] [wbc] [safety] [deploy] [--quick]
         [--num-envs N] [--terrain NAME] [--symmetry]
 
-Areas: ``sim`` (physics limit vs environment vs per-environment baseline), ``terrain`` (the
-box stair curriculum vs the plane vs the same stairs as a 5 cm height field), ``train``
-(environment plus PPO update vs environment alone), ``wbc`` (whole-body QP tick), ``safety``
-(safety-filter call), ``deploy`` (deployment loop period and jitter, in-process simulation and
-over DDS through the sim-to-sim bridge). Results and the commands that produced them
-are recorded in docs/benchmarks.md.
+Areas: ``sim`` (physics limit vs environment vs per-environment baseline, thread-matched and
+single-threaded), ``terrain`` (the box stair curriculum vs the plane vs the same stairs as a
+5 cm height field), ``train`` (environment plus PPO update vs environment alone), ``wbc``
+(whole-body QP tick per mode, the targets judged on the worst), ``safety`` (safety-filter
+call), ``deploy`` (the loop's compute per tick with the physics stamped apart; the command
+period and jitter in-process and over DDS through the sim-to-sim bridge, and the commands'
+arrival at the bridge). Results and the commands that produced them are recorded in
+docs/benchmarks.md; tests/test_benchmarks.py runs every area at its smallest size.
 """
 
 from __future__ import annotations
@@ -112,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
                 text = f"{value:,.0f}" if abs(value) >= 100 else f"{value:.3g}"
             else:
                 text = str(value)
-            print(f"  {key:28s} {text}")
+            print(f"  {key:34s} {text}")
     return 0
 
 

@@ -4,8 +4,9 @@
 each tick as the controller measures it (``act``: state conversion and Pinocchio update, QP
 assembly, proxsuite update and solve). ``benchmark_safety`` replays states of a driving run with
 policy-like actions (hold the current pose plus noise, a share of them out of bounds) through
-the filter. Both return plain dicts of numbers (milliseconds unless the key says otherwise) for
-``experiments/benchmark.py wbc safety``.
+the filter. Both return plain dicts of numbers (milliseconds unless the key says otherwise), the
+worst case named and the targets (:data:`TARGETS_MS`) judged, for ``experiments/benchmark.py wbc
+safety``.
 """
 
 from __future__ import annotations
@@ -64,25 +65,47 @@ def _run(mode: str, command: np.ndarray, duration: float, warmup: float = 0.5):
     return np.asarray(timings), states, ctl
 
 
-def benchmark_wbc(quick: bool = False) -> dict[str, float]:
-    """WBC tick time [ms] in ``drive`` (1 m/s, then the same with a 0.5 rad/s turn) and ``step``
-    (0.5 m/s trot) modes: median, p99 and max of the total and medians of its phases."""
-    duration = 2.0 if quick else 8.0
-    result: dict[str, float] = {}
-    runs = {
-        "wbc_drive": ("drive", (1.0, 0.0, 0.0)),
-        "wbc_turn": ("drive", (0.5, 0.0, 0.5)),
-        "wbc_step": ("step", (0.5, 0.0, 0.0)),
-    }
-    for name, (mode, command) in runs.items():
+WBC_RUNS: dict[str, tuple[str, tuple[float, float, float]]] = {
+    "wbc_drive": ("drive", (1.0, 0.0, 0.0)),
+    "wbc_turn": ("drive", (0.5, 0.0, 0.5)),
+    "wbc_step": ("step", (0.5, 0.0, 0.0)),
+}
+"""The runs of :func:`benchmark_wbc`: name -> (WBC mode, velocity command [m/s, m/s, rad/s]):
+drive straight at 1 m/s, drive turning (skid-steer) at 0.5 m/s and 0.5 rad/s, step (trot) at
+0.5 m/s. Every mode of :data:`~atros_wbc.baseline.wbc.MODES` has at least one run."""
+
+
+def benchmark_wbc(
+    quick: bool = False, duration_s: float | None = None
+) -> dict[str, float | str | bool]:
+    """WBC tick time [ms] per run of :data:`WBC_RUNS` (``duration_s`` s of simulation each,
+    the first 0.5 s left out; default 8 s, 2 s with ``quick``): median, p99 and max of the total
+    and the medians of its phases, the tick count and the cold-start retries.
+
+    The target keys are judged on the worst run: ``wbc_median_ms`` / ``wbc_p99_ms`` are the
+    largest median / p99 over the runs, ``wbc_median_worst`` / ``wbc_p99_worst`` name that run,
+    and ``wbc_median_target_met`` / ``wbc_p99_target_met`` compare them with
+    :data:`TARGETS_MS`. ``wbc_pooled_median_ms`` / ``wbc_pooled_p99_ms``: every run's ticks in
+    one sample (equal tick counts per run, so each run weighs the same; ``wbc_pooled_max_ms``).
+    """
+    duration = duration_s if duration_s is not None else (2.0 if quick else 8.0)
+    result: dict[str, float | str | bool] = {}
+    totals: dict[str, np.ndarray] = {}
+    for name, (mode, command) in WBC_RUNS.items():
         timings, _, ctl = _run(mode, np.asarray(command), duration)
-        result.update(_stats(timings.sum(axis=1), name))
+        totals[name] = timings.sum(axis=1)
+        result.update(_stats(totals[name], name))
         for k, phase in enumerate(("model", "assembly", "solve")):
             result[f"{name}_{phase}_median_ms"] = float(1e3 * np.median(timings[:, k]))
         result[f"{name}_ticks"] = float(len(timings))
         result[f"{name}_cold_retries"] = float(ctl.retries)
-    result["wbc_median_ms"] = result["wbc_drive_median_ms"]
-    result["wbc_p99_ms"] = result["wbc_drive_p99_ms"]
+    for stat in ("median", "p99"):
+        worst = max(totals, key=lambda name, s=stat: result[f"{name}_{s}_ms"])
+        value = result[f"{worst}_{stat}_ms"]
+        result[f"wbc_{stat}_ms"] = value
+        result[f"wbc_{stat}_worst"] = worst
+        result[f"wbc_{stat}_target_met"] = bool(value <= TARGETS_MS[f"wbc_{stat}"])
+    result.update(_stats(np.concatenate(list(totals.values())), "wbc_pooled"))
     return result
 
 
@@ -97,17 +120,24 @@ def _policy_like_actions(states, rng: np.random.Generator) -> np.ndarray:
     return actions
 
 
-def benchmark_safety(quick: bool = False) -> dict[str, float]:
-    """Safety-filter time [ms] per call at 50 Hz on states of a 1 m/s driving run: all calls,
-    calls that solved the QP (an intervention), and the same with the tilt constraint on."""
-    _, states, _ = _run("drive", np.array([1.0, 0.0, 0.0]), 2.0 if quick else 6.0)
+def benchmark_safety(
+    quick: bool = False, duration_s: float | None = None, repeats: int | None = None
+) -> dict[str, float | bool]:
+    """Safety-filter time [ms] per call at 50 Hz on states of a 1 m/s driving run
+    (``duration_s`` s, the first 0.5 s left out; default 6 s, 2 s with ``quick``), each state
+    filtered ``repeats`` times (default 5, 1 with ``quick``): all calls, calls that solved the QP
+    (an intervention), and the same with the tilt constraint on; the call counts and the share
+    of calls that intervened. ``safety_median_target_met`` compares the median of all calls with
+    :data:`TARGETS_MS`."""
+    duration = duration_s if duration_s is not None else (2.0 if quick else 6.0)
+    repeats = repeats if repeats is not None else (1 if quick else 5)
+    _, states, _ = _run("drive", np.array([1.0, 0.0, 0.0]), duration)
     states = states[::4]  # the policy runs at 50 Hz: every 4th physics step
     rng = np.random.default_rng(0)
     actions = _policy_like_actions(states, rng)
-    result: dict[str, float] = {}
+    result: dict[str, float | bool] = {}
     for name, cfg in (("safety", SafetyConfig()), ("safety_tilt", SafetyConfig(tilt_limit=0.35))):
         filt = SafetyFilter(cfg)
-        repeats = 1 if quick else 5
         all_t, qp_t, intervened = [], [], 0
         for _ in range(repeats):
             filt.reset()
@@ -124,4 +154,5 @@ def benchmark_safety(quick: bool = False) -> dict[str, float]:
             result.update(_stats(np.asarray(qp_t), f"{name}_qp"))
         result[f"{name}_calls"] = float(len(all_t))
         result[f"{name}_intervention_rate"] = intervened / len(all_t)
+    result["safety_median_target_met"] = result["safety_median_ms"] <= TARGETS_MS["safety_median"]
     return result

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import collections
 import json
 import signal
 import sys
@@ -51,6 +52,9 @@ MAX_CATCH_UP_S = 0.01  # s: at most this much physics per loop iteration when be
 # publish: a bridge that falls behind keeps streaming states, older ones, instead of going
 # silent for a 50 ms catch-up step that trips the stale-state watchdog of the loop)
 COMMAND_PERIOD_S = LOWLEVEL_DT  # s: the loop wakes at least this often to apply a new command
+ARRIVALS_KEPT = 32768
+"""How many of the latest good ``rt/lowcmd`` arrival stamps the bridge keeps for its arrival
+period percentiles (65 s at 500 Hz; a bounded buffer, so an open-ended run stays small)."""
 
 
 @dataclass
@@ -67,6 +71,12 @@ class BridgeStats:
     distance_m: float = 0.0  # m, ground truth: horizontal distance of the base from its start
     physics_wall_s: float = 0.0  # s, wall time spent stepping the physics (and motor law)
     publish_wall_s: float = 0.0  # s, wall time spent encoding and writing rt/lowstate
+    # ms, intervals between the arrivals of good rt/lowcmd messages at the bridge's DDS handler
+    # (the last ARRIVALS_KEPT arrivals; NaN before two): the command stream as the robot's motor
+    # board would see it, where the sender's tick period is what the loop meant to send
+    command_arrival_p50_ms: float = float("nan")
+    command_arrival_p99_ms: float = float("nan")
+    command_arrival_max_ms: float = float("nan")
 
 
 class SimDDSBridge:
@@ -98,6 +108,7 @@ class SimDDSBridge:
         self.stats = BridgeStats()
         self._lock = threading.Lock()
         self._pending: MotorCommand | None = None
+        self._arrivals: collections.deque[float] = collections.deque(maxlen=ARRIVALS_KEPT)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._closed = False
@@ -138,9 +149,14 @@ class SimDDSBridge:
         return self.snapshot()
 
     def snapshot(self) -> BridgeStats:
-        """A copy of the counters."""
+        """A copy of the counters, with the command arrival percentiles of the arrivals so far."""
         with self._lock:
-            return BridgeStats(**asdict(self.stats))
+            stats = BridgeStats(**asdict(self.stats))
+            arrivals = np.array(self._arrivals)
+        p50, p99, worst = arrival_percentiles_ms(arrivals)
+        stats.command_arrival_p50_ms, stats.command_arrival_p99_ms = p50, p99
+        stats.command_arrival_max_ms = worst
+        return stats
 
     # --- internals ----------------------------------------------------------------------------
     def _loop(self, duration_s: float | None = None) -> None:
@@ -189,6 +205,7 @@ class SimDDSBridge:
                 time.sleep(wait)
 
     def _on_lowcmd(self, msg: Any) -> None:
+        arrival = time.perf_counter()
         if self._closed:
             return
         if not crc_ok(msg):
@@ -204,6 +221,20 @@ class SimDDSBridge:
         with self._lock:
             self._pending = command
             self.stats.commands_received += 1
+            self._arrivals.append(arrival)
+
+
+def arrival_percentiles_ms(stamps_s: np.ndarray) -> tuple[float, float, float]:
+    """Median, 99th percentile and maximum [ms] of the intervals between successive arrival
+    stamps ``stamps_s`` [s]; NaN for each with fewer than two stamps."""
+    intervals = np.diff(np.asarray(stamps_s, dtype=float)) * 1e3
+    if intervals.size == 0:
+        return float("nan"), float("nan"), float("nan")
+    return (
+        float(np.percentile(intervals, 50)),
+        float(np.percentile(intervals, 99)),
+        float(intervals.max()),
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

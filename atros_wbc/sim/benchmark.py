@@ -5,16 +5,23 @@
 (b) the full environment step (observations, rewards, resets, randomization) with the same
     constant controls, so the physics work equals (a) and b/a isolates the environment's cost;
 (c) the baseline a user would otherwise write: a Gymnasium-style single environment per robot
-    in a synchronous vector (:mod:`atros_wbc.sim.reference_env`), same models and controls;
+    (:mod:`atros_wbc.sim.reference_env`), same models and controls, thread-matched: split over
+    as many worker processes as (a) and (b) have threads (:class:`ShardedVectorEnv`, the design
+    of Gymnasium's ``AsyncVectorEnv``; Python threads would serialize on the GIL), and beside it
+    (c1) the same environments in one synchronous vector on one thread;
 
-and where one physics step's time goes (:func:`physics_breakdown`, MuJoCo's own timers).
+and where one physics step's time goes (:func:`physics_breakdown`, MuJoCo's own timers). (a) and
+(b) step the physics on ``num_threads`` threads (``mujoco.rollout``); the rest of (b) runs on
+the calling thread (torch and numpy, one thread).
 """
 
 from __future__ import annotations
 
 import itertools
+import multiprocessing
 import resource
 import time
+from multiprocessing.connection import Connection
 
 import mujoco
 import numpy as np
@@ -39,6 +46,74 @@ def _rate(fn, steps: int, num_envs: int) -> float:
     return num_envs / best
 
 
+def _shard_worker(conn: Connection, vector: SyncVectorEnv) -> None:
+    """A :class:`ShardedVectorEnv` worker: step ``vector`` with each action batch received,
+    send the result back; ``None`` ends it. An error is sent back as its text."""
+    while True:
+        actions = conn.recv()
+        if actions is None:
+            break
+        try:
+            conn.send(vector.step(actions))
+        except Exception as exc:  # reported to the parent, which raises it
+            conn.send(f"{type(exc).__name__}: {exc}")
+    conn.close()
+
+
+class ShardedVectorEnv:
+    """The environments of a :class:`SyncVectorEnv` in ``workers`` contiguous shards, each in
+    its own forked process, stepped together (one round trip of the actions and results through
+    a pipe per shard and step, as Gymnasium's ``AsyncVectorEnv``). ``step`` returns what
+    :meth:`SyncVectorEnv.step` returns, in the same environment order. Linux (``fork``: the
+    workers inherit the environments, models included, without pickling)."""
+
+    def __init__(self, vector: SyncVectorEnv, workers: int) -> None:
+        n = len(vector.envs)
+        if not 1 <= workers <= n:
+            raise ValueError(f"workers must be in [1, {n}] (one environment each), got {workers}")
+        context = multiprocessing.get_context("fork")
+        bounds = np.linspace(0, n, workers + 1).round().astype(int)
+        self.shards = list(itertools.pairwise(bounds.tolist()))
+        self._conns: list[Connection] = []
+        self._procs: list[multiprocessing.process.BaseProcess] = []
+        for lo, hi in self.shards:
+            parent, child = context.Pipe()
+            proc = context.Process(
+                target=_shard_worker, args=(child, SyncVectorEnv(vector.envs[lo:hi])), daemon=True
+            )
+            proc.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(proc)
+
+    def step(self, actions: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+        for conn, (lo, hi) in zip(self._conns, self.shards, strict=True):
+            conn.send(actions[lo:hi])
+        results = [conn.recv() for conn in self._conns]
+        errors = [r for r in results if isinstance(r, str)]
+        if errors:
+            raise RuntimeError(f"a ShardedVectorEnv worker failed: {errors[0]}")
+        obs = {key: np.concatenate([r[0][key] for r in results]) for key in results[0][0]}
+        rewards = np.concatenate([r[1] for r in results])
+        dones = np.concatenate([r[2] for r in results])
+        return obs, rewards, dones
+
+    def close(self) -> None:
+        """End the workers (idempotent)."""
+        for conn in self._conns:
+            try:
+                conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+            conn.close()
+        for proc in self._procs:
+            proc.join(timeout=10.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
+        self._conns, self._procs = [], []
+
+
 def benchmark_sim(
     num_envs: int = 1024,
     steps: int = 60,
@@ -47,9 +122,11 @@ def benchmark_sim(
     num_threads: int = 2,
     seed: int = 0,
 ) -> dict[str, float]:
-    """Env-steps/s of (a), (b), (c) and the ratios; see the module docstring. Also the
-    process's peak resident memory once the ``num_envs`` environments are built and stepped
-    (MB; the process's imports included)."""
+    """Env-steps/s of (a), (b), (c), (c1) and the ratios ``b_over_a``, ``b_over_c`` (the
+    thread-matched baseline) and ``b_over_c1`` (the single-threaded one); see the module
+    docstring. ``steps`` / ``reference_steps``: calls timed for (a), (b) / for (c), (c1) (the
+    best third of them counts). Also the process's peak resident memory once the ``num_envs``
+    environments are built and stepped (MB; the process's imports included)."""
     torch.set_num_threads(1)
     env = make_env(
         num_envs,
@@ -73,16 +150,28 @@ def benchmark_sim(
     breakdown = physics_breakdown(env, ctrl)
     vector = SyncVectorEnv.like(env)
     zero_actions = np.zeros((num_envs, NUM_JOINTS))
-    reference = _rate(lambda: vector.step(zero_actions), reference_steps, num_envs)
+    single = _rate(lambda: vector.step(zero_actions), reference_steps, num_envs)
     env.close()
+    workers = min(num_threads, num_envs)
+    if workers > 1:
+        sharded = ShardedVectorEnv(vector, workers)
+        try:
+            reference = _rate(lambda: sharded.step(zero_actions), reference_steps, num_envs)
+        finally:
+            sharded.close()
+    else:  # one thread: the single-threaded vector is the thread-matched one
+        reference = single
     return {
         "num_envs": num_envs,
         "threads": num_threads,
+        "c_workers": workers,
         "a_physics_steps_per_s": physics,
         "b_env_steps_per_s": environment,
         "c_reference_steps_per_s": reference,
+        "c1_reference_1_thread_steps_per_s": single,
         "b_over_a": environment / physics,
         "b_over_c": environment / reference,
+        "b_over_c1": environment / single,
         "peak_rss_mb_after_build": peak_rss_mb,
         **breakdown,
     }
@@ -149,7 +238,8 @@ def benchmark_terrains(
     """Env-steps/s of the full environment step in each :data:`TERRAIN_CASES` world, side by
     side, under two protocols: ``standing`` (constant zero actions, pushes off: the physics of
     robots standing, as :func:`benchmark_sim`) and ``random`` (actions ~ N(0, 0.5), robots
-    falling and resetting as early in training); and each rate over the plane's."""
+    falling and resetting as early in training); each rate over the plane's, and the box stairs'
+    over the height-field stairs'."""
     torch.set_num_threads(1)
     out: dict[str, float] = {"num_envs": num_envs, "threads": num_threads}
     zeros = torch.zeros(num_envs, NUM_JOINTS)
@@ -161,10 +251,14 @@ def benchmark_terrains(
         cycle = itertools.cycle(actions)
         out[f"random {name}"] = _rate(lambda e=env, c=cycle: e.step(next(c)), steps, num_envs)
         env.close()
+    boxes, field = list(TERRAIN_CASES)[1:]
     for protocol in ("standing", "random"):
         plane = out[f"{protocol} plane"]
-        for name in list(TERRAIN_CASES)[1:]:
+        for name in (boxes, field):
             out[f"{protocol} {name} / plane"] = out[f"{protocol} {name}"] / plane
+        out[f"{protocol} {boxes} / {field}"] = (
+            out[f"{protocol} {boxes}"] / out[f"{protocol} {field}"]
+        )
     return out
 
 

@@ -10,8 +10,8 @@ is read or written, and a folder that holds another recipe's stage is refused.
 
 :data:`RECIPES` holds the shipped lineage's settings, transcribed from the ``run.json`` of each
 run in ``checkpoints/`` (iterations: the checkpoint the next stage started from). Those runs
-trained before the box stairs (``docs/results.md``), so the recipe rebuilt today trains the same
-stages on today's world; the last stage is the first one on box stairs.
+trained before the box stairs (``docs/training-log.md``), so the recipe rebuilt today trains the
+same stages on today's world; the last stages are the ones on box stairs.
 """
 
 from __future__ import annotations

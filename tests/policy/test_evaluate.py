@@ -25,7 +25,7 @@ def test_yaw_response_holds_each_command_and_measures_the_steady_motion():
     right, straight, left = rows
     assert abs(straight["yaw_rate"]) < 0.05  # rad/s: no turn without a yaw command
     assert abs(straight["speed"] - 1.0) < 0.15  # m/s
-    # the shipped policy turns both ways (0.3-0.6 rad/s held at +-1: docs/results.md)
+    # the shipped policy turns both ways (0.3-0.6 rad/s held at +-1: docs/training-log.md)
     assert right["yaw_rate"] < -0.15 and left["yaw_rate"] > 0.15
     assert all(r["falls"] == 0 and abs(r["speed"] - 1.0) < 0.3 for r in rows)
     with pytest.raises(ValueError, match="settle_s"):

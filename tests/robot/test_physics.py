@@ -54,7 +54,7 @@ def test_skid_steering_turns_with_the_wheel_speed_difference_and_slips_heavily()
     the robot yaws left, faster for a larger difference, far below the no-slip rate r w / b, and
     hardly at all for a small difference. Its wheels are as far from the centre along x as
     across (a ~ b ~ 0.19 m): the sideways friction a yaw drags the wheels against is about the
-    moment the wheel forces can apply, so the wheels must spin to turn it (docs/results.md,
+    moment the wheel forces can apply, so the wheels must spin to turn it (docs/training-log.md,
     "Turning")."""
     sign = np.array([1.0 if leg.endswith("R") else -1.0 for leg in C.LEGS])  # right: forward
     speeds = np.array([0.0, 2.5, 5.0, 10.0])  # rad/s, each side

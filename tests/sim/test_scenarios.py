@@ -347,7 +347,7 @@ def test_turn_switches_the_held_heading_left_and_right():
 
 def test_the_wbc_drives_the_turn_course_tracking_its_yaw_rate():
     """MuJoCo + the whole-body controller (skid steer): the weave is driven, the yaw rate
-    follows the heading commands (the learned policies' turning: docs/results.md)."""
+    follows the heading commands (the learned policies' turning: docs/training-log.md)."""
     from atros_wbc.energy import summarize
     from atros_wbc.evaluation import evaluate
 

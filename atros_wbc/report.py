@@ -1,0 +1,467 @@
+"""Results as artifacts: evaluation protocols that write small JSON files, and the one page
+(``docs/results.md``) rendered from them.
+
+``python experiments/report.py`` runs every protocol of :data:`PROTOCOLS` (or ``--only`` some)
+and writes ``results/<protocol>.json``; ``--render`` only re-renders ``docs/results.md`` from
+the JSON already there. Every number on the page comes from a JSON file through
+:func:`render`; ``tests/test_report.py`` re-renders and compares, so a number edited by hand
+fails the suite. Report seeds lie below :data:`atros_wbc.policy.selection.SCREEN_SEED` (0 up
+here, 100 up for the cards); no reported episode chose the checkpoint it reports.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from atros_wbc.compare import run_comparison
+from atros_wbc.evaluation import CONTROLLERS, POLICIES_DIR
+from atros_wbc.robot.constants import ASSETS_DIR
+
+ROOT = ASSETS_DIR.parent
+RESULTS_DIR = ROOT / "results"
+DOC_PATH = ROOT / "docs" / "results.md"
+LEARNED = ("hybrid", "no-energy", "legged")
+STAIR_COURSES = ("stairs", "stairs_backward", "stairs_down")
+STAIR_SCORE = {"stairs": "ascent", "stairs_backward": "ascent", "stairs_down": "descent"}
+
+COMPARE_KEYS = (
+    "success_rate",
+    "falls",
+    "mean_speed_mps",
+    "tracking_rmse_lin_mps",
+    "cot_mech",
+    "cot_elec",
+    "rolling_fraction",
+    "legs_lifted_fraction",
+    "wheel_energy_share",
+)
+STAIR_KEYS = (
+    "ascent/completed",
+    "descent/completed",
+    "ascent/time_to_end_s",
+    "ascent/legs_lifted_fraction",
+    "descent/legs_lifted_fraction",
+    "ascent/step_events",
+)
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """One evaluation protocol: what it measures and how many episodes it runs by default."""
+
+    name: str
+    title: str
+    description: str
+    episodes: int
+    run: Callable[[int], dict]
+
+
+def _pick(row: dict, keys: tuple[str, ...]) -> dict:
+    return {k: row[k] for k in keys if k in row}
+
+
+def _compare(terrain: str, controllers: tuple[str, ...], episodes: int, **kw) -> list[dict]:
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = run_comparison(terrain, list(controllers), episodes, 0, Path(tmp) / "c", **kw)
+    return [{"controller": r["controller"], **_pick(r, COMPARE_KEYS + STAIR_KEYS)} for r in rows]
+
+
+def _compare_flat(episodes: int) -> dict:
+    return {"flat": _compare("flat", CONTROLLERS, episodes, speed=1.0)}
+
+
+def _compare_grass(episodes: int) -> dict:
+    controllers = ("hybrid", "no-energy", "legged", "wbc-drive", "wbc-step")
+    return {"grass": _compare("grass", controllers, episodes, speed=1.0)}
+
+
+def _compare_stairs(episodes: int) -> dict:
+    controllers = ("hybrid", "no-energy", "legged", "wbc-drive", "wbc-step")
+    return {course: _compare(course, controllers, episodes) for course in STAIR_COURSES}
+
+
+def _stairs_randomized(episodes: int) -> dict:
+    from atros_wbc.policy.evaluate import evaluate_policy
+
+    out: dict[str, list[dict]] = {}
+    for course in STAIR_COURSES:
+        rows = []
+        for name in LEARNED:
+            result = evaluate_policy(
+                POLICIES_DIR / name, course, episodes, seed=0, wheels_braked=name == "legged"
+            )
+            rows.append({"controller": name, **result})
+        out[course] = rows
+    return out
+
+
+def _robustness(episodes: int) -> dict:
+    from atros_wbc.policy.evaluate import evaluate_robustness
+
+    cases = evaluate_robustness(POLICIES_DIR / "hybrid", episodes, seed=0)
+    return {"hybrid": [{"case": name, **values} for name, values in cases.items()]}
+
+
+def _yaw(episodes: int) -> dict:
+    from atros_wbc.policy.evaluate import yaw_response
+
+    return {"hybrid": yaw_response(POLICIES_DIR / "hybrid", episodes=episodes, seed=0)}
+
+
+PROTOCOLS: dict[str, Protocol] = {
+    p.name: p
+    for p in (
+        Protocol(
+            "compare-flat",
+            "Flat ground at 1.0 m/s: every controller",
+            "`compare.py` on `flat` at 1.0 m/s, nominal model, seeds 0 up; CoT = energy / "
+            "(m g distance), electrical = the motors' bus energy (copper loss included).",
+            20,
+            _compare_flat,
+        ),
+        Protocol(
+            "compare-grass",
+            "Grass at 1.0 m/s",
+            "`compare.py` on `grass` at 1.0 m/s, nominal model, seeds 0 up.",
+            20,
+            _compare_grass,
+        ),
+        Protocol(
+            "compare-stairs",
+            "Box stairs (13 cm risers, 0.30 m treads), nominal model",
+            "`compare.py` on the three stair courses at 0.5 m/s, nominal model, seeds 0 up: "
+            "ascent, descent and whole-course success, time to the landing, share of the "
+            "segment's time with a leg lifted, step events.",
+            10,
+            _compare_stairs,
+        ),
+        Protocol(
+            "stairs-randomized",
+            "Box stairs under the training randomization (the policies)",
+            "`evaluate_policy` (batched) on the three stair courses at 0.5 m/s with the "
+            "training randomization on (masses, payload, COM, friction, motor strength and "
+            "gains, delay, initial state; pushes off), seeds 0 up (selection screens on seeds "
+            "1000 up).",
+            50,
+            _stairs_randomized,
+        ),
+        Protocol(
+            "robustness",
+            "Robustness of the hybrid on flat ground at 1.0 m/s",
+            "`evaluate_robustness`: flat at 1.0 m/s, randomization on, one quantity fixed per "
+            "case, seeds 0 up.",
+            20,
+            _robustness,
+        ),
+        Protocol(
+            "yaw",
+            "Yaw-rate response of the hybrid at 1.0 m/s",
+            "`yaw_response`: constant (1.0 m/s, 0, yaw rate) on flat, randomization on, "
+            "pushes off, means after 2 s over the environments standing, seeds 0 up.",
+            4,
+            _yaw,
+        ),
+    )
+}
+"""Every protocol by name, in page order."""
+
+
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+        )
+        return out.stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+def run_protocol(name: str, episodes: int | None = None, results_dir: Path = RESULTS_DIR) -> Path:
+    """Run protocol ``name`` (its default episodes if None) and write its JSON file."""
+    protocol = PROTOCOLS[name]
+    n = protocol.episodes if episodes is None else episodes
+    command = f"python experiments/report.py --only {name}"
+    if n != protocol.episodes:
+        command += f" --episodes {n}"
+    payload = {
+        "protocol": name,
+        "command": command,
+        "episodes": n,
+        "commit": _git_commit(),
+        "tables": protocol.run(n),
+    }
+    results_dir.mkdir(parents=True, exist_ok=True)
+    path = results_dir / f"{name}.json"
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(payload, indent=1, allow_nan=True) + "\n")
+    tmp.replace(path)
+    return path
+
+
+# ---------------------------------------------------------------------------------------------
+# Rendering
+# ---------------------------------------------------------------------------------------------
+def _fmt(value, kind: str) -> str:
+    if not isinstance(value, int | float) or not math.isfinite(value):
+        return "n/a"
+    return {
+        "%": f"{value:.0%}",
+        "2": f"{value:.2f}",
+        "3": f"{value:.3f}",
+        "1": f"{value:.1f}",
+        "0": f"{value:.0f}",
+    }[kind]
+
+
+def _table(rows: list[dict], cols: list[tuple[str, str, str]], first: str) -> list[str]:
+    head = "| " + " | ".join([first, *(title for _, title, _ in cols)]) + " |"
+    lines = [head, "|---" * (len(cols) + 1) + "|"]
+    for row in rows:
+        cells = [str(row.get("controller", row.get("case", "")))]
+        cells += [_fmt(row.get(key), kind) for key, _, kind in cols]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+_COMPARE_COLS = [
+    ("success_rate", "success", "%"),
+    ("falls", "falls", "0"),
+    ("mean_speed_mps", "speed m/s", "2"),
+    ("tracking_rmse_lin_mps", "tracking RMSE m/s", "2"),
+    ("cot_mech", "CoT mech", "3"),
+    ("cot_elec", "CoT elec", "3"),
+    ("rolling_fraction", "rolling", "%"),
+    ("wheel_energy_share", "wheel energy", "%"),
+]
+_STAIR_COLS = {
+    "stairs": [
+        ("ascent/completed", "ascent", "%"),
+        ("success_rate", "course", "%"),
+        ("falls", "falls", "0"),
+        ("ascent/time_to_end_s", "landing s", "1"),
+        ("ascent/legs_lifted_fraction", "legs lifted (ascent)", "%"),
+        ("ascent/step_events", "steps (ascent)", "1"),
+        ("cot_elec", "CoT elec", "3"),
+    ],
+    "stairs_down": [
+        ("descent/completed", "descent", "%"),
+        ("success_rate", "course", "%"),
+        ("falls", "falls", "0"),
+        ("descent/legs_lifted_fraction", "legs lifted (descent)", "%"),
+        ("cot_elec", "CoT elec", "3"),
+    ],
+}
+_STAIR_COLS["stairs_backward"] = _STAIR_COLS["stairs"]
+_RANDOMIZED_COLS = {
+    course: [
+        (f"{STAIR_SCORE[course]}_completed", STAIR_SCORE[course], "%"),
+        ("success_rate", "course", "%"),
+        ("fall_rate", "falls", "%"),
+        ("speed_error_mps", "speed error m/s", "3"),
+    ]
+    for course in STAIR_COURSES
+}
+_ROBUST_COLS = [
+    ("success_rate", "success", "%"),
+    ("fall_rate", "falls", "%"),
+    ("speed_error_mps", "speed error m/s", "3"),
+    ("yaw_rate_error_radps", "yaw-rate error rad/s", "3"),
+]
+_YAW_COLS = [
+    ("command_yaw_rate", "commanded rad/s", "2"),
+    ("yaw_rate", "measured rad/s", "2"),
+    ("speed", "speed m/s", "2"),
+    ("falls", "falls", "0"),
+]
+
+
+def load_results(results_dir: Path = RESULTS_DIR) -> dict[str, dict]:
+    """Every protocol's JSON present in ``results_dir``, by protocol name."""
+    out = {}
+    for name in PROTOCOLS:
+        path = Path(results_dir) / f"{name}.json"
+        if path.exists():
+            out[name] = json.loads(path.read_text())
+    return out
+
+
+def _ratio(rows: list[dict], a: str, b: str, key: str = "cot_elec") -> float:
+    by = {r["controller"]: r for r in rows}
+    if a not in by or b not in by:
+        return math.nan
+    num, den = by[a].get(key, math.nan), by[b].get(key, math.nan)
+    return num / den if den and math.isfinite(den) else math.nan
+
+
+def _targets(results: dict[str, dict]) -> list[str]:
+    """The issue's targets that the JSON can judge: measured value and met or missed."""
+    rows: list[tuple[str, str, float, Callable[[float], bool], str]] = []
+    if "stairs-randomized" in results:
+        t = results["stairs-randomized"]["tables"]
+        get = {c: {r["controller"]: r for r in t[c]}["hybrid"] for c in t}
+        rows += [
+            ("forward ascent, randomized", ">= 90 %", get["stairs"]["ascent_completed"],
+             lambda v: v >= 0.9, "%"),
+            ("backward ascent, randomized", ">= 80 %",
+             get["stairs_backward"]["ascent_completed"], lambda v: v >= 0.8, "%"),
+            ("descent, randomized", ">= 95 %", get["stairs_down"]["descent_completed"],
+             lambda v: v >= 0.95, "%"),
+            ("descent falls, randomized", "0", get["stairs_down"]["fall_rate"],
+             lambda v: v == 0.0, "%"),
+            ("whole course (up and down), randomized", ">= 80 %", get["stairs"]["success_rate"],
+             lambda v: v >= 0.8, "%"),
+        ]  # fmt: skip
+    if "compare-stairs" in results:
+        down = {r["controller"]: r for r in results["compare-stairs"]["tables"]["stairs_down"]}
+        lifted = down.get("hybrid", {}).get("descent/legs_lifted_fraction", math.nan)
+        rows.append(("legs lifted in the descent, nominal", "<= 5 %", lifted,
+                     lambda v: v <= 0.05, "%"))  # fmt: skip
+    if "compare-flat" in results:
+        flat = results["compare-flat"]["tables"]["flat"]
+        rows += [
+            ("CoT elec hybrid / no-energy, flat 1.0 m/s", "<= 0.80",
+             _ratio(flat, "hybrid", "no-energy"), lambda v: v <= 0.8, "2"),
+            ("CoT elec hybrid / wbc-drive, flat 1.0 m/s", "<= 1.50",
+             _ratio(flat, "hybrid", "wbc-drive"), lambda v: v <= 1.5, "2"),
+            ("CoT elec hybrid / legged, flat 1.0 m/s", "<= 0.33",
+             _ratio(flat, "hybrid", "legged"), lambda v: v <= 1 / 3, "2"),
+        ]  # fmt: skip
+        hybrid = {r["controller"]: r for r in flat}.get("hybrid", {})
+        rmse = hybrid.get("tracking_rmse_lin_mps", math.nan)
+        rows.append(("tracking RMSE hybrid, flat 1.0 m/s", "<= 0.10 m/s", rmse,
+                     lambda v: v <= 0.1, "2"))  # fmt: skip
+    if not rows:
+        return []
+    lines = ["| target | wanted | measured | |", "|---|---|---|---|"]
+    for name, wanted, value, ok, kind in rows:
+        verdict = "met" if math.isfinite(value) and ok(value) else "**missed**"
+        lines.append(f"| {name} | {wanted} | {_fmt(value, kind)} | {verdict} |")
+    return lines
+
+
+def _ablation(results: dict[str, dict]) -> list[str]:
+    """hybrid vs no-energy: electrical and mechanical CoT on flat, grass and the descent."""
+    sources = [
+        ("flat 1.0 m/s", "compare-flat", "flat"),
+        ("grass 1.0 m/s", "compare-grass", "grass"),
+        ("stairs down 0.5 m/s", "compare-stairs", "stairs_down"),
+    ]
+    lines = [
+        "| terrain | CoT elec hybrid | CoT elec no-energy | ratio | CoT mech hybrid | "
+        "CoT mech no-energy | ratio |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    if not any(protocol in results for _, protocol, _ in sources):
+        return []
+    for label, protocol, table in sources:
+        if protocol not in results:
+            continue
+        rows = results[protocol]["tables"][table]
+        by = {r["controller"]: r for r in rows}
+        h, n = by.get("hybrid", {}), by.get("no-energy", {})
+        cells = [label]
+        for key in ("cot_elec", "cot_mech"):
+            cells += [
+                _fmt(h.get(key), "3"),
+                _fmt(n.get(key), "3"),
+                _fmt(_ratio(rows, "hybrid", "no-energy", key), "2"),
+            ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def _cards() -> list[str]:
+    lines = ["| policy | card | checkpoint | flat 1.0 m/s success | stairs ascent | descent |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
+    for name in LEARNED:
+        policy = POLICIES_DIR / name
+        meta = json.loads((policy / "policy.json").read_text())
+        evals = json.loads((policy / "evaluation.json").read_text())
+        flat = next((v for k, v in evals.items() if k.startswith("flat 1.0")), {})
+        up = next((v for k, v in evals.items() if k.startswith("stairs ")), {})
+        down = next((v for k, v in evals.items() if k.startswith("stairs_down")), {})
+        lines.append(
+            f"| {name} | [training_card.md](../assets/policies/{name}/training_card.md) | "
+            f"{meta.get('training', {}).get('checkpoint', 'n/a')} | "
+            f"{_fmt(flat.get('success_rate'), '%')} | {_fmt(up.get('ascent_completed'), '%')} | "
+            f"{_fmt(down.get('descent_completed'), '%')} |"
+        )
+    return lines
+
+
+def render(results_dir: Path = RESULTS_DIR) -> str:
+    """``docs/results.md`` from the JSON files in ``results_dir``."""
+    results = load_results(results_dir)
+    out = [
+        "# Results",
+        "",
+        "Current measured numbers of the shipped controllers. Generated by `python "
+        "experiments/report.py` from `results/*.json` (each table names the command that "
+        "regenerates it); `tests/test_report.py` checks that this page is what the JSON "
+        "renders to. How the policies were trained, stage by stage: "
+        "[training-log.md](training-log.md).",
+        "",
+    ]
+    targets = _targets(results)
+    if targets:
+        out += ["## Targets", "", "Issue targets the protocols below can judge (hybrid).", ""]
+        out += [*targets, ""]
+    ablation = _ablation(results)
+    if ablation:
+        out += [
+            "## Energy ablation: hybrid vs no-energy",
+            "",
+            "Cost of transport of the energy-aware hybrid against the same network trained "
+            "without energy terms (from the compare protocols below, nominal model).",
+            "",
+            *ablation,
+            "",
+        ]
+    for name, protocol in PROTOCOLS.items():
+        if name not in results:
+            continue
+        data = results[name]
+        out += [
+            f"## {protocol.title}",
+            "",
+            f"{protocol.description} {data['episodes']} episodes per row; `{data['command']}` "
+            f"(commit {data['commit']}).",
+            "",
+        ]
+        for table, rows in data["tables"].items():
+            if name.startswith("compare-stairs"):
+                cols, first = _STAIR_COLS[table], "controller"
+            elif name == "stairs-randomized":
+                cols, first = _RANDOMIZED_COLS[table], "policy"
+            elif name == "robustness":
+                cols, first = _ROBUST_COLS, "case"
+            elif name == "yaw":
+                cols, first = _YAW_COLS, "policy"
+                rows = [{"controller": table, **r} for r in rows]
+            else:
+                cols, first = _COMPARE_COLS, "controller"
+            if len(data["tables"]) > 1 or name.startswith("compare-stairs"):
+                out += [f"**{table}**", ""]
+            out += [*_table(rows, cols, first), ""]
+    out += [
+        "## Shipped policy cards",
+        "",
+        "Each card (`python experiments/evaluate.py POLICY --card`, seeds 100 up, "
+        "randomization on) holds the training record and its own evaluation table, rendered "
+        "from the policy's `evaluation.json`.",
+        "",
+        *_cards(),
+        "",
+    ]
+    return "\n".join(out)
+
+
+def write_doc(results_dir: Path = RESULTS_DIR, doc: Path = DOC_PATH) -> Path:
+    doc.write_text(render(results_dir))
+    return doc

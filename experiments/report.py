@@ -1,0 +1,48 @@
+"""Regenerate the results: run the protocols, write results/*.json, render docs/results.md.
+
+    python experiments/report.py                       # every protocol, then the page
+    python experiments/report.py --only compare-flat,robustness [--episodes 5]
+    python experiments/report.py --render              # the page from the JSON already there
+
+Protocols (atros_wbc.report.PROTOCOLS): compare-flat, compare-grass, compare-stairs,
+stairs-randomized, robustness, yaw. Each writes results/<protocol>.json (replaced atomically);
+the page renders every JSON present. Cards: experiments/evaluate.py POLICY --card.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from atros_wbc.cli import ArgumentParser, positive_int
+from atros_wbc.report import DOC_PATH, PROTOCOLS, RESULTS_DIR, run_protocol, write_doc
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", default=None, help="comma-separated protocol names")
+    parser.add_argument("--episodes", type=positive_int, default=None, help="override per protocol")
+    parser.add_argument("--render", action="store_true", help="only render the page")
+    parser.add_argument("--results", type=Path, default=RESULTS_DIR, help="JSON folder")
+    parser.add_argument("--doc", type=Path, default=DOC_PATH, help="the page to write")
+    args = parser.parse_args(argv)
+    names = list(PROTOCOLS)
+    if args.only is not None:
+        names = [n.strip() for n in args.only.split(",") if n.strip()]
+        unknown = [n for n in names if n not in PROTOCOLS]
+        if unknown or not names:
+            print(
+                f"error: unknown protocol {unknown or args.only!r}; valid: {', '.join(PROTOCOLS)}",
+                file=sys.stderr,
+            )
+            return 2
+    if not args.render:
+        for name in names:
+            print(f"protocol {name} ...", flush=True)
+            print(f"  wrote {run_protocol(name, args.episodes, args.results)}", flush=True)
+    print(f"rendered {write_doc(args.results, args.doc)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,52 @@
+"""Results as artifacts: docs/results.md is what results/*.json renders to, each card's table is
+what its evaluation.json renders to, and the report command runs a protocol end to end."""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+
+from atros_wbc import report
+from atros_wbc.policy.card import EVALUATION_HEADING, evaluation_section
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "experiments"))
+
+
+def test_results_page_is_what_the_committed_json_renders_to():
+    """Edit a number on the page (or in a JSON file) and this fails: regenerate with
+    ``python experiments/report.py --render`` (or rerun the protocol)."""
+    assert report.load_results(), "results/*.json missing"
+    assert report.DOC_PATH.read_text() == report.render()
+
+
+def test_every_card_table_is_its_evaluation_json():
+    for policy in sorted(report.POLICIES_DIR.iterdir()):
+        card = (policy / "training_card.md").read_text().splitlines()
+        evals = json.loads((policy / "evaluation.json").read_text())
+        heading = next(line for line in card if line.startswith(EVALUATION_HEADING))
+        found = re.search(r"\((\d+) seeded episodes per row, seeds (\d+)-", heading)
+        assert found, heading
+        expected = evaluation_section(evals, int(found[1]), int(found[2]))
+        start = card.index(heading)
+        assert card[start : start + len(expected)] == expected, policy.name
+
+
+def test_report_runs_a_protocol_and_renders_it(tmp_path, capsys):
+    import report as report_cli
+
+    results, doc = tmp_path / "results", tmp_path / "results.md"
+    args = ["--results", str(results), "--doc", str(doc)]
+    assert report_cli.main(["--only", "yaw", "--episodes", "1", *args]) == 0
+    data = json.loads((results / "yaw.json").read_text())
+    assert data["command"] == "python experiments/report.py --only yaw --episodes 1"
+    rows = data["tables"]["hybrid"]
+    assert [r["command_yaw_rate"] for r in rows] == [-1.0, -0.6, -0.3, 0.0, 0.3, 0.6, 1.0]
+    page = doc.read_text()
+    assert page == report.render(results)
+    straight = next(r for r in rows if r["command_yaw_rate"] == 0.0)
+    assert f"| hybrid | 0.00 | {straight['yaw_rate']:.2f} | {straight['speed']:.2f} |" in page
+    assert report_cli.main(["--only", "moon", *args]) == 2
+    assert "unknown protocol" in capsys.readouterr().err

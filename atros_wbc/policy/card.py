@@ -4,6 +4,7 @@ and evaluation numbers (measured by :func:`atros_wbc.policy.evaluate.evaluate_po
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import platform
 from pathlib import Path
@@ -150,9 +151,33 @@ def refresh_evaluation(policy_dir: Path, episodes: int = 20, seed: int = 100) ->
     return card
 
 
-def write_card(run_dir: Path, policy_dir: Path, episodes: int = 20, seed: int = 100) -> Path:
+def recipe_line(record: dict) -> str:
+    """The card's line naming the recipe stage whose settings ``record`` (a ``run.json``) ran,
+    and the command that reproduces that recipe from scratch (or that none holds them)."""
+    from atros_wbc.policy.recipes import RECIPES
+    from atros_wbc.policy.train import RunSettings
+
+    settings = RunSettings(**{**record["settings"], "num_threads": 2})  # (threads: same results)
+    for recipe in RECIPES.values():
+        for stage in recipe.stages:
+            if dataclasses.replace(stage.settings, num_threads=2) == settings:
+                return (
+                    f"- Recipe: `{recipe.name}`, stage `{stage.name}` "
+                    f"(`atros_wbc/policy/recipes.py`); from scratch: `{recipe.command}`."
+                )
+    return "- Recipe: none of `atros_wbc/policy/recipes.py` holds this run's settings."
+
+
+def write_card(
+    run_dir: Path,
+    policy_dir: Path,
+    episodes: int = 20,
+    seed: int = 100,
+    selection: list[str] | None = None,
+) -> Path:
     """Evaluate the exported policy in ``policy_dir`` and write ``training_card.md`` there, with
-    the run's learning curve (CSV copy and PNG)."""
+    the run's learning curve (CSV copy and PNG), the recipe that reproduces it and
+    ``selection`` (Markdown lines: how the checkpoint was chosen, its neighbours' rows)."""
     run_dir, policy_dir = Path(run_dir), Path(policy_dir)
     meta = json.loads((policy_dir / "policy.json").read_text())
     record = json.loads((run_dir / "run.json").read_text())
@@ -183,11 +208,14 @@ def write_card(run_dir: Path, policy_dir: Path, episodes: int = 20, seed: int = 
         f"(terrain level {last['terrain_level']:.2f}).",
         f"- Last iteration: reward {last['mean_reward']:.2f}, episode {last['mean_episode_length_s']:.1f} s, "  # noqa: E501
         f"velocity error {last['lin_vel_error_mps']:.3f} m/s (random commands).",
+        recipe_line(record),
         "",
         "![learning curve](learning_curve.png)  (data: `learning_curve.csv`)",
         "",
     ]
     lines += evaluation_section(evals, episodes, seed)
+    if selection:
+        lines += ["", *selection]
     lines += [
         "",
         f"Produced by `python experiments/export.py {run_dir} {policy_dir} --card`.",

@@ -154,6 +154,24 @@ _BOX2 = replace(
 """Box stair stage 2: on step tiles, commands square to the risers at 0.3-0.8 m/s forwards or
 backwards (the ranges elsewhere reach 2 m/s at any heading), and riser_lift doubled."""
 
+_BOX3 = replace(
+    _BOX2,
+    seed=7,
+    command_overrides={"stair_speed": (0.3, 0.8), "stair_forward_share": 0.7},
+    reward_overrides={
+        "weights": {
+            "tracking_lin_vel_fine": 0.5,
+            "riser_lift": 1.0,
+            "electrical_legs": -2e-3,
+            "electrical_wheels": -2e-3,
+        }
+    },
+)
+"""Box stair stage 3: the motors' electrical power charged (2e-3 per W, legs and wheels: about
+8 % of the tracking reward for the 80 W that holding the legs against each other cost the
+shipped hybrid on flat ground), and 70 % of the stair commands forwards (stage 2 learned the
+backward climb first)."""
+
 HYBRID = Recipe(
     name="hybrid",
     description=(

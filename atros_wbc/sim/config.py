@@ -60,6 +60,7 @@ class CommandConfig:
     # everywhere. Peers cap stair commands (|vx| <= 1 m/s, go2_rl_gym); the ranges above reach
     # 2 m/s sideways on a pyramid, which no blind robot climbs
     stair_heading_noise: float = 0.3  # rad
+    stair_forward_share: float = 0.5  # share of those stair commands that drive forwards
     curriculum: bool = True
     curriculum_step: float = 0.1  # progress gained per promotion (0 -> initial, 1 -> final)
     curriculum_threshold: float = 0.8  # tracking reward share of its maximum that promotes
@@ -68,6 +69,9 @@ class CommandConfig:
         speed = self.stair_speed
         if speed is not None and not (0.0 <= speed[0] <= speed[1] and math.isfinite(speed[1])):
             raise ValueError(f"CommandConfig.stair_speed must be 0 <= low <= high m/s, got {speed}")
+        share = self.stair_forward_share
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"CommandConfig.stair_forward_share must be in [0, 1], got {share}")
 
 
 @dataclass(frozen=True)

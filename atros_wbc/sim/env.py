@@ -420,7 +420,8 @@ class Go2WEnv(VecEnv):
             return
         c = self.cfg.commands
         speed = self.rng.uniform(*c.stair_speed, ids.size)
-        sign = np.where(self.rng.random(ids.size) < 0.5, -1.0, 1.0)
+        # forwards when the draw is >= 1 - share (at share 0.5: the mapping of every run so far)
+        sign = np.where(self.rng.random(ids.size) >= 1.0 - c.stair_forward_share, 1.0, -1.0)
         self.commands[ids, :2] = np.stack([sign * speed, np.zeros(ids.size)], axis=1)
         self.heading_mode[ids] = True
         side = self.rng.integers(0, 4, ids.size) * (np.pi / 2)

@@ -30,3 +30,16 @@ def test_stair_rows_report_the_ascent_and_other_rows_a_dash():
     assert cells["flat 1.0 m/s"][1:4] == ["100%", "-", "5%"]
     assert all(len(c) == len(columns) for c in cells.values())
     assert "seeds 100-119" in lines[0]
+
+
+def test_the_card_names_the_recipe_stage_and_its_command():
+    import json
+
+    from atros_wbc.policy.card import CHECKPOINTS_DIR, recipe_line
+
+    record = json.loads((CHECKPOINTS_DIR / "hybrid-boxstairs1" / "run.json").read_text())
+    line = recipe_line(record)
+    assert "`hybrid`, stage `boxstairs1`" in line
+    assert "python experiments/train.py --recipe hybrid --run-dir runs/hybrid" in line
+    record["settings"]["seed"] = 12345  # settings no recipe holds
+    assert "none of" in recipe_line(record)

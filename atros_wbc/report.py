@@ -59,40 +59,47 @@ class Protocol:
     title: str
     description: str
     episodes: int
-    run: Callable[[int], dict]
+    run: Callable[[int, tuple[str, ...] | None], dict]
+    """``run(episodes, controllers)``: tables of rows; ``controllers`` None = all of them."""
 
 
 def _pick(row: dict, keys: tuple[str, ...]) -> dict:
     return {k: row[k] for k in keys if k in row}
 
 
-def _compare(terrain: str, controllers: tuple[str, ...], episodes: int, **kw) -> list[dict]:
+def _compare(
+    terrain: str, controllers: tuple[str, ...], episodes: int, only: tuple[str, ...] | None, **kw
+) -> list[dict]:
+    controllers = tuple(c for c in controllers if only is None or c in only)
+    if not controllers:
+        return []
     with tempfile.TemporaryDirectory() as tmp:
         rows = run_comparison(terrain, list(controllers), episodes, 0, Path(tmp) / "c", **kw)
     return [{"controller": r["controller"], **_pick(r, COMPARE_KEYS + STAIR_KEYS)} for r in rows]
 
 
-def _compare_flat(episodes: int) -> dict:
-    return {"flat": _compare("flat", CONTROLLERS, episodes, speed=1.0)}
+_OTHERS = ("hybrid", "no-energy", "legged", "wbc-drive", "wbc-step")
 
 
-def _compare_grass(episodes: int) -> dict:
-    controllers = ("hybrid", "no-energy", "legged", "wbc-drive", "wbc-step")
-    return {"grass": _compare("grass", controllers, episodes, speed=1.0)}
+def _compare_flat(episodes: int, only=None) -> dict:
+    return {"flat": _compare("flat", CONTROLLERS, episodes, only, speed=1.0)}
 
 
-def _compare_stairs(episodes: int) -> dict:
-    controllers = ("hybrid", "no-energy", "legged", "wbc-drive", "wbc-step")
-    return {course: _compare(course, controllers, episodes) for course in STAIR_COURSES}
+def _compare_grass(episodes: int, only=None) -> dict:
+    return {"grass": _compare("grass", _OTHERS, episodes, only, speed=1.0)}
 
 
-def _stairs_randomized(episodes: int) -> dict:
+def _compare_stairs(episodes: int, only=None) -> dict:
+    return {course: _compare(course, _OTHERS, episodes, only) for course in STAIR_COURSES}
+
+
+def _stairs_randomized(episodes: int, only=None) -> dict:
     from atros_wbc.policy.evaluate import evaluate_policy
 
     out: dict[str, list[dict]] = {}
     for course in STAIR_COURSES:
         rows = []
-        for name in LEARNED:
+        for name in (n for n in LEARNED if only is None or n in only):
             result = evaluate_policy(
                 POLICIES_DIR / name, course, episodes, seed=0, wheels_braked=name == "legged"
             )
@@ -101,14 +108,14 @@ def _stairs_randomized(episodes: int) -> dict:
     return out
 
 
-def _robustness(episodes: int) -> dict:
+def _robustness(episodes: int, only=None) -> dict:
     from atros_wbc.policy.evaluate import evaluate_robustness
 
     cases = evaluate_robustness(POLICIES_DIR / "hybrid", episodes, seed=0)
     return {"hybrid": [{"case": name, **values} for name, values in cases.items()]}
 
 
-def _yaw(episodes: int) -> dict:
+def _yaw(episodes: int, only=None) -> dict:
     from atros_wbc.policy.evaluate import yaw_response
 
     return {"hybrid": yaw_response(POLICIES_DIR / "hybrid", episodes=episodes, seed=0)}
@@ -182,22 +189,35 @@ def _git_commit() -> str:
         return "unknown"
 
 
-def run_protocol(name: str, episodes: int | None = None, results_dir: Path = RESULTS_DIR) -> Path:
-    """Run protocol ``name`` (its default episodes if None) and write its JSON file."""
+def run_protocol(
+    name: str,
+    episodes: int | None = None,
+    results_dir: Path = RESULTS_DIR,
+    controllers: tuple[str, ...] | None = None,
+) -> Path:
+    """Run protocol ``name`` (its default episodes if None) and write its JSON file. With
+    ``controllers``, only their rows are measured again and replace theirs in the existing
+    file (same episodes); the other rows stay, each row keeps the commit that measured it."""
     protocol = PROTOCOLS[name]
     n = protocol.episodes if episodes is None else episodes
+    commit = _git_commit()
+    tables = protocol.run(n, controllers)
+    for rows in tables.values():
+        for row in rows:
+            row["commit"] = commit
+    path = results_dir / f"{name}.json"
+    if controllers is not None and path.exists():
+        old = json.loads(path.read_text())
+        if old["episodes"] != n:
+            raise ValueError(f"{path} holds {old['episodes']} episodes per row, not {n}")
+        for table, rows in old["tables"].items():
+            fresh = {r.get("controller"): r for r in tables.get(table, [])}
+            tables[table] = [fresh.pop(r.get("controller"), r) for r in rows] + list(fresh.values())
     command = f"python experiments/report.py --only {name}"
     if n != protocol.episodes:
         command += f" --episodes {n}"
-    payload = {
-        "protocol": name,
-        "command": command,
-        "episodes": n,
-        "commit": _git_commit(),
-        "tables": protocol.run(n),
-    }
+    payload = {"protocol": name, "command": command, "episodes": n, "tables": tables}
     results_dir.mkdir(parents=True, exist_ok=True)
-    path = results_dir / f"{name}.json"
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(payload, indent=1, allow_nan=True) + "\n")
     tmp.replace(path)
@@ -279,6 +299,12 @@ _YAW_COLS = [
     ("speed", "speed m/s", "2"),
     ("falls", "falls", "0"),
 ]
+
+
+def _commits(data: dict) -> str:
+    found = sorted({r.get("commit", data.get("commit", "?")) for t in data["tables"].values()
+                    for r in t})  # fmt: skip
+    return ", ".join(found) if found else data.get("commit", "?")
 
 
 def load_results(results_dir: Path = RESULTS_DIR) -> dict[str, dict]:
@@ -431,7 +457,7 @@ def render(results_dir: Path = RESULTS_DIR) -> str:
             f"## {protocol.title}",
             "",
             f"{protocol.description} {data['episodes']} episodes per row; `{data['command']}` "
-            f"(commit {data['commit']}).",
+            f"(measured at commit {_commits(data)}).",
             "",
         ]
         for table, rows in data["tables"].items():

@@ -3,6 +3,7 @@
     python experiments/report.py                       # every protocol, then the page
     python experiments/report.py --only compare-flat,robustness [--episodes 5]
     python experiments/report.py --render              # the page from the JSON already there
+    python experiments/report.py --only compare-flat --controllers hybrid,hybrid+safety
 
 Protocols (atros_wbc.report.PROTOCOLS): compare-flat, compare-grass, compare-stairs,
 stairs-randomized, robustness, yaw. Each writes results/<protocol>.json (replaced atomically);
@@ -22,6 +23,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", default=None, help="comma-separated protocol names")
     parser.add_argument("--episodes", type=positive_int, default=None, help="override per protocol")
+    parser.add_argument(
+        "--controllers",
+        default=None,
+        help="comma-separated: measure only these rows again, keep the others in the JSON",
+    )
     parser.add_argument("--render", action="store_true", help="only render the page")
     parser.add_argument("--results", type=Path, default=RESULTS_DIR, help="JSON folder")
     parser.add_argument("--doc", type=Path, default=DOC_PATH, help="the page to write")
@@ -36,10 +42,18 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return 2
+    controllers = None
+    if args.controllers is not None:
+        controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     if not args.render:
         for name in names:
             print(f"protocol {name} ...", flush=True)
-            print(f"  wrote {run_protocol(name, args.episodes, args.results)}", flush=True)
+            try:
+                path = run_protocol(name, args.episodes, args.results, controllers)
+            except ValueError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 2
+            print(f"  wrote {path}", flush=True)
     print(f"rendered {write_doc(args.results, args.doc)}")
     return 0
 

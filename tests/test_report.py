@@ -8,6 +8,8 @@ import re
 import sys
 from pathlib import Path
 
+import pytest
+
 from atros_wbc import report
 from atros_wbc.policy.card import EVALUATION_HEADING, evaluation_section
 
@@ -50,3 +52,23 @@ def test_report_runs_a_protocol_and_renders_it(tmp_path, capsys):
     assert f"| hybrid | 0.00 | {straight['yaw_rate']:.2f} | {straight['speed']:.2f} |" in page
     assert report_cli.main(["--only", "moon", *args]) == 2
     assert "unknown protocol" in capsys.readouterr().err
+
+
+def test_measuring_some_controllers_again_keeps_the_other_rows(tmp_path):
+    """``--controllers`` replaces only the named rows of a protocol's JSON (here: the batched
+    stair protocol at 1 episode, the legged row measured again), keeping the others."""
+    results = tmp_path / "results"
+    first = report.run_protocol("stairs-randomized", 1, results, ("hybrid", "legged"))
+    before = json.loads(first.read_text())["tables"]
+    for rows in before.values():
+        rows[0]["success_rate"] = 0.123  # marks the hybrid row, which must survive
+    data = json.loads(first.read_text())
+    data["tables"] = before
+    first.write_text(json.dumps(data))
+    report.run_protocol("stairs-randomized", 1, results, ("legged",))
+    after = json.loads(first.read_text())["tables"]
+    for course, rows in after.items():
+        assert [r["controller"] for r in rows] == ["hybrid", "legged"], course
+        assert rows[0]["success_rate"] == 0.123
+    with pytest.raises(ValueError, match="holds 1 episodes per row"):
+        report.run_protocol("stairs-randomized", 2, results, ("legged",))

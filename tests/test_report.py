@@ -54,6 +54,7 @@ def test_report_runs_a_protocol_and_renders_it(tmp_path, capsys):
     assert "unknown protocol" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_measuring_some_controllers_again_keeps_the_other_rows(tmp_path):
     """``--controllers`` replaces only the named rows of a protocol's JSON (here: the batched
     stair protocol at 1 episode, the legged row measured again), keeping the others."""

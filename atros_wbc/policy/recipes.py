@@ -157,26 +157,24 @@ backwards (the ranges elsewhere reach 2 m/s at any heading), and riser_lift doub
 _BOX3 = replace(
     _BOX2,
     seed=7,
-    command_overrides={"stair_speed": (0.3, 0.8), "stair_forward_share": 0.7},
     reward_overrides={
         "weights": {
             "tracking_lin_vel_fine": 0.5,
             "riser_lift": 1.0,
-            "electrical_legs": -2e-3,
-            "electrical_wheels": -2e-3,
+            "electrical_legs": -1e-3,
+            "electrical_wheels": -1e-3,
         }
     },
 )
-"""Box stair stage 3: the motors' electrical power charged (2e-3 per W, legs and wheels: about
-8 % of the tracking reward for the 80 W that holding the legs against each other cost the
-shipped hybrid on flat ground), and 70 % of the stair commands forwards (stage 2 learned the
-backward climb first)."""
+"""Box stair stage 3: stage 2's settings with the motors' electrical power charged (1e-3 per W,
+legs and wheels: about 4 % of the tracking reward for the 40 W by which stage 2's checkpoint 550
+still exceeded the drive-mode WBC's 55 W on flat ground at 1 m/s)."""
 
 HYBRID = Recipe(
     name="hybrid",
     description=(
         "The shipped hybrid's lineage (checkpoints/hybrid-flat ... hybrid-stairs11), then the "
-        "stages on box stairs (hybrid-boxstairs1, -boxstairs2)."
+        "stages on box stairs (hybrid-boxstairs1, -boxstairs2, -boxstairs3)."
     ),
     stages=(
         Stage("flat", RunSettings(num_envs=512, terrain="flat"), 301),
@@ -194,7 +192,8 @@ HYBRID = Recipe(
         Stage("stairs6", replace(_STAIRS, promote_distance=2.5), 701),
         Stage("stairs11", replace(_FINE, seed=4, save_interval=5), 51, init_env=True),
         Stage("boxstairs1", replace(_FINE, max_init_level=3, seed=5), 651),
-        Stage("boxstairs2", _BOX2, 3000),
+        Stage("boxstairs2", _BOX2, 676),
+        Stage("boxstairs3", _BOX3, 3000),
     ),
 )
 

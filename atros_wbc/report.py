@@ -108,6 +108,63 @@ def _stairs_randomized(episodes: int, only=None) -> dict:
     return out
 
 
+GEOMETRIES: tuple[tuple[float, float], ...] = (
+    (0.12, 0.28),
+    (0.14, 0.35),
+    (0.10, 0.30),
+    (0.16, 0.30),
+)
+"""(riser [m], tread [m]) of the stair-geometry protocol: none is the trained 13 cm / 0.30 m."""
+
+
+def _stairs_geometry(episodes: int, only=None) -> dict:
+    from atros_wbc.policy.evaluate import evaluate_policy
+    from atros_wbc.sim.scenarios import StairGeometry
+
+    rows = []
+    for riser, tread in GEOMETRIES:
+        row: dict = {"controller": f"{riser * 100:.0f} cm / {tread:.2f} m"}
+        for course in ("stairs", "stairs_backward"):
+            result = evaluate_policy(
+                POLICIES_DIR / "hybrid",
+                course,
+                episodes,
+                seed=0,
+                stairs=StairGeometry(riser, tread),
+            )
+            row[f"{course} ascent"] = result["ascent_completed"]
+            row[f"{course} falls"] = result["fall_rate"]
+        rows.append(row)
+    return {"hybrid": rows}
+
+
+def _neighbours(episodes: int, only=None) -> dict:
+    """The shipped hybrid's checkpoint and the committed ones either side of it, exported from
+    ``checkpoints/<run>/`` and evaluated as the stairs-randomized protocol does."""
+    from atros_wbc.policy.card import CHECKPOINTS_DIR
+    from atros_wbc.policy.evaluate import evaluate_policy
+    from atros_wbc.policy.export import export_checkpoint
+    from atros_wbc.policy.runner import checkpoint_iteration
+    from atros_wbc.policy.selection import neighbours
+
+    training = json.loads((POLICIES_DIR / "hybrid" / "policy.json").read_text())["training"]
+    run = CHECKPOINTS_DIR / training["run"]
+    shipped = checkpoint_iteration(training["checkpoint"])
+    chosen = [i for i in (*neighbours(run, shipped), shipped) if i is not None]
+    rows = []
+    for iteration in sorted(chosen):
+        row: dict = {"controller": f"{training['run']} {iteration}" + (
+            " (shipped)" if iteration == shipped else "")}  # fmt: skip
+        with tempfile.TemporaryDirectory() as tmp:
+            export_checkpoint(run, tmp, f"model_{iteration}.pt")
+            for course in STAIR_COURSES:
+                result = evaluate_policy(tmp, course, episodes, seed=0)
+                row[f"{course} {STAIR_SCORE[course]}"] = result[f"{STAIR_SCORE[course]}_completed"]
+                row[f"{course} falls"] = result["fall_rate"]
+        rows.append(row)
+    return {"hybrid": rows}
+
+
 def _robustness(episodes: int, only=None) -> dict:
     from atros_wbc.policy.evaluate import evaluate_robustness
 
@@ -157,6 +214,24 @@ PROTOCOLS: dict[str, Protocol] = {
             "1000 up).",
             50,
             _stairs_randomized,
+        ),
+        Protocol(
+            "stairs-neighbours",
+            "The shipped hybrid's checkpoint and its neighbours, box stairs, randomized",
+            "The checkpoints saved either side of the shipped one (committed in "
+            "`checkpoints/<run>/`), evaluated as the protocol above: a skill that one "
+            "checkpoint has and its neighbours lack is not a skill.",
+            50,
+            _neighbours,
+        ),
+        Protocol(
+            "stairs-geometry",
+            "Stair flights the hybrid was not selected on, randomized",
+            "`evaluate_policy` on the stair courses with other risers and treads (training "
+            "draws risers 2-22 cm and treads 0.25-0.40 m; selection screens 13 cm / 0.30 m), "
+            "ascent forwards and backwards at 0.5 m/s, training randomization on, seeds 0 up.",
+            20,
+            _stairs_geometry,
         ),
         Protocol(
             "robustness",
@@ -287,6 +362,20 @@ _RANDOMIZED_COLS = {
     ]
     for course in STAIR_COURSES
 }
+_NEIGHBOUR_COLS = [
+    ("stairs ascent", "ascent forwards", "%"),
+    ("stairs falls", "falls", "%"),
+    ("stairs_backward ascent", "ascent backwards", "%"),
+    ("stairs_backward falls", "falls", "%"),
+    ("stairs_down descent", "descent", "%"),
+    ("stairs_down falls", "falls", "%"),
+]
+_GEOMETRY_COLS = [
+    ("stairs ascent", "ascent forwards", "%"),
+    ("stairs falls", "falls", "%"),
+    ("stairs_backward ascent", "ascent backwards", "%"),
+    ("stairs_backward falls", "falls", "%"),
+]
 _ROBUST_COLS = [
     ("success_rate", "success", "%"),
     ("fall_rate", "falls", "%"),
@@ -343,6 +432,19 @@ def _targets(results: dict[str, dict]) -> list[str]:
             ("whole course (up and down), randomized", ">= 80 %", get["stairs"]["success_rate"],
              lambda v: v >= 0.8, "%"),
         ]  # fmt: skip
+    if "stairs-geometry" in results:
+        for row in results["stairs-geometry"]["tables"]["hybrid"]:
+            if row["controller"].startswith(("12 cm", "14 cm")):
+                for course, label in (("stairs", "forwards"), ("stairs_backward", "backwards")):
+                    rows.append((f"ascent {label}, {row['controller']}, randomized", ">= 80 %",
+                                 row[f"{course} ascent"], lambda v: v >= 0.8, "%"))  # fmt: skip
+    if "stairs-neighbours" in results:
+        for row in results["stairs-neighbours"]["tables"]["hybrid"]:
+            if "(shipped)" in row["controller"]:
+                continue
+            worst = min(row["stairs ascent"] / 0.9, row["stairs_backward ascent"] / 0.8)
+            rows.append((f"neighbour {row['controller']}: worst ascent / its target", ">= 0.80",
+                         worst, lambda v: v >= 0.8, "2"))  # fmt: skip
     if "compare-stairs" in results:
         down = {r["controller"]: r for r in results["compare-stairs"]["tables"]["stairs_down"]}
         lifted = down.get("hybrid", {}).get("descent/legs_lifted_fraction", math.nan)
@@ -465,6 +567,10 @@ def render(results_dir: Path = RESULTS_DIR) -> str:
                 cols, first = _STAIR_COLS[table], "controller"
             elif name == "stairs-randomized":
                 cols, first = _RANDOMIZED_COLS[table], "policy"
+            elif name == "stairs-neighbours":
+                cols, first = _NEIGHBOUR_COLS, "checkpoint"
+            elif name == "stairs-geometry":
+                cols, first = _GEOMETRY_COLS, "riser / tread"
             elif name == "robustness":
                 cols, first = _ROBUST_COLS, "case"
             elif name == "yaw":

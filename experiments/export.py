@@ -1,6 +1,7 @@
 """Export a training run's latest checkpoint as an ONNX/TorchScript policy with metadata.
 
-    python experiments/export.py RUN_DIR OUT_DIR [--checkpoint model_500.pt] [--card]
+    python experiments/export.py RUN_DIR OUT_DIR [--checkpoint model_500.pt] [--card
+        [--selection FILE.md]]
 
 Writes OUT_DIR/policy.onnx, policy.pt and policy.json (see atros_wbc.policy.export).
 """
@@ -23,6 +24,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--card", action="store_true", help="also evaluate and write training_card.md"
     )
+    parser.add_argument(
+        "--selection",
+        type=Path,
+        default=None,
+        help="with --card: a Markdown file on how the checkpoint was chosen, put in the card",
+    )
     args = parser.parse_args(argv)
     try:
         paths = export_checkpoint(args.run_dir, args.out_dir, args.checkpoint)
@@ -34,7 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.card:
         from atros_wbc.policy.card import write_card
 
-        print(f"card: {write_card(args.run_dir, args.out_dir)}")
+        selection = args.selection.read_text().splitlines() if args.selection else None
+        print(f"card: {write_card(args.run_dir, args.out_dir, selection=selection)}")
     return 0
 
 

@@ -222,6 +222,7 @@ def export_checkpoint(
         runner.load(str(path), restore_env=False)
     extra = {
         "training": {
+            "run": run_dir.name,
             "checkpoint": path.name,
             "iterations": runner.current_learning_iteration,
             "terrain": settings.terrain,

@@ -193,7 +193,7 @@ HYBRID = Recipe(
         Stage("stairs11", replace(_FINE, seed=4, save_interval=5), 51, init_env=True),
         Stage("boxstairs1", replace(_FINE, max_init_level=3, seed=5), 651),
         Stage("boxstairs2", _BOX2, 676),
-        Stage("boxstairs3", _BOX3, 3000),
+        Stage("boxstairs3", _BOX3, 301),
     ),
 )
 

@@ -120,6 +120,7 @@ def test_the_hybrid_recipe_is_the_committed_lineage():
         "stairs11": "hybrid-stairs11",
         "boxstairs1": "hybrid-boxstairs1",
         "boxstairs2": "hybrid-boxstairs2",
+        "boxstairs3": "hybrid-boxstairs3",
     }
     stages = {s.name: s for s in RECIPES["hybrid"].stages}
     names = list(stages)

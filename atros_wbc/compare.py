@@ -17,6 +17,8 @@ import numpy as np
 from atros_wbc.energy import report
 from atros_wbc.energy.summary import summarize
 from atros_wbc.evaluation import POLICIES_DIR, EpisodeResult, evaluate, make_controller
+from atros_wbc.robot.model import wheel_positions_base
+from atros_wbc.robot.state import quat_rotate
 from atros_wbc.sim.scenarios import StairGeometry, make_scenario, segments_reached
 
 OUTPUT_MARKER = ".compare-output"
@@ -52,19 +54,37 @@ COURSE_SEGMENTS = ("ascent", "descent")
 """Segments of the stair courses that :func:`format_segment_table` reports."""
 
 
-def segments_completed(log, segments: dict[str, tuple[float, float]]) -> dict[str, float]:
-    """``{"<segment>/completed": 0 or 1, "<segment>/time_to_end_s": t}``: whether the base
-    reached each segment's end (world x [m]; for stairs, ``ascent/completed`` is the ascent's
-    success whatever follows) and when it first did [s from the start] (NaN if never)."""
-    x = log.base_pos[:, 0] if len(log) else np.zeros(0)
+def trailing_wheel_x(log) -> np.ndarray:
+    """``(T,)`` world x [m] of the trailing wheel centre (the smallest x of the four) from the
+    log's base pose and joint positions (this package's forward kinematics)."""
+    if not len(log):
+        return np.zeros(0)
+    wheels_b = wheel_positions_base(log.q)  # (T, 4, 3) trunk frame
+    quat = np.repeat(log.base_quat[:, None, :], wheels_b.shape[1], axis=1)
+    world = quat_rotate(quat, wheels_b) + log.base_pos[:, None, :]
+    return world[:, :, 0].min(axis=1)
+
+
+def segments_completed(
+    log, segments: dict[str, tuple[float, float]], success: bool = False
+) -> dict[str, float]:
+    """``{"<segment>/completed": 0 or 1, "<segment>/time_to_end_s": t}``: whether the whole
+    robot (its trailing wheel centre, :func:`trailing_wheel_x`) passed each segment's end
+    (world x [m]; for stairs, ``ascent/completed`` is the ascent's success whatever follows) and
+    when it first did [s from the start] (NaN if never). A ``success`` (the base reached the
+    goal, which ends the episode) completes every segment, at the latest at the last sample."""
+    x = trailing_wheel_x(log)
     farthest = float(np.max(x)) if x.size else -math.inf
     reached = segments_reached(farthest, segments)
     out: dict[str, float] = {}
     for name, done in reached.items():
-        out[f"{name}/completed"] = int(done)
+        out[f"{name}/completed"] = int(done or success)
         end = segments[name][1]
         first = np.flatnonzero(x >= end)
-        out[f"{name}/time_to_end_s"] = float(log.time[first[0]]) if first.size else math.nan
+        if first.size:
+            out[f"{name}/time_to_end_s"] = float(log.time[first[0]])
+        else:
+            out[f"{name}/time_to_end_s"] = float(log.time[-1]) if success and len(log) else math.nan
     return out
 
 
@@ -78,7 +98,7 @@ def episode_row(result: EpisodeResult, segments: dict) -> dict:
         "fell": int(result.fell),
         "duration_s": result.duration_s,
         "safety_interventions": result.interventions,
-        **segments_completed(result.log, segments),
+        **segments_completed(result.log, segments, result.success),
         **metrics,
     }
 

@@ -19,14 +19,24 @@ in real time, and the command stream as it arrives at the robot's side.
   motor board would see. Each as median and 99th percentile [ms], plus the 99th percentile of
   the period's deviation from nominal (jitter) and the share of periods more than one period
   late.
-* The message CRC (:func:`atros_wbc.deploy.unitree.message_crc`) against the SDK's, side by
-  side (with ``sim-dds``).
+  The bridge's own counters beside the loop give ``sim-dds_bridge_*`` (:func:`bridge_figures`:
+  states published per second, real-time factor, publish and physics cost).
+* With ``sim-dds``: the bridge alone (:func:`benchmark_bridge`, no deployment loop, a
+  :class:`~atros_wbc.deploy.unitree.Go2WRobot` here only receiving) at the robot's 500 Hz
+  (``bridge_alone_*``) and asked for 2 kHz (``bridge_2khz_*``: its headroom); the wire codec
+  against the SDK's objects and serializer (:func:`benchmark_wire`); the message CRC
+  (:func:`atros_wbc.deploy.unitree.message_crc`) against the SDK's, side by side.
 """
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
 import time
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -65,6 +75,111 @@ def benchmark_crc(repeats: int = 2000) -> dict[str, float]:
         out[f"crc_{name}_ms"] = best["ours"]
         out[f"crc_{name}_speedup"] = best["sdk"] / best["ours"]
     return out
+
+
+def benchmark_wire(repeats: int = 1000) -> dict[str, float]:
+    """Per-message time [ms] of building and of reading a serialized ``LowState_`` /
+    ``LowCmd_``: the SDK's way (an IDL object: ``encode_*`` then cyclonedds-python's
+    ``serialize``; ``deserialize`` then ``crc_ok`` and ``decode_*``, keys ``wire_*_sdk_ms``)
+    and the wire codec's (:class:`~atros_wbc.deploy.unitree.LowStateEncoder` /
+    ``LowCmdEncoder``, ``lowstate_from_wire`` / ``lowcmd_from_wire``, keys ``wire_*_ms``), the
+    same bytes; interleaved in rounds, best of 5, plus the speed-ups."""
+    from atros_wbc.deploy import unitree as U
+    from atros_wbc.deploy.interface import damping_command
+
+    sdk = U.load_sdk()
+    state = SimRobot().read()  # lying at t = 0, sensor noise: every field nonzero
+    command = damping_command()
+    state_encoder, command_encoder = U.LowStateEncoder(), U.LowCmdEncoder()
+    state_bytes, command_bytes = state_encoder.encode(state), command_encoder.encode(command)
+
+    def sdk_read_state() -> None:
+        msg = sdk.LowState_.deserialize(state_bytes)
+        U.crc_ok(msg)
+        U.decode_lowstate(msg)
+
+    def sdk_read_command() -> None:
+        msg = sdk.LowCmd_.deserialize(command_bytes)
+        U.crc_ok(msg)
+        U.decode_lowcmd(msg)
+
+    cases = {
+        "lowstate_encode": (
+            lambda: U.encode_lowstate(state).serialize(),
+            lambda: state_encoder.encode(state),
+        ),
+        "lowstate_decode": (sdk_read_state, lambda: U.lowstate_from_wire(state_bytes)),
+        "lowcmd_encode": (
+            lambda: U.encode_lowcmd(command).serialize(),
+            lambda: command_encoder.encode(command),
+        ),
+        "lowcmd_decode": (sdk_read_command, lambda: U.lowcmd_from_wire(command_bytes)),
+    }
+    out: dict[str, float] = {}
+    n = max(1, repeats // 5)
+    for name, (sdk_way, wire_way) in cases.items():
+        best = {"sdk": np.inf, "wire": np.inf}
+        for _ in range(5):
+            for key, fn in (("sdk", sdk_way), ("wire", wire_way)):
+                t0 = time.perf_counter()
+                for _ in range(n):
+                    fn()
+                best[key] = min(best[key], (time.perf_counter() - t0) / n * 1e3)
+        out[f"wire_{name}_sdk_ms"] = best["sdk"]
+        out[f"wire_{name}_ms"] = best["wire"]
+        out[f"wire_{name}_speedup"] = best["sdk"] / best["wire"]
+    return out
+
+
+def bridge_figures(bridge: dict[str, Any]) -> dict[str, float]:
+    """The sim-to-sim bridge's figures from its counters (a
+    :class:`~atros_wbc.deploy.bridge.BridgeStats` as a dict): ``states_per_s`` (``rt/lowstate``
+    published per wall second), ``realtime_factor`` (simulated over wall time: 1 is real time,
+    below 1 the physics fell behind), ``publish_ms`` (wall time per state: read, encode,
+    write) and ``physics_ms`` (wall time per 1 kHz physics step, motor law included)."""
+    wall = max(float(bridge["wall_time"]), 1e-9)
+    states = max(int(bridge["states_published"]), 1)
+    steps = max(float(bridge["sim_time"]) / 0.001, 1.0)
+    return {
+        "states_per_s": float(bridge["states_published"]) / wall,
+        "realtime_factor": float(bridge["sim_time"]) / wall,
+        "publish_ms": float(bridge["publish_wall_s"]) / states * 1e3,
+        "physics_ms": float(bridge["physics_wall_s"]) / steps * 1e3,
+    }
+
+
+def benchmark_bridge(duration_s: float = 3.0, state_rate_hz: float = 500.0) -> dict[str, float]:
+    """The sim-to-sim bridge alone: its process (``python -m atros_wbc.deploy.bridge``, flat,
+    lying, ``--state-rate state_rate_hz``) runs ``duration_s`` [s] with no deployment loop
+    while a :class:`~atros_wbc.deploy.unitree.Go2WRobot` in this process only receives.
+    Returns :func:`bridge_figures` plus ``received_per_s`` (good states arriving here per
+    second, over the run's first 80 % from the first state). On this process's DDS channels
+    when they are initialized (they are one per process), else on ``lo`` and the domain
+    ``open_backend("sim-dds")`` picks."""
+    from atros_wbc.deploy.unitree import Go2WRobot, channels_config
+
+    domain, interface = channels_config() or ((os.getpid() % 200) + 20, "lo")
+    robot = Go2WRobot(interface=interface or "lo", domain=domain)
+    bridge = subprocess.Popen(
+        [sys.executable, "-m", "atros_wbc.deploy.bridge", "--interface", interface or "lo",
+         "--domain", str(domain), "--duration", f"{duration_s:g}",
+         "--state-rate", f"{state_rate_hz:g}"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    try:
+        if robot.wait_for_state(30.0) is None:
+            raise RuntimeError("the bridge published no state within 30 s")
+        n0, t0 = robot.received, time.perf_counter()
+        time.sleep(0.8 * duration_s)  # inside the bridge's run (it started at its first state)
+        received = (robot.received - n0) / (time.perf_counter() - t0)
+        out, _ = bridge.communicate(timeout=duration_s + 30.0)
+    finally:
+        robot.close()
+        if bridge.poll() is None:
+            bridge.kill()
+            bridge.communicate()
+    stats = json.loads([line for line in out.splitlines() if line.startswith("{")][-1])
+    return {**bridge_figures(stats), "received_per_s": received}
 
 
 class LockstepStamps:
@@ -187,6 +302,12 @@ def benchmark_deploy(
             out[f"{name}_arrival_period_p50_ms"] = float(bridge["command_arrival_p50_ms"])
             out[f"{name}_arrival_period_p99_ms"] = float(bridge["command_arrival_p99_ms"])
             out[f"{name}_arrival_period_max_ms"] = float(bridge["command_arrival_max_ms"])
+            out.update({f"{name}_bridge_{k}": v for k, v in bridge_figures(bridge).items()})
     if "sim-dds" in backends:
+        bridge_s = min(3.0, max(1.0, duration_s))  # s per bridge-alone run
+        for key, rate in (("alone", 500.0), ("2khz", 2000.0)):
+            figures = benchmark_bridge(bridge_s, rate)
+            out.update({f"bridge_{key}_{k}": v for k, v in figures.items()})
+        out.update(benchmark_wire())
         out.update(benchmark_crc())
     return out

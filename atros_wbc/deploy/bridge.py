@@ -3,7 +3,12 @@
 :class:`SimDDSBridge` stands where the robot's motor board stands: it subscribes
 ``rt/lowcmd`` (CRC-checked like the robot does; a bad command is counted and dropped, a good
 one replaces the motor law of the :class:`~atros_wbc.deploy.sim.SimRobot`), steps the physics
-against the wall clock, and publishes the state on ``rt/lowstate`` at ``state_rate_hz``. A
+against the wall clock, and publishes the state on ``rt/lowstate`` at ``state_rate_hz``. Both
+go through the wire codec of :mod:`atros_wbc.deploy.unitree` (the messages' bytes, no IDL
+objects: ~0.1 ms a message where cyclonedds-python's objects cost ~1-1.5 ms): each state is
+written into one preallocated sample, each command decoded once on arrival by a keep-last-1
+reader, so one Python thread streams the robot's 500 Hz in real time beside the deployment
+loop on a 2-core machine (``tests/deploy/test_dds.py``, docs/benchmarks.md). A
 controller built on :class:`~atros_wbc.deploy.unitree.Go2WRobot` therefore runs unchanged
 against the sim or the robot; only the network interface and the domain differ.
 
@@ -27,7 +32,6 @@ import sys
 import threading
 import time
 from dataclasses import asdict, dataclass
-from typing import Any
 
 import numpy as np
 
@@ -36,12 +40,12 @@ from atros_wbc.deploy.sim import START_POSES, SimRobot, SimRobotConfig
 from atros_wbc.deploy.unitree import (
     LOWCMD_TOPIC,
     LOWSTATE_TOPIC,
+    CrcMismatch,
+    LowStateEncoder,
     close_channel,
-    crc_ok,
-    decode_lowcmd,
-    encode_lowstate,
     initialize_channels,
     load_sdk,
+    lowcmd_from_wire,
     open_endpoints,
 )
 from atros_wbc.robot.constants import LOWLEVEL_DT
@@ -112,6 +116,7 @@ class SimDDSBridge:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._closed = False
+        self._encoder = LowStateEncoder()  # the preallocated rt/lowstate sample (bridge thread)
         self._publisher, self._subscriber = open_endpoints(
             (LOWSTATE_TOPIC, sdk.LowState_), (LOWCMD_TOPIC, sdk.LowCmd_), self._on_lowcmd
         )
@@ -185,7 +190,7 @@ class SimDDSBridge:
             stepped = time.perf_counter()
             physics_wall += stepped - now
             if now >= next_publish:
-                self._publisher.Write(encode_lowstate(robot.read()))
+                self._publisher.write(self._encoder.encode(robot.read()))
                 publish_wall += time.perf_counter() - stepped
                 with self._lock:
                     self.stats.states_published += 1
@@ -204,16 +209,18 @@ class SimDDSBridge:
             if wait > 0.0:
                 time.sleep(wait)
 
-    def _on_lowcmd(self, msg: Any) -> None:
+    def _on_lowcmd(self, data: bytes) -> None:
+        """A ``rt/lowcmd`` sample's bytes (DDS thread): CRC-checked and decoded once; the
+        newest good command waits for the bridge thread."""
         arrival = time.perf_counter()
         if self._closed:
             return
-        if not crc_ok(msg):
+        try:
+            command = lowcmd_from_wire(data)
+        except CrcMismatch:
             with self._lock:
                 self.stats.crc_errors += 1
             return
-        try:
-            command = decode_lowcmd(msg)
         except Exception:  # never let a malformed sample kill the DDS listener thread
             with self._lock:
                 self.stats.decode_errors += 1

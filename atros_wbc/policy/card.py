@@ -144,7 +144,11 @@ def refresh_evaluation(policy_dir: Path, episodes: int = 20, seed: int = 100) ->
     evals = card_evaluation(policy_dir, variant, episodes, seed)
     text = card.read_text().splitlines()
     start = next(i for i, line in enumerate(text) if line.startswith(EVALUATION_HEADING))
-    end = next(i for i in range(start, len(text)) if text[i].startswith("Produced by"))
+    end = next(
+        i
+        for i in range(start + 1, len(text))
+        if text[i].startswith(("Produced by", "## "))  # the selection section stays
+    )
     new = [*text[:start], *evaluation_section(evals, episodes, seed), "", *text[end:]]
     card.write_text("\n".join(new) + "\n")
     (policy_dir / "evaluation.json").write_text(json.dumps(evals, indent=2))

@@ -72,7 +72,7 @@ def evaluate_policy(
     success = np.zeros(episodes, dtype=bool)
     fell = np.zeros(episodes, dtype=bool)
     speed_err, yaw_err, est_err, zero_err, samples = (np.zeros(episodes) for _ in range(5))
-    farthest = np.full(episodes, -np.inf)  # world x [m] the base reached
+    farthest = np.full(episodes, -np.inf)  # world x [m] the trailing wheel centre reached
     for step in range(env.max_episode_length):
         actions, velocity = _act(session, obs)
         truth = obs["velocity_target"].numpy()
@@ -89,7 +89,8 @@ def evaluate_policy(
         done = done.numpy() & active
         # (a finished env's state is already its reset pose: reaching the goal counts below)
         live = active & ~done
-        farthest[live] = np.maximum(farthest[live], env.state.base_pos[live, 0])
+        trailing = env.state.wheel_pos[live, :, 0].min(axis=1)  # the whole robot has passed
+        farthest[live] = np.maximum(farthest[live], trailing)
         if done.any():
             success |= done & extras["terminal"]["reached_goal"]
             fell |= done & extras["terminal"]["fell"]

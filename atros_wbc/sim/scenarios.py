@@ -348,8 +348,11 @@ def _grass(seed: int, speed: float) -> Scenario:
 def segments_reached(
     farthest_x: np.ndarray | float, segments: dict[str, tuple[float, float]]
 ) -> dict[str, np.ndarray]:
-    """``{segment: bool array}``: whether a base whose farthest world x was ``farthest_x`` [m]
-    (any shape) completed each segment, i.e. reached its end."""
+    """``{segment: bool array}``: whether a robot whose farthest world x was ``farthest_x`` [m]
+    (any shape) completed each segment, i.e. reached its end. Both evaluators pass the farthest x
+    of the robot's *trailing* wheel centre (the smallest x of the four): a segment counts once
+    the whole robot has passed its end, not when the base has (a robot whose front pair stands
+    on the landing and whose rear pair is stuck at the last riser has not climbed the flight)."""
     farthest_x = np.asarray(farthest_x, dtype=float)
     return {name: farthest_x >= end for name, (_, end) in segments.items()}
 

@@ -42,6 +42,8 @@ if HAVE_SDK:
 
 DOMAIN = 100 + os.getpid() % 100  # DDS domain of this test process (100..199)
 WHEEL_TARGET = 5.0  # rad/s
+STATES_ALONE_HZ = 475.0  # rt/lowstate rate [Hz] the bridge must sustain alone (95 % of 500 Hz)
+REALTIME_FACTOR = 0.95  # simulated over wall time the bridge must sustain beside the loop
 RTOL = 1e-6  # float32 on the wire
 
 
@@ -209,6 +211,120 @@ def test_lowstate_round_trip() -> None:
     assert not U.crc_ok(wire)
 
 
+# ---------------------------------------------------------------------------------------------
+# The wire codec: serialized samples without IDL objects (what the bridge and Go2WRobot send)
+# ---------------------------------------------------------------------------------------------
+def random_state(rng: np.random.Generator, battery: bool = True) -> LowState:
+    """A state with every field random (a unit quaternion; battery reading or none)."""
+    quat = rng.normal(size=4)
+    return LowState(
+        stamp=float(rng.uniform(0.0, 5e6)),  # past 2^32 ms: the tick wraps
+        quat=quat / np.linalg.norm(quat),
+        gyro=rng.normal(size=3),
+        accel=rng.normal(scale=5.0, size=3),
+        q=rng.uniform(-3.0, 3.0, NUM_JOINTS),
+        dq=rng.normal(scale=10.0, size=NUM_JOINTS),
+        tau_est=rng.normal(scale=20.0, size=NUM_JOINTS),
+        battery_voltage=float(rng.uniform(20.0, 30.0)) if battery else None,
+        battery_current=float(rng.normal(scale=5.0)) if battery else None,
+    )
+
+
+def random_command(rng: np.random.Generator) -> MotorCommand:
+    """A command with every field random (targets [rad, rad/s], gains, torques [N m])."""
+    return MotorCommand(
+        q=rng.uniform(-3.0, 3.0, NUM_JOINTS),
+        dq=rng.normal(scale=10.0, size=NUM_JOINTS),
+        kp=rng.uniform(0.0, 100.0, NUM_JOINTS),
+        kd=rng.uniform(0.0, 10.0, NUM_JOINTS),
+        tau=rng.normal(scale=10.0, size=NUM_JOINTS),
+    )
+
+
+@needs_sdk
+@pytest.mark.parametrize("kind", ["LowCmd_", "LowState_"])
+def test_wire_layout_is_the_sdks_serialization_and_crc(kind: str) -> None:
+    """The CDR layout packs every field (all random) to the bytes of cyclonedds' serializer,
+    and the layout's CRC over those bytes is the SDK's CRC of the message."""
+    sdk = U.load_sdk()
+    layout = U.wire_layout(kind)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        msg = sdk.default_lowcmd() if kind == "LowCmd_" else sdk.default_lowstate()
+        randomize_fields(msg, rng)
+        leaves: list = []
+        U._leaves(msg, leaves)
+        data = msg.serialize()
+        assert data[:4] == U.CDR_LE_HEADER and layout.plain(data)
+        assert layout.cdr.pack(*leaves) == data[4:]
+        assert layout.crc(data) == int(sdk.crc.Crc(msg)) == U.message_crc(msg)
+        assert layout.stored_crc(data) == msg.crc
+
+
+@needs_sdk
+def test_encoders_give_the_sdks_bytes() -> None:
+    """A reused encoder gives, sample after sample, the bytes of ``encode_*`` + ``serialize``."""
+    rng = np.random.default_rng(2)
+    commands, states = U.LowCmdEncoder(), U.LowStateEncoder()
+    for k in range(20):
+        cmd = distinct_command() if k == 0 else random_command(rng)
+        assert commands.encode(cmd) == U.encode_lowcmd(cmd).serialize()
+        state = random_state(rng, battery=k % 2 == 0)
+        assert states.encode(state) == U.encode_lowstate(state).serialize()
+    bad = damping_command()
+    bad.kp[3] = np.inf
+    with pytest.raises(ValueError, match=r"MotorCommand\.kp: not finite"):
+        commands.encode(bad)
+    state = random_state(rng)
+    state.tau_est[0] = 1e39  # overflows float32
+    with pytest.raises(ValueError, match=r"LowState\.tau_est: not finite"):
+        states.encode(state)
+    state = random_state(rng)
+    state.stamp = -1.0
+    with pytest.raises(ValueError, match="stamp"):
+        states.encode(state)
+    cmd = random_command(rng)  # a refused sample leaves nothing behind
+    assert commands.encode(cmd) == U.encode_lowcmd(cmd).serialize()
+
+
+@needs_sdk
+def test_wire_decoders_equal_the_sdk_path_and_check_the_crc() -> None:
+    """``lowcmd_from_wire`` / ``lowstate_from_wire`` give exactly what ``deserialize`` then
+    ``decode_*`` give (a slot out of servo mode: no torque), refuse a wrong CRC, and read
+    another encoding (XCDR2, big-endian) through the SDK's deserializer."""
+    from cyclonedds.idl._support import Endianness
+
+    sdk = U.load_sdk()
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        msg = U.encode_lowcmd(random_command(rng))
+        msg.motor_cmd[int(rng.integers(16))].mode = 0x00  # that motor off
+        msg.crc = U.message_crc(msg)
+        data = msg.serialize()
+        assert_command_close(U.lowcmd_from_wire(data), U.decode_lowcmd(msg), rtol=0.0)
+        state = random_state(rng, battery=bool(rng.integers(2)))
+        wire = U.encode_lowstate(state).serialize()
+        got, want = U.lowstate_from_wire(wire), U.decode_lowstate(sdk.LowState_.deserialize(wire))
+        for name in ("stamp", "quat", "gyro", "accel", "q", "dq", "tau_est"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
+        assert (got.battery_voltage, got.battery_current) == (
+            want.battery_voltage,
+            want.battery_current,
+        )
+    for sample, decode in ((data, U.lowcmd_from_wire), (wire, U.lowstate_from_wire)):
+        for at in (6, len(sample) // 2, len(sample) - 1):  # level_flag, a motor, the crc itself
+            corrupt = bytearray(sample)
+            corrupt[at] ^= 0x10
+            with pytest.raises(U.CrcMismatch):
+                decode(bytes(corrupt))
+    for other in (
+        msg.serialize(use_version_2=True),
+        msg.serialize(endianness=Endianness.Big),
+    ):
+        assert not U.wire_layout("LowCmd_").plain(other)
+        assert_command_close(U.lowcmd_from_wire(other), U.decode_lowcmd(msg), rtol=0.0)
+
+
 def test_import_without_sdk() -> None:
     """The module imports without the SDK; using it raises HardwareUnavailable (an
     ImportError) naming the install command."""
@@ -270,8 +386,11 @@ def _wheel_speeds(robot: U.Go2WRobot, duration_s: float) -> tuple[np.ndarray, np
 
 @needs_sdk
 def test_loopback_bridge_process_and_go2w_robot() -> None:
-    """A bridge in its own process and a Go2WRobot here: states at the bridge's rate, and a
-    wheel-velocity command through ``write`` spins the simulated wheels."""
+    """A bridge in its own process and a Go2WRobot here: the bridge keeps up with the robot's
+    500 Hz state stream in real time (no deployment loop beside it), and a wheel-velocity
+    command through ``write`` spins the simulated wheels."""
+    from atros_wbc.deploy.benchmark import bridge_figures
+
     bridge = subprocess.Popen(
         [
             sys.executable,
@@ -297,7 +416,7 @@ def test_loopback_bridge_process_and_go2w_robot() -> None:
         time.sleep(1.0)
         n1, t1, s1 = robot.received, time.perf_counter(), robot.read()
         rate = (n1 - n0) / (t1 - t0)
-        assert rate > 100.0, f"rt/lowstate at {rate:.0f} Hz"
+        assert rate >= STATES_ALONE_HZ, f"rt/lowstate received at {rate:.0f} Hz"
         assert 0.5 < (s1.stamp - s0.stamp) / (t1 - t0) < 1.5  # the sim runs in real time
         assert 0.0 <= time.perf_counter() - robot.last_receive_time < 0.1
         dq_before, _ = _wheel_speeds(robot, 0.2)
@@ -324,7 +443,9 @@ def test_loopback_bridge_process_and_go2w_robot() -> None:
     stats = json.loads(out.strip().splitlines()[-1])
     assert stats["crc_errors"] == 0 and stats["decode_errors"] == 0
     assert 0.5 * sent <= stats["commands_received"] <= sent
-    assert stats["states_published"] > 100
+    figures = bridge_figures(stats)
+    assert figures["states_per_s"] >= STATES_ALONE_HZ, figures
+    assert figures["realtime_factor"] >= REALTIME_FACTOR, figures
 
 
 @needs_sdk
@@ -385,11 +506,15 @@ def test_in_process_bridge_shares_the_participant() -> None:
     assert stats.sim_time == pytest.approx(stats.wall_time, abs=0.25)
 
 
+@needs_sdk
 def test_policy_drives_the_bridged_robot_over_loopback_dds() -> None:
     """The deployment loop, the shipped hybrid policy and its safety filter drive the robot in
-    a bridge process through Go2WRobot: the exact hardware code path, on ``lo`` only."""
+    a bridge process through Go2WRobot: the exact hardware code path, on ``lo`` only. The
+    bridge keeps real time beside the loop (>= 0.95 x) and the run completes: a slow bridge
+    fails this test, it is never skipped (only the missing hardware extra skips it)."""
     from atros_wbc.baseline.safety import SafeActionController, SafetyFilter
     from atros_wbc.deploy.backends import open_backend
+    from atros_wbc.deploy.benchmark import bridge_figures
     from atros_wbc.deploy.loop import DeployLoop, LoopConfig
     from atros_wbc.policy.runtime import PolicyRuntime
     from atros_wbc.robot.constants import ASSETS_DIR
@@ -405,41 +530,30 @@ def test_policy_drives_the_bridged_robot_over_loopback_dds() -> None:
     finally:
         backend.close()
     bridge = backend.meta["bridge"]
-    # where the bridge's wall time went (physics vs encoding + writing states): in the skips
+    figures = bridge_figures(bridge)
+    # where the bridge's wall time went, for the failure messages
     spent = (
-        f"physics {bridge['physics_wall_s']:.2f} s for {bridge['sim_time']:.2f} s simulated, "
-        f"{bridge['states_published']} states published in {bridge['publish_wall_s']:.2f} s"
+        f"{figures['states_per_s']:.0f} states/s at {figures['publish_ms']:.2f} ms each, "
+        f"physics {figures['physics_ms']:.2f} ms a step, max lag {bridge['max_lag_s'] * 1e3:.0f} "
+        f"ms"
     )
-    rate = bridge["states_published"] / max(bridge["wall_time"], 1e-9)
-    if rate < 250.0 and result.reason != "completed":
-        # a closed loop on states this late is not the robot's: the policy then fights lag
-        pytest.skip(
-            f"this machine ran the bridge at {rate:.0f} Hz of states (< 250 Hz; max lag "
-            f"{bridge['max_lag_s'] * 1e3:.0f} ms; {spent}): too slow for real-time control "
-            f"({result.detail})"
-        )
-    assert result.reason == "completed", result.detail
-    # loopback DDS delivers the bridge's state stream (its rate is the machine's: a 2-core VM
-    # under load streamed 90-500 Hz; never assert a rate); no gap reached the 50 ms watchdog
+    pace = figures["realtime_factor"]  # simulated over wall time
+    assert pace >= REALTIME_FACTOR, f"bridge at {pace:.2f} x real time beside the loop ({spent})"
+    assert result.reason == "completed", f"{result.detail} ({spent})"
+    # loopback DDS delivers the bridge's state stream; no gap reached the 50 ms watchdog
     assert received > 0.5 * bridge["states_published"] > 0
     assert bridge["crc_errors"] == 0 and bridge["decode_errors"] == 0
-    # most commands arrive: a keep-last DDS reader whose listener thread is starved (2 cores,
-    # the test suite beside it) keeps the newest sample only; CI measured 87 % and 90-100 %
+    # most commands arrive: the bridge's keep-last-1 reader hands over the newest sample when
+    # its listener thread is starved (2 cores, the test suite beside it)
     assert bridge["commands_received"] >= 0.5 * len(result.tick_times)
-    pace = bridge["sim_time"] / bridge["wall_time"]  # < 1: the bridge fell behind real time
     assert bridge["distance_m"] > 1.5 * pace  # 0.8 m/s for 3 s, from standing
     # the log's distance (the PRPN estimator's velocity, integrated) agrees with the truth
     log = result.log
     assert log.meta["base_motion_source"] == "estimator"
     estimated = np.linalg.norm(log.base_pos[-1, :2] - log.base_pos[0, :2])
-    # the log integrates over the loop's wall clock; a bridge behind real time (a slow machine)
-    # ran less physics: scale by its simulated over its wall time
+    # the log integrates over the loop's wall clock, the bridge ran `pace` times as much physics
     estimated *= pace
-    if pace < 0.9:
-        # the loop's clock and the physics drifted apart: the integral is no longer comparable
-        lag_ms = bridge["max_lag_s"] * 1e3
-        pytest.skip(f"bridge at {pace:.2f} x real time (max lag {lag_ms:.0f} ms; {spent})")
-    assert abs(estimated - bridge["distance_m"]) < 0.25 * bridge["distance_m"]
+    assert abs(estimated - bridge["distance_m"]) < 0.25 * bridge["distance_m"], spent
 
 
 @needs_sdk

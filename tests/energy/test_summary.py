@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -112,9 +114,18 @@ def test_segments_completed_counts_only_segments_whose_end_was_reached():
 
     log = stairs_log().slice_time(0.0, 4.5)  # base x from 0 to 4.5 m
     done = segments_completed(log, SEGMENTS)
-    assert done == {"approach/completed": 1, "ascent/completed": 1, "descent/completed": 0}
+    completed = {k: v for k, v in done.items() if k.endswith("/completed")}
+    assert completed == {"approach/completed": 1, "ascent/completed": 1, "descent/completed": 0}
+    # the trailing (rear) wheel centres sit 0.19-0.2 m behind the base at the stance pose: the
+    # ascent (ending at x = 4 m) is complete only when they have passed its end
+    assert done["ascent/time_to_end_s"] == pytest.approx(4.2, abs=0.02)
+    assert math.isnan(done["descent/time_to_end_s"])
+    rear_behind = segments_completed(stairs_log().slice_time(0.0, 4.1), SEGMENTS)
+    assert rear_behind["ascent/completed"] == 0  # the base has passed 4 m, the rear pair not
     short = segments_completed(stairs_log().slice_time(0.0, 1.99), SEGMENTS)
-    assert set(short.values()) == {0}
+    assert {v for k, v in short.items() if k.endswith("/completed")} == {0}
+    won = segments_completed(stairs_log().slice_time(0.0, 4.1), SEGMENTS, success=True)
+    assert {v for k, v in won.items() if k.endswith("/completed")} == {1}
 
 
 def test_the_shipped_hybrid_descends_the_stairs_on_its_wheels():

@@ -256,9 +256,19 @@ def test_deploy_benchmark_sim_structure():
 @pytest.mark.hardware
 @pytest.mark.skipif(not HAVE_SDK, reason='needs pip install -e ".[hardware]"')
 def test_deploy_benchmark_sim_dds_measures_arrival_at_the_bridge():
-    from atros_wbc.deploy.benchmark import benchmark_deploy
+    import json
+    import subprocess
+    import sys
 
-    r = benchmark_deploy(duration_s=0.5, backends=("sim-dds",))
+    # its own process: DDS allows one participant per process, and the DDS tests of this
+    # session may already hold one on another domain
+    code = (
+        "import json; from atros_wbc.deploy.benchmark import benchmark_deploy; "
+        "print(json.dumps(benchmark_deploy(duration_s=0.5, backends=('sim-dds',))))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    r = json.loads(out.stdout.strip().splitlines()[-1])
     keys = [f"sim-dds_arrival_period_{s}_ms" for s in ("p50", "p99", "max")]
     keys += ["sim-dds_period_p50_ms", "sim-dds_commands_sent", "sim-dds_commands_received"]
     assert_finite_positive(r, keys)

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
+from atros_wbc.control import RobotState
 from atros_wbc.robot import constants as C
 from atros_wbc.robot.model import load_mujoco_model, load_pinocchio_model
 
@@ -54,3 +55,16 @@ def random_mujoco_state(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarra
     qpos[7:] = rng.uniform(low, high)
     qvel = rng.normal(scale=2.0, size=C.FLOATING_BASE_NV + C.NUM_JOINTS)
     return qpos, qvel
+
+
+def standing_state() -> RobotState:
+    """A level, still robot at the default pose (t = 0, gravity on the accelerometer)."""
+    return RobotState(
+        time=0.0,
+        quat=np.array([1.0, 0.0, 0.0, 0.0]),
+        gyro=np.zeros(3),
+        accel=np.array([0.0, 0.0, 9.81]),
+        q=C.DEFAULT_JOINT_POS.copy(),
+        dq=np.zeros(C.NUM_JOINTS),
+        tau=np.zeros(C.NUM_JOINTS),
+    )

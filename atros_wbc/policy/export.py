@@ -21,11 +21,14 @@ from atros_wbc.policy.runtime import file_digest
 from atros_wbc.robot.constants import (
     ACTION_SCALE,
     DEFAULT_JOINT_POS,
+    FLOATING_BASE_NQ,
+    FLOATING_BASE_NV,
     HARDWARE_MOTOR_NAMES,
     JOINT_NAMES,
     MODEL_FROM_HARDWARE,
     POLICY_KP,
     TORQUE_LIMIT,
+    WHEEL_IDS,
     WHEEL_MASK,
 )
 from atros_wbc.robot.model import load_mujoco_model
@@ -46,7 +49,7 @@ def policy_metadata(env_cfg: EnvConfig, variant: str, extra: dict | None = None)
     delay = [rand.delay_steps[0] * env_cfg.physics_dt, rand.delay_steps[1] * env_cfg.physics_dt]
     model = load_mujoco_model()
     wheel_dof = model.jnt_dofadr[
-        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, JOINT_NAMES[3])
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, JOINT_NAMES[WHEEL_IDS[0]])
     ]
     profiles = {"grass": GRASS_GROUND, "other terrain types": HARD_GROUND}
     return {
@@ -56,8 +59,8 @@ def policy_metadata(env_cfg: EnvConfig, variant: str, extra: dict | None = None)
         "hardware_motor_names": list(HARDWARE_MOTOR_NAMES),
         "model_from_hardware": MODEL_FROM_HARDWARE.tolist(),
         "mjcf": {
-            "qpos_start": 7,
-            "qvel_start": 6,
+            "qpos_start": FLOATING_BASE_NQ,
+            "qvel_start": FLOATING_BASE_NV,
             "joint_order": (
                 "joint_names is the MJCF's joint order after the free joint: joint k is "
                 "qpos[7 + k], qvel[6 + k], actuator k; model_from_hardware[i] is the model "

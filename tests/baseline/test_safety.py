@@ -22,6 +22,7 @@ from atros_wbc.robot import constants as C
 from atros_wbc.robot.actuation import action_to_targets
 from atros_wbc.sim.runs import run_controller
 from atros_wbc.sim.scene import flat_scene
+from tests.conftest import standing_state
 
 TOL = 1e-7
 SPECIAL = (np.nan, np.inf, -np.inf)
@@ -292,15 +293,7 @@ def test_an_exported_policy_is_filtered_with_its_own_motor_model():
     ctl = SafeActionController(runtime)
     assert np.array_equal(ctl.safety.kd, runtime.kd) and ctl.safety.kd[C.WHEEL_IDS[0]] == 5.0
     assert np.array_equal(ctl.safety.kp, runtime.kp)
-    state = RobotState(
-        time=0.0,
-        quat=np.array([1.0, 0.0, 0.0, 0.0]),
-        gyro=np.zeros(3),
-        accel=np.array([0.0, 0.0, 9.81]),
-        q=C.DEFAULT_JOINT_POS.copy(),
-        dq=np.zeros(C.NUM_JOINTS),
-        tau=np.zeros(C.NUM_JOINTS),
-    )
+    state = standing_state()
     ctl.reset(state)
     command = ctl.act(state, np.array([0.3, 0.0, 0.0]))
     assert np.array_equal(command.kd, runtime.kd) and np.array_equal(command.kp, runtime.kp)

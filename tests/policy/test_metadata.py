@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from atros_wbc.control import RobotState
 from atros_wbc.policy import metadata as M
 from atros_wbc.policy.runtime import PolicyRuntime
 from atros_wbc.robot import constants as C
+from tests.conftest import standing_state
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted((ROOT / "assets" / "policies").glob("*/policy.json"))
@@ -42,18 +42,6 @@ class Recording(dict):
         return self._wrap(key, super().get(key, default))
 
 
-def _state() -> RobotState:
-    return RobotState(
-        time=0.0,
-        quat=np.array([1.0, 0.0, 0.0, 0.0]),
-        gyro=np.zeros(3),
-        accel=np.array([0.0, 0.0, 9.81]),
-        q=C.DEFAULT_JOINT_POS.copy(),
-        dq=np.zeros(C.NUM_JOINTS),
-        tau=np.zeros(C.NUM_JOINTS),
-    )
-
-
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.parent.name)
 def test_every_field_the_runtime_reads_is_in_the_schema(path, monkeypatch):
     log: set = set()
@@ -65,7 +53,7 @@ def test_every_field_the_runtime_reads_is_in_the_schema(path, monkeypatch):
     monkeypatch.setattr("atros_wbc.policy.runtime.read_metadata", recorded)
     runtime = PolicyRuntime(path.parent)
     for _ in range(3):
-        runtime.act(_state(), np.array([0.5, 0.0, 0.0]))
+        runtime.act(standing_state(), np.array([0.5, 0.0, 0.0]))
     known = M.schema_paths()
     assert log, "the runtime read nothing through the recorder"
     assert log - known == set()

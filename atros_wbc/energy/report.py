@@ -111,11 +111,12 @@ def _colors(n: int) -> list:
 
 def moving_average(time: np.ndarray, values: np.ndarray, window_s: float) -> np.ndarray:
     """Centred moving average of ``values (T,)`` over about ``window_s`` [s] of samples (the
-    median sample period sets the window length; the window shrinks at the ends)."""
+    median sample period sets the window length, at most the whole series; the window shrinks
+    at the ends)."""
     values = np.asarray(values, dtype=float)
     if window_s <= 0.0 or values.size < 2:
         return values
-    n = max(1, round(window_s / float(np.median(np.diff(time)))))
+    n = min(values.size, max(1, round(window_s / float(np.median(np.diff(time))))))
     kernel = np.ones(n)
     return np.convolve(values, kernel, "same") / np.convolve(np.ones_like(values), kernel, "same")
 

@@ -11,6 +11,7 @@ import pytest
 from atros_wbc.energy import summarize
 from atros_wbc.energy.report import (
     episode_cot,
+    moving_average,
     plot_base_height,
     plot_cot_bars,
     plot_mode_usage,
@@ -126,3 +127,17 @@ def test_summary_csv_has_union_of_columns_and_finite_values(tmp_path, runs):
     assert float(table[0]["cot_mech"]) == rows[0]["cot_mech"]  # exact repr
     with pytest.raises(ValueError, match="no rows"):
         write_summary_csv([], tmp_path / "empty.csv")
+
+
+def test_moving_average_keeps_the_length_of_a_series_shorter_than_its_window() -> None:
+    """A 0.1 s episode sampled at 200 Hz smoothed over 0.2 s: one value per sample, each the
+    mean of the whole series (the window is capped at the series)."""
+    time = np.arange(20) * 0.005
+    values = np.linspace(0.0, 19.0, 20)
+    smoothed = moving_average(time, values, 0.2)
+    assert smoothed.shape == (20,)
+    assert smoothed[10] == pytest.approx(values.mean())
+    np.testing.assert_allclose(
+        moving_average(time, values, 0.02),
+        np.convolve(values, np.ones(4), "same") / np.convolve(np.ones(20), np.ones(4), "same"),
+    )

@@ -23,10 +23,9 @@ import os
 import sys
 from pathlib import Path
 
-if any(arg == "--video" or arg.startswith("--video=") for arg in sys.argv[1:]):
-    os.environ.setdefault("MUJOCO_GL", "egl")  # before --render's default: Mesa EGL needs no GPU
-if "--render" in sys.argv:  # MuJoCo picks its GL backend when it is first imported
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
+if "--render" in sys.argv or any(a == "--video" or a.startswith("--video=") for a in sys.argv):
+    # MuJoCo picks its GL backend when it is first imported; Mesa's EGL needs no GPU or display
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 from tqdm import tqdm
 
@@ -93,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--policies", type=Path, default=POLICIES_DIR)
     parser.add_argument(
-        "--render", action="store_true", help="offscreen snapshots (MUJOCO_GL=osmesa or egl)"
+        "--render", action="store_true", help="offscreen snapshots (MUJOCO_GL=egl unless set)"
     )
     parser.add_argument(
         "--video", type=Path, default=None, help="PATH.mp4: MP4 of each controller's episode 1"

@@ -145,6 +145,9 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     "wheel_stumble": -1.0,
     # a wheel lifted at a riser higher than a tyre rolls over (fires at risers only)
     "riser_lift": 0.5,
+    # the same for the trailing pair alone (rear forwards, front backwards): off by default, a
+    # stair stage turns it on
+    "riser_lift_trailing": 0.0,
     # wheel terms
     "wheel_lateral_slip": -0.5,
     "wheel_acc": -2.5e-9,

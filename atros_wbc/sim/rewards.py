@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from atros_wbc.robot.constants import JOINT_RANGE, LEG_IDS, WHEEL_IDS, WHEEL_RADIUS
+from atros_wbc.robot.constants import JOINT_RANGE, LEG_IDS, LEGS, WHEEL_IDS, WHEEL_RADIUS
 from atros_wbc.sim.config import RewardConfig
 
 
@@ -162,10 +162,32 @@ def riser_lift(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     Rolling wheels climb steps up to about their radius; higher risers need a leg lifted, which
     a blind robot exploring with Gaussian noise rarely finds on its own. 0 on flat ground, on
     treads away from a riser and going down (the ground near a wheel is then not higher)."""
+    return np.sum(_riser_cleared(s, c), axis=1) * _commanded_to_move(s)
+
+
+def _riser_cleared(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+    """``(N, 4)`` share in [0, 1] of the riser within reach that each tyre bottom has cleared;
+    0 for wheels with no riser higher than ``riser_min_height`` near them."""
     riser = s.wheel_riser
     near = riser > c.riser_min_height
     cleared = np.clip(s.wheel_clearance / np.where(near, riser, 1.0), 0.0, 1.0)
-    return np.sum(np.where(near, cleared, 0.0), axis=1) * _commanded_to_move(s)
+    return np.where(near, cleared, 0.0)
+
+
+FRONT_WHEELS = np.array([leg[0] == "F" for leg in LEGS])
+"""``(4,)`` bool, wheel order: the front pair (FR, FL)."""
+
+
+def riser_lift_trailing(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+    """:func:`riser_lift` of the trailing pair only: the rear wheels while the command drives
+    forwards (``vx > 0``, body frame), the front wheels while it drives backwards. The trailing
+    pair meets each riser with the leading pair already up and the weight on itself; on box
+    stairs the shipped policies lift the leading pair and leave the trailing one against the
+    last riser, so this term pays for that lift on its own weight."""
+    forward = s.command[:, :1] > 0.0
+    trailing = np.where(forward, ~FRONT_WHEELS, FRONT_WHEELS)
+    cleared = np.where(trailing, _riser_cleared(s, c), 0.0)
+    return np.sum(cleared, axis=1) * _commanded_to_move(s)
 
 
 def joint_limits(s: RewardInputs, c: RewardConfig) -> np.ndarray:
@@ -234,6 +256,7 @@ REWARD_TERMS: dict[str, RewardFn] = {
         stance_slip,
         wheel_stumble,
         riser_lift,
+        riser_lift_trailing,
         joint_limits,
         wheel_lateral_slip,
         wheel_acc,

@@ -109,7 +109,10 @@ def test_weights_name_existing_terms_and_penalties_are_negative():
     )
 
 
-@pytest.mark.parametrize("term", sorted(set(R.REWARD_TERMS) - STEPPING - {"riser_lift"}))
+RISER = {"riser_lift", "riser_lift_trailing"}  # zero without a riser: tested on their own below
+
+
+@pytest.mark.parametrize("term", sorted(set(R.REWARD_TERMS) - STEPPING - RISER))
 def test_term_sign_on_constructed_case(term):
     s = ideal()
     violate(term, s)
@@ -253,3 +256,15 @@ def test_riser_lift_pays_the_share_of_a_near_riser_cleared():
     assert R.riser_lift(s, CFG)[1] == pytest.approx(1.0)
     s.command[1, :2] = 0.0  # standing still is not stepping
     assert R.riser_lift(s, CFG)[1] == 0.0
+
+
+def test_riser_lift_trailing_pays_the_rear_pair_forwards_and_the_front_pair_backwards():
+    s = ideal()
+    assert np.all(R.riser_lift_trailing(s, CFG) == 0.0)  # flat
+    s.wheel_riser[:] = 0.13  # a 13 cm riser in reach of every wheel
+    s.wheel_clearance[:] = [0.13, 0.0, 0.065, 0.0]  # FR cleared it, RR half way
+    s.command[0, :2] = (0.5, 0.0)  # forwards: the rear pair trails
+    s.command[1, :2] = (-0.5, 0.0)  # backwards: the front pair trails
+    np.testing.assert_allclose(R.riser_lift_trailing(s, CFG), [0.5, 1.0])
+    np.testing.assert_allclose(R.riser_lift(s, CFG), [1.5, 1.5])  # all four wheels
+    assert DEFAULT_REWARD_WEIGHTS["riser_lift_trailing"] == 0.0  # a stage turns it on

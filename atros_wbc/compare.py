@@ -19,6 +19,7 @@ from atros_wbc.energy.summary import summarize
 from atros_wbc.evaluation import POLICIES_DIR, EpisodeResult, evaluate, make_controller
 from atros_wbc.robot.model import wheel_positions_base
 from atros_wbc.robot.state import quat_rotate
+from atros_wbc.robot.views import set_pose
 from atros_wbc.sim.scenarios import StairGeometry, make_scenario, segments_reached
 
 OUTPUT_MARKER = ".compare-output"
@@ -296,9 +297,7 @@ def render_snapshots(
             log = result.log
             frames = []
             for k in np.linspace(0, len(log.time) - 1, count).astype(int):
-                data.qpos[0:3] = log.base_pos[k]
-                data.qpos[3:7] = log.base_quat[k]
-                data.qpos[7:] = log.q[k]
+                set_pose(data.qpos, log.base_pos[k], log.base_quat[k], log.q[k])
                 mujoco.mj_forward(world.model, data)
                 camera.lookat[:] = log.base_pos[k]
                 renderer.update_scene(data, camera)

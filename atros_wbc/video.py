@@ -23,6 +23,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from atros_wbc.robot.views import set_pose
 from atros_wbc.trajectory import TrajectoryLog
 
 DEFAULT_FPS = 30.0
@@ -179,9 +180,7 @@ def record_log(
         )
         try:
             for done, k in enumerate(indices, start=1):
-                data.qpos[0:3] = log.base_pos[k]
-                data.qpos[3:7] = log.base_quat[k]
-                data.qpos[7:] = log.q[k]
+                set_pose(data.qpos, log.base_pos[k], log.base_quat[k], log.q[k])
                 mujoco.mj_forward(model, data)
                 camera.lookat[:] = log.base_pos[k]
                 renderer.update_scene(data, camera)

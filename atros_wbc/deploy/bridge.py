@@ -49,6 +49,7 @@ from atros_wbc.deploy.unitree import (
     open_endpoints,
 )
 from atros_wbc.robot.constants import LOWLEVEL_DT
+from atros_wbc.robot.views import base_xy
 from atros_wbc.sim.scenarios import SCENARIO_NAMES
 
 DEFAULT_DOMAIN = 1  # not the robot's 0: a bridge on a shared network is not mistaken for it
@@ -168,7 +169,7 @@ class SimDDSBridge:
         robot, dt = self.robot, self.robot.config.physics_dt
         t0 = time.perf_counter()
         sim0 = robot.time
-        start_xy = robot.data.qpos[0:2].copy()
+        start_xy = base_xy(robot.data.qpos).copy()
         steps = 0  # physics steps since t0
         next_publish = t0
         physics_wall = publish_wall = 0.0
@@ -200,7 +201,7 @@ class SimDDSBridge:
             with self._lock:
                 self.stats.max_lag_s = max(self.stats.max_lag_s, lag)
                 self.stats.sim_time = robot.time - sim0
-                self.stats.distance_m = float(np.linalg.norm(robot.data.qpos[0:2] - start_xy))
+                self.stats.distance_m = float(np.linalg.norm(base_xy(robot.data.qpos) - start_xy))
                 self.stats.wall_time = time.perf_counter() - t0
                 self.stats.physics_wall_s = physics_wall
                 self.stats.publish_wall_s = publish_wall

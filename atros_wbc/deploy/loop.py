@@ -33,6 +33,7 @@ import numpy as np
 
 from atros_wbc.control import Controller, MotorCommand
 from atros_wbc.deploy.interface import LowState, RobotInterface, damping_command
+from atros_wbc.robot.actuation import motor_law
 from atros_wbc.robot.constants import (
     DEFAULT_JOINT_POS,
     LEG_MASK,
@@ -129,7 +130,7 @@ def limit_torque(
     (joints with kp > 0), else the velocity target (kd > 0), else the feed-forward, by exactly the
     excess; commands inside the limits are returned unchanged (the same object).
     """
-    tau = command.kp * (command.q - q) + command.kd * (command.dq - dq) + command.tau
+    tau = motor_law(q, dq, command.q, command.dq, command.kp, command.kd, command.tau)
     excess = np.clip(tau, -tau_limit, tau_limit) - tau
     if not np.any(excess):
         return command

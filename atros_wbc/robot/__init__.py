@@ -4,6 +4,7 @@ from atros_wbc.robot.actuation import (
     action_to_ctrl,
     action_to_targets,
     configure_actuators,
+    motor_law,
     motor_torque,
 )
 from atros_wbc.robot.model import (
@@ -32,6 +33,7 @@ __all__ = [
     "load_mujoco_model",
     "load_pinocchio_model",
     "load_robot_spec",
+    "motor_law",
     "motor_torque",
     "mujoco_to_pinocchio",
     "pinocchio_to_mujoco",

@@ -35,6 +35,24 @@ ActuationMode = Literal["pd", "torque"]
 ACTUATION_MODES: tuple[str, ...] = ("pd", "torque")
 
 
+def motor_law(
+    q: np.ndarray,
+    dq: np.ndarray,
+    q_des: np.ndarray,
+    dq_des: np.ndarray,
+    kp: np.ndarray | float,
+    kd: np.ndarray | float,
+    tau_ff: np.ndarray | float = 0.0,
+) -> np.ndarray:
+    """Joint torque [N m] the motor law asks for, before saturation:
+    ``kp (q_des - q) + kd (dq_des - dq) + tau_ff``.
+
+    All arguments broadcast against each other (typically ``(..., 16)`` in model order);
+    positions in rad, velocities in rad/s, gains in N m/rad and N m s/rad.
+    """
+    return kp * (q_des - q) + kd * (dq_des - dq) + tau_ff
+
+
 def motor_torque(
     q: np.ndarray,
     dq: np.ndarray,
@@ -45,12 +63,9 @@ def motor_torque(
     tau_ff: np.ndarray | float = 0.0,
     tau_limit: np.ndarray | float = TORQUE_LIMIT,
 ) -> np.ndarray:
-    """Joint torque [N m] from the motor law, saturated at ``tau_limit``.
-
-    All arguments broadcast against each other (typically ``(..., 16)`` in model order);
-    positions in rad, velocities in rad/s, gains in N m/rad and N m s/rad.
-    """
-    tau = kp * (q_des - q) + kd * (dq_des - dq) + tau_ff
+    """Joint torque [N m] from the motor law (:func:`motor_law`), saturated at ``tau_limit``
+    (what the drivers apply). Arguments as :func:`motor_law`'s."""
+    tau = motor_law(q, dq, q_des, dq_des, kp, kd, tau_ff)
     return np.clip(tau, -tau_limit, tau_limit)
 
 

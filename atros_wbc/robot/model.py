@@ -32,6 +32,7 @@ from atros_wbc.robot.constants import (
     WHEEL_MASK,
     WHEEL_RADIUS,
 )
+from atros_wbc.robot.views import BASE_POS, BASE_QUAT, JOINT_POS
 
 
 class ModelError(ValueError):
@@ -150,13 +151,13 @@ def standing_qpos(model: mujoco.MjModel, joint_pos: np.ndarray = DEFAULT_JOINT_P
     """
     data = mujoco.MjData(model)
     qpos = model.qpos0.copy()
-    qpos[0:3] = 0.0
-    qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
-    qpos[FLOATING_BASE_NQ : FLOATING_BASE_NQ + NUM_JOINTS] = joint_pos
+    qpos[BASE_POS] = 0.0
+    qpos[BASE_QUAT] = (1.0, 0.0, 0.0, 0.0)
+    qpos[JOINT_POS] = joint_pos
     data.qpos[:] = qpos
     mujoco.mj_kinematics(model, data)
     wheel_z = [data.body(name).xpos[2] for name in WHEEL_BODY_NAMES]
-    qpos[2] = WHEEL_RADIUS - min(wheel_z)
+    qpos[BASE_POS][2] = WHEEL_RADIUS - min(wheel_z)
     return qpos
 
 
@@ -174,10 +175,11 @@ def wheel_positions_base(q: np.ndarray) -> np.ndarray:
     if q.shape[-1] != NUM_JOINTS:
         raise ValueError(f"q: expected (T, {NUM_JOINTS}) joint positions, got {q.shape}")
     model, data, wheels = _kinematics_model()
-    data.qpos[:FLOATING_BASE_NQ] = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    data.qpos[BASE_POS] = 0.0
+    data.qpos[BASE_QUAT] = (1.0, 0.0, 0.0, 0.0)
     out = np.empty((q.shape[0], len(wheels), 3))
     for k, row in enumerate(q):
-        data.qpos[FLOATING_BASE_NQ : FLOATING_BASE_NQ + NUM_JOINTS] = row
+        data.qpos[JOINT_POS] = row
         mujoco.mj_kinematics(model, data)
         out[k] = data.xpos[wheels]
     return out

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from atros_wbc.robot.views import BASE_LIN_VEL, BASE_QUAT, base_lin_vel, base_quat
+
 
 def _rotate(w, x, y, z, vec: np.ndarray) -> np.ndarray:
     """``R(w, x, y, z) v`` with the components written out (np.cross costs more than the math
@@ -64,12 +66,12 @@ def mujoco_to_pinocchio(qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray,
     """Convert a MuJoCo state ``(qpos (..., 23), qvel (..., 22))`` to Pinocchio's ``(q, v)``."""
     qpos = np.asarray(qpos, dtype=float)
     qvel = np.asarray(qvel, dtype=float)
-    quat_wxyz = qpos[..., 3:7]
+    quat_wxyz = base_quat(qpos)
     q = qpos.copy()
-    q[..., 3:6] = quat_wxyz[..., 1:]
+    q[..., 3:6] = quat_wxyz[..., 1:]  # Pinocchio's x, y, z, w in the same four columns
     q[..., 6] = quat_wxyz[..., 0]
     v = qvel.copy()
-    v[..., 0:3] = quat_rotate_inverse(quat_wxyz, qvel[..., 0:3])
+    v[..., BASE_LIN_VEL] = quat_rotate_inverse(quat_wxyz, base_lin_vel(qvel))
     return q, v
 
 
@@ -78,8 +80,8 @@ def pinocchio_to_mujoco(q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.nd
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
     qpos = q.copy()
-    qpos[..., 3] = q[..., 6]
+    qpos[..., 3] = q[..., 6]  # MuJoCo's w, x, y, z in the same four columns
     qpos[..., 4:7] = q[..., 3:6]
     qvel = v.copy()
-    qvel[..., 0:3] = quat_rotate(qpos[..., 3:7], v[..., 0:3])
+    qvel[..., BASE_LIN_VEL] = quat_rotate(qpos[..., BASE_QUAT], v[..., BASE_LIN_VEL])
     return qpos, qvel

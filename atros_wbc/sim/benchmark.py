@@ -29,6 +29,7 @@ import torch
 
 from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.constants import NUM_JOINTS
+from atros_wbc.robot.views import base_pos
 from atros_wbc.sim import make_env
 from atros_wbc.sim.env import Go2WEnv
 from atros_wbc.sim.reference_env import SyncVectorEnv
@@ -323,8 +324,9 @@ def wheel_shape_rates(steps: int = 2000) -> dict[str, float]:
             data = mujoco.MjData(model)
             data.qpos[:] = standing_qpos(model)
             if world == "boxes":
-                data.qpos[0] = on_landing
-                data.qpos[2] += stairs.terrain.height_at(on_landing, 0.0)
+                pos = base_pos(data.qpos)
+                pos[0] = on_landing
+                pos[2] += stairs.terrain.height_at(on_landing, 0.0)
             data.ctrl[:] = action_to_ctrl(np.zeros(NUM_JOINTS))  # the default pose, wheels at 0
             for _ in range(400):  # settle
                 mujoco.mj_step(model, data)

@@ -8,8 +8,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from atros_wbc.energy.motors import DEFAULT_MOTORS
-from atros_wbc.robot.constants import FLOATING_BASE_NQ, FLOATING_BASE_NV
 from atros_wbc.robot.state import quat_rotate_inverse
+from atros_wbc.robot.views import (
+    base_ang_vel,
+    base_lin_vel,
+    base_pos,
+    base_quat,
+    joint_pos,
+    joint_vel,
+)
 from atros_wbc.sim.ground import Ground
 from atros_wbc.sim.rewards import wheel_clearance
 from atros_wbc.sim.sensors import SensorLayout
@@ -62,26 +69,26 @@ class SimState:
     ) -> SimState:
         """From ``qpos (N, nq)``, ``qvel (N, nv)``, ``sensors (N, S)`` after the last physics
         step and the per-physics-step ``substep_sensors (N, D, S)``, ``substep_qvel (N, D, nv)``."""
-        base_pos, quat = qpos[:, 0:3], qpos[:, 3:7]
+        pos, quat = base_pos(qpos), base_quat(qpos)
         wheel_pos = sensors[:, layout.wheel_pos].reshape(-1, 4, 3)
         contact = sensors[:, layout.wheel_contact].reshape(-1, 4, 4)
         torque = substep_sensors[:, :, layout.torque]
-        joint_vel = substep_qvel[:, :, FLOATING_BASE_NV:]
-        ground_base = ground.height_at(base_pos[:, 0], base_pos[:, 1])
+        substep_dq = joint_vel(substep_qvel)
+        ground_base = ground.height_at(pos[:, 0], pos[:, 1])
         ground_wheels = ground.height_at(wheel_pos[..., 0], wheel_pos[..., 1])
         ring = wheel_pos[..., None, :2] + _RING  # (N, 4, 8, 2)
         ground_ring = ground.height_at(ring[..., 0], ring[..., 1]).max(axis=2)
         return cls(
-            base_pos=base_pos,
+            base_pos=pos,
             base_quat=quat,
-            base_lin_vel_b=quat_rotate_inverse(quat, qvel[:, 0:3]),
-            base_ang_vel_b=qvel[:, 3:6],
+            base_lin_vel_b=quat_rotate_inverse(quat, base_lin_vel(qvel)),
+            base_ang_vel_b=base_ang_vel(qvel),
             gravity_b=quat_rotate_inverse(quat, DOWN),
-            q=qpos[:, FLOATING_BASE_NQ:],
-            dq=qvel[:, FLOATING_BASE_NV:],
+            q=joint_pos(qpos),
+            dq=joint_vel(qvel),
             tau=sensors[:, layout.torque],
-            mech_power=np.abs(torque * joint_vel).mean(axis=1),
-            elec_power=DEFAULT_MOTORS.joint_bus_power(torque, joint_vel).mean(axis=1),
+            mech_power=np.abs(torque * substep_dq).mean(axis=1),
+            elec_power=DEFAULT_MOTORS.joint_bus_power(torque, substep_dq).mean(axis=1),
             wheel_pos=wheel_pos,
             wheel_vel=sensors[:, layout.wheel_vel].reshape(-1, 4, 3),
             wheel_axle=sensors[:, layout.wheel_axle].reshape(-1, 4, 3),
@@ -89,7 +96,7 @@ class SimState:
             wheel_force=np.linalg.norm(contact[:, :, 1:], axis=2),
             wheel_force_w=contact[:, :, 1:],
             collisions=sensors[:, layout.collision] > 0,
-            base_height=base_pos[:, 2] - ground_base,
+            base_height=pos[:, 2] - ground_base,
             wheel_clearance=wheel_clearance(wheel_pos[..., 2], ground_wheels),
             wheel_riser=np.maximum(ground_ring - ground_wheels, 0.0),
         )

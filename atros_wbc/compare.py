@@ -277,7 +277,7 @@ def render_snapshots(
     import matplotlib.pyplot as plt
     import mujoco
 
-    from atros_wbc.evaluation import ScenarioWorld
+    from atros_wbc.sim.world import ScenarioWorld
 
     world = ScenarioWorld(make_scenario(terrain, seed=seed, stairs=stairs))
     try:

@@ -17,7 +17,8 @@ state (the state's stamp has not advanced for ``stale_after_s``, 50 ms = 2.5 pol
 the damping command goes out within 52 ms of the last state), non-finite state or command, a
 safety-solver failure, tilt past ``max_tilt_deg``, and Ctrl-C. (Three 500 Hz periods, 6 ms, was
 tripped by ordinary scheduling gaps of a Python process on a busy 2-core machine: 7.6 ms measured
-over DDS.) The run is logged in the shared trajectory schema at the command rate.
+over DDS.) The run is logged in the shared trajectory schema at the command rate
+(:class:`~atros_wbc.recorder.TrajectoryRecorder`).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ import numpy as np
 
 from atros_wbc.control import Controller, MotorCommand
 from atros_wbc.deploy.interface import LowState, RobotInterface, damping_command
+from atros_wbc.recorder import TrajectoryRecorder
 from atros_wbc.robot.actuation import motor_law
 from atros_wbc.robot.constants import (
     DEFAULT_JOINT_POS,
@@ -391,12 +393,12 @@ def _stand_command(start_q: np.ndarray, progress: float) -> MotorCommand:
 
 
 class _Recorder:
-    """Per-tick samples of the run, turned into a TrajectoryLog at the end."""
+    """Per-tick samples of the run; the states go to a :class:`TrajectoryRecorder`."""
 
     def __init__(self) -> None:
         self.times: list[float] = []
         self.phases: list[str] = []
-        self.samples: list[tuple] = []
+        self.states = TrajectoryRecorder()
         self.out: list[MotorCommand] = []
         self.meas: list[tuple[np.ndarray, np.ndarray]] = []
         self.command = np.zeros(3)
@@ -422,9 +424,9 @@ class _Recorder:
             pos = self.est_pos.copy()
         self.last_t = t
         contact = np.ones(4, bool) if state.wheel_contact is None else state.wheel_contact
-        self.samples.append(
-            (t, pos, state.quat, vel, state.gyro, state.q, state.dq, state.tau_est, contact,
-             self.command.copy(), state.battery_voltage, state.battery_current)
+        self.states.add(
+            t, pos, state.quat, vel, state.gyro, state.q, state.dq, state.tau_est, self.command,
+            contact, state.battery_voltage, state.battery_current,
         )  # fmt: skip
 
     def written(self) -> dict[str, np.ndarray]:
@@ -436,32 +438,9 @@ class _Recorder:
         return {"q": np.array([m[0] for m in self.meas]), "dq": np.array([m[1] for m in self.meas])}
 
     def log(self, meta: dict[str, Any]) -> TrajectoryLog | None:
-        if not self.samples:
+        """The states as a log (quaternions renormalized: float32 on the wire, noise in the
+        simulation); ``None`` if no state ever arrived."""
+        if not len(self.states):
             return None
-        cols = list(zip(*self.samples, strict=True))
-        quat = np.array(cols[2], dtype=float)
-        quat /= np.linalg.norm(quat, axis=1, keepdims=True)
-        volts, amps = cols[10], cols[11]
-        battery = any(v is not None for v in volts)
-
-        def series(values) -> np.ndarray | None:
-            return np.array([np.nan if v is None else v for v in values]) if battery else None
-
-        return TrajectoryLog(
-            time=np.array(cols[0]),
-            base_pos=np.array(cols[1]),
-            base_quat=quat,
-            base_lin_vel=np.array(cols[3]),
-            base_ang_vel=np.array(cols[4]),
-            q=np.array(cols[5]),
-            dq=np.array(cols[6]),
-            tau=np.array(cols[7]),
-            wheel_contact=np.array(cols[8]),
-            command=np.array(cols[9]),
-            battery_voltage=series(volts),
-            battery_current=series(amps),
-            meta={
-                **meta,
-                "base_motion_source": "ground_truth" if self.ground_truth else "estimator",
-            },
-        )  # fmt: skip
+        source = "ground_truth" if self.ground_truth else "estimator"
+        return self.states.log({**meta, "base_motion_source": source}, unit_quat=True)

@@ -3,7 +3,9 @@
 Unlike the training simulator (200 Hz physics, the motor law inside MuJoCo's actuators), this
 backend steps the physics at 1 kHz (``physics_dt``) and evaluates the motor law of the latest
 :class:`~atros_wbc.control.MotorCommand` at every physics step, in torque mode, as the motor
-drivers do (:func:`~atros_wbc.robot.actuation.motor_torque`). The controller sees the state
+drivers do: the single-robot simulator (:meth:`~atros_wbc.sim.single.SingleRobotSim.motor_step`)
+on an evaluation scenario's world (:class:`~atros_wbc.sim.world.ScenarioWorld`), as in
+evaluation. The controller sees the state
 through sensor noise and a latency. Agreement with the training simulator under these
 differences is the sim-to-sim check (``tests/deploy``, ``docs/deploy.md``).
 
@@ -22,21 +24,25 @@ import numpy as np
 
 from atros_wbc.control import MotorCommand
 from atros_wbc.deploy.interface import LowState, damping_command
-from atros_wbc.evaluation import ScenarioWorld
-from atros_wbc.robot.constants import (
-    FLOATING_BASE_NV,
-    LEG_IDS,
-    LOWLEVEL_DT,
-    NUM_JOINTS,
-    WHEEL_BODY_NAMES,
-    per_joint,
-)
+from atros_wbc.robot.constants import LEG_IDS, LOWLEVEL_DT, NUM_JOINTS, per_joint
 from atros_wbc.robot.model import load_mujoco_model
+from atros_wbc.robot.views import (
+    base_ang_vel,
+    base_lin_vel,
+    base_pos,
+    base_quat,
+    joint_pos,
+    joint_vel,
+)
 from atros_wbc.sim.scenarios import SCENARIO_NAMES, make_scenario
+from atros_wbc.sim.single import SingleRobotSim
+from atros_wbc.sim.world import ScenarioWorld
 
 START_POSES: tuple[str, ...] = ("standing", "lying")
 LYING_JOINT_POS: np.ndarray = per_joint(hip=0.0, thigh=1.25, calf=-2.65, wheel=0.0)
 """Joint positions [rad] of the robot lying on its belly, legs folded (the power-on pose)."""
+LYING_CLEARANCE = 0.002
+"""Height [m] of the lowest wheel over the ground when the robot starts lying."""
 
 
 @dataclass(frozen=True)
@@ -84,7 +90,8 @@ class SimRobot:
         self.world = ScenarioWorld(make_scenario(cfg.scenario, seed=cfg.seed))
         self.model = self.world.model
         self.model.opt.timestep = cfg.physics_dt
-        self.data = mujoco.MjData(self.model)
+        self.sim = SingleRobotSim(self.model, self.world.layout)
+        self.data = self.sim.data
         self.rng = np.random.default_rng(cfg.seed)
         self.mass = self.world.mass
         self._imu_acc = self.model.sensor("imu_acc").adr[0]
@@ -126,16 +133,11 @@ class SimRobot:
 
     def reset(self) -> None:
         """Back to the start pose at t = 0, motors damped."""
-        cfg, m, d = self.config, self.model, self.data
-        mujoco.mj_resetData(m, d)
-        d.qpos[:] = self.world.initial_qpos(self.rng)
-        if cfg.start == "lying":
-            d.qpos[7 + LEG_IDS] = LYING_JOINT_POS[LEG_IDS]
-            mujoco.mj_kinematics(m, d)
-            lowest = min(d.geom(name).xpos[2] - m.geom(name).size[0] for name in WHEEL_BODY_NAMES)
-            ground = self.world.scenario.terrain.height_at(*d.qpos[0:2])
-            d.qpos[2] += ground - lowest + 0.002
-        mujoco.mj_forward(m, d)
+        qpos = self.world.initial_qpos(self.rng)
+        if self.config.start == "lying":
+            joint_pos(qpos)[LEG_IDS] = LYING_JOINT_POS[LEG_IDS]
+            qpos = self.world.rest_on_ground(qpos, LYING_CLEARANCE)
+        self.sim.reset(qpos)
         self.command = damping_command()
         self.steps = 0
         self._samples.clear()
@@ -145,12 +147,9 @@ class SimRobot:
 
     def step(self, duration: float) -> None:
         """Advance the physics by ``duration`` s (rounded to whole physics steps)."""
-        m, d, cmd = self.model, self.data, self.command
+        sim, cmd = self.sim, self.command
         for _ in range(max(0, round(duration / self.config.physics_dt))):
-            tau = cmd.torque(d.qpos[7:], d.qvel[FLOATING_BASE_NV:])
-            d.ctrl[:] = tau
-            mujoco.mj_step(m, d)
-            self.applied_torque = tau
+            self.applied_torque = sim.motor_step(cmd)
             self.steps += 1
             self._samples.append(self._record())
 
@@ -163,10 +162,10 @@ class SimRobot:
     def _sample(self, record: tuple[np.ndarray, ...]) -> LowState:
         cfg = self.config
         qpos, qvel, sensors, tau, stamp = record
-        quat = qpos[3:7].copy()
-        gyro = qvel[3:6].copy()
+        quat = base_quat(qpos).copy()
+        gyro = base_ang_vel(qvel).copy()
         accel = sensors[self._imu_acc : self._imu_acc + 3].copy()
-        q, dq, tau = qpos[7:].copy(), qvel[FLOATING_BASE_NV:].copy(), np.array(tau)
+        q, dq, tau = joint_pos(qpos).copy(), joint_vel(qvel).copy(), np.array(tau)
         if cfg.noise:
             r = self.rng
             quat = quat + r.normal(0.0, cfg.quat_noise, 4)
@@ -184,8 +183,8 @@ class SimRobot:
             q=q,
             dq=dq,
             tau_est=tau,
-            base_pos=qpos[0:3].copy(),
-            base_lin_vel=qvel[0:3].copy(),
+            base_pos=base_pos(qpos).copy(),
+            base_lin_vel=base_lin_vel(qvel).copy(),
             wheel_contact=self.world.layout.wheels_touching(sensors),
         )
 

@@ -2,7 +2,9 @@
 environment (one ``MjData``, ``mj_step`` with the decimation, observations and rewards computed
 for that one robot) in a synchronous vector. It calls the same observation, reward and
 termination functions as :class:`~atros_wbc.sim.env.Go2WEnv` (with a batch of one), so the two
-compute the same quantities and the benchmark compares only how they are computed.
+compute the same quantities and the benchmark compares only how they are computed. The robot is
+stepped by the single-robot simulator (:class:`~atros_wbc.sim.single.SingleRobotSim`) on the
+batched environment's own models, actuators in ``"pd"`` mode as in training.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import numpy as np
 
 from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.constants import NUM_JOINTS, NUM_LEGS
+from atros_wbc.robot.views import joint_vel
 from atros_wbc.sim.config import EnvConfig
 from atros_wbc.sim.env import Go2WEnv, fell, reward_inputs
 from atros_wbc.sim.ground import Ground
@@ -28,6 +31,7 @@ from atros_wbc.sim.randomization import Domain
 from atros_wbc.sim.rewards import advance_air_time, compute_rewards
 from atros_wbc.sim.sensors import SensorLayout
 from atros_wbc.sim.sim_state import SimState
+from atros_wbc.sim.single import SingleRobotSim
 
 
 class SingleGo2WEnv:
@@ -44,7 +48,8 @@ class SingleGo2WEnv:
         domain: Domain | None = None,
         seed: int = 0,
     ) -> None:
-        self.model, self.data = model, mujoco.MjData(model)
+        self.sim = SingleRobotSim(model, layout)
+        self.model, self.data = model, self.sim.data
         self.qpos0, self.command = qpos0.copy(), command.reshape(1, 3).copy()
         self.ground, self.layout, self.cfg = ground, layout, cfg
         self.rng = np.random.default_rng(seed)
@@ -55,9 +60,7 @@ class SingleGo2WEnv:
         self.reset()
 
     def reset(self) -> dict[str, np.ndarray]:
-        mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[:] = self.qpos0
-        mujoco.mj_forward(self.model, self.data)
+        self.sim.reset(self.qpos0)
         self.actions = np.zeros((3, NUM_JOINTS))  # current, last, last-but-one
         self.steps = 0
         self.air_time = np.zeros((1, NUM_LEGS))  # s each wheel has been off the ground
@@ -77,15 +80,15 @@ class SingleGo2WEnv:
         )
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
-        m, d, cfg = self.model, self.data, self.cfg
-        dq_prev = d.qvel[6:][None].copy()
+        m, d, sim, cfg = self.model, self.data, self.sim, self.cfg
+        dq_prev = joint_vel(d.qvel)[None].copy()
         self.actions = np.roll(self.actions, 1, axis=0)
         self.actions[0] = action
-        d.ctrl[:] = action_to_ctrl(action)
+        ctrl = action_to_ctrl(action)
         sensors = np.empty((cfg.decimation, m.nsensordata))
         qvel = np.empty((cfg.decimation, m.nv))
         for k in range(cfg.decimation):
-            mujoco.mj_step(m, d)
+            sim.step(ctrl if k == 0 else None)  # the action held over the decimation
             sensors[k], qvel[k] = d.sensordata, d.qvel
         self.steps += 1
         state = self._state(sensors, qvel)

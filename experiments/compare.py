@@ -32,14 +32,13 @@ from tqdm import tqdm
 
 from atros_wbc.cli import ArgumentParser, nonnegative_int, positive_float, positive_int
 from atros_wbc.compare import format_segment_table, format_table, run_comparison
-from atros_wbc.evaluation import CONTROLLERS, POLICIES_DIR, EvaluationError
+from atros_wbc.evaluation import CONTROLLERS, POLICIES_DIR, EvaluationError, ScenarioWorld
 from atros_wbc.sim.scenarios import (
     StairGeometry,
     add_stair_arguments,
     make_scenario,
     stair_geometry_from,
 )
-from atros_wbc.sim.world import ScenarioWorld
 from atros_wbc.trajectory import TrajectoryLog
 from atros_wbc.video import (
     VideoError,

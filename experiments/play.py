@@ -52,6 +52,7 @@ from atros_wbc.evaluation import (
     POLICIES_DIR,
     EpisodeResult,
     EvaluationError,
+    ScenarioWorld,
     make_controller,
     run_episode,
 )
@@ -63,7 +64,6 @@ from atros_wbc.sim.scenarios import (
     make_scenario,
     stair_geometry_from,
 )
-from atros_wbc.sim.world import ScenarioWorld
 from atros_wbc.video import (
     DEFAULT_FPS,
     DEFAULT_HEIGHT,

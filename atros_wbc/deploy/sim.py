@@ -90,8 +90,8 @@ class SimRobot:
         self.world = ScenarioWorld(make_scenario(cfg.scenario, seed=cfg.seed))
         self.model = self.world.model
         self.model.opt.timestep = cfg.physics_dt
-        self.sim = SingleRobotSim(self.model, self.world.layout)
-        self.data = self.sim.data
+        self.physics = SingleRobotSim(self.model, self.world.layout)
+        self.data = self.physics.data
         self.rng = np.random.default_rng(cfg.seed)
         self.mass = self.world.mass
         self._imu_acc = self.model.sensor("imu_acc").adr[0]
@@ -137,7 +137,7 @@ class SimRobot:
         if self.config.start == "lying":
             joint_pos(qpos)[LEG_IDS] = LYING_JOINT_POS[LEG_IDS]
             qpos = self.world.rest_on_ground(qpos, LYING_CLEARANCE)
-        self.sim.reset(qpos)
+        self.physics.reset(qpos)
         self.command = damping_command()
         self.steps = 0
         self._samples.clear()
@@ -147,9 +147,9 @@ class SimRobot:
 
     def step(self, duration: float) -> None:
         """Advance the physics by ``duration`` s (rounded to whole physics steps)."""
-        sim, cmd = self.sim, self.command
+        physics, cmd = self.physics, self.command
         for _ in range(max(0, round(duration / self.config.physics_dt))):
-            self.applied_torque = sim.motor_step(cmd)
+            self.applied_torque = physics.motor_step(cmd)
             self.steps += 1
             self._samples.append(self._record())
 

@@ -100,7 +100,8 @@ def run_episode(
     data = sim.data
     steps = round((duration or scenario.duration) / sim.dt)
     recorder = TrajectoryRecorder()
-    outcome = {"fell": False, "reached": False, "interventions": 0}
+    fell = reached = False
+    interventions = 0
 
     def command_at(sim: SingleRobotSim) -> np.ndarray:
         yaw = yaw_of(base_quat(sim.data.qpos))
@@ -109,17 +110,17 @@ def run_episode(
         return np.asarray(command_source(sim.data.time, float(yaw)), dtype=float)
 
     def after_step(k: int, acted: bool) -> bool:
+        nonlocal fell, reached, interventions
         if acted:  # checked at the control rate, as the training environment does
             report = getattr(controller, "last_report", None)
-            outcome["interventions"] += int(bool(getattr(report, "intervened", False)))
-            outcome["fell"] = _fell(world, data, data.sensordata)
-            outcome["reached"] = base_pos(data.qpos)[0] >= scenario.goal_x
-            if outcome["fell"] or outcome["reached"]:
+            interventions += int(bool(getattr(report, "intervened", False)))
+            fell = _fell(world, data, data.sensordata)
+            reached = base_pos(data.qpos)[0] >= scenario.goal_x
+            if fell or reached:
                 return True
         return on_step is not None and bool(on_step(data))
 
     run_closed_loop(sim, controller, steps, command_at, recorder, after_step=after_step)
-    fell, reached = outcome["fell"], outcome["reached"]
     meta = {
         "mass": world.mass,
         "controller": controller_name,
@@ -134,7 +135,7 @@ def run_episode(
         fell=bool(fell),
         duration_s=float(data.time),
         log=recorder.log(meta),
-        interventions=outcome["interventions"],
+        interventions=interventions,
     )
 
 

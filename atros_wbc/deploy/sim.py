@@ -3,9 +3,9 @@
 Unlike the training simulator (200 Hz physics, the motor law inside MuJoCo's actuators), this
 backend steps the physics at 1 kHz (``physics_dt``) and evaluates the motor law of the latest
 :class:`~atros_wbc.control.MotorCommand` at every physics step, in torque mode, as the motor
-drivers do: the single-robot simulator (:meth:`~atros_wbc.sim.single.SingleRobotSim.motor_step`)
-on an evaluation scenario's world (:class:`~atros_wbc.sim.world.ScenarioWorld`), as in
-evaluation. The controller sees the state
+drivers do: the single-robot simulator's
+:meth:`~atros_wbc.sim.single.SingleRobotSim.motor_step` on an evaluation scenario's world
+(:class:`~atros_wbc.sim.world.ScenarioWorld`), as in evaluation. The controller sees the state
 through sensor noise and a latency. Agreement with the training simulator under these
 differences is the sim-to-sim check (``tests/deploy``, ``docs/deploy.md``).
 

@@ -13,6 +13,7 @@ def make_env(
     terrain: str = "curriculum",
     seed: int = 0,
     device: str = "cpu",
+    backend: str = "native",
     **overrides: Any,
 ):
     """Create the batched Go2W environment (an rsl-rl-lib ``VecEnv``).
@@ -21,12 +22,18 @@ def make_env(
     fastest), or one terrain type (a grid of that type only). ``overrides``: any
     :class:`~atros_wbc.sim.config.EnvConfig` field, e.g. ``scenario="stairs"``,
     ``episode_length_s=10``, ``rewards={"weights": {"energy_legs": 0.0}}``.
+
+    ``backend``: ``"native"`` (``mujoco.rollout`` on the CPU threads, the default) or
+    ``"warp"`` (MuJoCo Warp, the optional ``warp`` extra; ``device`` is then the Warp device,
+    ``"cuda:0"`` or ``"cpu"``, and the torch device of the returned tensors). Both give the
+    same observation groups, rewards, resets, randomization and curriculum
+    (``docs/simulator.md``, "Backends").
     """
     from atros_wbc.sim.env import Go2WEnv
 
     base = {"num_envs": num_envs, "terrain": terrain, "seed": seed}
     cfg = with_overrides(EnvConfig(), {**base, **overrides})
-    return Go2WEnv(cfg, device=device)
+    return Go2WEnv(cfg, device=device, backend=backend)
 
 
 __all__ = ["EnvConfig", "add_flat_ground", "add_heightfield", "flat_scene", "make_env"]

@@ -78,6 +78,10 @@ class BatchedSim:
         except Exception:
             pass
 
+    def models_changed(self, env_ids: np.ndarray) -> None:
+        """Note that the models of ``env_ids`` were written to (nothing to do here: the rollout
+        reads the models themselves)."""
+
     def set_state(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Write ``qpos (k, nq)``, ``qvel (k, nv)`` into the rows ``env_ids``; time restarts at 0
         and the sensors of those rows are refreshed by a forward pass."""

@@ -57,14 +57,20 @@ from atros_wbc.sim.terrain import (
 )
 
 ACTION_CLIP = 100.0
+BACKENDS: tuple[str, ...] = ("native", "warp")
+"""Physics backends: ``native`` (``mujoco.rollout`` on CPU threads, the default) and ``warp``
+(MuJoCo Warp on a GPU or Warp's CPU device; the optional ``warp`` extra)."""
 
 
 class Go2WEnv(VecEnv):
     """Batched Go2W environment; see :func:`atros_wbc.sim.make_env` for construction."""
 
-    def __init__(self, cfg: EnvConfig, device: str = "cpu") -> None:
+    def __init__(self, cfg: EnvConfig, device: str = "cpu", backend: str = "native") -> None:
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
         self.cfg = cfg
         self.device = device
+        self.backend = backend
         self.num_envs = n = cfg.num_envs
         self.num_actions = NUM_JOINTS
         self.max_episode_length = cfg.max_episode_length
@@ -96,7 +102,12 @@ class Go2WEnv(VecEnv):
         self.ground.add_to_spec(spec)
         add_env_sensors(spec)
         model = compile_model(spec, "pd")
-        self.sim = BatchedSim(model, n, cfg.decimation, cfg.num_threads)
+        if backend == "warp":  # the same batch on MuJoCo Warp (optional extra)
+            from atros_wbc.sim.warp_backend import make_warp_sim
+
+            self.sim = make_warp_sim(spec, model, self.ground, n, cfg.decimation, device)
+        else:
+            self.sim = BatchedSim(model, n, cfg.decimation, cfg.num_threads)
         self.ground.bind(self.sim.models)
         self.sensors = SensorLayout.from_model(model)
         self._nominal = NominalModel.from_model(model, self.ground.geom_ids(model))
@@ -162,7 +173,7 @@ class Go2WEnv(VecEnv):
         diverged = self.sim.step(action_to_ctrl(action), self.domain.delay) | bad_action
         self.episode_length_buf += 1
         self._read_state()
-        self.ground.follow(self.state.base_pos[:, :2])
+        self._follow_ground()
 
         st = self.state
         fallen = fell(st, self.cfg.termination) & ~diverged
@@ -212,10 +223,11 @@ class Go2WEnv(VecEnv):
                 "diverged": diverged,
             },
         }
+        extras["time_outs"] = extras["time_outs"].to(self.device)
         return (
             self._obs,
-            torch.from_numpy(reward.astype(np.float32)),
-            torch.from_numpy(done),
+            torch.from_numpy(reward.astype(np.float32)).to(self.device),
+            torch.from_numpy(done).to(self.device),
             extras,
         )
 
@@ -303,6 +315,7 @@ class Go2WEnv(VecEnv):
         for f, values in state["models"].items():
             for model, value in zip(self.sim.models, values, strict=True):
                 getattr(model, f)[...] = value
+        self.sim.models_changed(np.arange(self.num_envs))
         # the constants MuJoCo derives from the masses (subtree masses, dof_M0, invweight0,
         # actuator_acc0, the inertial-frame bounding boxes), as randomize() left them
         scratch = mujoco.MjData(self.sim.models[0])
@@ -317,6 +330,7 @@ class Go2WEnv(VecEnv):
         self._obs = TensorDict(
             {k: torch.from_numpy(v.copy()) for k, v in state["obs"].items()},
             batch_size=[self.num_envs],
+            device=self.device,
         )
 
     # =========================================================================================
@@ -334,6 +348,16 @@ class Go2WEnv(VecEnv):
             self.sensors,
             self.ground,
         )
+
+    def _follow_ground(self) -> None:
+        """Move the ground windows after the robots; tell the batch whose models changed."""
+        ground = self.ground
+        window, boxes = ground.window_index.copy(), ground.box_center.copy()
+        ground.follow(self.state.base_pos[:, :2])
+        if len(window):
+            moved = (ground.window_index != window).any(axis=1)
+            moved |= (ground.box_center != boxes).any(axis=1)
+            self.sim.models_changed(np.flatnonzero(moved))
 
     def _out_of_bounds(self) -> np.ndarray:
         if self.ground.is_plane:
@@ -382,6 +406,7 @@ class Go2WEnv(VecEnv):
                 "velocity_target": as_tensor(st.base_lin_vel_b),
             },
             batch_size=[self.num_envs],
+            device=self.device,
         )
 
     # =========================================================================================

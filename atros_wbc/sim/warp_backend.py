@@ -1,0 +1,342 @@
+"""The Warp backend: the batch of :mod:`atros_wbc.sim.batch` stepped by MuJoCo Warp.
+
+:class:`WarpSim` is a :class:`~atros_wbc.sim.batch.BatchedSim` whose physics runs in
+``mujoco_warp`` (one ``Model``/``Data`` pair with ``nworld = num_envs``) on a Warp device
+(``"cuda:0"`` or Warp's CPU device ``"cpu"``). Everything above the physics is shared with the
+native backend: :class:`~atros_wbc.sim.env.Go2WEnv` keeps its host ``MjModel`` per environment,
+randomization and the ground windows keep writing into them, and the observations, rewards,
+terminations and curriculum read the same :class:`~atros_wbc.sim.sim_state.SimState` rows.
+
+Per policy step the batch crosses between host and device once each way: the state rows,
+warm starts, per-world model fields that changed (resets, re-posed box pools) and the
+``(N, decimation, nu)`` targets go up; the ``decimation`` physics steps run on the device with
+the per-substep states and sensors gathered there (torch views of the Warp arrays); the
+``(N, decimation, state + sensors)`` block comes back down.
+
+Ground. Per-world model fields (``body_pos``, ``geom_pos``, ``geom_size``, ``geom_aabb``,
+``geom_rbound``, friction, solref, masses, gains) carry each environment's box pool and
+randomization as on the native backend. Height-field *data* is one array for all worlds in
+MuJoCo Warp, so the device model carries the whole world height map as one static height field
+(the per-environment 8 m windows of the native backend would differ between worlds); its
+samples sit exactly where the windows' samples do, and it is lowered out of reach wherever the
+native backend lowers the window (under stair boxes). Parked pool geoms keep collisions on
+(``geom_contype`` is shared between worlds) and lie 5 m below the lowest terrain, out of reach.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from atros_wbc.sim.batch import BatchedSim
+from atros_wbc.sim.ground import GROUND_NAME, Ground
+
+WORLD_FIELDS: tuple[str, ...] = (
+    "body_pos",
+    "body_ipos",
+    "body_mass",
+    "body_inertia",
+    "body_subtreemass",
+    "body_invweight0",
+    "dof_frictionloss",
+    "dof_invweight0",
+    "geom_pos",
+    "geom_size",
+    "geom_aabb",
+    "geom_rbound",
+    "geom_friction",
+    "geom_solref",
+    "actuator_gainprm",
+    "actuator_biasprm",
+    "actuator_acc0",
+)
+"""``MjModel`` fields with a per-world copy on the device: what randomization
+(:func:`~atros_wbc.sim.randomization.randomize` and the ``mj_setConst`` it runs) and the ground
+windows (:class:`~atros_wbc.sim.ground.Ground`) write into the host models."""
+
+CONTACTS_PER_WORLD = 96
+"""Contact slots per world (``naconmax = CONTACTS_PER_WORLD x N``): a robot on a stair edge
+makes about 20 contacts (4 wheels on two boxes, calves, hfield), so a world may have several
+times that before the shared pool overflows."""
+CONSTRAINTS_PER_WORLD = 512
+"""Constraint rows per world (pyramidal cones: 4 rows per condim-3 contact, plus friction loss
+and joint limits)."""
+
+
+@dataclass(frozen=True)
+class WarpOptions:
+    """How the Warp backend allocates its device arrays (per world)."""
+
+    contacts_per_world: int = CONTACTS_PER_WORLD
+    constraints_per_world: int = CONSTRAINTS_PER_WORLD
+
+
+def require_warp():
+    """Import ``warp`` and ``mujoco_warp``, or raise ``ImportError`` naming the extra."""
+    try:
+        import mujoco_warp
+        import warp
+    except ImportError as exc:  # pragma: no cover - depends on the installation
+        raise ImportError(
+            "the Warp backend needs the optional extra: pip install 'atros-wbc[warp]' "
+            f"(mujoco-warp); import failed: {exc}"
+        ) from exc
+    return warp, mujoco_warp
+
+
+def shared_ground_spec(spec: mujoco.MjSpec, ground: Ground) -> mujoco.MjSpec:
+    """A copy of the environment's ``spec`` whose height-field window is the whole world height
+    map (same sample positions, elevation scale and base), for the device model; ``spec``
+    itself is not changed. A plane or a terrain without a height field returns a plain copy."""
+    device_spec = spec.copy()
+    if ground.is_plane:
+        return device_spec
+    hm = ground.terrain.heightmap
+    ny, nx = hm.shape
+    res = hm.resolution
+    hfield = device_spec.hfield(GROUND_NAME)
+    half_x, half_y = (nx - 1) * res / 2, (ny - 1) * res / 2
+    hfield.nrow, hfield.ncol = ny, nx
+    hfield.size = [half_x, half_y, ground._elevation, hfield.size[3]]
+    hfield.userdata = ground._normalized.ravel().tolist()
+    return device_spec
+
+
+def make_warp_sim(
+    spec: mujoco.MjSpec,
+    model: mujoco.MjModel,
+    ground: Ground,
+    num_envs: int,
+    decimation: int,
+    device: str = "cpu",
+    options: WarpOptions | None = None,
+) -> WarpSim:
+    """The Warp batch of the environment whose ``spec`` compiled to ``model`` with ``ground``.
+
+    The device model is ``spec`` with the whole-map height field (:func:`shared_ground_spec`),
+    placed at the map's centre; the ground body's horizontal position and the height-field
+    geom's pose and extent stay the device's, its height (raised, or lowered under boxes)
+    follows the host models."""
+    from atros_wbc.robot.model import compile_model
+
+    device_model = model
+    keep: dict[str, np.ndarray] = {}
+    if not ground.is_plane:
+        device_spec = shared_ground_spec(spec, ground)
+        device_spec.body(GROUND_NAME).pos = [*shared_ground_xy(ground), 0.0]
+        device_model = compile_model(device_spec, "pd")
+        body, geom = model.body(GROUND_NAME).id, model.geom(GROUND_NAME).id
+        keep["body_pos"] = np.zeros(model.body_pos.shape, dtype=bool)
+        keep["body_pos"][body, :2] = True
+        for name in ("geom_pos", "geom_size", "geom_aabb", "geom_rbound"):
+            mask = np.zeros(getattr(model, name).shape, dtype=bool)
+            mask[geom] = True
+            keep[name] = mask
+    return WarpSim(
+        model,
+        num_envs,
+        decimation,
+        device=device,
+        device_model=device_model,
+        keep=keep,
+        options=options,
+    )
+
+
+def shared_ground_xy(ground: Ground) -> np.ndarray:
+    """World ``(x, y)`` [m] of the centre of the whole-map height field."""
+    hm = ground.terrain.heightmap
+    ny, nx = hm.shape
+    res = hm.resolution
+    return np.asarray(hm.origin, dtype=float) + np.array([nx - 1, ny - 1]) * res / 2
+
+
+class WarpSim(BatchedSim):
+    """``num_envs`` environments stepped as the worlds of one MuJoCo Warp model.
+
+    ``model``: the host model of one environment (the native backend's, height-field window
+    included); ``device_model``: the same model with the device's ground (see
+    :func:`shared_ground_spec`); ``keep``: per field of :data:`WORLD_FIELDS`, a boolean mask
+    of the entries (same shape as the field) whose device values are never overwritten from
+    the host models (the whole-map height field's pose and extent).
+    The host arrays (:attr:`state`, :attr:`sensors`, :attr:`substep_state`, ...) have the
+    native backend's layout and meaning."""
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        num_envs: int,
+        decimation: int,
+        device: str = "cpu",
+        device_model: mujoco.MjModel | None = None,
+        keep: dict[str, np.ndarray] | None = None,
+        options: WarpOptions | None = None,
+    ) -> None:
+        super().__init__(model, num_envs, decimation, num_threads=1)
+        wp, mjw = require_warp()
+        import torch
+
+        self._wp, self._mjw, self._torch = wp, mjw, torch
+        options = options or WarpOptions()
+        device_model = model if device_model is None else device_model
+        _check_same_layout(model, device_model)
+        self.device = device
+        self._keep = {
+            name: (mask, getattr(device_model, name)[mask]) for name, mask in (keep or {}).items()
+        }
+        self._dirty = np.ones(num_envs, dtype=bool)  # every world's fields go up before step 1
+        self._static_geoms = _static_geoms(device_model)
+        self._static_bodies = device_model.geom_bodyid[self._static_geoms]
+        n = num_envs
+        with wp.ScopedDevice(device):
+            data = mujoco.MjData(device_model)
+            mujoco.mj_forward(device_model, data)
+            self._m = mjw.put_model(device_model, batch_sizes=dict.fromkeys(WORLD_FIELDS, n))
+            self._d = mjw.put_data(
+                device_model,
+                data,
+                nworld=n,
+                naconmax=options.contacts_per_world * n,
+                njmax=options.constraints_per_world,
+            )
+        self._tdevice = (
+            torch.device("cuda", wp.get_device(device).ordinal)
+            if (wp.get_device(device).is_cuda)
+            else torch.device("cpu")
+        )
+        view = wp.to_torch
+        d = self._d
+        self._qpos, self._qvel, self._time = view(d.qpos), view(d.qvel), view(d.time)
+        self._ctrl, self._sensordata = view(d.ctrl), view(d.sensordata)
+        self._qacc_warmstart = view(d.qacc_warmstart)
+        self._geom_xpos = view(d.geom_xpos)
+        self._fields = {name: view(getattr(self._m, name)) for name in WORLD_FIELDS}
+        nstate = self.state.shape[1]
+        self._dev_out = torch.zeros(
+            (n, decimation, nstate + model.nsensordata), dtype=torch.float64, device=self._tdevice
+        )
+        self._nstate = nstate
+
+    # --- host -> device ---------------------------------------------------------------------
+    def models_changed(self, env_ids: np.ndarray) -> None:
+        """Mark the host models of ``env_ids`` as changed: their per-world fields are uploaded
+        before the next step."""
+        self._dirty[np.atleast_1d(env_ids)] = True
+
+    def set_state(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        super().set_state(env_ids, qpos, qvel)
+        self.models_changed(env_ids)  # a reset re-randomizes and recentres the ground first
+
+    def _upload_models(self) -> None:
+        ids = np.flatnonzero(self._dirty)
+        if ids.size == 0:
+            return
+        torch = self._torch
+        index = torch.from_numpy(ids).to(self._tdevice)
+        hosts = {}
+        for name, dev in self._fields.items():
+            host = np.stack([getattr(self.models[i], name) for i in ids])
+            if name in self._keep:
+                mask, value = self._keep[name]
+                host[:, mask] = value
+            hosts[name] = host
+            dev[index] = torch.from_numpy(host.reshape((ids.size, *dev.shape[1:]))).to(dev)
+        # MuJoCo Warp poses world-welded geoms once, when the Data is made: pose the moved
+        # ground geoms here (their bodies hang from the world, unrotated, as the geoms do)
+        geoms = self._static_geoms
+        xpos = hosts["body_pos"][:, self._static_bodies] + hosts["geom_pos"][:, geoms]
+        rows = self._geom_xpos[index]
+        rows[:, torch.from_numpy(geoms)] = torch.from_numpy(xpos).to(rows)
+        self._geom_xpos[index] = rows
+        self._dirty[:] = False
+
+    # --- stepping ---------------------------------------------------------------------------
+    def step(self, ctrl: np.ndarray, delay: np.ndarray) -> np.ndarray:
+        """As :meth:`BatchedSim.step`, on the device."""
+        torch, wp = self._torch, self._wp
+        held = self._substep < delay[:, None, None]
+        np.copyto(self._control, ctrl[:, None, :])
+        np.copyto(self._control, self.prev_ctrl[:, None, :], where=held)
+        start_time = self.time.copy()
+        bad_input = ~np.isfinite(self.state).all(axis=1)
+        if bad_input.any():
+            self.state[bad_input] = 0.0
+            self.warmstart[bad_input] = 0.0
+            self.qpos[bad_input] = self.models[0].qpos0
+        self._upload_models()
+        dev = self._tdevice
+        self._time.copy_(torch.from_numpy(self.time).to(dev))
+        self._qpos.copy_(torch.from_numpy(self.qpos).to(dev))
+        self._qvel.copy_(torch.from_numpy(self.qvel).to(dev))
+        self._qacc_warmstart.copy_(torch.from_numpy(self.warmstart).to(dev))
+        control = torch.from_numpy(self._control).to(dev)
+        out, ns, nq = self._dev_out, self._nstate, self.nq
+        self._sync_torch()
+        with wp.ScopedDevice(self.device):
+            for k in range(self.decimation):
+                self._ctrl.copy_(control[:, k])
+                self._sync_torch()
+                self._mjw.step(self._m, self._d)
+                wp.synchronize_device(self.device)
+                out[:, k, 0] = self._time
+                out[:, k, 1 : 1 + nq] = self._qpos
+                out[:, k, 1 + nq : ns] = self._qvel
+                out[:, k, ns:] = self._sensordata
+        host = out.cpu().numpy()
+        self.substep_state[...] = host[..., :ns]
+        self.substep_sensors[...] = host[..., ns:]
+        np.copyto(self.state, self.substep_state[:, -1])
+        np.copyto(self.sensors, self.substep_sensors[:, -1])
+        np.copyto(self.prev_ctrl, ctrl)
+        if self.decimation > 1:
+            np.subtract(self.substep_qvel[:, -1], self.substep_qvel[:, -2], out=self.warmstart)
+            self.warmstart /= self.dt
+        expected = start_time + self.decimation * self.dt
+        stalled = np.abs(self.time - expected) > 0.5 * self.dt
+        return bad_input | stalled | ~np.isfinite(self.state).all(axis=1)
+
+    def _sync_torch(self) -> None:
+        if self._tdevice.type == "cuda":
+            self._torch.cuda.synchronize(self._tdevice)
+
+
+def _static_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """Ids of the geoms on bodies that hang unrotated from the world body (the ground
+    bodies), whose world position is ``body_pos + geom_pos``; ``ValueError`` if one of them is
+    rotated (its pose would need the rotations)."""
+    bodies = np.flatnonzero((model.body_parentid == 0) & (model.body_weldid == 0))
+    bodies = bodies[bodies > 0]
+    geoms = np.flatnonzero(np.isin(model.geom_bodyid, bodies))
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+    rotated = ~np.all(model.body_quat[model.geom_bodyid[geoms]] == identity, axis=1)
+    rotated |= ~np.all(model.geom_quat[geoms] == identity, axis=1)
+    if rotated.any():
+        raise ValueError(
+            f"ground geoms {geoms[rotated].tolist()} are rotated; WarpSim poses only unrotated ones"
+        )
+    return geoms
+
+
+def _check_same_layout(a: mujoco.MjModel, b: mujoco.MjModel) -> None:
+    """The device model must differ from the host model in its height-field data only."""
+    for size in ("nq", "nv", "nu", "nbody", "ngeom", "nsensordata", "nhfield"):
+        if getattr(a, size) != getattr(b, size):
+            raise ValueError(
+                f"device model {size} = {getattr(b, size)} differs from the host model's "
+                f"{getattr(a, size)}"
+            )
+
+
+__all__ = [
+    "CONSTRAINTS_PER_WORLD",
+    "CONTACTS_PER_WORLD",
+    "WORLD_FIELDS",
+    "WarpOptions",
+    "WarpSim",
+    "make_warp_sim",
+    "require_warp",
+    "shared_ground_spec",
+    "shared_ground_xy",
+]

@@ -2,8 +2,10 @@
 # Create the project's virtual environment (.venv) and install atros-wbc into it (editable).
 #
 #   bash scripts/setup.sh          # runtime dependencies
-#   bash scripts/setup.sh --test   # plus the test tools (pytest, hypothesis, ruff) and the
+#   bash scripts/setup.sh --test   # plus the test tools (pytest, hypothesis, ruff), the
 #                                  # hardware extra (Unitree SDK2 + cyclonedds: the DDS tests)
+#                                  # and the warp extra (MuJoCo Warp: the backend parity tests)
+#   bash scripts/setup.sh --warp   # runtime dependencies and the MuJoCo Warp backend
 #
 # torch is installed first, pinned to a tested release, so that no other package pulls an
 # unpinned (multi-GB CUDA) build. On a CPU-only machine without a local wheel, pick the CPU build:
@@ -20,8 +22,9 @@ TORCH_VERSION=${TORCH_VERSION:-2.13.0}
 extras=""
 case "${1:-}" in
   "") ;;
-  --test) extras="[test,hardware]" ;;
-  *) echo "usage: bash scripts/setup.sh [--test]" >&2; exit 2 ;;
+  --test) extras="[test,hardware,warp]" ;;
+  --warp) extras="[warp]" ;;
+  *) echo "usage: bash scripts/setup.sh [--test | --warp]" >&2; exit 2 ;;
 esac
 
 "$PYTHON" -c 'import sys; sys.exit(sys.version_info < (3, 10))' \

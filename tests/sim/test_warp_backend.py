@@ -1,0 +1,128 @@
+"""The Warp backend against the native one on Warp's CPU device: same start, same actions.
+
+MuJoCo Warp computes in float32 and finds contacts with its own narrow phase (a wheel touching
+down on a box edge can get two contact points where native MuJoCo finds one), so the two
+trajectories agree to float32 precision until the first touchdown and then drift by
+millimetres (impacts amplify any difference). The tolerances below are therefore two: tight
+(1e-3 in every observation, 1e-5 in the reward) on the steps before any ground contact, and
+impact-sized (observed maxima about half of them, seed 3) on every step. Resets (time-outs)
+and the randomized per-world model fields must match exactly.
+
+The first run compiles MuJoCo Warp's kernels for the CPU (about 2-3 minutes on two cores,
+cached in ~/.cache/warp afterwards), hence ``slow``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from atros_wbc.sim import make_env
+from atros_wbc.sim.ground import GROUND_NAME
+from atros_wbc.sim.observations import POLICY_DIM, critic_terms, term_slices
+from atros_wbc.sim.warp_backend import WORLD_FIELDS
+
+NUM_ENVS = 4
+STEPS = 30
+EPISODE_STEPS = 20  # episode_length_s 0.4 s at 50 Hz: every environment times out at step 20
+SETTINGS = {"terrain": "stairs_up", "seed": 3, "num_threads": 1, "episode_length_s": 0.4}
+
+CONTACT_FREE_OBS = 1e-3  # float32 physics, no contact yet
+CONTACT_FREE_REWARD = 1e-5
+ANY_POLICY_OBS = 0.35  # policy frame units: joint velocity x 0.05, so 7 rad/s at an impact
+ANY_VELOCITY = 0.1  # m/s, the estimator target (base linear velocity, body frame)
+ANY_REWARD = 2e-3  # per step (rewards are x dt, clipped at 0)
+MEAN_POLICY_OBS = 0.01  # mean |difference| over all steps, worlds and terms
+
+
+@pytest.fixture(scope="module")
+def rollouts():
+    envs = {b: make_env(NUM_ENVS, backend=b, device="cpu", **SETTINGS) for b in ("native", "warp")}
+    rng = np.random.default_rng(0)
+    records: dict[str, list] = {b: [] for b in envs}
+    fields = {}
+    for step in range(STEPS):
+        if step == 1:  # after the first upload: what the device holds for every world
+            fields = {
+                name: (
+                    np.stack([getattr(m, name) for m in envs["warp"].sim.models]),
+                    envs["warp"].sim._fields[name].numpy().copy(),
+                )
+                for name in ("geom_friction", "body_mass", "actuator_gainprm", "geom_pos")
+            }
+        action = np.clip(rng.normal(0.0, 0.5, (NUM_ENVS, 16)), -1.0, 1.0)
+        for backend, env in envs.items():
+            obs, reward, done, _ = env.step(torch.from_numpy(action.astype(np.float32)))
+            records[backend].append(
+                {
+                    **{k: v.numpy().copy() for k, v in obs.items()},
+                    "reward": reward.numpy().copy(),
+                    "done": done.numpy().copy(),
+                }
+            )
+    fields["hfield_geom"] = envs["warp"].sim.models[0].geom(GROUND_NAME).id
+    types = {b: env._terrain_types(np.arange(NUM_ENVS)) for b, env in envs.items()}
+    for env in envs.values():
+        env.close()
+    return records, fields, types, envs["native"].cfg
+
+
+def _stack(records, key):
+    return np.stack([r[key] for r in records])
+
+
+@pytest.mark.slow
+def test_warp_resets_with_the_native_backend_on_a_stair_tile(rollouts):
+    records, _, types, _ = rollouts
+    assert types["warp"] == types["native"] == ["stairs_up"] * NUM_ENVS
+    done_native, done_warp = _stack(records["native"], "done"), _stack(records["warp"], "done")
+    assert np.array_equal(done_native, done_warp)
+    assert done_native[EPISODE_STEPS - 1].all()  # the time-out reset of every world
+    assert done_native.sum() == NUM_ENVS
+
+
+@pytest.mark.slow
+def test_warp_uploads_the_randomized_per_world_fields(rollouts):
+    _, fields, _, _ = rollouts
+    fields = dict(fields)
+    hfield = fields.pop("hfield_geom")
+    for name, (host, device) in fields.items():
+        assert name in WORLD_FIELDS
+        host = host.reshape(device.shape)
+        if name == "geom_pos":  # the whole-map height field keeps its own pose on the device
+            host, device = np.delete(host, hfield, axis=1), np.delete(device, hfield, axis=1)
+        np.testing.assert_allclose(device, host, rtol=1e-6, atol=1e-6, err_msg=name)
+    friction = fields["geom_friction"][0][:, -1, 0]  # a ground geom, one value per world
+    assert np.unique(friction).size == NUM_ENVS  # randomized per world
+
+
+@pytest.mark.slow
+def test_warp_observations_and_rewards_match_native(rollouts):
+    records, _, _, cfg = rollouts
+    critic = term_slices(critic_terms(cfg.observations), POLICY_DIM)
+    native, warp = records["native"], records["warp"]
+    contact = np.zeros((STEPS, NUM_ENVS), dtype=bool)  # ground contact in either backend
+    for rec in (native, warp):
+        obs = _stack(rec, "critic")
+        contact |= obs[:, :, critic["wheel_contact"]].any(axis=2)
+        contact |= obs[:, :, critic["body_collision"]].any(axis=2)
+    # (step, world) rows whose episode has had no contact yet; the observation after a reset
+    # (step EPISODE_STEPS - 1) starts the second episode
+    untouched = np.zeros_like(contact)
+    for start, stop in ((0, EPISODE_STEPS - 1), (EPISODE_STEPS - 1, STEPS)):
+        untouched[start:stop] = np.logical_and.accumulate(~contact[start:stop], axis=0)
+    reward_untouched = untouched.copy()  # a step's reward reads the state before any reset
+    reward_untouched[1:] &= untouched[:-1]
+    assert untouched.sum() >= 8 and contact.sum() >= 60  # both regimes are covered
+    error = {
+        key: np.abs(_stack(native, key) - _stack(warp, key))
+        for key in ("policy", "history", "critic", "velocity_target", "reward")
+    }
+    for key in ("policy", "history", "critic", "velocity_target"):
+        assert error[key][untouched].max() < CONTACT_FREE_OBS, key
+    assert error["reward"][reward_untouched].max() < CONTACT_FREE_REWARD
+    assert error["policy"].max() < ANY_POLICY_OBS
+    assert error["velocity_target"].max() < ANY_VELOCITY
+    assert error["reward"].max() < ANY_REWARD
+    assert error["policy"].mean() < MEAN_POLICY_OBS

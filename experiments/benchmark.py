@@ -2,6 +2,8 @@
 
     python experiments/benchmark.py sim [terrain] [train] [wbc] [safety] [deploy] [--quick]
         [--num-envs N] [--terrain NAME] [--symmetry]
+    python experiments/benchmark.py sim --backend warp [--device cuda:0|cpu]
+        [--sizes 1024,4096,8192] [--steps 30] [--terrain curriculum-stairs]
 
 Areas: ``sim`` (physics limit vs environment vs per-environment baseline, thread-matched and
 single-threaded), ``terrain`` (the box stair curriculum vs the plane vs the same stairs as a
@@ -9,8 +11,11 @@ single-threaded), ``terrain`` (the box stair curriculum vs the plane vs the same
 (whole-body QP tick per mode, the targets judged on the worst), ``safety`` (safety-filter
 call), ``deploy`` (the loop's compute per tick with the physics stamped apart; the command
 period and jitter in-process and over DDS through the sim-to-sim bridge, and the commands'
-arrival at the bridge). Results and the commands that produced them are recorded in
-docs/benchmarks.md; tests/test_benchmarks.py runs every area at its smallest size.
+arrival at the bridge). ``sim --backend warp`` measures the MuJoCo Warp backend instead:
+env-steps/s at each world count of ``--sizes`` on ``--device`` (physics alone and the full
+environment step, randomization on; on Warp's CPU device use a few worlds and steps). Results
+and the commands that produced them are recorded in docs/benchmarks.md; tests/test_benchmarks.py
+runs every area at its smallest size.
 """
 
 from __future__ import annotations
@@ -24,12 +29,23 @@ AREAS = ("sim", "terrain", "train", "wbc", "safety", "deploy")
 
 
 def run_sim(args: argparse.Namespace) -> dict:
+    if args.backend == "warp":
+        from atros_wbc.sim.benchmark import benchmark_warp_sim
+
+        return benchmark_warp_sim(
+            args.sizes, args.steps or 30, args.terrain or "curriculum-stairs", args.device
+        )
     from atros_wbc.sim.benchmark import benchmark_sim
 
     n = args.num_envs or (256 if args.quick else 1024)
     steps, reference_steps = (15, 3) if args.quick else (60, 6)
     terrain = args.terrain or "curriculum"
     return benchmark_sim(n, steps, reference_steps, terrain=terrain, num_threads=args.threads)
+
+
+def _sizes(text: str) -> tuple[int, ...]:
+    """``"1024,4096"`` -> ``(1024, 4096)``; each a positive integer."""
+    return tuple(positive_int(part) for part in text.split(","))
 
 
 def run_terrain(args: argparse.Namespace) -> dict:
@@ -86,7 +102,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--terrain", default=None, help="sim: curriculum, train: flat")
     parser.add_argument("--threads", type=positive_int, default=2)
     parser.add_argument("--symmetry", action="store_true", help="train: mirrored PPO batches")
+    parser.add_argument("--backend", default="native", choices=("native", "warp"), help="sim")
+    parser.add_argument("--device", default="cuda:0", help="sim --backend warp: Warp device")
+    parser.add_argument(
+        "--sizes",
+        type=_sizes,
+        default=(1024, 4096, 8192),
+        help="sim --backend warp: world counts, comma-separated",
+    )
+    parser.add_argument("--steps", type=positive_int, default=None, help="sim --backend warp")
     args = parser.parse_args(argv)
+    if args.backend == "warp" and args.areas != ["sim"]:
+        print("error: --backend warp measures the sim area only", file=sys.stderr)
+        return 2
+    if args.backend == "warp" and not (args.device == "cpu" or args.device.startswith("cuda")):
+        print(f"error: unknown Warp device {args.device!r}; use cpu or cuda:N", file=sys.stderr)
+        return 2
     unknown = [a for a in args.areas if a not in AREAS]
     if unknown:
         valid = ", ".join(AREAS)

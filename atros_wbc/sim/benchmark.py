@@ -336,3 +336,54 @@ def wheel_shape_rates(steps: int = 2000) -> dict[str, float]:
                 best = max(best, steps / (time.perf_counter() - start))
             out[f"{shape} on {world}"] = best
     return out
+
+
+WARP_SIZES: tuple[int, ...] = (1024, 4096, 8192)
+"""World counts of the Warp benchmark (``experiments/benchmark.py sim --backend warp``)."""
+
+
+def benchmark_warp_sim(
+    sizes: tuple[int, ...] = WARP_SIZES,
+    steps: int = 30,
+    terrain: str = "curriculum-stairs",
+    device: str = "cuda:0",
+    seed: int = 0,
+) -> dict[str, float]:
+    """Env-steps/s of the Warp backend at each world count in ``sizes``, on ``device``:
+    ``warp_<N>_physics_steps_per_s`` (:meth:`WarpSim.step` alone with constant targets, the
+    host round trip included) and ``warp_<N>_env_steps_per_s`` (the full environment step,
+    randomization and pushes on, constant zero actions). One env-step is ``decimation`` (4)
+    physics steps. ``steps``: calls timed per size (the best third counts), after two untimed
+    steps that compile kernels and settle the robots."""
+    from atros_wbc.sim.warp_backend import require_warp
+
+    require_warp()
+    torch.set_num_threads(1)
+    result: dict[str, float] = {"device": device, "terrain": terrain}
+    for n in sizes:
+        result.update(_warp_rates(n, steps, terrain, device, seed))
+    result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return result
+
+
+def _warp_rates(n: int, steps: int, terrain: str, device: str, seed: int) -> dict[str, float]:
+    """One world count of :func:`benchmark_warp_sim`."""
+    start = time.perf_counter()
+    env = make_env(n, terrain=terrain, seed=seed, backend="warp", device=device)
+    build_s = time.perf_counter() - start
+    zeros = torch.zeros(n, NUM_JOINTS, device=env.device)
+    for _ in range(2):
+        env.step(zeros)
+    sim = env.sim
+    ctrl = np.tile(action_to_ctrl(np.zeros(NUM_JOINTS)), (n, 1))
+    no_delay = np.zeros(n, dtype=np.int64)
+    saved = sim.state.copy()
+    physics = _rate(lambda: sim.step(ctrl, no_delay), steps, n)
+    sim.state[:] = saved
+    environment = _rate(lambda: env.step(zeros), steps, n)
+    env.close()
+    return {
+        f"warp_{n}_build_s": build_s,
+        f"warp_{n}_physics_steps_per_s": physics,
+        f"warp_{n}_env_steps_per_s": environment,
+    }

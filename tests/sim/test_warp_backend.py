@@ -4,7 +4,7 @@ MuJoCo Warp computes in float32 and finds contacts with its own narrow phase (a 
 down on a box edge can get two contact points where native MuJoCo finds one), so the two
 trajectories agree to float32 precision until the first touchdown and then drift by
 millimetres (impacts amplify any difference). The tolerances below are therefore two: tight
-(1e-3 in every observation, 1e-5 in the reward) on the steps before any ground contact, and
+(1e-5 in every observation and in the reward) on the steps before any ground contact, and
 impact-sized (observed maxima about half of them, seed 3) on every step. Resets (time-outs)
 and the randomized per-world model fields must match exactly.
 
@@ -28,12 +28,12 @@ STEPS = 30
 EPISODE_STEPS = 20  # episode_length_s 0.4 s at 50 Hz: every environment times out at step 20
 SETTINGS = {"terrain": "stairs_up", "seed": 3, "num_threads": 1, "episode_length_s": 0.4}
 
-CONTACT_FREE_OBS = 1e-3  # float32 physics, no contact yet
-CONTACT_FREE_REWARD = 1e-5
+CONTACT_FREE_OBS = 1e-5  # float32 physics, no contact yet (observed 4e-7)
+CONTACT_FREE_REWARD = 1e-5  # observed 2e-6
 ANY_POLICY_OBS = 0.35  # policy frame units: joint velocity x 0.05, so 7 rad/s at an impact
 ANY_VELOCITY = 0.1  # m/s, the estimator target (base linear velocity, body frame)
 ANY_REWARD = 2e-3  # per step (rewards are x dt, clipped at 0)
-MEAN_POLICY_OBS = 0.01  # mean |difference| over all steps, worlds and terms
+MEAN_POLICY_OBS = 0.005  # mean |difference| over all steps, worlds and terms
 
 
 @pytest.fixture(scope="module")

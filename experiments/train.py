@@ -8,12 +8,20 @@
 
     python experiments/train.py --recipe hybrid|no-energy|legged [--run-dir runs/<recipe>]
 
+    python experiments/train.py --backend warp --device cuda:0 --num-envs 4096 \
+        [--stage boxstairs2] [--time-budget-min 10] [--run-dir DIR]
+
 ``--recipe`` runs a named recipe's stages end to end (``atros_wbc.policy.recipes``: each stage
 in its own folder, resumable after a kill, skipped once done; run the same command again to
-continue). Writes TensorBoard logs, ``learning_curve.csv`` and atomic checkpoints
-``model_<it>.pt`` every ``--save-interval`` iterations into the run directory; ``--resume
-RUN_DIR`` continues the run (same settings, from its latest checkpoint) until ``--iterations``
-iterations are done.
+continue). ``--backend warp --device cuda:0`` steps the physics on MuJoCo Warp (the ``warp``
+extra) and trains the networks on that device. ``--stage NAME`` takes a stage of the hybrid recipe:
+its settings (``--num-envs`` and the backend over them) and, as its ``--init-from``, the last
+committed checkpoint of the stage before it (``checkpoints/hybrid-<previous>``).
+``--time-budget-min M`` stops before an iteration that would end later than M minutes after the
+start, writing the last iteration's checkpoint. Writes TensorBoard logs, ``learning_curve.csv``
+and atomic checkpoints ``model_<it>.pt`` every ``--save-interval`` iterations into the run
+directory; ``--resume RUN_DIR`` continues the run (same settings, from its latest checkpoint)
+until ``--iterations`` iterations are done.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from atros_wbc.cli import (
@@ -32,18 +41,39 @@ from atros_wbc.cli import (
     positive_int,
 )
 from atros_wbc.policy.config import VARIANTS
-from atros_wbc.policy.recipes import RECIPES, run_recipe
-from atros_wbc.policy.runner import CheckpointError
+from atros_wbc.policy.recipes import RECIPES, Stage, run_recipe
+from atros_wbc.policy.runner import CheckpointError, latest_checkpoint
 from atros_wbc.policy.train import RunSettings, train
+
+CHECKPOINTS = Path(__file__).resolve().parent.parent / "checkpoints"
+STAGES = {stage.name: stage for stage in RECIPES["hybrid"].stages}
+
+
+def stage_start(name: str) -> tuple[Stage, Path | None]:
+    """The hybrid recipe's stage ``name`` and the committed checkpoint it starts from (the
+    latest of the stage before it, ``checkpoints/hybrid-<previous>``; None for the first)."""
+    stages = RECIPES["hybrid"].stages
+    index = [s.name for s in stages].index(name)
+    if index == 0:
+        return stages[0], None
+    return stages[index], latest_checkpoint(CHECKPOINTS / f"hybrid-{stages[index - 1].name}")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variant", default="hybrid", choices=VARIANTS)
-    parser.add_argument("--num-envs", type=positive_int, default=512)
+    parser.add_argument("--num-envs", type=positive_int, default=None, help="default 512")
     parser.add_argument(
-        "--iterations", type=positive_int, default=500, help="total iterations of the run"
+        "--iterations", type=positive_int, default=None, help="total iterations (default 500)"
     )
+    parser.add_argument("--backend", default="native", choices=("native", "warp"))
+    parser.add_argument(
+        "--device", default=None, help="torch (and with --backend warp, Warp) device"
+    )
+    parser.add_argument(
+        "--time-budget-min", type=positive_float, default=None, help="stop after M minutes"
+    )
+    parser.add_argument("--stage", default=None, help="a stage of the hybrid recipe")
     parser.add_argument("--terrain", default="flat")
     parser.add_argument("--seed", type=nonnegative_int, default=0)
     parser.add_argument("--threads", type=positive_int, default=2)
@@ -119,6 +149,20 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--recipe", default=None, help=f"one of: {', '.join(RECIPES)}")
     args = parser.parse_args(argv)
+    device = args.device or ("cuda:0" if args.backend == "warp" else "cpu")
+    budget_s = None if args.time_budget_min is None else 60.0 * args.time_budget_min
+    if args.stage is not None:
+        if args.stage not in STAGES:
+            print(
+                f"error: unknown stage {args.stage!r}; valid: {', '.join(STAGES)}", file=sys.stderr
+            )
+            return 2
+        if args.recipe is not None or args.resume is not None or args.init_from is not None:
+            print(
+                "error: --stage picks its own start; drop --recipe/--resume/--init-from",
+                file=sys.stderr,
+            )
+            return 2
     if args.recipe is not None:
         if args.recipe not in RECIPES:
             print(
@@ -134,12 +178,37 @@ def main(argv: list[str] | None = None) -> int:
             run_dir = args.run_dir or Path("runs") / args.recipe
             final = run_recipe(RECIPES[args.recipe], run_dir)
             print(f"recipe {args.recipe} done: {final}")
+        elif args.stage is not None:
+            stage, init_from = stage_start(args.stage)
+            settings = replace(
+                stage.settings,
+                num_envs=args.num_envs or stage.settings.num_envs,
+                num_threads=args.threads,
+                backend=args.backend,
+                device=device,
+            )
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            run_dir = args.run_dir or Path("runs") / f"{args.stage}-{args.backend}-{stamp}"
+            train(
+                settings,
+                args.iterations or stage.iterations,
+                run_dir,
+                init_from=init_from,
+                action_std=stage.action_std,
+                time_budget_s=budget_s,
+            )
         elif args.resume is not None:
-            train(RunSettings(), args.iterations, args.resume, resume=True)
+            train(
+                RunSettings(),
+                args.iterations or 500,
+                args.resume,
+                resume=True,
+                time_budget_s=budget_s,
+            )
         else:
             settings = RunSettings(
                 variant=args.variant,
-                num_envs=args.num_envs,
+                num_envs=args.num_envs or 512,
                 terrain=args.terrain,
                 seed=args.seed,
                 num_threads=args.threads,
@@ -152,16 +221,19 @@ def main(argv: list[str] | None = None) -> int:
                 mirror_loss_coef=args.mirror_loss,
                 reward_overrides=args.rewards,
                 command_overrides=args.commands,
+                backend=args.backend,
+                device=device,
             )
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = args.run_dir or Path("runs") / f"{args.variant}-{args.terrain}-{stamp}"
             train(
                 settings,
-                args.iterations,
+                args.iterations or 500,
                 run_dir,
                 init_from=args.init_from,
                 action_std=args.action_std,
                 init_env=args.init_env,
+                time_budget_s=budget_s,
             )
     except (CheckpointError, FileNotFoundError, FileExistsError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -56,6 +56,13 @@ class RunSettings:
     """Command settings over the variant's (:class:`~atros_wbc.sim.config.CommandConfig`
     fields), e.g. ``{"stair_speed": (0.3, 0.8)}``; empty in every run before box stair stage 2."""
 
+    backend: str = "native"
+    """Physics backend of the environment (``make_env``): ``native`` (``mujoco.rollout``, every
+    run before the Warp backend; their ``run.json`` has no such field) or ``warp``."""
+    device: str = "cpu"
+    """Torch device of the networks and, with ``backend="warp"``, the Warp device of the
+    physics (``"cuda:0"``, or ``"cpu"``); the native backend runs on ``"cpu"``."""
+
     reward_overrides: dict[str, Any] = field(default_factory=dict)
     """Reward settings over the variant's (:class:`~atros_wbc.sim.config.RewardConfig` fields;
     ``weights`` merged term by term), e.g. ``{"tracking_sigma": 0.1}`` or ``{"weights":
@@ -79,6 +86,10 @@ class RunSettings:
             raise ValueError(f"mirror_loss_coef must be >= 0, got {self.mirror_loss_coef}")
         if self.mirror_loss_coef and not self.symmetry:
             raise ValueError("mirror_loss_coef needs symmetry=True (the mirror of the batch)")
+        if self.backend not in ("native", "warp"):
+            raise ValueError(f"unknown backend {self.backend!r}; valid: native, warp")
+        if self.backend == "native" and self.device != "cpu":
+            raise ValueError(f"the native backend runs on the cpu, not {self.device!r}")
         lr = self.estimator_learning_rate
         if not (lr > 0.0 and math.isfinite(lr)):
             raise ValueError(f"estimator_learning_rate must be a positive number, got {lr}")
@@ -106,6 +117,8 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
         terrain=settings.terrain,
         seed=settings.seed,
         num_threads=settings.num_threads,
+        backend=settings.backend,
+        device=settings.device,
         **overrides,
     )
     cfg = train_config(
@@ -124,7 +137,7 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
         }
     metadata = {"variant": settings.variant, "terrain": settings.terrain}
     log_dir = str(run_dir) if run_dir is not None else None
-    return PRPNRunner(env, cfg, log_dir=log_dir, device="cpu", metadata=metadata)
+    return PRPNRunner(env, cfg, log_dir=log_dir, device=settings.device, metadata=metadata)
 
 
 def used_run_dir(run_dir: Path) -> bool:
@@ -150,6 +163,7 @@ def train(
     init_from: Path | None = None,
     action_std: float | None = None,
     init_env: bool = False,
+    time_budget_s: float | None = None,
 ) -> PRPNRunner:
     """Train ``settings`` until ``iterations`` iterations are done, in ``run_dir``.
 
@@ -161,6 +175,9 @@ def train(
     shrunk (PPO learns it on from there). ``init_env``: with ``init_from``, the environment
     starts in the checkpoint's state too (terrain levels, command curriculum; same terrain and
     number of environments): a fine-tune of a curriculum policy that keeps its curricula.
+    ``time_budget_s``: stop before an iteration that would end more than this many seconds
+    [s] after the runner was built (the time per iteration measured on the run), saving the
+    last finished iteration's checkpoint; None trains all ``iterations``.
     """
     if action_std is not None and not (action_std > 0.0 and math.isfinite(action_std)):
         raise ValueError(f"action_std must be a positive number, got {action_std}")
@@ -204,5 +221,31 @@ def train(
             "init_env": init_env,
         }
         settings_file.write_text(json.dumps(record, indent=2))
-    runner.learn_until(iterations)
+    if time_budget_s is None:
+        runner.learn_until(iterations)
+    else:
+        learn_within(runner, iterations, time.monotonic() + time_budget_s, settings.save_interval)
     return runner
+
+
+def learn_within(runner: PRPNRunner, iterations: int, deadline: float, save_interval: int) -> None:
+    """Train until ``iterations`` are done or the next iteration would end after ``deadline``
+    (``time.monotonic()`` seconds). Trains in chunks that end on the save interval (each
+    chunk's end writes a checkpoint, as rsl-rl does at the end of ``learn``), the first chunk
+    one iteration long (kernel compilation and the first rollout); a chunk is only as long as
+    the time left allows at the latest chunk's time per iteration."""
+    per_iteration = None
+    while runner.current_learning_iteration < iterations:
+        done = runner.current_learning_iteration
+        left = deadline - time.monotonic()
+        if per_iteration is None:
+            chunk = 1
+        else:
+            chunk = min(int(left // per_iteration), save_interval - done % save_interval)
+        chunk = min(chunk, iterations - done)
+        if chunk < 1 or left <= 0:
+            break
+        start = time.monotonic()
+        runner.learn_until(done + chunk)
+        per_iteration = (time.monotonic() - start) / chunk
+        print(f"time budget: {max(deadline - time.monotonic(), 0.0):.0f} s left", flush=True)

@@ -161,7 +161,10 @@ def recipe_line(record: dict) -> str:
     from atros_wbc.policy.recipes import RECIPES
     from atros_wbc.policy.train import RunSettings
 
-    settings = RunSettings(**{**record["settings"], "num_threads": 2})  # (threads: same results)
+    # threads: same results; backend and device: the same recipe on other hardware
+    settings = RunSettings(
+        **{**record["settings"], "num_threads": 2, "backend": "native", "device": "cpu"}
+    )
     for recipe in RECIPES.values():
         for stage in recipe.stages:
             if dataclasses.replace(stage.settings, num_threads=2) == settings:

@@ -218,7 +218,16 @@ def export_checkpoint(
 
     run_dir = Path(run_dir)
     record = json.loads((run_dir / "run.json").read_text())
-    settings = RunSettings(**{**record["settings"], "num_envs": 1, "num_threads": 1})
+    # the policy is the same on either physics backend: rebuild it on the native one, on the CPU
+    settings = RunSettings(
+        **{
+            **record["settings"],
+            "num_envs": 1,
+            "num_threads": 1,
+            "backend": "native",
+            "device": "cpu",
+        }
+    )
     path = run_dir / checkpoint if checkpoint else latest_checkpoint(run_dir)
     with contextlib.redirect_stdout(io.StringIO()):
         runner = build_runner(settings, None)

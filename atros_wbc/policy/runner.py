@@ -229,7 +229,8 @@ class PRPNRunner(OnPolicyRunner):
     ) -> dict:
         """Load a checkpoint; the next iteration continues after the saved one."""
         try:
-            state = torch.load(path, weights_only=False, map_location=map_location)
+            # tensors onto this runner's device (a run trained on a GPU loads on a CPU too)
+            state = torch.load(path, weights_only=False, map_location=map_location or self.device)
         except (OSError, RuntimeError, EOFError, pickle.UnpicklingError) as exc:
             raise CheckpointError(f"cannot read checkpoint {path}: {exc}") from exc
         check_layout(state.get("layout", {}), self.layout(), path)
@@ -281,7 +282,7 @@ def load_env_state(runner: PRPNRunner, path: str | Path) -> None:
 def strip_checkpoint(path: str | Path, out: str | Path) -> Path:
     """Write a copy of checkpoint ``path`` without the environment state (a few MB instead of
     tens): enough to continue training with ``--init-from`` (a new run, not bit-identical)."""
-    state = torch.load(path, weights_only=False)
+    state = torch.load(path, weights_only=False, map_location="cpu")  # portable: CPU tensors
     state.pop("env_state", None)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,123 @@
+"""The tools around the Warp backend: the time-boxed training, the benchmark and the GPU burst
+script (run here on Warp's CPU device with tiny sizes)."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from atros_wbc.policy.train import RunSettings, train
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _run(
+    args: list[str], env: dict | None = None, timeout: float = 60
+) -> subprocess.CompletedProcess:
+    return subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def _env() -> dict:
+    return {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+
+
+def test_a_time_budget_stops_training_and_leaves_the_last_checkpoint(tmp_path):
+    settings = RunSettings(num_envs=8, terrain="flat", num_threads=1, save_interval=50)
+    start = time.monotonic()
+    runner = train(settings, 10_000, tmp_path / "run", time_budget_s=6.0)
+    wall = time.monotonic() - start
+    done = runner.current_learning_iteration
+    assert 2 <= done < 10_000
+    rows = list(csv.DictReader((tmp_path / "run" / "learning_curve.csv").open()))
+    assert len(rows) == done
+    last = tmp_path / "run" / f"model_{done - 1}.pt"
+    state = torch.load(last, weights_only=False)
+    assert state["iter"] == done - 1 and "env_state" in state
+    per_iteration = float(rows[-1]["wall_time_s"]) / done
+    assert wall < 6.0 + 30.0 + 3 * per_iteration  # the build (seconds) + at most a chunk over
+
+
+def test_train_cli_rejects_a_gpu_device_for_the_native_backend():
+    result = _run([sys.executable, "experiments/train.py", "--device", "cuda:0"], env=_env())
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "error: the native backend runs on the cpu, not 'cuda:0'"
+    ]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--backend", "warp", "--device", "tpu"], "unknown Warp device 'tpu'"),
+        (["--backend", "warp", "--sizes", "16,0"], "0 must be at least 1"),
+    ],
+)
+def test_warp_benchmark_cli_rejects_bad_input(args, message):
+    result = _run([sys.executable, "experiments/benchmark.py", "sim", *args], env=_env())
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["0", "--stage", "boxstairs2", "--out", "x"], "MINUTES must be a positive number"),
+        (["1", "--out", "x"], "give --stage NAME or --init-from CHECKPOINT"),
+        (["1", "--stage", "a", "--init-from", "b", "--out", "x"], "not both"),
+        (["1", "--init-from", "missing.pt", "--out", "x"], "checkpoint 'missing.pt' not found"),
+        (["1", "--stage", "boxstairs2", "--bogus", "2"], "unknown option '--bogus'"),
+    ],
+)
+def test_gpu_burst_rejects_bad_input_before_installing(args, message):
+    result = _run(["bash", "scripts/gpu_burst.sh", *args], env=_env())
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr
+
+
+@pytest.mark.slow
+def test_warp_benchmark_prints_a_rate_per_world_count():
+    from atros_wbc.sim.benchmark import benchmark_warp_sim
+
+    result = benchmark_warp_sim((2, 3), steps=3, terrain="stairs_up", device="cpu")
+    for n in (2, 3):
+        assert result[f"warp_{n}_physics_steps_per_s"] > 0
+        assert (
+            0 < result[f"warp_{n}_env_steps_per_s"] < 10 * result[f"warp_{n}_physics_steps_per_s"]
+        )
+
+
+@pytest.mark.slow
+def test_gpu_burst_trains_for_its_budget_on_the_cpu_and_leaves_its_outputs(tmp_path):
+    out = tmp_path / "burst"
+    env = {**_env(), "BURST_PYTHON": sys.executable}
+    args = ["1", "--stage", "boxstairs2", "--out", str(out), "--device", "cpu"]
+    args += ["--num-envs", "4", "--bench-sizes", "2", "--bench-steps", "3"]
+    start = time.monotonic()
+    result = _run(["bash", "scripts/gpu_burst.sh", *args], env=env, timeout=900)
+    wall = time.monotonic() - start
+    assert result.returncode == 0, result.stderr[-2000:]
+    rows = list(csv.DictReader((out / "learning_curve.csv").open()))
+    iterations = len(rows)
+    assert iterations >= 2
+    policy = out / f"model_{iterations - 1}.pt"
+    state = torch.load(policy, weights_only=False)
+    assert "env_state" not in state and state["iter"] == iterations - 1  # policy-only
+    assert (out / "learning_curve.png").stat().st_size > 10_000
+    assert (out / "run.json").exists()
+    training = (out / "training.txt").read_text()
+    assert f"iterations: {iterations}" in training and "mean samples/s" in training
+    bench = (out / "benchmark.txt").read_text()
+    assert "warp_2_env_steps_per_s" in bench and "device                             cpu" in bench
+    # the budget: the iterations used most of the minute and stopped within about an
+    # iteration of it (the first iteration compiles the kernels on a fresh cache)
+    trained = float(rows[-1]["wall_time_s"])  # s, sum of the iterations' times
+    per_iteration = (trained - float(rows[0]["wall_time_s"])) / (iterations - 1)
+    assert 30.0 <= trained <= 60.0 + 2 * per_iteration
+    assert wall < 600.0

@@ -25,6 +25,7 @@ native backend lowers the window (under stair boxes). Parked pool geoms keep col
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import mujoco
@@ -212,6 +213,9 @@ class WarpSim(BatchedSim):
         self._ctrl, self._sensordata = view(d.ctrl), view(d.sensordata)
         self._qacc_warmstart = view(d.qacc_warmstart)
         self._geom_xpos = view(d.geom_xpos)
+        self._nacon, self._nefc = view(d.nacon), view(d.nefc)
+        self.naconmax, self.njmax = options.contacts_per_world * n, options.constraints_per_world
+        self.overflow_count = 0  # policy steps whose shared contact pool overflowed
         self._fields = {name: view(getattr(self._m, name)) for name in WORLD_FIELDS}
         nstate = self.state.shape[1]
         self._dev_out = torch.zeros(
@@ -274,6 +278,8 @@ class WarpSim(BatchedSim):
         control = torch.from_numpy(self._control).to(dev)
         out, ns, nq = self._dev_out, self._nstate, self.nq
         self._sync_torch()
+        peak_nefc = torch.zeros_like(self._nefc)
+        peak_nacon = torch.zeros_like(self._nacon)
         with wp.ScopedDevice(self.device):
             for k in range(self.decimation):
                 self._ctrl.copy_(control[:, k])
@@ -284,7 +290,22 @@ class WarpSim(BatchedSim):
                 out[:, k, 1 : 1 + nq] = self._qpos
                 out[:, k, 1 + nq : ns] = self._qvel
                 out[:, k, ns:] = self._sensordata
+                torch.maximum(peak_nefc, self._nefc, out=peak_nefc)
+                torch.maximum(peak_nacon, self._nacon, out=peak_nacon)
         host = out.cpu().numpy()
+        # constraint rows or contacts beyond the allocation were dropped: those worlds' steps
+        # are not MuJoCo's, so they count as diverged (a world's rows; the shared contact pool:
+        # every world, which the sizes make rare)
+        overflow = peak_nefc.cpu().numpy() > self.njmax
+        if int(peak_nacon.cpu()[0]) > self.naconmax:
+            self.overflow_count += 1
+            warnings.warn(
+                f"MuJoCo Warp contact pool overflow ({int(peak_nacon.cpu()[0])} contacts > "
+                f"{self.naconmax}): every world is reset; raise WarpOptions.contacts_per_world",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            overflow[:] = True
         self.substep_state[...] = host[..., :ns]
         self.substep_sensors[...] = host[..., ns:]
         np.copyto(self.state, self.substep_state[:, -1])
@@ -295,7 +316,7 @@ class WarpSim(BatchedSim):
             self.warmstart /= self.dt
         expected = start_time + self.decimation * self.dt
         stalled = np.abs(self.time - expected) > 0.5 * self.dt
-        return bad_input | stalled | ~np.isfinite(self.state).all(axis=1)
+        return bad_input | stalled | overflow | ~np.isfinite(self.state).all(axis=1)
 
     def _sync_torch(self) -> None:
         if self._tdevice.type == "cuda":

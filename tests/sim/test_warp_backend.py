@@ -126,3 +126,21 @@ def test_warp_observations_and_rewards_match_native(rollouts):
     assert error["velocity_target"].max() < ANY_VELOCITY
     assert error["reward"].max() < ANY_REWARD
     assert error["policy"].mean() < MEAN_POLICY_OBS
+
+
+@pytest.mark.slow
+def test_warp_worlds_past_their_constraint_allocation_reset_as_diverged():
+    env = make_env(2, backend="warp", device="cpu", **SETTINGS)
+    zeros = torch.zeros(2, 16)
+    for _ in range(8):  # onto the ground: every world has contact rows
+        env.step(zeros)
+    rows = env.sim._nefc.numpy().copy()
+    assert (rows > 8).all()
+    env.sim.njmax = 8  # as if 8 rows per world had been allocated
+    _, _, done, extras = env.step(zeros)
+    assert extras["terminal"]["diverged"].all() and done.all()
+    assert extras["log"]["/faults/diverged_resets"] == 2.0
+    env.sim.njmax = rows.max() + 100
+    _, _, done, extras = env.step(zeros)
+    assert not extras["terminal"]["diverged"].any()
+    env.close()

@@ -14,6 +14,7 @@ cached in ~/.cache/warp afterwards), hence ``slow``.
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 import torch
@@ -33,12 +34,15 @@ CONTACT_FREE_REWARD = 1e-5  # observed 2e-6
 ANY_POLICY_OBS = 0.35  # policy frame units: joint velocity x 0.05, so 7 rad/s at an impact
 ANY_VELOCITY = 0.1  # m/s, the estimator target (base linear velocity, body frame)
 ANY_REWARD = 2e-3  # per step (rewards are x dt, clipped at 0)
+PLANE_OBS = 1e-4  # on the plane, every step
+PLANE_CRITIC = 1e-3
+PLANE_REWARD = 2e-5
 MEAN_POLICY_OBS = 0.005  # mean |difference| over all steps, worlds and terms
 
 
-@pytest.fixture(scope="module")
-def rollouts():
-    envs = {b: make_env(NUM_ENVS, backend=b, device="cpu", **SETTINGS) for b in ("native", "warp")}
+def _rollout(settings: dict) -> tuple[dict, dict, dict, object]:
+    """Both backends from the same seed through the same seeded random actions."""
+    envs = {b: make_env(NUM_ENVS, backend=b, device="cpu", **settings) for b in ("native", "warp")}
     rng = np.random.default_rng(0)
     records: dict[str, list] = {b: [] for b in envs}
     fields = {}
@@ -66,6 +70,11 @@ def rollouts():
     for env in envs.values():
         env.close()
     return records, fields, types, envs["native"].cfg
+
+
+@pytest.fixture(scope="module")
+def rollouts():
+    return _rollout(SETTINGS)
 
 
 def _stack(records, key):
@@ -144,3 +153,48 @@ def test_warp_worlds_past_their_constraint_allocation_reset_as_diverged():
     _, _, done, extras = env.step(zeros)
     assert not extras["terminal"]["diverged"].any()
     env.close()
+
+
+@pytest.mark.slow
+def test_warp_matches_native_on_the_plane_to_float32_through_contacts():
+    """On the plane both narrow phases find the same wheel contacts: the backends agree to
+    float32 precision on every step, touchdowns and the reset included."""
+    records, _, _, _ = _rollout({**SETTINGS, "terrain": "flat"})
+    native, warp = records["native"], records["warp"]
+    assert np.array_equal(_stack(native, "done"), _stack(warp, "done"))
+    error = {
+        key: np.abs(_stack(native, key) - _stack(warp, key)).max()
+        for key in ("policy", "critic", "velocity_target", "reward")
+    }
+    assert error["policy"] < PLANE_OBS and error["velocity_target"] < PLANE_OBS
+    assert error["critic"] < PLANE_CRITIC  # contact forces x 0.01: 0.1 N
+    assert error["reward"] < PLANE_REWARD
+
+
+@pytest.mark.slow
+def test_warp_height_field_contacts_lie_on_the_native_ones():
+    """The whole-map height field is the native window's surface: on a grass tile the deepest
+    Warp contact of every wheel touching it lies within 2 mm of one of the native contacts at
+    the same state. (The sets differ otherwise: MuJoCo Warp keeps at most 4 contacts of a
+    geom pair with a height field, native MuJoCo every prism's; shallow ones can be missing.)"""
+    env = make_env(2, backend="warp", device="cpu", **{**SETTINGS, "terrain": "grass"})
+    matched = 0
+    for _ in range(3):
+        env.step(torch.zeros(2, 16))
+        d = env.sim._d
+        count = int(d.nacon.numpy()[0])
+        world, geom = d.contact.worldid.numpy()[:count], d.contact.geom.numpy()[:count]
+        pos, dist = d.contact.pos.numpy()[:count], d.contact.dist.numpy()[:count]
+        for e in range(2):
+            model = env.sim.models[e]
+            data = mujoco.MjData(model)
+            mujoco.mj_setState(model, data, env.sim.state[e], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+            mujoco.mj_forward(model, data)
+            native = np.array([c.pos for c in data.contact]).reshape(-1, 3)
+            for pair in {tuple(g) for g in geom[world == e]}:
+                rows = np.flatnonzero((world == e) & (geom == pair).all(axis=1))
+                deepest = pos[rows[np.argmin(dist[rows])]]
+                assert np.linalg.norm(native - deepest, axis=1).min() < 2e-3
+                matched += 1
+    env.close()
+    assert matched >= 4

@@ -34,9 +34,9 @@ CONTACT_FREE_REWARD = 1e-5  # observed 2e-6
 ANY_POLICY_OBS = 0.35  # policy frame units: joint velocity x 0.05, so 7 rad/s at an impact
 ANY_VELOCITY = 0.1  # m/s, the estimator target (base linear velocity, body frame)
 ANY_REWARD = 2e-3  # per step (rewards are x dt, clipped at 0)
-PLANE_OBS = 1e-4  # on the plane, every step
-PLANE_CRITIC = 1e-3
-PLANE_REWARD = 2e-5
+PLANE_OBS = 1e-4  # on the plane, every step (observed 1.3e-5)
+PLANE_CRITIC = 1e-3  # observed 2.5e-4 (contact forces)
+PLANE_REWARD = 5e-6  # observed 5.4e-7
 MEAN_POLICY_OBS = 0.005  # mean |difference| over all steps, worlds and terms
 
 

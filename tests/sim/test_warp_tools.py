@@ -44,6 +44,22 @@ def test_a_time_budget_stops_training_and_leaves_the_last_checkpoint(tmp_path):
     assert wall < 6.0 + 30.0 + 3 * per_iteration  # the build (seconds) + at most a chunk over
 
 
+def test_a_time_boxed_run_trains_the_same_networks_as_a_plain_one(tmp_path):
+    """Chunked training under a budget (chunks of 1 iteration here) continues the same
+    rollouts and updates: 3 iterations equal 3 plain ones bit for bit, and resuming the
+    budgeted run equals the plain run too."""
+    settings = RunSettings(num_envs=8, terrain="flat", num_threads=1, save_interval=1)
+    plain = train(settings, 3, tmp_path / "plain")
+    boxed = train(settings, 3, tmp_path / "boxed", time_budget_s=3600.0)
+    assert boxed.current_learning_iteration == plain.current_learning_iteration == 3
+    for key, value in plain.alg.actor.state_dict().items():
+        torch.testing.assert_close(value, boxed.alg.actor.state_dict()[key], rtol=0, atol=0)
+    resumed = train(settings, 4, tmp_path / "boxed", resume=True, time_budget_s=3600.0)
+    plain = train(settings, 4, tmp_path / "plain", resume=True)
+    for key, value in plain.alg.actor.state_dict().items():
+        torch.testing.assert_close(value, resumed.alg.actor.state_dict()[key], rtol=0, atol=0)
+
+
 def test_train_cli_rejects_a_gpu_device_for_the_native_backend():
     result = _run([sys.executable, "experiments/train.py", "--device", "cuda:0"], env=_env())
     assert result.returncode == 2

@@ -72,6 +72,10 @@ class WarpOptions:
 
     contacts_per_world: int = CONTACTS_PER_WORLD
     constraints_per_world: int = CONSTRAINTS_PER_WORLD
+    cuda_graph: bool = True
+    """On a CUDA device, record one physics step as a CUDA graph at construction and replay it
+    (MuJoCo Warp's own benchmark does so: one launch instead of a few hundred kernel launches
+    from Python per physics step). Ignored on the CPU device."""
 
 
 def require_warp():
@@ -202,11 +206,14 @@ class WarpSim(BatchedSim):
                 naconmax=options.contacts_per_world * n,
                 njmax=options.constraints_per_world,
             )
-        self._tdevice = (
-            torch.device("cuda", wp.get_device(device).ordinal)
-            if (wp.get_device(device).is_cuda)
-            else torch.device("cpu")
-        )
+        cuda = wp.get_device(device).is_cuda
+        ordinal = wp.get_device(device).ordinal
+        self._tdevice = torch.device("cuda", ordinal) if cuda else torch.device("cpu")
+        self._graph = None
+        if cuda and options.cuda_graph:  # recorded, not run: the state does not advance
+            with wp.ScopedDevice(device), wp.ScopedCapture() as capture:
+                mjw.step(self._m, self._d)
+            self._graph = capture.graph
         view = wp.to_torch
         d = self._d
         self._qpos, self._qvel, self._time = view(d.qpos), view(d.qvel), view(d.time)
@@ -284,7 +291,10 @@ class WarpSim(BatchedSim):
             for k in range(self.decimation):
                 self._ctrl.copy_(control[:, k])
                 self._sync_torch()
-                self._mjw.step(self._m, self._d)
+                if self._graph is None:
+                    self._mjw.step(self._m, self._d)
+                else:
+                    wp.capture_launch(self._graph)
                 wp.synchronize_device(self.device)
                 out[:, k, 0] = self._time
                 out[:, k, 1 : 1 + nq] = self._qpos

@@ -4,6 +4,7 @@ script (run here on Warp's CPU device with tiny sizes)."""
 from __future__ import annotations
 
 import csv
+import importlib.util
 import os
 import subprocess
 import sys
@@ -14,6 +15,7 @@ import pytest
 import torch
 
 from atros_wbc.policy.train import RunSettings, train
+from atros_wbc.sim import make_env
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -44,6 +46,7 @@ def test_a_time_budget_stops_training_and_leaves_the_last_checkpoint(tmp_path):
     assert wall < 6.0 + 30.0 + 3 * per_iteration  # the build (seconds) + at most a chunk over
 
 
+@pytest.mark.slow
 def test_a_time_boxed_run_trains_the_same_networks_as_a_plain_one(tmp_path):
     """Chunked training under a budget (chunks of 1 iteration here) continues the same
     rollouts and updates: 3 iterations equal 3 plain ones bit for bit, and resuming the
@@ -60,12 +63,34 @@ def test_a_time_boxed_run_trains_the_same_networks_as_a_plain_one(tmp_path):
         torch.testing.assert_close(value, resumed.alg.actor.state_dict()[key], rtol=0, atol=0)
 
 
-def test_train_cli_rejects_a_gpu_device_for_the_native_backend():
-    result = _run([sys.executable, "experiments/train.py", "--device", "cuda:0"], env=_env())
-    assert result.returncode == 2
-    assert result.stderr.strip().splitlines() == [
-        "error: the native backend runs on the cpu, not 'cuda:0'"
-    ]
+def _script(name: str):
+    """``experiments/<name>.py`` as a module (its ``main`` runs in this process)."""
+    spec = importlib.util.spec_from_file_location(
+        f"{name}_cli", ROOT / "experiments" / f"{name}.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--device", "cuda:0"], "error: the native backend runs on the cpu, not 'cuda:0'"),
+        (["--stage", "nope"], "error: unknown stage 'nope'; valid: flat, grass,"),
+        (["--stage", "flat", "--resume", "x"], "error: --stage picks its own start"),
+    ],
+)
+def test_train_cli_rejects_bad_backend_and_stage_input(args, message, capsys, tmp_path):
+    assert _script("train").main([*args, "--run-dir", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(message)
+    assert not (tmp_path / "run").exists()
+
+
+def test_make_env_names_the_valid_backends():
+    with pytest.raises(ValueError, match="unknown backend 'jax'; valid backends: native, warp"):
+        make_env(1, terrain="flat", backend="jax")
 
 
 @pytest.mark.parametrize(

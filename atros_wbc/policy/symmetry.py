@@ -105,7 +105,7 @@ class Mirror:
     @staticmethod
     def _apply(x: torch.Tensor, rule: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
         index, sign = rule
-        return x[..., index] * sign.to(x.dtype)
+        return x[..., index.to(x.device)] * sign.to(x)  # x's device and dtype (GPU training)
 
     def actions(self, actions: torch.Tensor) -> torch.Tensor:
         return self._apply(actions, self.joints)

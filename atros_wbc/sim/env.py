@@ -287,7 +287,7 @@ class Go2WEnv(VecEnv):
             },
             "window_index": None if self.ground.is_plane else self.ground.window_index.copy(),
             "box_center": None if self.ground.is_plane else self.ground.box_center.copy(),
-            "obs": {k: v.numpy().copy() for k, v in self._obs.items()},
+            "obs": {k: v.cpu().numpy().copy() for k, v in self._obs.items()},
             "models": {
                 f: np.stack([getattr(m, f) for m in sim.models]) for f in self._MODEL_FIELDS
             },

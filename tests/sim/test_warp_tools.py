@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import json
 import os
 import subprocess
 import sys
@@ -162,3 +163,25 @@ def test_gpu_burst_trains_for_its_budget_on_the_cpu_and_leaves_its_outputs(tmp_p
     per_iteration = (trained - float(rows[0]["wall_time_s"])) / (iterations - 1)
     assert 30.0 <= trained <= 60.0 + 2 * per_iteration
     assert wall < 600.0
+
+
+@pytest.mark.slow
+def test_a_warp_run_resumes_bit_identically_on_the_cpu_device(tmp_path):
+    """1 + 1 iterations equal 2 on Warp's CPU device: the environment state (host rows, models)
+    is complete for the Warp backend too, the device is refilled from it."""
+    settings = RunSettings(
+        num_envs=4,
+        terrain="stairs_up",
+        num_threads=1,
+        save_interval=1,
+        num_steps_per_env=8,
+        backend="warp",
+        device="cpu",
+    )
+    straight = train(settings, 2, tmp_path / "a")
+    train(settings, 1, tmp_path / "b")
+    resumed = train(settings, 2, tmp_path / "b", resume=True)
+    assert resumed.current_learning_iteration == straight.current_learning_iteration == 2
+    assert json.loads((tmp_path / "b" / "run.json").read_text())["settings"]["backend"] == "warp"
+    for key, value in straight.alg.actor.state_dict().items():
+        torch.testing.assert_close(value, resumed.alg.actor.state_dict()[key], rtol=0, atol=0)

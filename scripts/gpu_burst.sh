@@ -13,9 +13,10 @@
 #    after the budget and writes that iteration's checkpoint;
 # 3. leaves in DIR: run/ (the full run: checkpoints with environment state, learning curve,
 #    run.json), model_<it>.pt (policy-only checkpoint of the last iteration, for --init-from
-#    and export) with run.json, learning_curve.csv and learning_curve.png, training.txt (iterations, samples,
-#    mean samples/s of the burst) and benchmark.txt (experiments/benchmark.py sim --backend warp
-#    at --bench-sizes worlds).
+#    and export) with run.json, learning_curve.csv and learning_curve.png, train.log,
+#    training.txt (iterations, samples, mean samples/s of the burst) and benchmark.txt
+#    (experiments/benchmark.py sim --backend warp at --bench-sizes worlds). Export the policy
+#    with: python experiments/export.py DIR OUT.
 #
 # Environment: BURST_PYTHON, an interpreter that already has the project and the warp extra
 # (skips step 1; the CPU test uses it with --device cpu).

@@ -138,7 +138,11 @@ def main(argv: list[str] | None = None) -> int:
         "deploy": run_deploy,
     }
     for area in args.areas:
-        result = runners[area](args)
+        try:
+            result = runners[area](args)
+        except ImportError as exc:  # an optional extra (the Warp backend) is not installed
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         print(f"== {area} ==")
         for key, value in result.items():
             if isinstance(value, float):

@@ -235,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
                 init_env=args.init_env,
                 time_budget_s=budget_s,
             )
-    except (CheckpointError, FileNotFoundError, FileExistsError, ValueError) as exc:
+    except (CheckpointError, FileNotFoundError, FileExistsError, ValueError, ImportError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0

@@ -37,6 +37,9 @@ ANY_REWARD = 2e-3  # per step (rewards are x dt, clipped at 0)
 PLANE_OBS = 1e-4  # on the plane, every step (observed 1.3e-5)
 PLANE_CRITIC = 1e-3  # observed 2.5e-4 (contact forces)
 PLANE_REWARD = 5e-6  # observed 5.4e-7
+GRASS_POLICY_OBS = 1.5  # height field, every step (observed 0.77)
+GRASS_VELOCITY = 0.4  # m/s (observed 0.19)
+GRASS_REWARD = 0.03  # (observed 0.011)
 MEAN_POLICY_OBS = 0.005  # mean |difference| over all steps, worlds and terms
 
 
@@ -198,3 +201,21 @@ def test_warp_height_field_contacts_lie_on_the_native_ones():
                 matched += 1
     env.close()
     assert matched >= 4
+
+
+@pytest.mark.slow
+def test_warp_on_a_height_field_stays_near_native_within_the_episode():
+    """On grass the contact sets differ (at most 4 Warp contacts per pair with a height field),
+    so the trajectories part from the first touchdown; over 30 steps they stay within bounds
+    of about twice the measured differences, and the resets coincide."""
+    records, _, types, _ = _rollout({**SETTINGS, "terrain": "grass"})
+    assert types["warp"] == ["grass"] * NUM_ENVS
+    native, warp = records["native"], records["warp"]
+    assert np.array_equal(_stack(native, "done"), _stack(warp, "done"))
+    error = {
+        key: np.abs(_stack(native, key) - _stack(warp, key)).max()
+        for key in ("policy", "velocity_target", "reward")
+    }
+    assert error["policy"] < GRASS_POLICY_OBS
+    assert error["velocity_target"] < GRASS_VELOCITY
+    assert error["reward"] < GRASS_REWARD

@@ -1,7 +1,7 @@
 """Controllers side by side on the evaluation scenarios: the engine of ``experiments/compare.py``.
 
 Every controller (exported policies through :class:`~atros_wbc.policy.runtime.PolicyRuntime`,
-the policy behind the QP safety filter, the whole-body controller in its two modes) runs the
+the policy behind the QP safety filter, the whole-body controller in its modes) runs the
 same MuJoCo scenario in torque mode with the motor law applied at the physics rate, as the motor
 drivers do, and every run is recorded in the shared trajectory-log schema.
 """
@@ -45,7 +45,11 @@ CONTROLLERS: tuple[str, ...] = (
     "legged",
     "wbc-drive",
     "wbc-step",
+    "wbc-hybrid",
 )
+PRIVILEGED_TERRAIN: tuple[str, ...] = ("wbc-hybrid",)
+"""Controllers given the scenario's terrain height query (``set_terrain``) before each episode:
+privileged knowledge of the ground that the others do not have."""
 MAX_TILT_DEG = 60.0
 MIN_BASE_HEIGHT = 0.12  # m over the terrain
 
@@ -144,6 +148,9 @@ def run_episode(
     data = mujoco.MjData(model)
     data.qpos[:] = world.initial_qpos(rng)
     mujoco.mj_forward(model, data)
+    set_terrain = getattr(controller, "set_terrain", None)
+    if set_terrain is not None:  # privileged terrain input (PRIVILEGED_TERRAIN)
+        set_terrain(scenario.terrain.height_at)
     controller.reset(robot_state(model, data))
     dt = model.opt.timestep
     every = max(1, round(controller.control_dt / dt))

@@ -64,6 +64,10 @@ class Reference:
     skid: bool = False  # drive mode, turning: tangential contact forces are sliding friction
     slip_dir: np.ndarray = field(default_factory=lambda: np.zeros((NUM_LEGS, 2)))  # (t, l)
     planar_weight: float = 1.0  # scales the x, y and yaw task weights (0 while skidding)
+    pitch: float = 0.0  # base pitch reference about the heading-frame y axis (+: nose down) [rad]
+    com_error: np.ndarray = field(default_factory=lambda: np.zeros(2))  # CoM target - CoM [m]
+    kp_com: float = 0.0  # 1/s^2, CoM position feedback in the base x-y rows (0: velocity only)
+    brake: bool = False  # hybrid mode: stance wheels braked too (support shifts and swings)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -74,8 +78,9 @@ class BaseLinearTask:
     """Base velocity (x, y in the heading frame) and height (z): 3 rows on ``vdot[0:3]``.
 
     World acceleration of the base origin ``a = R vdot_lin + R (w_b x v_b)``; the heading frame
-    is ``R_z(yaw)``. References: ``a_xy = kv (v_ref - v_h) + a_ff + yaw_rate e_z x v_h``,
-    ``a_z = kp_z (h_ref - h) - kd_z v_z``.
+    is ``R_z(yaw)``. References: ``a_xy = kv (v_ref - v_h) + a_ff + yaw_rate e_z x v_h +
+    kp_com e_com`` (``e_com`` = CoM target - CoM in the heading frame, hybrid mode's support
+    shift; 0 otherwise), ``a_z = kp_z (h_ref - h) - kd_z v_z``.
     """
 
     weight_xy: float
@@ -93,6 +98,8 @@ class BaseLinearTask:
         v_h = Rh.T @ robot.base_vel
         a_xy = self.kv * (ref.lin_vel - v_h[:2]) + ref.lin_acc
         a_xy += ref.yaw_rate * np.array([-v_h[1], v_h[0]])
+        if ref.kp_com:
+            a_xy += ref.kp_com * ref.com_error
         a_z = self.kp_z * (ref.height - robot.height_above_contacts(ref.stance))
         a_z -= self.kd_z * v_h[2]
         b[:2] = a_xy
@@ -106,8 +113,10 @@ class BaseLinearTask:
 class BaseAngularTask:
     """Roll and pitch toward level, yaw rate to its reference: 3 rows on ``vdot[3:6]``.
 
-    World angular acceleration is ``R wdot_b``. Tilt error ``e = (R e_z) x e_z`` (axis times
-    sin(tilt)): ``alpha_xy = kp e_xy - kd w_xy``, ``alpha_z = k_yaw (yaw_rate_ref - w_z)``.
+    World angular acceleration is ``R wdot_b``. Tilt error ``e = (R e_z) x z_ref`` (axis times
+    sin(tilt)), ``z_ref`` = e_z pitched by ``ref.pitch`` about the heading frame's y axis (e_z
+    when the pitch reference is 0): ``alpha_xy = kp e_xy - kd w_xy``, ``alpha_z = k_yaw
+    (yaw_rate_ref - w_z)``.
     """
 
     weight_rp: float
@@ -121,7 +130,13 @@ class BaseAngularTask:
     def rows(self, robot: WheeledRobotModel, ref: Reference, A, b, w) -> None:
         A[:, 3:6] = robot.R
         z = robot.R[:, 2]
-        e = np.array([z[1], -z[0], 0.0])  # (R e_z) x e_z
+        if ref.pitch:
+            sp, cp = np.sin(ref.pitch), np.cos(ref.pitch)
+            yaw = robot.yaw()
+            zr = np.array([sp * np.cos(yaw), sp * np.sin(yaw), cp])
+            e = np.array([z[1] * zr[2] - z[2] * zr[1], z[2] * zr[0] - z[0] * zr[2], 0.0])
+        else:
+            e = np.array([z[1], -z[0], 0.0])  # (R e_z) x e_z
         omega = robot.base_omega
         b[:2] = self.kp * e[:2] - self.kd * omega[:2]
         b[2] = self.k_yaw * (ref.yaw_rate - omega[2])
@@ -179,12 +194,16 @@ class WheelSpinTask:
     """Wheel spin rate to its reference: ``phiddot = kd (phidot_ref - phidot)`` (4 rows).
 
     Step mode: braking (reference 0) on every wheel. Drive mode: active only while skidding
-    (the spin then sets the slip, which the rolling rows no longer tie to the motion).
+    (the spin then sets the slip, which the rolling rows no longer tie to the motion). Hybrid
+    mode (``brake_swing``): as drive, and the wheels in swing are braked too; while
+    ``ref.brake`` (a support shift or swing) every wheel is braked, so that the base moves over
+    the wheels instead of rolling them along.
     """
 
     weight: float
     kd: float
     only_when_skidding: bool = False
+    brake_swing: bool = False
     name: str = "wheel_spin"
     dim: int = NUM_LEGS
 
@@ -192,6 +211,8 @@ class WheelSpinTask:
         A[np.arange(NUM_LEGS), WHEEL_V_IDS] = 1.0
         b[:] = self.kd * (ref.wheel_rate - robot.wheel_rate)
         w[:] = 0.0 if (self.only_when_skidding and not ref.skid) else self.weight
+        if self.brake_swing and not ref.skid:
+            w[:] = self.weight if ref.brake else np.where(ref.stance, 0.0, self.weight)
 
 
 @dataclass

@@ -22,6 +22,13 @@ Modes (chosen at construction, :class:`WbcConfig`):
 * ``step``: a trot (:class:`~atros_wbc.baseline.gait.GaitConfig`) with the wheels **braked**
   (spin-rate task to 0): the stance wheels act as round feet, all three rolling rows hard, the
   swing wheel centres follow lift/land trajectories to Raibert touchdown points.
+* ``hybrid``: terrain-aware driving-stepping (:mod:`~atros_wbc.baseline.stairs`). It drives as
+  ``drive`` does; the step planner reads the terrain (``set_terrain``: privileged, the
+  scenario's height query) along each wheel's path, brakes in front of a riser, shifts the
+  centre of mass into the other three wheels' support triangle (CoM rows in the base x-y task),
+  swings the wheel over the edge (swing task, ``f = 0``, braked spin) while the three stance
+  wheels keep their rolling rows, and drives on; drops are rolled off with the base pitch
+  following the stairs.
 
 The controller reads ``state.base_pos`` and ``state.base_lin_vel`` (ground truth in simulation;
 on hardware a state estimator provides them), ``state.quat`` and ``state.gyro``.
@@ -39,6 +46,7 @@ import proxsuite
 
 from atros_wbc.baseline.dynamics import WheeledRobotModel
 from atros_wbc.baseline.gait import CommandShaper, GaitConfig, SwingPlanner
+from atros_wbc.baseline.stairs import HeightQuery, StepPlanner, StepPlannerConfig
 from atros_wbc.baseline.tasks import (
     NF,
     NV,
@@ -74,8 +82,8 @@ _USABLE = (
 )
 _STATUS_NAMES = {s: s.name for s in proxsuite.proxqp.QPSolverOutput.__members__.values()}
 
-Mode = Literal["drive", "step"]
-MODES: tuple[str, ...] = ("drive", "step")
+Mode = Literal["drive", "step", "hybrid"]
+MODES: tuple[str, ...] = ("drive", "step", "hybrid")
 
 
 @dataclass(frozen=True)
@@ -128,6 +136,8 @@ class WbcConfig:
     max_lin_acc: float = 1.0  # m/s^2
     max_yaw_acc: float = 2.0  # rad/s^2
     gait: GaitConfig = field(default_factory=GaitConfig)
+    planner: StepPlannerConfig = field(default_factory=StepPlannerConfig)  # hybrid mode
+    kp_com: float = 25.0  # 1/s^2, CoM position gain while the hybrid mode shifts support
     eps_abs: float = 1e-6
     max_iter: int = 200
 
@@ -135,7 +145,7 @@ class WbcConfig:
     def posture_weight(self) -> float:
         if self.w_posture is not None:
             return self.w_posture
-        return 0.05 if self.mode == "drive" else 0.005
+        return 0.005 if self.mode == "step" else 0.05
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -152,6 +162,7 @@ def build_formulation(cfg: WbcConfig, total_weight: float) -> tuple[list, list, 
     ``total_weight``: the robot's weight m g [N] (the even share of the force regularization).
     """
     drive = cfg.mode == "drive"
+    hybrid = cfg.mode == "hybrid"
     tasks = [
         BaseLinearTask(cfg.w_base_xy, cfg.w_height, cfg.kv_base, cfg.kp_height, cfg.kd_height),
         BaseAngularTask(cfg.w_roll_pitch, cfg.w_yaw, cfg.kp_tilt, cfg.kd_tilt, cfg.k_yaw),
@@ -160,6 +171,11 @@ def build_formulation(cfg: WbcConfig, total_weight: float) -> tuple[list, list, 
     ]
     if drive:
         tasks.append(WheelSpinTask(cfg.w_wheel_spin, cfg.kd_skid, only_when_skidding=True))
+    elif hybrid:  # drive's terms, a swing task, the swing wheels braked
+        tasks += [
+            SwingWheelTask(cfg.w_swing, cfg.kp_swing, cfg.kd_swing),
+            WheelSpinTask(cfg.w_wheel_spin, cfg.kd_skid, only_when_skidding=True, brake_swing=True),
+        ]
     else:
         tasks += [
             SwingWheelTask(cfg.w_swing, cfg.kp_swing, cfg.kd_swing),
@@ -288,6 +304,8 @@ class WholeBodyController:
         self._nominal = self._nominal_geometry()
         self.reference.height = cfg.base_height if cfg.base_height else self._nominal[0]
         self.swing = SwingPlanner(cfg.gait, self._nominal[1])
+        self.planner = StepPlanner(cfg.planner)  # hybrid mode; flat ground until set_terrain
+        self.com = np.zeros(3)
         self.vdot = np.zeros(NV)
         self.forces = np.zeros((NUM_LEGS, 3))
         self.tau = np.zeros(NUM_JOINTS)
@@ -307,6 +325,13 @@ class WholeBodyController:
         return self.robot.height_above_contacts(np.ones(NUM_LEGS, dtype=bool)), offsets
 
     # ------------------------------------------------------------------------------------------
+    def set_terrain(self, height: HeightQuery | None) -> None:
+        """The ground height query ``height(x, y) -> z`` [m] (world frame) the ``hybrid`` mode's
+        step planner probes; privileged knowledge of the terrain (in simulation the scenario's
+        ``Terrain.height_at``, called by the evaluation before ``reset``). ``None``: flat ground
+        at z = 0. The other modes ignore it."""
+        self.planner.height = height if height is not None else StepPlanner().height
+
     def reset(self, state: RobotState) -> None:
         """Start a run from ``state``: clears the command ramp, the gait clock and warm start."""
         self._t0 = state.time
@@ -315,6 +340,7 @@ class WholeBodyController:
         q, v = self._pinocchio_state(state)
         self.robot.update(q, v)
         self.swing.reset(self.robot.hub_pos)
+        self.planner.reset()
         self._initialized = False
         self.tau[:] = 0.0
         self.status = "reset"
@@ -359,6 +385,9 @@ class WholeBodyController:
 
     def _update_reference(self, t: float, command: np.ndarray) -> None:
         ref, r, cfg = self.reference, self.robot, self.config
+        if self.mode == "hybrid":
+            self._hybrid_reference(t, command)
+            return
         self.shaper.update(command, self.control_dt)
         ref.lin_vel[:] = self.shaper.lin_vel
         ref.lin_acc[:] = self.shaper.lin_acc
@@ -378,6 +407,52 @@ class WholeBodyController:
         ref.swing_vel[:] = self.swing.vel
         ref.swing_acc[:] = self.swing.acc
         ref.wheel_rate[:] = 0.0  # braked wheels
+
+    def _hybrid_reference(self, t: float, command: np.ndarray) -> None:
+        """Hybrid-mode references from the step planner (:class:`StepPlanner`): the forward
+        speed command after its braking curve goes through the command shaper; while a wheel
+        shifts or swings the base x-y rows track the planned CoM path instead (feed-forward
+        rate and acceleration plus ``kp_com`` feedback), skid steering is off, the swing
+        wheel follows its edge trajectory and the base pitch follows the stairs."""
+        ref, r, cfg = self.reference, self.robot, self.config
+        self.com[:] = pin.centerOfMass(r.model, r.data, pin.POSITION, False)
+        yaw = r.yaw()
+        Rh = rot_z(yaw)
+        v_h = Rh.T @ r.base_vel
+        plan = self.planner.update(
+            t, r.hub_pos, r.contact_pos, self.com, float(v_h[0]), yaw, float(command[0])
+        )
+        shaped = np.array([plan.speed, command[1], command[2]])
+        if plan.com_target is not None:
+            shaped[:2] = 0.0
+        self.shaper.update(shaped, self.control_dt)
+        ref.lin_vel[:] = self.shaper.lin_vel
+        ref.lin_acc[:] = self.shaper.lin_acc
+        ref.yaw_rate = self.shaper.yaw_rate
+        ref.pitch = plan.pitch
+        if plan.com_target is not None:
+            R2 = Rh[:2, :2]
+            ref.lin_vel[:] = R2.T @ plan.com_vel
+            ref.lin_acc[:] = R2.T @ plan.com_acc
+            ref.com_error[:] = R2.T @ (plan.com_target - self.com[:2])
+            ref.kp_com = cfg.kp_com
+            ref.brake = True
+        else:
+            ref.brake = False
+            ref.com_error[:] = 0.0
+            ref.kp_com = 0.0
+        if plan.phase == "drive" and not plan.near_edge and plan.stance.all():
+            self._skid_steering(Rh)  # drive mode's behaviour, unchanged away from edges
+        else:
+            ref.stance[:] = plan.stance
+            ref.skid = False
+            ref.planar_weight = 1.0
+            self._yaw_integral = 0.0
+        ref.swing_pos[:] = np.where(plan.stance[:, None], r.hub_pos, plan.swing_pos)
+        ref.swing_vel[:] = np.where(plan.stance[:, None], 0.0, plan.swing_vel)
+        ref.swing_acc[:] = np.where(plan.stance[:, None], 0.0, plan.swing_acc)
+        if not ref.skid:
+            ref.wheel_rate[:] = 0.0  # swing wheels braked (stance wheels: rolling rows)
 
     def _skid_steering(self, Rh: np.ndarray) -> None:
         """Drive-mode references: rolling when the yaw-rate reference is ~0, else skid steering.

@@ -1,0 +1,364 @@
+"""Step planner of the whole-body controller's ``hybrid`` mode: where and when a wheel steps.
+
+The planner reads the terrain through a height query ``height(x, y) -> z`` [m] (world frame;
+in simulation the scenario's :meth:`~atros_wbc.sim.terrain.Terrain.height_at`, i.e. privileged
+knowledge of the ground) along each wheel's path and decides, per control tick:
+
+* **drive** while the ground ahead of every wheel is drivable: no height jump larger than
+  ``max_roll_rise`` between two probe samples ``probe_step`` apart (a box riser is a jump; a
+  20 deg slope or grass is not). Near a riser *up* the speed follows a braking curve that stops
+  the tyre ``stop_gap`` before the riser face. Drops (a riser *down*) are rolled off at no more
+  than ``descent_speed``.
+* **shift** (``shift_time``): the wheel whose tyre stands at a riser is about to lift; the
+  centre of mass moves (quintic) toward the centroid of the other three contacts so that it
+  lies inside their support triangle during the swing.
+* **swing** (``swing_time``): the wheel follows an :class:`EdgeSwing` (lift, carry over the
+  edge, set down ``touchdown_margin`` past it on the tread) while the three others roll in
+  place; it is back in stance when the swing ends or when it touches the tread.
+
+Then it drives on, or shifts for the next wheel at a riser. The same rules hold backwards
+(``direction = -1``): the wheels that lead in the travel direction meet the risers first.
+All positions are world frame [m]; the travel direction is ``direction * (cos yaw, sin yaw)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from atros_wbc.robot.constants import NUM_LEGS, WHEEL_RADIUS
+
+HeightQuery = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""Ground height [m] at world points ``(x, y)`` (arrays of equal shape)."""
+
+
+@dataclass(frozen=True)
+class StepPlannerConfig:
+    """Thresholds and timing of the step planner (SI units)."""
+
+    max_roll_rise: float = 0.03  # m: a height jump a wheel rolls over (larger: an edge)
+    probe_length: float = 0.6  # m probed ahead of each contact point
+    probe_step: float = 0.01  # m between probe samples
+    stop_gap: float = 0.03  # m between tyre and riser face where the wheel stops
+    trigger_tolerance: float = 0.015  # m: a step starts within this of the stop point
+    braking: float = 0.8  # m/s^2, deceleration of the braking curve toward a stop point
+    stop_speed: float = 0.08  # m/s: a step starts only below this forward speed
+    descent_speed: float = 0.4  # m/s: speed cap while a drop is within the probe
+    touchdown_margin: float = 0.08  # m: the contact lands this far past the edge
+    clearance: float = 0.05  # m the tyre's bottom clears the edge by
+    touchdown_depth: float = 0.01  # m: the swing ends this far below the tread
+    touchdown_detect: float = 0.004  # m: closer than this to the tread counts as touchdown
+    shift_time: float = 0.3  # s
+    swing_time: float = 0.5  # s
+    support_fraction: float = 0.85  # of the way from the CoM to the support-triangle centroid
+    pitch_gain: float = 0.6  # base pitch reference per radian of terrain slope under the wheels
+    pitch_filter: float = 0.15  # s, time constant of the pitch reference
+    wheel_radius: float = WHEEL_RADIUS  # m
+
+    def __post_init__(self) -> None:
+        for name in ("max_roll_rise", "probe_length", "probe_step", "shift_time", "swing_time"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"StepPlannerConfig.{name} must be > 0, got {getattr(self, name)}")
+        if not 0.0 <= self.support_fraction <= 1.0:
+            raise ValueError(
+                f"StepPlannerConfig.support_fraction must be in [0, 1], got {self.support_fraction}"
+            )
+
+
+@dataclass(frozen=True)
+class Edge:
+    """The first height jump along a probe: ``distance`` [m] from the contact point along the
+    travel direction (inf: none within the probe), ``rise`` [m] (> 0 up, < 0 down) and the
+    ground height ``level`` [m] just past it."""
+
+    distance: float
+    rise: float
+    level: float
+
+    @property
+    def up(self) -> bool:
+        return np.isfinite(self.distance) and self.rise > 0
+
+    @property
+    def down(self) -> bool:
+        return np.isfinite(self.distance) and self.rise < 0
+
+
+def probe_edges(
+    height: HeightQuery,
+    contacts_xy: np.ndarray,
+    direction_xy: np.ndarray,
+    length: float,
+    step: float,
+    threshold: float,
+) -> list[Edge]:
+    """The first edge ahead of each contact point ``contacts_xy (n, 2)`` along the unit
+    ``direction_xy (2,)``: a jump of more than ``threshold`` [m] between probe samples ``step``
+    apart within ``length`` [m]. The edge lies between the two samples (its distance is their
+    midpoint); its ``level`` is the height two samples past the jump."""
+    s = np.arange(0.0, length + step, step)
+    pts = contacts_xy[:, None, :] + s[None, :, None] * direction_xy[None, None, :]
+    z = np.asarray(height(pts[..., 0], pts[..., 1]), dtype=float)  # (n, m)
+    jump = np.diff(z, axis=1)
+    edges = []
+    for i in range(len(contacts_xy)):
+        hits = np.flatnonzero(np.abs(jump[i]) > threshold)
+        if hits.size == 0:
+            edges.append(Edge(np.inf, 0.0, float(z[i, 0])))
+            continue
+        k = int(hits[0])
+        level = float(z[i, min(k + 2, z.shape[1] - 1)])
+        edges.append(Edge(float(s[k] + 0.5 * step), level - float(z[i, k]), level))
+    return edges
+
+
+def _quintic(u: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Smooth step 0 -> 1 over ``u`` in [0, 1] (clipped): value, d/du, d2/du2."""
+    u = np.clip(u, 0.0, 1.0)
+    return (
+        u**3 * (10 - 15 * u + 6 * u * u),
+        30 * u * u * (1 - u) ** 2,
+        60 * u * (1 - u) * (1 - 2 * u),
+    )
+
+
+def _window(tau: float, a: float, b: float) -> tuple[float, float, float]:
+    """Quintic step over ``tau`` in ``[a, b]`` of a unit interval: value, d/dtau, d2/dtau2."""
+    v, d, dd = _quintic((tau - a) / (b - a))
+    return float(v), float(d) / (b - a), float(dd) / (b - a) ** 2
+
+
+@dataclass(frozen=True)
+class EdgeSwing:
+    """A wheel-centre trajectory over an edge, ``duration`` [s] long (world frame).
+
+    Three overlapping quintics in normalized time ``tau``: the hub rises from ``start`` to
+    ``top_z`` over ``tau`` in ``[0, lift_end]``, moves horizontally from ``start`` to ``end``
+    over ``[carry_start, carry_end]`` and descends to ``end`` over ``[carry_end, 1]``. With
+    ``carry_start`` after most of the lift, the tyre climbs nearly vertically in front of the
+    riser and is set down only after it has passed the edge.
+    """
+
+    start: np.ndarray  # (3,) hub at lift-off [m]
+    end: np.ndarray  # (3,) hub at touchdown [m]
+    top_z: float  # hub height over the edge [m]
+    duration: float  # s
+    lift_end: float = 0.4
+    carry_start: float = 0.35
+    carry_end: float = 0.8
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Hub position, velocity and acceleration (3,) at ``t`` [s] after lift-off."""
+        tau = min(max(t / self.duration, 0.0), 1.0)
+        T = self.duration
+        delta = self.end - self.start
+        h, dh, ddh = _window(tau, self.carry_start, self.carry_end)
+        up, dup, ddup = _window(tau, 0.0, self.lift_end)
+        dn, ddn, dddn = _window(tau, self.carry_end, 1.0)
+        rise, drop = self.top_z - self.start[2], self.top_z - self.end[2]
+        pos = self.start + delta * h
+        vel = delta * dh / T
+        acc = delta * ddh / T**2
+        pos[2] = self.start[2] + rise * up - drop * dn
+        vel[2] = (rise * dup - drop * ddn) / T
+        acc[2] = (rise * ddup - drop * dddn) / T**2
+        return pos, vel, acc
+
+
+@dataclass
+class StepPlan:
+    """What the QP tracks this tick (world frame unless stated)."""
+
+    stance: np.ndarray = field(default_factory=lambda: np.ones(NUM_LEGS, dtype=bool))
+    speed: float = 0.0  # signed body-frame forward speed command after the braking curve [m/s]
+    com_target: np.ndarray | None = None  # (2,) CoM x-y target [m]; None: velocity control
+    com_vel: np.ndarray = field(default_factory=lambda: np.zeros(2))  # its rate [m/s]
+    com_acc: np.ndarray = field(default_factory=lambda: np.zeros(2))  # [m/s^2]
+    swing_pos: np.ndarray = field(default_factory=lambda: np.zeros((NUM_LEGS, 3)))
+    swing_vel: np.ndarray = field(default_factory=lambda: np.zeros((NUM_LEGS, 3)))
+    swing_acc: np.ndarray = field(default_factory=lambda: np.zeros((NUM_LEGS, 3)))
+    pitch: float = 0.0  # base pitch reference about the heading-frame y axis [rad]
+    near_edge: bool = False  # an edge is within the probe (no skid steering then)
+    phase: str = "drive"  # drive, shift or swing
+    leg: int = -1  # the wheel that shifts or swings
+
+
+class StepPlanner:
+    """The phase machine of the module docstring (one instance per controller).
+
+    Args:
+        config: thresholds and timing.
+        height: the terrain height query (world frame); ``None``: flat ground at z = 0.
+    """
+
+    def __init__(self, config: StepPlannerConfig | None = None, height: HeightQuery | None = None):
+        self.config = StepPlannerConfig() if config is None else config
+        self.height: HeightQuery = height if height is not None else _flat
+        self.plan = StepPlan()
+        self.edges: list[Edge] = []
+        self.steps = 0  # swings started since reset
+        self.reset()
+
+    def reset(self) -> None:
+        self.plan = StepPlan()
+        self._phase_t0 = 0.0
+        self._com_start = np.zeros(2)
+        self._com_goal = np.zeros(2)
+        self._swing: EdgeSwing | None = None
+        self._pitch = 0.0
+        self._last_t: float | None = None
+        self.steps = 0
+
+    # ------------------------------------------------------------------------------------------
+    def update(
+        self,
+        t: float,
+        hub_pos: np.ndarray,
+        contact_pos: np.ndarray,
+        com: np.ndarray,
+        base_speed: float,
+        yaw: float,
+        speed_cmd: float,
+    ) -> StepPlan:
+        """The plan at time ``t`` [s]: wheel hubs and contact points ``(4, 3)``, the centre of
+        mass ``(3,)``, the base's body-frame forward speed [m/s], its yaw [rad] and the
+        commanded signed forward speed [m/s] (its sign is the travel direction)."""
+        cfg, plan = self.config, self.plan
+        r = cfg.wheel_radius
+        direction = 1.0 if speed_cmd >= 0 else -1.0
+        u = direction * np.array([np.cos(yaw), np.sin(yaw)])
+        self.edges = edges = probe_edges(
+            self.height, contact_pos[:, :2], u, cfg.probe_length, cfg.probe_step, cfg.max_roll_rise
+        )
+        plan.near_edge = any(np.isfinite(e.distance) for e in edges)
+        self._update_pitch(t, hub_pos, yaw)
+        plan.pitch = self._pitch
+        elapsed = t - self._phase_t0
+        if plan.phase == "swing":
+            leg = plan.leg
+            pos, vel, acc = self._swing.sample(elapsed)
+            plan.swing_pos[leg], plan.swing_vel[leg], plan.swing_acc[leg] = pos, vel, acc
+            ground = float(self.height(hub_pos[leg, 0], hub_pos[leg, 1]))
+            landed = elapsed > 0.85 * cfg.swing_time and (
+                hub_pos[leg, 2] - r - ground < cfg.touchdown_detect
+            )
+            if landed or elapsed >= cfg.swing_time:
+                plan.stance[leg] = True
+                self._start_drive(t)
+            else:
+                self._hold_com(plan)
+                plan.speed = 0.0
+                return plan
+        if plan.phase == "shift":
+            plan.speed = 0.0
+            if elapsed >= cfg.shift_time:
+                self._start_swing(t, plan.leg, hub_pos, contact_pos, edges[plan.leg], u)
+                return plan
+            self._follow_shift(elapsed)
+            return plan
+        # drive: brake toward the stop point in front of the nearest riser up, or step there
+        stop = r + cfg.stop_gap
+        ups = [(e.distance - stop, i) for i, e in enumerate(edges) if e.up]
+        speed = abs(speed_cmd)
+        if any(e.down for e in edges):
+            speed = min(speed, cfg.descent_speed)
+        if ups:
+            gap, leg = min(ups)
+            speed = min(speed, float(np.sqrt(2.0 * cfg.braking * max(gap, 0.0))))
+            if gap < cfg.trigger_tolerance and abs(base_speed) < cfg.stop_speed:
+                self._start_shift(t, leg, contact_pos, com)
+                plan.speed = 0.0
+                return plan
+        plan.speed = direction * speed
+        plan.com_target = None
+        return plan
+
+    # ------------------------------------------------------------------------------------------
+    def _start_drive(self, t: float) -> None:
+        self.plan.phase, self.plan.leg = "drive", -1
+        self.plan.com_target = None
+        self._phase_t0 = t
+
+    def _start_shift(self, t: float, leg: int, contact_pos: np.ndarray, com: np.ndarray) -> None:
+        plan = self.plan
+        plan.phase, plan.leg = "shift", leg
+        self._phase_t0 = t
+        others = np.delete(contact_pos[:, :2], leg, axis=0)
+        self._com_start = com[:2].copy()
+        self._com_goal = com[:2] + self.config.support_fraction * (others.mean(0) - com[:2])
+        self._follow_shift(0.0)
+
+    def _follow_shift(self, elapsed: float) -> None:
+        v, dv, ddv = _window(elapsed / self.config.shift_time, 0.0, 1.0)
+        T = self.config.shift_time
+        delta = self._com_goal - self._com_start
+        plan = self.plan
+        plan.com_target = self._com_start + delta * v
+        plan.com_vel = delta * dv / T
+        plan.com_acc = delta * ddv / T**2
+
+    def _hold_com(self, plan: StepPlan) -> None:
+        plan.com_target = self._com_goal.copy()
+        plan.com_vel = np.zeros(2)
+        plan.com_acc = np.zeros(2)
+
+    def _start_swing(
+        self,
+        t: float,
+        leg: int,
+        hub_pos: np.ndarray,
+        contact_pos: np.ndarray,
+        edge: Edge,
+        u: np.ndarray,
+    ) -> None:
+        cfg, plan = self.config, self.plan
+        r = cfg.wheel_radius
+        plan.phase = "swing"
+        self._phase_t0 = t
+        self.steps += 1
+        if not edge.up:  # the edge moved out of the probe (should not happen): land in place
+            edge = Edge(r + cfg.stop_gap, 0.0, float(contact_pos[leg, 2]))
+        self._swing = swing_over_edge(hub_pos[leg], contact_pos[leg], edge, u, cfg)
+        plan.stance[leg] = False
+        self._hold_com(plan)
+        pos, vel, acc = self._swing.sample(0.0)
+        plan.swing_pos[leg], plan.swing_vel[leg], plan.swing_acc[leg] = pos, vel, acc
+
+    def _update_pitch(self, t: float, hub_pos: np.ndarray, yaw: float) -> None:
+        """Low-pass filtered ``-pitch_gain * slope`` of the ground under the front and rear hubs
+        (heading frame), 0 unless the wheels stand on levels more than ``max_roll_rise`` apart
+        or an edge is within the probe (stairs only; the drive on other ground is unchanged)."""
+        cfg = self.config
+        ground = np.asarray(self.height(hub_pos[:, 0], hub_pos[:, 1]), dtype=float)
+        heading = np.array([np.cos(yaw), np.sin(yaw)])
+        x = hub_pos[:, :2] @ heading
+        front, rear = ground[:2].mean(), ground[2:].mean()
+        dx = x[:2].mean() - x[2:].mean()
+        target = 0.0
+        if self.plan.near_edge or abs(front - rear) > cfg.max_roll_rise:
+            target = -cfg.pitch_gain * float(np.arctan2(front - rear, max(dx, 1e-3)))
+        dt = 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
+        self._last_t = t
+        alpha = dt / (cfg.pitch_filter + dt) if dt > 0 else 0.0
+        self._pitch += alpha * (target - self._pitch)
+
+
+def swing_over_edge(
+    hub: np.ndarray, contact: np.ndarray, edge: Edge, u: np.ndarray, cfg: StepPlannerConfig
+) -> EdgeSwing:
+    """The :class:`EdgeSwing` of a wheel whose hub is ``hub (3,)`` and contact point
+    ``contact (3,)`` with ``edge`` ahead along the unit ``u (2,)``: over the edge with the tyre
+    ``clearance`` above it, down to ``touchdown_margin`` past it, ``touchdown_depth`` below
+    the tread."""
+    r = cfg.wheel_radius
+    end = hub.copy()
+    end[:2] = contact[:2] + (edge.distance + cfg.touchdown_margin) * u
+    end[2] = edge.level + r - cfg.touchdown_depth
+    top = max(edge.level, contact[2]) + r + cfg.clearance
+    return EdgeSwing(hub.copy(), end, top, cfg.swing_time)
+
+
+def _flat(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    return np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape)

@@ -51,9 +51,11 @@ class StepPlannerConfig:
     touchdown_depth: float = 0.01  # m: the swing ends this far below the tread
     touchdown_detect: float = 0.004  # m: closer than this to the tread counts as touchdown
     shift_time: float = 0.3  # s
+    max_shift_time: float = 1.0  # s: the swing starts then even without the support margin
+    support_margin: float = 0.04  # m the CoM must lie inside the support triangle to lift
     swing_time: float = 0.5  # s
     support_fraction: float = 0.85  # of the way from the CoM to the support-triangle centroid
-    pitch_gain: float = 0.6  # base pitch reference per radian of terrain slope under the wheels
+    pitch_gain: float = 1.0  # base pitch reference per radian of terrain slope under the wheels
     pitch_filter: float = 0.15  # s, time constant of the pitch reference
     wheel_radius: float = WHEEL_RADIUS  # m
 
@@ -253,7 +255,9 @@ class StepPlanner:
                 return plan
         if plan.phase == "shift":
             plan.speed = 0.0
-            if elapsed >= cfg.shift_time:
+            others = np.delete(contact_pos[:, :2], plan.leg, axis=0)
+            inside = support_margin(com[:2], others) >= cfg.support_margin
+            if (elapsed >= cfg.shift_time and inside) or elapsed >= cfg.max_shift_time:
                 self._start_swing(t, plan.leg, hub_pos, contact_pos, edges[plan.leg], u)
                 return plan
             self._follow_shift(elapsed)
@@ -343,6 +347,18 @@ class StepPlanner:
         self._last_t = t
         alpha = dt / (cfg.pitch_filter + dt) if dt > 0 else 0.0
         self._pitch += alpha * (target - self._pitch)
+
+
+def support_margin(point: np.ndarray, polygon: np.ndarray) -> float:
+    """Signed distance [m] of ``point (2,)`` inside the convex ``polygon (n, 2)`` (any vertex
+    order): the smallest distance to its edges, negative outside."""
+    centre = polygon.mean(0)
+    angles = np.arctan2(polygon[:, 1] - centre[1], polygon[:, 0] - centre[0])
+    ccw = polygon[np.argsort(angles)]
+    edges = np.roll(ccw, -1, axis=0) - ccw
+    normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1)  # outward for a ccw polygon
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    return float(np.min(np.einsum("ij,ij->i", ccw - point, normals)))
 
 
 def swing_over_edge(

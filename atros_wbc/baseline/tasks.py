@@ -68,6 +68,10 @@ class Reference:
     com_error: np.ndarray = field(default_factory=lambda: np.zeros(2))  # CoM target - CoM [m]
     kp_com: float = 0.0  # 1/s^2, CoM position feedback in the base x-y rows (0: velocity only)
     brake: bool = False  # hybrid mode: stance wheels braked too (support shifts and swings)
+    posture_scale: float = 1.0  # scales the posture weight (hybrid mode: low while stepping)
+    recentre: bool = False  # hybrid mode: stance hubs roll back under their hips (HubRecentreTask)
+    hub_offset: np.ndarray = field(default_factory=lambda: np.zeros((NUM_LEGS, 2)))
+    """Nominal hub x-y offsets from the base origin in the heading frame [m]."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -146,7 +150,8 @@ class BaseAngularTask:
 
 @dataclass
 class PostureTask:
-    """Leg joints toward ``DEFAULT_JOINT_POS``: ``qddot = kp (q0 - q) - kd dq`` (12 rows)."""
+    """Leg joints toward ``DEFAULT_JOINT_POS``: ``qddot = kp (q0 - q) - kd dq`` (12 rows,
+    weight ``weight * ref.posture_scale``)."""
 
     weight: float
     kp: float
@@ -163,7 +168,7 @@ class PostureTask:
         q = robot.q[7 + LEG_IDS]
         dq = robot.v[self._cols]
         b[:] = self.kp * (self._q0 - q) - self.kd * dq
-        w[:] = self.weight
+        w[:] = self.weight * ref.posture_scale
 
 
 @dataclass
@@ -187,6 +192,33 @@ class SwingWheelTask:
         )
         b[:] = acc.ravel()
         w[:] = np.repeat(np.where(ref.stance, 0.0, self.weight), 3)
+
+
+@dataclass
+class HubRecentreTask:
+    """Stance hubs back under their hips along the heading (hybrid mode, ``ref.recentre``): the
+    heading-frame x acceleration of hub ``i`` relative to the base, ``a = kp (x_nom - x_rel) +
+    kd (0 - v_rel)`` (4 rows; ``x_rel``, ``v_rel`` = hub minus base in the heading frame). The
+    stance wheels roll to realize it, so after a step the legs return to their nominal stance
+    under a moving base instead of staying stretched; the joint posture cannot do that when the
+    base is pitched on stairs."""
+
+    weight: float
+    kp: float
+    kd: float
+    name: str = "hub_recentre"
+    dim: int = NUM_LEGS
+
+    def rows(self, robot: WheeledRobotModel, ref: Reference, A, b, w) -> None:
+        c, s = np.cos(robot.yaw()), np.sin(robot.yaw())
+        hx = np.array([c, s, 0.0])  # heading x axis (world)
+        A[:, DV] = np.einsum("j,ijk->ik", hx, robot.J_hub)
+        A[:, 0:3] -= hx @ robot.R  # minus the base origin's world velocity R v_b
+        x_rel = (robot.hub_pos - robot.base_pos) @ hx
+        v_rel = (robot.hub_vel - robot.base_vel) @ hx
+        drift = (robot.hub_drift - robot.base_drift) @ hx
+        b[:] = self.kp * (ref.hub_offset[:, 0] - x_rel) - self.kd * v_rel - drift
+        w[:] = np.where(ref.stance & ref.recentre, self.weight, 0.0)
 
 
 @dataclass

@@ -56,6 +56,7 @@ from atros_wbc.baseline.tasks import (
     FloatingBaseDynamics,
     ForceRegularization,
     FrictionPyramid,
+    HubRecentreTask,
     PostureTask,
     Reference,
     RollingContact,
@@ -138,6 +139,11 @@ class WbcConfig:
     gait: GaitConfig = field(default_factory=GaitConfig)
     planner: StepPlannerConfig = field(default_factory=StepPlannerConfig)  # hybrid mode
     kp_com: float = 25.0  # 1/s^2, CoM position gain while the hybrid mode shifts support
+    stepping_posture_scale: float = 0.1  # posture weight factor while the hybrid mode steps
+    stair_crouch: float = 0.04  # m: the base height reference is this much lower near edges
+    w_recentre: float = 1.0  # hybrid mode near edges: stance hubs back under their hips
+    kp_recentre: float = 16.0  # 1/s^2
+    kd_recentre: float = 8.0  # 1/s
     eps_abs: float = 1e-6
     max_iter: int = 200
 
@@ -175,6 +181,7 @@ def build_formulation(cfg: WbcConfig, total_weight: float) -> tuple[list, list, 
         tasks += [
             SwingWheelTask(cfg.w_swing, cfg.kp_swing, cfg.kd_swing),
             WheelSpinTask(cfg.w_wheel_spin, cfg.kd_skid, only_when_skidding=True, brake_swing=True),
+            HubRecentreTask(cfg.w_recentre, cfg.kp_recentre, cfg.kd_recentre),
         ]
     else:
         tasks += [
@@ -305,6 +312,7 @@ class WholeBodyController:
         self.reference.height = cfg.base_height if cfg.base_height else self._nominal[0]
         self.swing = SwingPlanner(cfg.gait, self._nominal[1])
         self.planner = StepPlanner(cfg.planner)  # hybrid mode; flat ground until set_terrain
+        self.reference.hub_offset[:] = self._nominal[1]
         self.com = np.zeros(3)
         self.vdot = np.zeros(NV)
         self.forces = np.zeros((NUM_LEGS, 3))
@@ -437,10 +445,17 @@ class WholeBodyController:
             ref.com_error[:] = R2.T @ (plan.com_target - self.com[:2])
             ref.kp_com = cfg.kp_com
             ref.brake = True
+            ref.posture_scale = cfg.stepping_posture_scale
         else:
             ref.brake = False
+            ref.posture_scale = 1.0
             ref.com_error[:] = 0.0
             ref.kp_com = 0.0
+        ref.recentre = plan.near_edge and not ref.brake
+        nominal = cfg.base_height if cfg.base_height else self._nominal[0]
+        target = nominal - (cfg.stair_crouch if plan.near_edge else 0.0)
+        step = 0.2 * self.control_dt  # m per tick: 0.2 m/s
+        ref.height += float(np.clip(target - ref.height, -step, step))
         if plan.phase == "drive" and not plan.near_edge and plan.stance.all():
             self._skid_steering(Rh)  # drive mode's behaviour, unchanged away from edges
         else:

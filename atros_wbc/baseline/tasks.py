@@ -67,6 +67,7 @@ class Reference:
     pitch: float = 0.0  # base pitch reference about the heading-frame y axis (+: nose down) [rad]
     com_error: np.ndarray = field(default_factory=lambda: np.zeros(2))  # CoM target - CoM [m]
     kp_com: float = 0.0  # 1/s^2, CoM position feedback in the base x-y rows (0: velocity only)
+    kd_com: float = 0.0  # 1/s, the x-y velocity gain while kp_com > 0 (replaces kv)
     brake: bool = False  # hybrid mode: stance wheels braked too (support shifts and swings)
     posture_scale: float = 1.0  # scales the posture weight (hybrid mode: low while stepping)
     recentre: bool = False  # hybrid mode: stance hubs roll back under their hips (HubRecentreTask)
@@ -82,9 +83,10 @@ class BaseLinearTask:
     """Base velocity (x, y in the heading frame) and height (z): 3 rows on ``vdot[0:3]``.
 
     World acceleration of the base origin ``a = R vdot_lin + R (w_b x v_b)``; the heading frame
-    is ``R_z(yaw)``. References: ``a_xy = kv (v_ref - v_h) + a_ff + yaw_rate e_z x v_h +
-    kp_com e_com`` (``e_com`` = CoM target - CoM in the heading frame, hybrid mode's support
-    shift; 0 otherwise), ``a_z = kp_z (h_ref - h) - kd_z v_z``.
+    is ``R_z(yaw)``. References: ``a_xy = kv (v_ref - v_h) + a_ff + yaw_rate e_z x v_h``,
+    ``a_z = kp_z (h_ref - h) - kd_z v_z``. While the hybrid mode shifts support
+    (``ref.kp_com > 0``) the x-y rows track the CoM path instead: ``a_xy = kd_com (v_ref - v_h)
+    + a_ff + kp_com e_com`` (``e_com`` = CoM target - CoM, heading frame).
     """
 
     weight_xy: float
@@ -100,7 +102,8 @@ class BaseLinearTask:
         B = Rh.T @ robot.R
         A[:, 0:3] = B
         v_h = Rh.T @ robot.base_vel
-        a_xy = self.kv * (ref.lin_vel - v_h[:2]) + ref.lin_acc
+        kv = ref.kd_com if ref.kp_com else self.kv
+        a_xy = kv * (ref.lin_vel - v_h[:2]) + ref.lin_acc
         a_xy += ref.yaw_rate * np.array([-v_h[1], v_h[0]])
         if ref.kp_com:
             a_xy += ref.kp_com * ref.com_error

@@ -138,7 +138,8 @@ class WbcConfig:
     max_yaw_acc: float = 2.0  # rad/s^2
     gait: GaitConfig = field(default_factory=GaitConfig)
     planner: StepPlannerConfig = field(default_factory=StepPlannerConfig)  # hybrid mode
-    kp_com: float = 25.0  # 1/s^2, CoM position gain while the hybrid mode shifts support
+    kp_com: float = 64.0  # 1/s^2, CoM position gain while the hybrid mode shifts support
+    kd_com: float = 16.0  # 1/s, its velocity gain
     stepping_posture_scale: float = 0.1  # posture weight factor while the hybrid mode steps
     stair_crouch: float = 0.04  # m: the base height reference is this much lower near edges
     w_recentre: float = 1.0  # hybrid mode near edges: stance hubs back under their hips
@@ -444,6 +445,7 @@ class WholeBodyController:
             ref.lin_acc[:] = R2.T @ plan.com_acc
             ref.com_error[:] = R2.T @ (plan.com_target - self.com[:2])
             ref.kp_com = cfg.kp_com
+            ref.kd_com = cfg.kd_com
             ref.brake = True
             ref.posture_scale = cfg.stepping_posture_scale
         else:

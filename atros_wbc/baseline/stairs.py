@@ -50,11 +50,11 @@ class StepPlannerConfig:
     clearance: float = 0.05  # m the tyre's bottom clears the edge by
     touchdown_depth: float = 0.01  # m: the swing ends this far below the tread
     touchdown_detect: float = 0.004  # m: closer than this to the tread counts as touchdown
-    shift_time: float = 0.3  # s
-    max_shift_time: float = 1.0  # s: the swing starts then even without the support margin
-    support_margin: float = 0.04  # m the CoM must lie inside the support triangle to lift
-    swing_time: float = 0.5  # s
-    support_fraction: float = 0.85  # of the way from the CoM to the support-triangle centroid
+    shift_time: float = 0.25  # s
+    max_shift_time: float = 0.7  # s: the swing starts then even without the support margin
+    support_margin: float = 0.025  # m the CoM must lie inside the support triangle to lift
+    swing_time: float = 0.4  # s
+    support_fraction: float = 1.0  # of the way from the CoM to the support-triangle centroid
     pitch_gain: float = 1.0  # base pitch reference per radian of terrain slope under the wheels
     pitch_filter: float = 0.15  # s, time constant of the pitch reference
     wheel_radius: float = WHEEL_RADIUS  # m
@@ -220,13 +220,26 @@ class StepPlanner:
         hub_pos: np.ndarray,
         contact_pos: np.ndarray,
         com: np.ndarray,
-        base_speed: float,
+        hub_vel: np.ndarray,
         yaw: float,
         speed_cmd: float,
+        lead: np.ndarray | None = None,
+        recentre_rate: float = 0.0,
+        home: np.ndarray | None = None,
     ) -> StepPlan:
         """The plan at time ``t`` [s]: wheel hubs and contact points ``(4, 3)``, the centre of
-        mass ``(3,)``, the base's body-frame forward speed [m/s], its yaw [rad] and the
-        commanded signed forward speed [m/s] (its sign is the travel direction)."""
+        mass ``(3,)``, the hub velocities ``(4, 3)`` [m/s], the base yaw [rad] and the commanded
+        signed forward speed [m/s] (its sign is the travel direction).
+
+        ``lead (4,)`` [m]: how far each hub is ahead of its nominal place under the hip along
+        the travel direction, and ``recentre_rate`` [1/s] the rate at which the controller rolls
+        it back (hub speed relative to the base ``-recentre_rate * lead``). A wheel's ground
+        speed is then the base speed minus ``recentre_rate * lead``, so the base may move
+        faster than the braking curve of a wheel that lags behind the base: the base catches
+        up with wheels that have stepped ahead while the wheel at a riser stays put.
+        ``home (4, 2)`` [m]: the hubs' nominal x-y places under the hips (world); a swing
+        lands on the line through its wheel's home along the travel direction, which undoes
+        the legs' sideways twist (None: straight ahead of the lift-off point)."""
         cfg, plan = self.config, self.plan
         r = cfg.wheel_radius
         direction = 1.0 if speed_cmd >= 0 else -1.0
@@ -258,20 +271,24 @@ class StepPlanner:
             others = np.delete(contact_pos[:, :2], plan.leg, axis=0)
             inside = support_margin(com[:2], others) >= cfg.support_margin
             if (elapsed >= cfg.shift_time and inside) or elapsed >= cfg.max_shift_time:
-                self._start_swing(t, plan.leg, hub_pos, contact_pos, edges[plan.leg], u)
+                self._start_swing(t, plan.leg, hub_pos, contact_pos, edges[plan.leg], u, home)
                 return plan
             self._follow_shift(elapsed)
             return plan
         # drive: brake toward the stop point in front of the nearest riser up, or step there
         stop = r + cfg.stop_gap
+        lead = np.zeros(NUM_LEGS) if lead is None else np.asarray(lead, dtype=float)
         ups = [(e.distance - stop, i) for i, e in enumerate(edges) if e.up]
         speed = abs(speed_cmd)
         if any(e.down for e in edges):
             speed = min(speed, cfg.descent_speed)
+        for gap, i in ups:  # wheel i's ground speed (base speed - rate * lead) on its curve
+            allowed = np.sqrt(2.0 * cfg.braking * max(gap, 0.0)) + recentre_rate * lead[i]
+            speed = min(speed, max(float(allowed), 0.0))
         if ups:
             gap, leg = min(ups)
-            speed = min(speed, float(np.sqrt(2.0 * cfg.braking * max(gap, 0.0))))
-            if gap < cfg.trigger_tolerance and abs(base_speed) < cfg.stop_speed:
+            wheel_speed = float(hub_vel[leg, :2] @ u)
+            if gap < cfg.trigger_tolerance and abs(wheel_speed) < cfg.stop_speed:
                 self._start_shift(t, leg, contact_pos, com)
                 plan.speed = 0.0
                 return plan
@@ -316,6 +333,7 @@ class StepPlanner:
         contact_pos: np.ndarray,
         edge: Edge,
         u: np.ndarray,
+        home: np.ndarray | None,
     ) -> None:
         cfg, plan = self.config, self.plan
         r = cfg.wheel_radius
@@ -324,7 +342,8 @@ class StepPlanner:
         self.steps += 1
         if not edge.up:  # the edge moved out of the probe (should not happen): land in place
             edge = Edge(r + cfg.stop_gap, 0.0, float(contact_pos[leg, 2]))
-        self._swing = swing_over_edge(hub_pos[leg], contact_pos[leg], edge, u, cfg)
+        lateral = None if home is None else home[leg]
+        self._swing = swing_over_edge(hub_pos[leg], contact_pos[leg], edge, u, cfg, lateral)
         plan.stance[leg] = False
         self._hold_com(plan)
         pos, vel, acc = self._swing.sample(0.0)
@@ -362,15 +381,26 @@ def support_margin(point: np.ndarray, polygon: np.ndarray) -> float:
 
 
 def swing_over_edge(
-    hub: np.ndarray, contact: np.ndarray, edge: Edge, u: np.ndarray, cfg: StepPlannerConfig
+    hub: np.ndarray,
+    contact: np.ndarray,
+    edge: Edge,
+    u: np.ndarray,
+    cfg: StepPlannerConfig,
+    lateral: np.ndarray | None = None,
+    max_side_step: float = 0.05,
 ) -> EdgeSwing:
     """The :class:`EdgeSwing` of a wheel whose hub is ``hub (3,)`` and contact point
     ``contact (3,)`` with ``edge`` ahead along the unit ``u (2,)``: over the edge with the tyre
     ``clearance`` above it, down to ``touchdown_margin`` past it, ``touchdown_depth`` below
-    the tread."""
+    the tread. ``lateral (2,)``: a point on the line (along ``u``) to land on, at most
+    ``max_side_step`` [m] sideways from the lift-off point (None: straight ahead)."""
     r = cfg.wheel_radius
     end = hub.copy()
     end[:2] = contact[:2] + (edge.distance + cfg.touchdown_margin) * u
+    if lateral is not None:
+        side = np.array([-u[1], u[0]])
+        shift = float(np.clip((lateral - contact[:2]) @ side, -max_side_step, max_side_step))
+        end[:2] += shift * side
     end[2] = edge.level + r - cfg.touchdown_depth
     top = max(edge.level, contact[2]) + r + cfg.clearance
     return EdgeSwing(hub.copy(), end, top, cfg.swing_time)

@@ -427,9 +427,19 @@ class WholeBodyController:
         self.com[:] = pin.centerOfMass(r.model, r.data, pin.POSITION, False)
         yaw = r.yaw()
         Rh = rot_z(yaw)
-        v_h = Rh.T @ r.base_vel
+        direction = 1.0 if command[0] >= 0 else -1.0
+        rel_x = (r.hub_pos[:, :2] - r.base_pos[:2]) @ Rh[:2, 0]
+        lead = direction * (rel_x - ref.hub_offset[:, 0])
         plan = self.planner.update(
-            t, r.hub_pos, r.contact_pos, self.com, float(v_h[0]), yaw, float(command[0])
+            t,
+            r.hub_pos,
+            r.contact_pos,
+            self.com,
+            r.hub_vel,
+            yaw,
+            float(command[0]),
+            lead,
+            cfg.kp_recentre / cfg.kd_recentre,
         )
         shaped = np.array([plan.speed, command[1], command[2]])
         if plan.com_target is not None:

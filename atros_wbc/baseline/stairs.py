@@ -56,7 +56,8 @@ class StepPlannerConfig:
     swing_time: float = 0.4  # s
     support_fraction: float = 1.0  # of the way from the CoM to the support-triangle centroid
     pitch_gain: float = 1.0  # base pitch reference per radian of terrain slope under the wheels
-    pitch_filter: float = 0.15  # s, time constant of the pitch reference
+    pitch_filter: float = 0.4  # s, time constant of the pitch reference
+    level_pitch: float = 0.05  # rad: below this pitch reference (and no edge) it drives as usual
     wheel_radius: float = WHEEL_RADIUS  # m
 
     def __post_init__(self) -> None:
@@ -250,6 +251,7 @@ class StepPlanner:
         plan.near_edge = any(np.isfinite(e.distance) for e in edges)
         self._update_pitch(t, hub_pos, yaw)
         plan.pitch = self._pitch
+        plan.near_edge |= abs(self._pitch) > cfg.level_pitch  # stair mode until level again
         elapsed = t - self._phase_t0
         if plan.phase == "swing":
             leg = plan.leg

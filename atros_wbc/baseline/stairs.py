@@ -397,11 +397,11 @@ def swing_over_edge(
     the tread. ``lateral (2,)``: a point on the line (along ``u``) to land on, at most
     ``max_side_step`` [m] sideways from the lift-off point (None: straight ahead)."""
     r = cfg.wheel_radius
-    end = hub.copy()
-    end[:2] = contact[:2] + (edge.distance + cfg.touchdown_margin) * u
+    end = hub.copy()  # sideways: the hub's own line (a cambered wheel's contact is off it)
+    end[:2] += ((contact[:2] - hub[:2]) @ u + edge.distance + cfg.touchdown_margin) * u
     if lateral is not None:
         side = np.array([-u[1], u[0]])
-        shift = float(np.clip((lateral - contact[:2]) @ side, -max_side_step, max_side_step))
+        shift = float(np.clip((lateral - hub[:2]) @ side, -max_side_step, max_side_step))
         end[:2] += shift * side
     end[2] = edge.level + r - cfg.touchdown_depth
     top = max(edge.level, contact[2]) + r + cfg.clearance

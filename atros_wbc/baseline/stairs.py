@@ -58,6 +58,7 @@ class StepPlannerConfig:
     pitch_gain: float = 1.0  # base pitch reference per radian of terrain slope under the wheels
     pitch_filter: float = 0.4  # s, time constant of the pitch reference
     level_pitch: float = 0.05  # rad: below this pitch reference (and no edge) it drives as usual
+    stair_hold: float = 1.5  # s the stair mode lasts after the last edge or pitch
     wheel_radius: float = WHEEL_RADIUS  # m
 
     def __post_init__(self) -> None:
@@ -212,6 +213,7 @@ class StepPlanner:
         self._swing: EdgeSwing | None = None
         self._pitch = 0.0
         self._last_t: float | None = None
+        self._edge_t = -np.inf
         self.steps = 0
 
     # ------------------------------------------------------------------------------------------
@@ -252,6 +254,10 @@ class StepPlanner:
         self._update_pitch(t, hub_pos, yaw)
         plan.pitch = self._pitch
         plan.near_edge |= abs(self._pitch) > cfg.level_pitch  # stair mode until level again
+        if plan.near_edge:
+            self._edge_t = t
+        elif t - self._edge_t < cfg.stair_hold:  # and a while longer (legs back under the hips)
+            plan.near_edge = True
         elapsed = t - self._phase_t0
         if plan.phase == "swing":
             leg = plan.leg

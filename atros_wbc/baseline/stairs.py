@@ -50,10 +50,10 @@ class StepPlannerConfig:
     clearance: float = 0.05  # m the tyre's bottom clears the edge by
     touchdown_depth: float = 0.01  # m: the swing ends this far below the tread
     touchdown_detect: float = 0.004  # m: closer than this to the tread counts as touchdown
-    shift_time: float = 0.25  # s
+    shift_time: float = 0.2  # s
     max_shift_time: float = 0.7  # s: the swing starts then even without the support margin
     support_margin: float = 0.025  # m the CoM must lie inside the support triangle to lift
-    swing_time: float = 0.4  # s
+    swing_time: float = 0.35  # s
     support_fraction: float = 1.0  # of the way from the CoM to the support-triangle centroid
     pitch_gain: float = 1.0  # base pitch reference per radian of terrain slope under the wheels
     pitch_filter: float = 0.4  # s, time constant of the pitch reference

@@ -244,6 +244,7 @@ class WbcLog:
     timing: list = field(default_factory=list)  # (3,) model, assembly, solve [s]
     skid: list = field(default_factory=list)  # bool
     stance: list = field(default_factory=list)  # (4,) bool, wheels the QP holds in contact
+    status: list = field(default_factory=list)  # proxsuite status name of the tick's solve
 
     def append(self, t: float, wbc: WholeBodyController) -> None:
         self.time.append(t)
@@ -253,6 +254,7 @@ class WbcLog:
         self.timing.append((wbc.timing.model, wbc.timing.assembly, wbc.timing.solve))
         self.skid.append(wbc.reference.skid)
         self.stance.append(wbc.reference.stance.copy())
+        self.status.append(wbc.status)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The record as arrays with a leading time axis."""

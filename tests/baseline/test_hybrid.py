@@ -131,8 +131,9 @@ def test_edge_swing_clears_the_riser_and_lands_on_the_tread(rise):
     least ``clearance / 2`` from the riser block ``{x >= x_edge, z <= rise}`` (sampled every
     1 ms); it reaches the tread's level only past the edge and lands on the tread."""
     x_edge = 0.19 + R + CFG.stop_gap
-    edges = probe_edges(riser(x_edge, rise), CONTACTS[:1, :2], np.array([1.0, 0.0]), 0.6, 0.01, 0.03)
-    swing = swing_over_edge(HUBS[0], CONTACTS[0], edges[0], np.array([1.0, 0.0]), CFG)
+    ahead = np.array([1.0, 0.0])
+    edges = probe_edges(riser(x_edge, rise), CONTACTS[:1, :2], ahead, 0.6, 0.01, 0.03)
+    swing = swing_over_edge(HUBS[0], CONTACTS[0], edges[0], ahead, CFG)
     t = np.arange(0.0, CFG.swing_time + 1e-9, 0.001)
     pos = np.array([swing.sample(ti)[0] for ti in t])
     dx = np.maximum(x_edge - pos[:, 0], 0.0)

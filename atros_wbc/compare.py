@@ -16,7 +16,13 @@ import numpy as np
 
 from atros_wbc.energy import report
 from atros_wbc.energy.summary import summarize
-from atros_wbc.evaluation import POLICIES_DIR, EpisodeResult, evaluate, make_controller
+from atros_wbc.evaluation import (
+    POLICIES_DIR,
+    PRIVILEGED_TERRAIN,
+    EpisodeResult,
+    evaluate,
+    make_controller,
+)
 from atros_wbc.robot.model import wheel_positions_base
 from atros_wbc.robot.state import quat_rotate
 from atros_wbc.sim.scenarios import StairGeometry, make_scenario, segments_reached
@@ -110,6 +116,7 @@ def summary_rows(episodes: list[dict], controllers: list[str]) -> list[dict]:
     for name in controllers:
         mine = [e for e in episodes if e["controller"] == name]
         row = {"controller": name, "episodes": len(mine)}
+        row["privileged_terrain"] = int(name in PRIVILEGED_TERRAIN)  # reads the terrain map
         row["success_rate"] = float(np.mean([e["success"] for e in mine]))
         row["falls"] = int(sum(e["fell"] for e in mine))
         completed = [k for k in mine[0] if k.endswith("/completed")] if mine else []

@@ -32,7 +32,13 @@ from tqdm import tqdm
 
 from atros_wbc.cli import ArgumentParser, nonnegative_int, positive_float, positive_int
 from atros_wbc.compare import format_segment_table, format_table, run_comparison
-from atros_wbc.evaluation import CONTROLLERS, POLICIES_DIR, EvaluationError, ScenarioWorld
+from atros_wbc.evaluation import (
+    CONTROLLERS,
+    POLICIES_DIR,
+    PRIVILEGED_TERRAIN,
+    EvaluationError,
+    ScenarioWorld,
+)
 from atros_wbc.sim.scenarios import (
     StairGeometry,
     add_stair_arguments,
@@ -151,6 +157,12 @@ def main(argv: list[str] | None = None) -> int:
     segment_table = format_segment_table(rows)
     if segment_table:
         print(f"\nstair course ({args.terrain}):\n{segment_table}")
+    privileged = [c for c in controllers if c in PRIVILEGED_TERRAIN]
+    if privileged:
+        print(
+            f"note: {', '.join(privileged)} read(s) the scenario's terrain height map "
+            "(privileged input; the learned policies are proprioceptive)"
+        )
     print(f"wrote {out}/ (summary.csv, episodes.csv, trajectories/, *.png)")
     if videos:
         try:

@@ -19,13 +19,16 @@ import numpy as np
 
 from atros_wbc.baseline.safety import SafetyConfig, SafetyFilter
 from atros_wbc.baseline.wbc import WbcConfig, WholeBodyController
+from atros_wbc.evaluation import ScenarioWorld
 from atros_wbc.robot.constants import ACTION_SCALE, DEFAULT_JOINT_POS, NUM_JOINTS, WHEEL_MASK
 from atros_wbc.robot.model import standing_qpos
 from atros_wbc.sim.runs import robot_state
+from atros_wbc.sim.scenarios import StairGeometry, make_scenario
 from atros_wbc.sim.scene import flat_scene
 
-TARGETS_MS = {"wbc_median": 0.5, "wbc_p99": 2.0, "safety_median": 0.2}
-"""Issue targets [ms]."""
+TARGETS_MS = {"wbc_median": 1.0, "wbc_p99": 3.0, "safety_median": 0.2}
+"""Issue targets [ms]. The WBC's are issue 24's, judged on the worst mode (the hybrid mode
+included); the first WBC issue asked 0.5 / 2 ms of the drive and step modes."""
 
 
 def _stats(samples_s: np.ndarray, prefix: str) -> dict[str, float]:
@@ -37,13 +40,30 @@ def _stats(samples_s: np.ndarray, prefix: str) -> dict[str, float]:
     }
 
 
-def _run(mode: str, command: np.ndarray, duration: float, warmup: float = 0.5):
-    """Run the WBC for ``duration`` s; per-tick timings (after ``warmup`` s) and the states."""
-    model = flat_scene("torque")
-    data = mujoco.MjData(model)
-    data.qpos[:] = standing_qpos(model)
-    mujoco.mj_forward(model, data)
+CLIMB_START_X = 1.4
+"""World x [m] where the climbing run starts: its front wheels reach the stop point in front of
+the first riser (x = 2 m) after about 1.5 s."""
+
+
+def _run(
+    mode: str, command: np.ndarray, duration: float, warmup: float = 0.5, stairs: bool = False
+):
+    """Run the WBC for ``duration`` s; per-tick timings (after ``warmup`` s) and the states.
+    ``stairs``: on the ``stairs`` scenario's two-riser flight from x = :data:`CLIMB_START_X`,
+    the scenario's height query given to the controller (flat ground otherwise)."""
     ctl = WholeBodyController(WbcConfig(mode=mode))
+    if stairs:
+        world = ScenarioWorld(make_scenario("stairs", stairs=StairGeometry(steps=2)))
+        model = world.model
+        data = mujoco.MjData(model)
+        data.qpos[:] = world.initial_qpos(np.random.default_rng(0))
+        data.qpos[0] = CLIMB_START_X
+        ctl.set_terrain(world.scenario.terrain.height_at)
+    else:
+        model = flat_scene("torque")
+        data = mujoco.MjData(model)
+        data.qpos[:] = standing_qpos(model)
+    mujoco.mj_forward(model, data)
     ctl.reset(robot_state(model, data))
     timings, states = [], []
     steps = round(duration / model.opt.timestep)
@@ -69,10 +89,16 @@ WBC_RUNS: dict[str, tuple[str, tuple[float, float, float]]] = {
     "wbc_drive": ("drive", (1.0, 0.0, 0.0)),
     "wbc_turn": ("drive", (0.5, 0.0, 0.5)),
     "wbc_step": ("step", (0.5, 0.0, 0.0)),
+    "wbc_hybrid_flat": ("hybrid", (1.0, 0.0, 0.0)),
+    "wbc_hybrid_climb": ("hybrid", (0.5, 0.0, 0.0)),
 }
 """The runs of :func:`benchmark_wbc`: name -> (WBC mode, velocity command [m/s, m/s, rad/s]):
 drive straight at 1 m/s, drive turning (skid-steer) at 0.5 m/s and 0.5 rad/s, step (trot) at
-0.5 m/s. Every mode of :data:`~atros_wbc.baseline.wbc.MODES` has at least one run."""
+0.5 m/s, the hybrid mode driving at 1 m/s on flat ground and climbing the 13 cm risers of
+:data:`CLIMB_RUNS` at 0.5 m/s (terrain probe, support shifts and swings in the timed ticks).
+Every mode of :data:`~atros_wbc.baseline.wbc.MODES` has at least one run."""
+CLIMB_RUNS: tuple[str, ...] = ("wbc_hybrid_climb",)
+"""Runs on the stairs (the others on flat ground)."""
 
 
 def benchmark_wbc(
@@ -92,7 +118,7 @@ def benchmark_wbc(
     result: dict[str, float | str | bool] = {}
     totals: dict[str, np.ndarray] = {}
     for name, (mode, command) in WBC_RUNS.items():
-        timings, _, ctl = _run(mode, np.asarray(command), duration)
+        timings, _, ctl = _run(mode, np.asarray(command), duration, stairs=name in CLIMB_RUNS)
         totals[name] = timings.sum(axis=1)
         result.update(_stats(totals[name], name))
         for k, phase in enumerate(("model", "assembly", "solve")):

@@ -78,7 +78,7 @@ def _compare(
     return [{"controller": r["controller"], **_pick(r, COMPARE_KEYS + STAIR_KEYS)} for r in rows]
 
 
-_OTHERS = ("hybrid", "no-energy", "legged", "wbc-drive", "wbc-step")
+_OTHERS = ("hybrid", "no-energy", "legged", "wbc-drive", "wbc-step", "wbc-hybrid")
 
 
 def _compare_flat(episodes: int, only=None) -> dict:

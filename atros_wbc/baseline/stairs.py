@@ -34,6 +34,62 @@ HeightQuery = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Ground height [m] at world points ``(x, y)`` (arrays of equal shape)."""
 
 
+class HeightCache:
+    """A height query sampled on a regular grid of ``cell`` [m], tile by tile (``tile`` x
+    ``tile`` samples) on first use; a query returns the nearest sample's height.
+
+    The planner probes about 250 points per tick; the scenario's exact query costs about as
+    much per call as the rest of the tick, the cache a few tens of microseconds. Box risers stay
+    exact jumps; their position is known to ``cell / 2``.
+    """
+
+    def __init__(self, height: HeightQuery, cell: float = 0.01, tile: int = 64) -> None:
+        if not cell > 0 or tile < 1:
+            raise ValueError(f"HeightCache needs cell > 0 and tile >= 1, got {cell}, {tile}")
+        self.height = height
+        self.cell = float(cell)
+        self.tile = int(tile)
+        self._tiles: dict[tuple[int, int], np.ndarray] = {}
+
+    def _tile(self, tx: int, ty: int) -> np.ndarray:
+        key = (tx, ty)
+        grid = self._tiles.get(key)
+        if grid is None:
+            n = self.tile
+            ix = tx * n + np.arange(n)
+            iy = ty * n + np.arange(n)
+            gx, gy = np.meshgrid(ix * self.cell, iy * self.cell)  # (iy, ix)
+            grid = np.asarray(self.height(gx, gy), dtype=float)
+            self._tiles[key] = grid
+        return grid
+
+    def prefill(self, x: float, y: float, radius: float) -> None:
+        """Sample every tile within ``radius`` [m] of world ``(x, y)`` now."""
+        span = self.tile * self.cell
+        for tx in range(int(np.floor((x - radius) / span)), int(np.floor((x + radius) / span)) + 1):
+            for ty in range(
+                int(np.floor((y - radius) / span)), int(np.floor((y + radius) / span)) + 1
+            ):
+                self._tile(tx, ty)
+
+    def __call__(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        ix = np.rint(x / self.cell).astype(np.int64).ravel()
+        iy = np.rint(y / self.cell).astype(np.int64).ravel()
+        n = self.tile
+        tx, ty = ix // n, iy // n
+        out = np.empty(ix.size)
+        if ix.size and tx.min() == tx.max() and ty.min() == ty.max():
+            out[:] = self._tile(int(tx[0]), int(ty[0]))[iy - ty[0] * n, ix - tx[0] * n]
+            return out.reshape(x.shape)
+        keys = tx * 1_000_003 + ty
+        for key in np.unique(keys):
+            sel = keys == key
+            a, b = int(tx[sel][0]), int(ty[sel][0])
+            out[sel] = self._tile(a, b)[iy[sel] - b * n, ix[sel] - a * n]
+        return out.reshape(x.shape)
+
+
 @dataclass(frozen=True)
 class StepPlannerConfig:
     """Thresholds and timing of the step planner (SI units)."""
@@ -80,6 +136,7 @@ class Edge:
     distance: float
     rise: float
     level: float
+    ground: float = 0.0  # ground height at the contact point [m]
 
     @property
     def up(self) -> bool:
@@ -110,11 +167,11 @@ def probe_edges(
     for i in range(len(contacts_xy)):
         hits = np.flatnonzero(np.abs(jump[i]) > threshold)
         if hits.size == 0:
-            edges.append(Edge(np.inf, 0.0, float(z[i, 0])))
+            edges.append(Edge(np.inf, 0.0, float(z[i, 0]), float(z[i, 0])))
             continue
         k = int(hits[0])
         level = float(z[i, min(k + 2, z.shape[1] - 1)])
-        edges.append(Edge(float(s[k] + 0.5 * step), level - float(z[i, k]), level))
+        edges.append(Edge(float(s[k] + 0.5 * step), level - float(z[i, k]), level, float(z[i, 0])))
     return edges
 
 
@@ -251,7 +308,7 @@ class StepPlanner:
             self.height, contact_pos[:, :2], u, cfg.probe_length, cfg.probe_step, cfg.max_roll_rise
         )
         plan.near_edge = any(np.isfinite(e.distance) for e in edges)
-        self._update_pitch(t, hub_pos, yaw)
+        self._update_pitch(t, contact_pos, yaw)
         plan.pitch = self._pitch
         plan.near_edge |= abs(self._pitch) > cfg.level_pitch  # stair mode until level again
         if plan.near_edge:
@@ -357,14 +414,15 @@ class StepPlanner:
         pos, vel, acc = self._swing.sample(0.0)
         plan.swing_pos[leg], plan.swing_vel[leg], plan.swing_acc[leg] = pos, vel, acc
 
-    def _update_pitch(self, t: float, hub_pos: np.ndarray, yaw: float) -> None:
-        """Low-pass filtered ``-pitch_gain * slope`` of the ground under the front and rear hubs
-        (heading frame), 0 unless the wheels stand on levels more than ``max_roll_rise`` apart
-        or an edge is within the probe (stairs only; the drive on other ground is unchanged)."""
+    def _update_pitch(self, t: float, contact_pos: np.ndarray, yaw: float) -> None:
+        """Low-pass filtered ``-pitch_gain * slope`` of the ground under the front and rear
+        contact points (heading frame; the probes' first samples), 0 unless the wheels stand on
+        levels more than ``max_roll_rise`` apart or an edge is within the probe (stairs only;
+        the drive on other ground is unchanged)."""
         cfg = self.config
-        ground = np.asarray(self.height(hub_pos[:, 0], hub_pos[:, 1]), dtype=float)
+        ground = np.array([e.ground for e in self.edges])
         heading = np.array([np.cos(yaw), np.sin(yaw)])
-        x = hub_pos[:, :2] @ heading
+        x = contact_pos[:, :2] @ heading
         front, rear = ground[:2].mean(), ground[2:].mean()
         dx = x[:2].mean() - x[2:].mean()
         target = 0.0

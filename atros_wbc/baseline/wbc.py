@@ -46,7 +46,7 @@ import proxsuite
 
 from atros_wbc.baseline.dynamics import WheeledRobotModel
 from atros_wbc.baseline.gait import CommandShaper, GaitConfig, SwingPlanner
-from atros_wbc.baseline.stairs import HeightQuery, StepPlanner, StepPlannerConfig
+from atros_wbc.baseline.stairs import HeightCache, HeightQuery, StepPlanner, StepPlannerConfig
 from atros_wbc.baseline.tasks import (
     NF,
     NV,
@@ -340,8 +340,9 @@ class WholeBodyController:
         """The ground height query ``height(x, y) -> z`` [m] (world frame) the ``hybrid`` mode's
         step planner probes; privileged knowledge of the terrain (in simulation the scenario's
         ``Terrain.height_at``, called by the evaluation before ``reset``). ``None``: flat ground
-        at z = 0. The other modes ignore it."""
-        self.planner.height = height if height is not None else StepPlanner().height
+        at z = 0. The other modes ignore it. The planner reads it through a
+        :class:`~atros_wbc.baseline.stairs.HeightCache` (1 cm samples)."""
+        self.planner.height = HeightCache(height) if height is not None else StepPlanner().height
 
     def reset(self, state: RobotState) -> None:
         """Start a run from ``state``: clears the command ramp, the gait clock and warm start."""
@@ -352,6 +353,8 @@ class WholeBodyController:
         self.robot.update(q, v)
         self.swing.reset(self.robot.hub_pos)
         self.planner.reset()
+        if self.mode == "hybrid" and isinstance(self.planner.height, HeightCache):
+            self.planner.height.prefill(*self.robot.base_pos[:2], radius=1.5)  # not mid-run
         self._initialized = False
         self.tau[:] = 0.0
         self.status = "reset"

@@ -353,6 +353,9 @@ class WholeBodyController:
         self.robot.update(q, v)
         self.swing.reset(self.robot.hub_pos)
         self.planner.reset()
+        cfg = self.config
+        self.reference.height = cfg.base_height if cfg.base_height else self._nominal[0]
+        self.reference.pitch = 0.0
         if self.mode == "hybrid" and isinstance(self.planner.height, HeightCache):
             self.planner.height.prefill(*self.robot.base_pos[:2], radius=1.5)  # not mid-run
         self._initialized = False

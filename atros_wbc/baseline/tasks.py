@@ -64,6 +64,15 @@ class Reference:
     skid: bool = False  # drive mode, turning: tangential contact forces are sliding friction
     slip_dir: np.ndarray = field(default_factory=lambda: np.zeros((NUM_LEGS, 2)))  # (t, l)
     planar_weight: float = 1.0  # scales the x, y and yaw task weights (0 while skidding)
+    pitch: float = 0.0  # base pitch reference about the heading-frame y axis (+: nose down) [rad]
+    com_error: np.ndarray = field(default_factory=lambda: np.zeros(2))  # CoM target - CoM [m]
+    kp_com: float = 0.0  # 1/s^2, CoM position feedback in the base x-y rows (0: velocity only)
+    kd_com: float = 0.0  # 1/s, the x-y velocity gain while kp_com > 0 (replaces kv)
+    brake: bool = False  # hybrid mode: stance wheels braked too (support shifts and swings)
+    posture_scale: float = 1.0  # scales the posture weight (hybrid mode: low while stepping)
+    recentre: bool = False  # hybrid mode: stance hubs roll back under their hips (HubRecentreTask)
+    hub_offset: np.ndarray = field(default_factory=lambda: np.zeros((NUM_LEGS, 2)))
+    """Nominal hub x-y offsets from the base origin in the heading frame [m]."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -75,7 +84,9 @@ class BaseLinearTask:
 
     World acceleration of the base origin ``a = R vdot_lin + R (w_b x v_b)``; the heading frame
     is ``R_z(yaw)``. References: ``a_xy = kv (v_ref - v_h) + a_ff + yaw_rate e_z x v_h``,
-    ``a_z = kp_z (h_ref - h) - kd_z v_z``.
+    ``a_z = kp_z (h_ref - h) - kd_z v_z``. While the hybrid mode shifts support
+    (``ref.kp_com > 0``) the x-y rows track the CoM path instead: ``a_xy = kd_com (v_ref - v_h)
+    + a_ff + kp_com e_com`` (``e_com`` = CoM target - CoM, heading frame).
     """
 
     weight_xy: float
@@ -91,8 +102,11 @@ class BaseLinearTask:
         B = Rh.T @ robot.R
         A[:, 0:3] = B
         v_h = Rh.T @ robot.base_vel
-        a_xy = self.kv * (ref.lin_vel - v_h[:2]) + ref.lin_acc
+        kv = ref.kd_com if ref.kp_com else self.kv
+        a_xy = kv * (ref.lin_vel - v_h[:2]) + ref.lin_acc
         a_xy += ref.yaw_rate * np.array([-v_h[1], v_h[0]])
+        if ref.kp_com:
+            a_xy += ref.kp_com * ref.com_error
         a_z = self.kp_z * (ref.height - robot.height_above_contacts(ref.stance))
         a_z -= self.kd_z * v_h[2]
         b[:2] = a_xy
@@ -106,8 +120,10 @@ class BaseLinearTask:
 class BaseAngularTask:
     """Roll and pitch toward level, yaw rate to its reference: 3 rows on ``vdot[3:6]``.
 
-    World angular acceleration is ``R wdot_b``. Tilt error ``e = (R e_z) x e_z`` (axis times
-    sin(tilt)): ``alpha_xy = kp e_xy - kd w_xy``, ``alpha_z = k_yaw (yaw_rate_ref - w_z)``.
+    World angular acceleration is ``R wdot_b``. Tilt error ``e = (R e_z) x z_ref`` (axis times
+    sin(tilt)), ``z_ref`` = e_z pitched by ``ref.pitch`` about the heading frame's y axis (e_z
+    when the pitch reference is 0): ``alpha_xy = kp e_xy - kd w_xy``, ``alpha_z = k_yaw
+    (yaw_rate_ref - w_z)``.
     """
 
     weight_rp: float
@@ -121,7 +137,13 @@ class BaseAngularTask:
     def rows(self, robot: WheeledRobotModel, ref: Reference, A, b, w) -> None:
         A[:, 3:6] = robot.R
         z = robot.R[:, 2]
-        e = np.array([z[1], -z[0], 0.0])  # (R e_z) x e_z
+        if ref.pitch:
+            sp, cp = np.sin(ref.pitch), np.cos(ref.pitch)
+            yaw = robot.yaw()
+            zr = np.array([sp * np.cos(yaw), sp * np.sin(yaw), cp])
+            e = np.array([z[1] * zr[2] - z[2] * zr[1], z[2] * zr[0] - z[0] * zr[2], 0.0])
+        else:
+            e = np.array([z[1], -z[0], 0.0])  # (R e_z) x e_z
         omega = robot.base_omega
         b[:2] = self.kp * e[:2] - self.kd * omega[:2]
         b[2] = self.k_yaw * (ref.yaw_rate - omega[2])
@@ -131,7 +153,8 @@ class BaseAngularTask:
 
 @dataclass
 class PostureTask:
-    """Leg joints toward ``DEFAULT_JOINT_POS``: ``qddot = kp (q0 - q) - kd dq`` (12 rows)."""
+    """Leg joints toward ``DEFAULT_JOINT_POS``: ``qddot = kp (q0 - q) - kd dq`` (12 rows,
+    weight ``weight * ref.posture_scale``)."""
 
     weight: float
     kp: float
@@ -148,7 +171,7 @@ class PostureTask:
         q = robot.q[7 + LEG_IDS]
         dq = robot.v[self._cols]
         b[:] = self.kp * (self._q0 - q) - self.kd * dq
-        w[:] = self.weight
+        w[:] = self.weight * ref.posture_scale
 
 
 @dataclass
@@ -175,16 +198,47 @@ class SwingWheelTask:
 
 
 @dataclass
+class HubRecentreTask:
+    """Stance hubs back under their hips along the heading (hybrid mode, ``ref.recentre``): the
+    heading-frame x acceleration of hub ``i`` relative to the base, ``a = kp (x_nom - x_rel) +
+    kd (0 - v_rel)`` (4 rows; ``x_rel``, ``v_rel`` = hub minus base in the heading frame). The
+    stance wheels roll to realize it, so after a step the legs return to their nominal stance
+    under a moving base instead of staying stretched; the joint posture cannot do that when the
+    base is pitched on stairs."""
+
+    weight: float
+    kp: float
+    kd: float
+    name: str = "hub_recentre"
+    dim: int = NUM_LEGS
+
+    def rows(self, robot: WheeledRobotModel, ref: Reference, A, b, w) -> None:
+        c, s = np.cos(robot.yaw()), np.sin(robot.yaw())
+        hx = np.array([c, s, 0.0])  # heading x axis (world)
+        A[:, DV] = np.einsum("j,ijk->ik", hx, robot.J_hub)
+        A[:, 0:3] -= hx @ robot.R  # minus the base origin's world velocity R v_b
+        x_rel = (robot.hub_pos - robot.base_pos) @ hx
+        v_rel = (robot.hub_vel - robot.base_vel) @ hx
+        drift = (robot.hub_drift - robot.base_drift) @ hx
+        b[:] = self.kp * (ref.hub_offset[:, 0] - x_rel) - self.kd * v_rel - drift
+        w[:] = np.where(ref.stance & ref.recentre, self.weight, 0.0)
+
+
+@dataclass
 class WheelSpinTask:
     """Wheel spin rate to its reference: ``phiddot = kd (phidot_ref - phidot)`` (4 rows).
 
     Step mode: braking (reference 0) on every wheel. Drive mode: active only while skidding
-    (the spin then sets the slip, which the rolling rows no longer tie to the motion).
+    (the spin then sets the slip, which the rolling rows no longer tie to the motion). Hybrid
+    mode (``brake_swing``): as drive, and the wheels in swing are braked too; while
+    ``ref.brake`` (a support shift or swing) every wheel is braked, so that the base moves over
+    the wheels instead of rolling them along.
     """
 
     weight: float
     kd: float
     only_when_skidding: bool = False
+    brake_swing: bool = False
     name: str = "wheel_spin"
     dim: int = NUM_LEGS
 
@@ -192,6 +246,8 @@ class WheelSpinTask:
         A[np.arange(NUM_LEGS), WHEEL_V_IDS] = 1.0
         b[:] = self.kd * (ref.wheel_rate - robot.wheel_rate)
         w[:] = 0.0 if (self.only_when_skidding and not ref.skid) else self.weight
+        if self.brake_swing and not ref.skid:
+            w[:] = self.weight if ref.brake else np.where(ref.stance, 0.0, self.weight)
 
 
 @dataclass

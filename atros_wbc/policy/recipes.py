@@ -170,11 +170,28 @@ _BOX3 = replace(
 legs and wheels: about 4 % of the tracking reward for the 40 W by which stage 2's checkpoint 550
 still exceeded the drive-mode WBC's 55 W on flat ground at 1 m/s)."""
 
+_BOX4 = replace(
+    _BOX3,
+    seed=8,
+    reward_overrides={
+        "weights": {
+            "tracking_lin_vel_fine": 0.5,
+            "riser_lift": 1.0,
+            "riser_lift_trailing": 1.0,
+            "electrical_legs": -1e-3,
+            "electrical_wheels": -1e-3,
+        }
+    },
+)
+"""Box stair stage 4: stage 3's settings plus ``riser_lift_trailing`` 1.0 (the trailing pair's
+riser lift paid twice: stage 3 lifted the front pair forwards and left the rear pair against
+the risers), the curriculum levels handed over from stage 3."""
+
 HYBRID = Recipe(
     name="hybrid",
     description=(
         "The shipped hybrid's lineage (checkpoints/hybrid-flat ... hybrid-stairs11), then the "
-        "stages on box stairs (hybrid-boxstairs1, -boxstairs2, -boxstairs3)."
+        "stages on box stairs (hybrid-boxstairs1 ... -boxstairs4)."
     ),
     stages=(
         Stage("flat", RunSettings(num_envs=512, terrain="flat"), 301),
@@ -193,7 +210,8 @@ HYBRID = Recipe(
         Stage("stairs11", replace(_FINE, seed=4, save_interval=5), 51, init_env=True),
         Stage("boxstairs1", replace(_FINE, max_init_level=3, seed=5), 651),
         Stage("boxstairs2", _BOX2, 676),
-        Stage("boxstairs3", _BOX3, 301),
+        Stage("boxstairs3", _BOX3, 576),
+        Stage("boxstairs4", _BOX4, 501, init_env=True),
     ),
 )
 

@@ -13,19 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from atros_wbc.trajectory import TrajectoryLog
+from atros_wbc.trajectory import REQUIRED_FIELDS, TrajectoryLog
 
-_ARRAY_FIELDS: tuple[str, ...] = (
-    "base_pos",
-    "base_quat",
-    "base_lin_vel",
-    "base_ang_vel",
-    "q",
-    "dq",
-    "tau",
-    "command",
-    "wheel_contact",
-)
+_ARRAY_FIELDS: tuple[str, ...] = tuple(f for f in REQUIRED_FIELDS if f != "time")
+"""The log's array fields in schema order, ``wheel_contact`` last."""
 
 
 class TrajectoryRecorder:

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from atros_wbc.robot.constants import NUM_LEGS, WHEEL_RADIUS
+from atros_wbc.robot.constants import FRONT_LEGS, NUM_LEGS, WHEEL_RADIUS
 
 HeightQuery = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Ground height [m] at world points ``(x, y)`` (arrays of equal shape)."""
@@ -423,8 +423,8 @@ class StepPlanner:
         ground = np.array([e.ground for e in self.edges])
         heading = np.array([np.cos(yaw), np.sin(yaw)])
         x = contact_pos[:, :2] @ heading
-        front, rear = ground[:2].mean(), ground[2:].mean()
-        dx = x[:2].mean() - x[2:].mean()
+        front, rear = ground[FRONT_LEGS].mean(), ground[~FRONT_LEGS].mean()
+        dx = x[FRONT_LEGS].mean() - x[~FRONT_LEGS].mean()
         target = 0.0
         if self.plan.near_edge or abs(front - rear) > cfg.max_roll_rise:
             target = -cfg.pitch_gain * float(np.arctan2(front - rear, max(dx, 1e-3)))

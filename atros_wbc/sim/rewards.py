@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from atros_wbc.robot.constants import JOINT_RANGE, LEG_IDS, LEGS, WHEEL_IDS, WHEEL_RADIUS
+from atros_wbc.robot.constants import FRONT_LEGS, JOINT_RANGE, LEG_IDS, WHEEL_IDS, WHEEL_RADIUS
 from atros_wbc.sim.config import RewardConfig
 
 
@@ -174,10 +174,6 @@ def _riser_cleared(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     return np.where(near, cleared, 0.0)
 
 
-FRONT_WHEELS = np.array([leg[0] == "F" for leg in LEGS])
-"""``(4,)`` bool, wheel order: the front pair (FR, FL)."""
-
-
 def riser_lift_trailing(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     """:func:`riser_lift` of the trailing pair only: the rear wheels while the command drives
     forwards (``vx > 0``, body frame), the front wheels while it drives backwards. The trailing
@@ -185,7 +181,7 @@ def riser_lift_trailing(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     stairs the shipped policies lift the leading pair and leave the trailing one against the
     last riser, so this term pays for that lift on its own weight."""
     forward = s.command[:, :1] > 0.0
-    trailing = np.where(forward, ~FRONT_WHEELS, FRONT_WHEELS)
+    trailing = np.where(forward, ~FRONT_LEGS, FRONT_LEGS)
     cleared = np.where(trailing, _riser_cleared(s, c), 0.0)
     return np.sum(cleared, axis=1) * _commanded_to_move(s)
 

@@ -223,11 +223,11 @@ def write_card(
     lines += evaluation_section(evals, episodes, seed)
     if selection:
         lines += ["", *selection]
-    lines += [
-        "",
-        f"Produced by `python experiments/export.py {run_dir} {policy_dir} --card`.",
-        "",
-    ]
+    command = f"python experiments/export.py {run_dir} {policy_dir} --card"
+    if selection:
+        command += " --selection SELECTION.md"
+    note = " (SELECTION.md: the section above)" if selection else ""
+    lines += ["", f"Produced by `{command}`{note}.", ""]
     path = policy_dir / "training_card.md"
     path.write_text("\n".join(lines))
     (policy_dir / "evaluation.json").write_text(json.dumps(evals, indent=2))

@@ -19,9 +19,12 @@ import statistics
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
+
+from atros_wbc.sim.terrain import TERRAIN_MIXES, column_types, grid_config
 
 CURVE_FIELDS = (
     "iteration",
@@ -262,17 +265,39 @@ class PRPNRunner(OnPolicyRunner):
         return state.get("infos")
 
 
+def same_grid_layout(a: str, b: str) -> bool:
+    """Whether training terrains ``a`` and ``b`` are grids of the same layout: levels, columns
+    and column types equal (their tiles may differ, e.g. in stair flight lengths)."""
+    if a not in TERRAIN_MIXES or b not in TERRAIN_MIXES:
+        return False
+    ca, cb = grid_config(a), grid_config(b)
+    return (ca.num_levels, ca.num_cols) == (cb.num_levels, cb.num_cols) and np.array_equal(
+        column_types(ca.proportions, ca.num_cols), column_types(cb.proportions, cb.num_cols)
+    )
+
+
 def load_env_state(runner: PRPNRunner, path: str | Path) -> None:
     """Put checkpoint ``path``'s environment state (terrain levels, command curriculum, episode
     progress, randomized models, simulator state) into ``runner``'s environment: a fine-tune
     then starts where the checkpoint's policy was trained instead of restarting the curricula.
-    The checkpoint must be of the same terrain and number of environments."""
+    The checkpoint must be of the same number of environments and terrain, or of another
+    terrain grid of the same layout (:func:`same_grid_layout`): then it hands over its
+    curricula alone (:meth:`Go2WEnv.load_curriculum_state`)."""
     state = torch.load(path, weights_only=False)
     if "env_state" not in state:
         raise CheckpointError(f"checkpoint {path} holds no environment state (stripped)")
     saved, ours = state.get("metadata", {}).get("terrain"), runner.metadata.get("terrain")
     if saved and ours and saved != ours:
-        raise CheckpointError(f"checkpoint {path} was trained on terrain {saved!r}, not {ours!r}")
+        if not same_grid_layout(saved, ours):
+            raise CheckpointError(
+                f"checkpoint {path} was trained on terrain {saved!r}, not {ours!r}"
+            )
+        try:
+            runner.env.load_curriculum_state(state["env_state"])
+        except (ValueError, KeyError) as exc:
+            raise CheckpointError(f"curricula of {path} do not fit: {exc}") from exc
+        print(f"curricula of {path} ({saved!r}) taken onto {ours!r}", flush=True)
+        return
     try:
         runner.env.load_state_dict(state["env_state"])
     except (ValueError, KeyError) as exc:

@@ -49,11 +49,10 @@ from atros_wbc.sim.sensors import SensorLayout, add_env_sensors
 from atros_wbc.sim.sim_state import SimState
 from atros_wbc.sim.terrain import (
     STEP_TERRAINS,
-    TERRAIN_MIXES,
     TERRAIN_TYPES,
-    TerrainConfig,
     TerrainGrid,
     generate_terrain,
+    grid_config,
 )
 
 ACTION_CLIP = 100.0
@@ -89,8 +88,7 @@ class Go2WEnv(VecEnv):
         elif cfg.terrain == "flat":
             terrain = None
         else:
-            mix = TERRAIN_MIXES.get(cfg.terrain, {cfg.terrain: 1.0})
-            self.grid = generate_terrain(TerrainConfig(proportions=mix), seed=cfg.seed)
+            self.grid = generate_terrain(grid_config(cfg.terrain), seed=cfg.seed)
             terrain = self.grid.terrain
         self._step_type_ids = [TERRAIN_TYPES.index(name) for name in STEP_TERRAINS]
         if cfg.terrain_sampled and terrain is not None:
@@ -332,6 +330,32 @@ class Go2WEnv(VecEnv):
             batch_size=[self.num_envs],
             device=self.device,
         )
+
+    def load_curriculum_state(self, state: dict) -> None:
+        """Take only the curricula of :meth:`state_dict` output (terrain level and column per
+        environment, command progress) from an environment on another grid of the same layout
+        (levels x columns and the column types equal; tiles may differ, e.g. a new stair
+        geometry), and restart every episode there: the robots of the saved state stood on the
+        old tiles, so their simulator state is not taken."""
+        if state["num_envs"] != self.num_envs:
+            raise ValueError(
+                f"environment state is for {state['num_envs']} environments, this env has "
+                f"{self.num_envs}"
+            )
+        if self.grid is None:
+            raise ValueError("curricula are handed over between terrain grids only")
+        level, col = state["buffers"]["terrain_level"], state["buffers"]["terrain_col"]
+        if level.max() >= self.grid.num_levels or col.max() >= self.grid.num_cols:
+            raise ValueError(
+                f"saved curricula reach level {level.max()} / column {col.max()}, this grid has "
+                f"{self.grid.num_levels} levels x {self.grid.num_cols} columns"
+            )
+        self.terrain_level[...] = level
+        self.terrain_col[...] = col
+        self.command_progress = state["command_progress"]
+        self._reset_envs(np.arange(self.num_envs), first=True)
+        self._read_state()
+        self._compute_observations()
 
     # =========================================================================================
     # state, terminations

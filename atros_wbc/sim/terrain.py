@@ -324,8 +324,23 @@ TERRAIN_MIXES: dict[str, dict[str, float]] = {
     "curriculum-all": dict.fromkeys(TERRAIN_TYPES, 1.0),
     "curriculum-stairs": STAIRS_CURRICULUM,
     "curriculum-stairs-flat": STAIRS_TRACKING_CURRICULUM,
+    "curriculum-stairs-landings": STAIRS_CURRICULUM,
 }
 """Named multi-type grids: name -> proportions (``curriculum``: TerrainConfig's default)."""
+
+TERRAIN_OPTIONS: dict[str, dict[str, float]] = {
+    "curriculum-stairs-landings": {"short_flight_share": 0.5},
+}
+"""TerrainConfig fields other than the proportions, per named grid: ``curriculum-stairs-landings``
+is ``curriculum-stairs`` with half the stair tiles cut to short flights of 3-5 risers between
+wide landings (the top riser of a flight met with the leading pair already on flat ground)."""
+
+
+def grid_config(name: str) -> TerrainConfig:
+    """The TerrainConfig of the training grid ``name``: a named mix (TERRAIN_MIXES, with its
+    TERRAIN_OPTIONS) or a single terrain type on every tile."""
+    mix = TERRAIN_MIXES.get(name, {name: 1.0})
+    return TerrainConfig(proportions=mix, **TERRAIN_OPTIONS.get(name, {}))
 
 
 def _samples(value: float, resolution: float, name: str) -> int:
@@ -398,6 +413,13 @@ class TerrainConfig:
     """Rough terrain block heights are uniform in +-(difficulty * this) [m]."""
     platform_size: float = 2.5
     """Side of the flat central platform of stairs, slopes and rough tiles [m]."""
+    short_flight_share: float = 0.0
+    """Share of the stair tiles (``stairs_up`` and ``stairs_down``, drawn per tile) whose
+    flight is cut to ``short_flight_steps`` risers, so that a wide flat landing (the outer
+    ring, z = 0) follows the top riser of a climb out of the pit, as on a building's stairs; 0
+    draws nothing and leaves every tile as it was."""
+    short_flight_steps: tuple[int, int] = (3, 5)
+    """Range (inclusive) of the risers of a short flight, drawn per tile; at most what fits."""
 
     def __post_init__(self) -> None:
         for name in ("num_levels", "num_cols"):
@@ -471,6 +493,18 @@ class TerrainConfig:
                 f"TerrainConfig.narrow_flight_width must be a range 0 < low <= high, got {width}"
             )
         _tread_samples((width[0] / 2, width[1] / 2), self.resolution, "narrow_flight_width")
+        if not 0.0 <= self.short_flight_share <= 1.0:
+            raise ValueError(
+                f"TerrainConfig.short_flight_share must be in [0, 1], got {self.short_flight_share}"
+            )
+        lo, hi = self.short_flight_steps
+        if not (isinstance(lo, (int, np.integer)) and isinstance(hi, (int, np.integer))) or not (
+            1 <= lo <= hi
+        ):
+            raise ValueError(
+                "TerrainConfig.short_flight_steps must be an integer range 1 <= low <= high, got "
+                f"{self.short_flight_steps}"
+            )
         if not 0.0 <= self.platform_size < self.tile_size:
             raise ValueError(
                 f"TerrainConfig.platform_size must be in [0, tile_size), got {self.platform_size}"
@@ -682,12 +716,17 @@ def _stair_rings(
     """Half sides [m] of the central platform and of each stair ring, and the number of steps
     ``N``; the tread is drawn uniformly from the multiples of ``resolution`` inside
     ``config.stair_tread``, and the outer ring (z = 0) stays at least ``OUTER_RING_MIN`` plus
-    one tread wide."""
+    one tread wide. In ``config.short_flight_share`` of the tiles (drawn per tile only when
+    the share is positive) ``N`` is cut to a draw from ``config.short_flight_steps`` and the
+    outer ring widens into a landing."""
     lo, hi = _tread_samples(config.stair_tread, resolution)
     tread = int(rng.integers(lo, hi + 1)) * resolution
     half_platform = round(config.platform_size / 2 / resolution) * resolution
     reach = n * resolution / 2 - half_platform - OUTER_RING_MIN
     steps = max(int(np.floor(reach / tread + 1e-9)), 0)
+    if config.short_flight_share > 0.0 and rng.random() < config.short_flight_share:
+        low, high = config.short_flight_steps
+        steps = min(steps, int(rng.integers(low, high + 1)))
     return [half_platform + k * tread for k in range(steps)], steps
 
 

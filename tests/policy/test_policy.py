@@ -132,6 +132,20 @@ def test_init_env_starts_a_fine_tune_in_the_checkpoints_environment_state(tmp_pa
         quiet(
             train, flat, 0, tmp_path / "z", init_from=latest_checkpoint(source_dir), init_env=True
         )
+    # a grid of the same layout with other tiles (short flights): the curricula alone, every
+    # robot restarted on the new tiles at its saved level and column
+    landings = RunSettings(**{**vars(fine), "terrain": "curriculum-stairs-landings"})
+    runner = quiet(
+        train, landings, 0, tmp_path / "w", init_from=latest_checkpoint(source_dir), init_env=True
+    )
+    env = runner.env
+    np.testing.assert_array_equal(env.terrain_level, saved["buffers"]["terrain_level"])
+    np.testing.assert_array_equal(env.terrain_col, saved["buffers"]["terrain_col"])
+    assert env.command_progress == saved["command_progress"]
+    tile_level, tile_col = env.grid.tile_of(env.state.base_pos[:, 0], env.state.base_pos[:, 1])
+    np.testing.assert_array_equal(tile_level, env.terrain_level)
+    np.testing.assert_array_equal(tile_col, env.terrain_col)
+    assert np.all(env.episode_length_buf.numpy() == 0)
 
 
 def test_estimator_learning_rate_is_the_runs_and_bounds_its_policy_drift(trained, tmp_path):

@@ -25,6 +25,7 @@ from atros_wbc.sim.terrain import (
     TerrainConfig,
     column_types,
     generate_terrain,
+    grid_config,
     stair_riser,
     terrain_type_index,
 )
@@ -345,6 +346,44 @@ def test_stairs_are_crisp_pyramids_with_treads_in_range(name):
     assert len(seen) >= 2  # the tread is drawn per tile
 
 
+@pytest.mark.parametrize("name", ["stairs_up", "stairs_down"])
+def test_short_flights_end_on_wide_landings_in_their_share(name):
+    """short_flight_share 1: every stair tile has 3-5 risers (drawn per tile) and a flat
+    landing at z = 0 from the outermost riser to the tile edge; the share splits tiles as set,
+    and share 0 leaves the default tiles bit-identical (no extra draw)."""
+    short = dataclasses.replace(PYRAMIDS, short_flight_share=1.0)
+    counts = set()
+    for seed in range(8):
+        terrain = tile_terrain(name, 1.0, seed, short)
+        edges, _ = vertical_edges(terrain)
+        up = edges[edges < SIDE / 2]
+        counts.add(len(up))
+        assert 3 <= len(up) <= 5
+        x, h = profile(terrain)
+        assert np.all(h[x < up[0]] == 0.0)
+        assert up[0] >= SIDE / 2 - CFG.platform_size / 2 - 5 * 0.40 - 1e-9  # >= 1.0 m landing
+    assert len(counts) >= 2  # the count is drawn per tile
+    half = dataclasses.replace(PYRAMIDS, short_flight_share=0.5)
+    n_short = sum(len(tile(name, 1.0, seed, half).boxes) <= 1 + 4 * 5 for seed in range(40))
+    assert 10 <= n_short <= 30
+    for seed in range(4):
+        a, b = tile(name, 0.5, seed, PYRAMIDS), tile(name, 0.5, seed, CFG_ZERO_SHARE)
+        assert np.array_equal(a.heights, b.heights)
+        assert np.array_equal(a.boxes.top, b.boxes.top)
+
+
+CFG_ZERO_SHARE = dataclasses.replace(PYRAMIDS, short_flight_share=0.0, short_flight_steps=(1, 2))
+"""Short flights configured but off: must change nothing."""
+
+
+def test_stairs_landings_grid_cuts_half_the_stair_flights():
+    base = generate_terrain(grid_config("curriculum-stairs"), seed=3)
+    landings = generate_terrain(grid_config("curriculum-stairs-landings"), seed=3)
+    assert grid_config("curriculum-stairs-landings").short_flight_share == 0.5
+    assert np.array_equal(base.tile_types, landings.tile_types)
+    assert len(landings.terrain.boxes) < len(base.terrain.boxes)
+
+
 def test_narrow_flights_climb_out_of_the_pit_between_walls():
     """Narrow flights: each side of the pit platform one straight flight of vertical risers,
     narrow_flight_width wide, between walls at z = 0; the share of such tiles is as set."""
@@ -563,6 +602,9 @@ def test_terrain_type_index():
         ({"curb_tread": (0.61, 0.64)}, "curb_tread"),
         ({"curb_tread": (1.2, 0.6)}, "curb_tread"),
         ({"platform_size": 8.0}, "platform_size"),
+        ({"short_flight_share": 1.5}, "short_flight_share"),
+        ({"short_flight_steps": (4, 3)}, "short_flight_steps"),
+        ({"short_flight_steps": (0, 3)}, "short_flight_steps"),
     ],
 )
 def test_config_validation_names_the_field(changes, field):

@@ -22,6 +22,7 @@ from pathlib import Path
 from atros_wbc.compare import run_comparison
 from atros_wbc.evaluation import CONTROLLERS, POLICIES_DIR
 from atros_wbc.robot.constants import ASSETS_DIR
+from atros_wbc.sim.scenarios import DEFAULT_SPEEDS, SLOPE_DEG, SLOPE_RUN
 
 ROOT = ASSETS_DIR.parent
 RESULTS_DIR = ROOT / "results"
@@ -87,6 +88,10 @@ def _compare_flat(episodes: int, only=None) -> dict:
 
 def _compare_grass(episodes: int, only=None) -> dict:
     return {"grass": _compare("grass", _OTHERS, episodes, only, speed=1.0)}
+
+
+def _compare_slope(episodes: int, only=None) -> dict:
+    return {"slope": _compare("slope", _OTHERS, episodes, only)}
 
 
 def _compare_stairs(episodes: int, only=None) -> dict:
@@ -195,6 +200,14 @@ PROTOCOLS: dict[str, Protocol] = {
             "`compare.py` on `grass` at 1.0 m/s, nominal model, seeds 0 up.",
             20,
             _compare_grass,
+        ),
+        Protocol(
+            "compare-slope",
+            f"Slope: {SLOPE_DEG:.0f} deg ramps up and down at {DEFAULT_SPEEDS['slope']} m/s",
+            f"`compare.py` on `slope` ({SLOPE_RUN:.0f} m of {SLOPE_DEG:.0f} deg ramp up, a "
+            f"plateau, {SLOPE_RUN:.0f} m down) at its default speed, nominal model, seeds 0 up.",
+            10,
+            _compare_slope,
         ),
         Protocol(
             "compare-stairs",

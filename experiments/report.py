@@ -5,9 +5,10 @@
     python experiments/report.py --render              # the page from the JSON already there
     python experiments/report.py --only compare-flat --controllers hybrid,hybrid+safety
 
-Protocols (atros_wbc.report.PROTOCOLS): compare-flat, compare-grass, compare-stairs,
-stairs-randomized, robustness, yaw. Each writes results/<protocol>.json (replaced atomically);
-the page renders every JSON present. Cards: experiments/evaluate.py POLICY --card.
+Protocols (atros_wbc.report.PROTOCOLS): compare-flat, compare-grass, compare-slope,
+compare-stairs, stairs-randomized, stairs-neighbours, stairs-geometry, robustness, yaw. Each
+writes results/<protocol>.json (replaced atomically); the page renders every JSON present.
+Cards: experiments/evaluate.py POLICY --card.
 """
 
 from __future__ import annotations

@@ -41,11 +41,14 @@ WHEEL_V_IDS = FLOATING_BASE_NV + WHEEL_IDS
 """Columns of the wheel joints in ``v`` (22,)."""
 
 
+_YZX = np.array([1, 2, 0])
+_ZXY = np.array([2, 0, 1])
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of ``(n, 3)`` arrays (cheaper than ``np.cross`` for tiny arrays)."""
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
+    """Row-wise cross product of ``(n, 3)`` arrays (cheaper than ``np.cross`` for tiny arrays):
+    ``(a1 b2 - a2 b1, a2 b0 - a0 b2, a0 b1 - a1 b0)``, the columns gathered in cyclic order."""
+    return np.take(a, _YZX, 1) * np.take(b, _ZXY, 1) - np.take(a, _ZXY, 1) * np.take(b, _YZX, 1)
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -93,7 +96,7 @@ class WheeledRobotModel:
         self._skew_src = np.array([2, 1, 2, 0, 1, 0])
         self._skew_sign = np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
         self._e_dot = np.zeros((NUM_LEGS, 3, 3))
-        self._lower = np.tril_indices(self.nv, -1)
+        self._lower = np.tril(np.ones((self.nv, self.nv), dtype=bool), -1)  # below the diagonal
         self._J6 = np.empty((NUM_LEGS, 6, self.nv))
         self._acc0 = np.empty((NUM_LEGS, 6))
         self._vel = np.empty((NUM_LEGS, 6))
@@ -104,6 +107,9 @@ class WheeledRobotModel:
         self.M = np.zeros((nv, nv))
         self.h = np.zeros(nv)
         self.R = np.eye(3)  # base orientation, base -> world
+        self.heading = 0.0  # yaw of the base x axis about world z [rad], as yaw()
+        self.Rh = np.eye(3)  # heading frame -> world: R_z(heading)
+        self.heading_x = np.array([1.0, 0.0, 0.0])  # its x axis (cos, sin, 0), world
         self.base_pos = np.zeros(3)
         self.base_vel = np.zeros(3)  # base origin velocity, world frame [m/s]
         self.base_omega = np.zeros(3)  # base angular velocity, world frame [rad/s]
@@ -131,13 +137,18 @@ class WheeledRobotModel:
         pin.forwardKinematics(model, data, q, v, self._zero_a)  # accelerations at vdot = 0
         M = self.M
         M[:] = data.M
-        M[self._lower] = M.T[self._lower]
+        np.copyto(M, M.T, where=self._lower)  # the lower triangle from the upper
         np.multiply(self.damping, v, out=self.h)
         self.h += data.nle
 
         base = data.oMi[1]
         R = base.rotation
         self.R[:] = R
+        self.heading = yaw = self.yaw()  # once per tick for every task that needs it
+        c, s = np.cos(yaw), np.sin(yaw)
+        Rh = self.Rh
+        Rh[0, 0], Rh[0, 1], Rh[1, 0], Rh[1, 1] = c, -s, s, c
+        self.heading_x[0], self.heading_x[1] = c, s
         self.base_pos[:] = base.translation
         v_b, w_b = v[0:3], v[3:6]
         self.base_vel[:] = R @ v_b

@@ -70,11 +70,13 @@ class CommandShaper:
 
     def update(self, command: np.ndarray, dt: float) -> None:
         """Advance by ``dt`` [s] toward ``command = (vx, vy, yaw rate)`` (heading frame)."""
-        dv = np.clip(command[:2] - self.lin_vel, -self.max_lin_acc * dt, self.max_lin_acc * dt)
+        step = self.max_lin_acc * dt  # np.clip's values; maximum/minimum and min/max cost less
+        dv = np.minimum(np.maximum(command[:2] - self.lin_vel, -step), step)
         self.lin_vel += dv
         self.lin_acc[:] = dv / dt
-        dw = np.clip(command[2] - self.yaw_rate, -self.max_yaw_acc * dt, self.max_yaw_acc * dt)
-        self.yaw_rate += float(dw)
+        step = self.max_yaw_acc * dt
+        dw = float(command[2] - self.yaw_rate)
+        self.yaw_rate += min(max(dw, -step), step)  # a NaN stays NaN, as with np.clip
 
 
 def _quintic(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

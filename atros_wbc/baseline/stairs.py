@@ -23,6 +23,9 @@ All positions are world frame [m]; the travel direction is ``direction * (cos ya
 
 from __future__ import annotations
 
+import functools
+import itertools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -41,7 +44,21 @@ class HeightCache:
     The planner probes about 250 points per tick; the scenario's exact query costs about as
     much per call as the rest of the tick, the cache a few tens of microseconds. Box risers stay
     exact jumps; their position is known to ``cell / 2``.
+
+    The sampled tiles lie in one mosaic array, a rectangle of tiles in grid order (tiles not yet
+    sampled marked absent), so a query is one gather: sample ``(ix, iy)``, at world
+    ``(ix cell, iy cell)``, is ``mosaic[iy - iy0, ix - ix0]``. A query first samples the missing
+    tiles of the rectangle of tiles its points span, growing the mosaic when needed. A query
+    whose rectangle would take the mosaic past ``max_samples`` (points tens of metres apart,
+    or not finite) starts a new mosaic, or reads the exact query at the nearest grid samples
+    when its rectangle alone is larger (the same heights, uncached).
     """
+
+    grow = 2
+    """Tiles added beyond a query's rectangle on each side the mosaic grows toward (not sampled
+    until a query needs them; they save copying the mosaic again a tile later)."""
+    max_samples = 1 << 22
+    """Largest mosaic [samples] (32 MiB: 1024 tiles of 64 x 64, 20 m x 20 m at 1 cm)."""
 
     def __init__(self, height: HeightQuery, cell: float = 0.01, tile: int = 64) -> None:
         if not cell > 0 or tile < 1:
@@ -49,45 +66,116 @@ class HeightCache:
         self.height = height
         self.cell = float(cell)
         self.tile = int(tile)
-        self._tiles: dict[tuple[int, int], np.ndarray] = {}
+        self._mosaic = np.empty((0, 0))  # (iy, ix) heights of the tiles in the rectangle [m]
+        self._flat = self._mosaic.reshape(-1)  # the same memory, row-major
+        self._have = np.zeros((0, 0), dtype=bool)  # (ty, tx): tile sampled
+        self._tx0 = self._ty0 = 0  # tile indices of the mosaic's first tile
+        self._ntx = self._nty = 0  # mosaic size in tiles
+        self._width = 0  # mosaic row length [samples]
+        self._complete = (0, -1, 0, -1)  # a tile rectangle known sampled (inclusive; empty)
 
-    def _tile(self, tx: int, ty: int) -> np.ndarray:
-        key = (tx, ty)
-        grid = self._tiles.get(key)
-        if grid is None:
-            n = self.tile
-            ix = tx * n + np.arange(n)
-            iy = ty * n + np.arange(n)
-            gx, gy = np.meshgrid(ix * self.cell, iy * self.cell)  # (iy, ix)
-            grid = np.asarray(self.height(gx, gy), dtype=float)
-            self._tiles[key] = grid
-        return grid
+    @property
+    def tiles(self) -> int:
+        """Tiles sampled and held."""
+        return int(self._have.sum())
+
+    def _sample(self, tx: int, ty: int) -> np.ndarray:
+        """Tile ``(tx, ty)``'s heights ``(tile, tile)`` [m], rows along y (the exact query)."""
+        n = self.tile
+        ix = tx * n + np.arange(n)
+        iy = ty * n + np.arange(n)
+        gx, gy = np.meshgrid(ix * self.cell, iy * self.cell)  # (iy, ix)
+        return np.asarray(self.height(gx, gy), dtype=float)
+
+    def _cover(self, tx_lo: int, tx_hi: int, ty_lo: int, ty_hi: int) -> bool:
+        """Make the mosaic hold tiles ``tx_lo..tx_hi`` x ``ty_lo..ty_hi`` (inclusive), all
+        sampled; False (nothing done) when that rectangle alone exceeds ``max_samples``."""
+        a, b, c, d = self._complete  # the last rectangle found sampled (usually this one)
+        if a <= tx_lo and tx_hi <= b and c <= ty_lo and ty_hi <= d:
+            return True
+        x0, y0 = self._tx0, self._ty0
+        if x0 <= tx_lo and tx_hi < x0 + self._ntx and y0 <= ty_lo and ty_hi < y0 + self._nty:
+            if self._have[ty_lo - y0 : ty_hi - y0 + 1, tx_lo - x0 : tx_hi - x0 + 1].all():
+                self._complete = (tx_lo, tx_hi, ty_lo, ty_hi)
+                return True
+        elif not self._grow(tx_lo, tx_hi, ty_lo, ty_hi):
+            return False
+        n, x0, y0 = self.tile, self._tx0, self._ty0
+        for ty in range(ty_lo, ty_hi + 1):
+            for tx in range(tx_lo, tx_hi + 1):
+                if not self._have[ty - y0, tx - x0]:
+                    r, c = (ty - y0) * n, (tx - x0) * n
+                    self._mosaic[r : r + n, c : c + n] = self._sample(tx, ty)
+                    self._have[ty - y0, tx - x0] = True
+        self._complete = (tx_lo, tx_hi, ty_lo, ty_hi)
+        return True
+
+    def _grow(self, tx_lo: int, tx_hi: int, ty_lo: int, ty_hi: int) -> bool:
+        """A larger mosaic covering the old one and the tile rectangle (inclusive), ``grow``
+        tiles more on each side it grows toward; only the rectangle when that would exceed
+        ``max_samples`` (the old tiles dropped); False when the rectangle alone does."""
+        n, g = self.tile, self.grow
+        x0, x1, y0, y1 = tx_lo, tx_hi + 1, ty_lo, ty_hi + 1
+        if (x1 - x0) * (y1 - y0) * n * n > self.max_samples:
+            return False
+        keep = self._ntx > 0
+        if keep:
+            ox0, ox1 = self._tx0, self._tx0 + self._ntx
+            oy0, oy1 = self._ty0, self._ty0 + self._nty
+            gx0 = min(ox0, tx_lo - g) if tx_lo < ox0 else ox0
+            gx1 = max(ox1, tx_hi + 1 + g) if tx_hi >= ox1 else ox1
+            gy0 = min(oy0, ty_lo - g) if ty_lo < oy0 else oy0
+            gy1 = max(oy1, ty_hi + 1 + g) if ty_hi >= oy1 else oy1
+            keep = (gx1 - gx0) * (gy1 - gy0) * n * n <= self.max_samples
+            if keep:
+                x0, x1, y0, y1 = gx0, gx1, gy0, gy1
+        mosaic = np.full(((y1 - y0) * n, (x1 - x0) * n), np.nan)
+        have = np.zeros((y1 - y0, x1 - x0), dtype=bool)
+        if keep:
+            ty, tx = self._ty0 - y0, self._tx0 - x0
+            rows, cols = self._mosaic.shape
+            mosaic[ty * n : ty * n + rows, tx * n : tx * n + cols] = self._mosaic
+            have[ty : ty + self._nty, tx : tx + self._ntx] = self._have
+        self._mosaic, self._have, self._flat = mosaic, have, mosaic.reshape(-1)
+        self._tx0, self._ty0 = x0, y0
+        self._ntx, self._nty = x1 - x0, y1 - y0
+        self._width = mosaic.shape[1]
+        self._complete = (0, -1, 0, -1)
+        return True
 
     def prefill(self, x: float, y: float, radius: float) -> None:
         """Sample every tile within ``radius`` [m] of world ``(x, y)`` now."""
         span = self.tile * self.cell
-        for tx in range(int(np.floor((x - radius) / span)), int(np.floor((x + radius) / span)) + 1):
-            for ty in range(
-                int(np.floor((y - radius) / span)), int(np.floor((y + radius) / span)) + 1
-            ):
-                self._tile(tx, ty)
+        self._cover(
+            int(np.floor((x - radius) / span)),
+            int(np.floor((x + radius) / span)),
+            int(np.floor((y - radius) / span)),
+            int(np.floor((y + radius) / span)),
+        )
 
     def __call__(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
-        ix = np.rint(x / self.cell).astype(np.int64).ravel()
-        iy = np.rint(y / self.cell).astype(np.int64).ravel()
+        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        if x.shape != y.shape:
+            x, y = np.broadcast_arrays(x, y)
         n = self.tile
-        tx, ty = ix // n, iy // n
-        out = np.empty(ix.size)
-        if ix.size and tx.min() == tx.max() and ty.min() == ty.max():
-            out[:] = self._tile(int(tx[0]), int(ty[0]))[iy - ty[0] * n, ix - tx[0] * n]
-            return out.reshape(x.shape)
-        keys = tx * 1_000_003 + ty
-        for key in np.unique(keys):
-            sel = keys == key
-            a, b = int(tx[sel][0]), int(ty[sel][0])
-            out[sel] = self._tile(a, b)[iy[sel] - b * n, ix[sel] - a * n]
-        return out.reshape(x.shape)
+        if x.ndim == 0 and math.isfinite(x) and math.isfinite(y):  # one point: Python ints
+            jx = round(float(x) / self.cell)  # half to even, as np.rint
+            jy = round(float(y) / self.cell)
+            if self._cover(jx // n, jx // n, jy // n, jy // n):
+                return np.array(self._flat[(jy - self._ty0 * n) * self._width + jx - self._tx0 * n])
+        if x.size == 0:
+            return np.empty(x.shape)
+        ix = np.rint(x / self.cell).astype(np.int64)
+        iy = np.rint(y / self.cell).astype(np.int64)
+        if not self._cover(
+            int(ix.min()) // n, int(ix.max()) // n, int(iy.min()) // n, int(iy.max()) // n
+        ):
+            return np.asarray(self.height(ix * self.cell, iy * self.cell), dtype=float)
+        iy -= self._ty0 * n  # the flat mosaic index, in place: (iy - iy0) width + ix - ix0
+        iy *= self._width
+        iy += ix
+        iy -= self._tx0 * n
+        return self._flat[iy]
 
 
 @dataclass(frozen=True)
@@ -140,11 +228,11 @@ class Edge:
 
     @property
     def up(self) -> bool:
-        return np.isfinite(self.distance) and self.rise > 0
+        return math.isfinite(self.distance) and self.rise > 0
 
     @property
     def down(self) -> bool:
-        return np.isfinite(self.distance) and self.rise < 0
+        return math.isfinite(self.distance) and self.rise < 0
 
 
 def probe_edges(
@@ -159,25 +247,40 @@ def probe_edges(
     ``direction_xy (2,)``: a jump of more than ``threshold`` [m] between probe samples ``step``
     apart within ``length`` [m]. The edge lies between the two samples (its distance is their
     midpoint); its ``level`` is the height two samples past the jump."""
+    s = _probe_samples(length, step)
+    x = contacts_xy[:, 0:1] + s * direction_xy[0]  # (n, m) sample points, world [m]
+    y = contacts_xy[:, 1:2] + s * direction_xy[1]
+    z = np.asarray(height(x, y), dtype=float)  # (n, m)
+    hit = np.abs(np.diff(z, axis=1)) > threshold  # (n, m - 1)
+    first = hit.argmax(axis=1)  # the first jump (0 where there is none)
+    rows = np.arange(len(z))
+    found = hit[rows, first].tolist()
+    level = z[rows, np.minimum(first + 2, z.shape[1] - 1)]
+    rise = (level - z[rows, first]).tolist()
+    distance = (s[first] + 0.5 * step).tolist()
+    ground = z[:, 0].tolist()
+    level = level.tolist()
+    return [
+        Edge(distance[i], rise[i], level[i], ground[i])
+        if found[i]
+        else Edge(math.inf, 0.0, ground[i], ground[i])
+        for i in range(len(ground))
+    ]
+
+
+@functools.lru_cache(maxsize=8)
+def _probe_samples(length: float, step: float) -> np.ndarray:
+    """Distances [m] of the probe samples along the path, ``0, step, ... <= length``
+    (read-only: one array per ``(length, step)``, shared between calls)."""
     s = np.arange(0.0, length + step, step)
-    pts = contacts_xy[:, None, :] + s[None, :, None] * direction_xy[None, None, :]
-    z = np.asarray(height(pts[..., 0], pts[..., 1]), dtype=float)  # (n, m)
-    jump = np.diff(z, axis=1)
-    edges = []
-    for i in range(len(contacts_xy)):
-        hits = np.flatnonzero(np.abs(jump[i]) > threshold)
-        if hits.size == 0:
-            edges.append(Edge(np.inf, 0.0, float(z[i, 0]), float(z[i, 0])))
-            continue
-        k = int(hits[0])
-        level = float(z[i, min(k + 2, z.shape[1] - 1)])
-        edges.append(Edge(float(s[k] + 0.5 * step), level - float(z[i, k]), level, float(z[i, 0])))
-    return edges
+    s.flags.writeable = False
+    return s
 
 
-def _quintic(u: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Smooth step 0 -> 1 over ``u`` in [0, 1] (clipped): value, d/du, d2/du2."""
-    u = np.clip(u, 0.0, 1.0)
+def _quintic(u: float) -> tuple[float, float, float]:
+    """Smooth step 0 -> 1 over ``u`` in [0, 1] (clipped): value, d/du, d2/du2 (Python floats:
+    the same IEEE operations as on NumPy scalars, without their overhead)."""
+    u = min(max(u, 0.0), 1.0)
     return (
         u**3 * (10 - 15 * u + 6 * u * u),
         30 * u * u * (1 - u) ** 2,
@@ -188,7 +291,7 @@ def _quintic(u: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 def _window(tau: float, a: float, b: float) -> tuple[float, float, float]:
     """Quintic step over ``tau`` in ``[a, b]`` of a unit interval: value, d/dtau, d2/dtau2."""
     v, d, dd = _quintic((tau - a) / (b - a))
-    return float(v), float(d) / (b - a), float(dd) / (b - a) ** 2
+    return v, d / (b - a), dd / (b - a) ** 2
 
 
 @dataclass(frozen=True)
@@ -303,12 +406,13 @@ class StepPlanner:
         cfg, plan = self.config, self.plan
         r = cfg.wheel_radius
         direction = 1.0 if speed_cmd >= 0 else -1.0
-        u = direction * np.array([np.cos(yaw), np.sin(yaw)])
+        heading = np.array([np.cos(yaw), np.sin(yaw)])
+        u = direction * heading
         self.edges = edges = probe_edges(
             self.height, contact_pos[:, :2], u, cfg.probe_length, cfg.probe_step, cfg.max_roll_rise
         )
-        plan.near_edge = any(np.isfinite(e.distance) for e in edges)
-        self._update_pitch(t, contact_pos, yaw)
+        plan.near_edge = any(math.isfinite(e.distance) for e in edges)
+        self._update_pitch(t, contact_pos, heading)
         plan.pitch = self._pitch
         plan.near_edge |= abs(self._pitch) > cfg.level_pitch  # stair mode until level again
         if plan.near_edge:
@@ -333,7 +437,7 @@ class StepPlanner:
                 return plan
         if plan.phase == "shift":
             plan.speed = 0.0
-            others = np.delete(contact_pos[:, :2], plan.leg, axis=0)
+            others = contact_pos[_OTHER_LEGS[plan.leg], :2]
             inside = support_margin(com[:2], others) >= cfg.support_margin
             if (elapsed >= cfg.shift_time and inside) or elapsed >= cfg.max_shift_time:
                 self._start_swing(t, plan.leg, hub_pos, contact_pos, edges[plan.leg], u, home)
@@ -342,14 +446,14 @@ class StepPlanner:
             return plan
         # drive: brake toward the stop point in front of the nearest riser up, or step there
         stop = r + cfg.stop_gap
-        lead = np.zeros(NUM_LEGS) if lead is None else np.asarray(lead, dtype=float)
+        lead = [0.0] * NUM_LEGS if lead is None else np.asarray(lead, dtype=float).tolist()
         ups = [(e.distance - stop, i) for i, e in enumerate(edges) if e.up]
         speed = abs(speed_cmd)
         if any(e.down for e in edges):
             speed = min(speed, cfg.descent_speed)
         for gap, i in ups:  # wheel i's ground speed (base speed - rate * lead) on its curve
-            allowed = np.sqrt(2.0 * cfg.braking * max(gap, 0.0)) + recentre_rate * lead[i]
-            speed = min(speed, max(float(allowed), 0.0))
+            allowed = math.sqrt(2.0 * cfg.braking * max(gap, 0.0)) + recentre_rate * lead[i]
+            speed = min(speed, max(allowed, 0.0))
         if ups:
             gap, leg = min(ups)
             wheel_speed = float(hub_vel[leg, :2] @ u)
@@ -371,7 +475,7 @@ class StepPlanner:
         plan = self.plan
         plan.phase, plan.leg = "shift", leg
         self._phase_t0 = t
-        others = np.delete(contact_pos[:, :2], leg, axis=0)
+        others = contact_pos[_OTHER_LEGS[leg], :2]
         self._com_start = com[:2].copy()
         self._com_goal = com[:2] + self.config.support_fraction * (others.mean(0) - com[:2])
         self._follow_shift(0.0)
@@ -414,17 +518,18 @@ class StepPlanner:
         pos, vel, acc = self._swing.sample(0.0)
         plan.swing_pos[leg], plan.swing_vel[leg], plan.swing_acc[leg] = pos, vel, acc
 
-    def _update_pitch(self, t: float, contact_pos: np.ndarray, yaw: float) -> None:
+    def _update_pitch(self, t: float, contact_pos: np.ndarray, heading: np.ndarray) -> None:
         """Low-pass filtered ``-pitch_gain * slope`` of the ground under the front and rear
         contact points (heading frame; the probes' first samples), 0 unless the wheels stand on
         levels more than ``max_roll_rise`` apart or an edge is within the probe (stairs only;
-        the drive on other ground is unchanged)."""
+        the drive on other ground is unchanged). ``heading (2,)``: the base x axis' world x-y
+        direction ``(cos yaw, sin yaw)``."""
         cfg = self.config
-        ground = np.array([e.ground for e in self.edges])
-        heading = np.array([np.cos(yaw), np.sin(yaw)])
-        x = contact_pos[:, :2] @ heading
-        front, rear = ground[FRONT_LEGS].mean(), ground[~FRONT_LEGS].mean()
-        dx = x[FRONT_LEGS].mean() - x[~FRONT_LEGS].mean()
+        ground = [e.ground for e in self.edges]
+        x = (contact_pos[:, :2] @ heading).tolist()
+        front, rear = _pair_means(ground)
+        x_front, x_rear = _pair_means(x)
+        dx = x_front - x_rear
         target = 0.0
         if self.plan.near_edge or abs(front - rear) > cfg.max_roll_rise:
             target = -cfg.pitch_gain * float(np.arctan2(front - rear, max(dx, 1e-3)))
@@ -434,16 +539,68 @@ class StepPlanner:
         self._pitch += alpha * (target - self._pitch)
 
 
+_FRONT = tuple(np.flatnonzero(FRONT_LEGS).tolist())
+_REAR = tuple(np.flatnonzero(~FRONT_LEGS).tolist())
+_OTHER_LEGS = tuple(np.array([j for j in range(NUM_LEGS) if j != i]) for i in range(NUM_LEGS))
+"""Per leg, the indices of the other legs in order (the support polygon while it swings)."""
+
+
+def _pair_means(values: list[float]) -> tuple[float, float]:
+    """Means of a per-leg list over the front and the rear legs (Python floats; the same
+    sums, from -0.0, and division as ``np.mean`` of the masked arrays)."""
+    front = sum((values[i] for i in _FRONT), -0.0) / len(_FRONT)
+    rear = sum((values[i] for i in _REAR), -0.0) / len(_REAR)
+    return front, rear
+
+
 def support_margin(point: np.ndarray, polygon: np.ndarray) -> float:
     """Signed distance [m] of ``point (2,)`` inside the convex ``polygon (n, 2)`` (any vertex
-    order): the smallest distance to its edges, negative outside."""
+    order): the smallest distance to its edges, negative outside.
+
+    A triangle (the support of three wheels, every tick of a support shift) is computed in
+    Python floats with the same operations per edge as the general path
+    (:func:`_polygon_margin`), so the result is the same to the bit; degenerate or non-finite
+    triangles and other polygons take the general path."""
+    if len(polygon) == 3:
+        (x0, y0), (x1, y1), (x2, y2) = polygon.tolist()
+        px, py = point.tolist()
+        orient = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)  # > 0: counter-clockwise
+        if math.isfinite(orient) and orient != 0 and math.isfinite(px) and math.isfinite(py):
+            if orient > 0:
+                ring = ((x0, y0), (x1, y1), (x2, y2), (x0, y0))
+            else:
+                ring = ((x0, y0), (x2, y2), (x1, y1), (x0, y0))
+            margin = math.inf
+            for (ax, ay), (bx, by) in itertools.pairwise(ring):
+                nx, ny = by - ay, -(bx - ax)  # outward normal of edge a -> b
+                norm = math.sqrt(nx * nx + ny * ny)
+                margin = min(margin, (ax - px) * (nx / norm) + (ay - py) * (ny / norm))
+            return margin
+    return _polygon_margin(point, polygon)
+
+
+def _polygon_margin(point: np.ndarray, polygon: np.ndarray) -> float:
+    """:func:`support_margin` of any convex polygon: its vertices sorted counter-clockwise by
+    their angle about the centroid, the distances to the edges' lines along their outward unit
+    normals."""
     centre = polygon.mean(0)
     angles = np.arctan2(polygon[:, 1] - centre[1], polygon[:, 0] - centre[0])
     ccw = polygon[np.argsort(angles)]
-    edges = np.roll(ccw, -1, axis=0) - ccw
-    normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1)  # outward for a ccw polygon
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    n = len(ccw)
+    edges = ccw[_next_vertex(n)] - ccw
+    normals = np.empty_like(edges)  # outward for a ccw polygon: (e_y, -e_x) / |e|
+    normals[:, 0] = edges[:, 1]
+    normals[:, 1] = -edges[:, 0]
+    normals /= np.sqrt(normals[:, 0:1] * normals[:, 0:1] + normals[:, 1:2] * normals[:, 1:2])
     return float(np.min(np.einsum("ij,ij->i", ccw - point, normals)))
+
+
+@functools.lru_cache(maxsize=8)
+def _next_vertex(n: int) -> np.ndarray:
+    """``1, 2, ..., n - 1, 0``: each vertex's successor (read-only, shared)."""
+    order = np.roll(np.arange(n), -1)
+    order.flags.writeable = False
+    return order
 
 
 def swing_over_edge(

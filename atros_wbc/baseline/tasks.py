@@ -10,7 +10,10 @@ linear/angular in the base frame, then the 16 joints) and the contact forces of 
 
 Rows are written into views of the stacked QP matrices (no allocation per tick); entries a term
 never writes stay zero. Every ``rows`` method reads the robot quantities of
-:class:`~atros_wbc.baseline.dynamics.WheeledRobotModel` and the tick's :class:`Reference`.
+:class:`~atros_wbc.baseline.dynamics.WheeledRobotModel` and the tick's :class:`Reference`. A term
+with entries that never change (unit columns, the pyramids' force rows) writes them in
+``constant_rows`` (same arguments less robot and reference), which the stack calls once when it
+is built; ``rows`` then leaves them alone (call ``constant_rows`` first on fresh arrays).
 """
 
 from __future__ import annotations
@@ -98,7 +101,7 @@ class BaseLinearTask:
     dim: int = 3
 
     def rows(self, robot: WheeledRobotModel, ref: Reference, A, b, w) -> None:
-        Rh = rot_z(robot.yaw())
+        Rh = robot.Rh
         B = Rh.T @ robot.R
         A[:, 0:3] = B
         v_h = Rh.T @ robot.base_vel
@@ -139,8 +142,8 @@ class BaseAngularTask:
         z = robot.R[:, 2]
         if ref.pitch:
             sp, cp = np.sin(ref.pitch), np.cos(ref.pitch)
-            yaw = robot.yaw()
-            zr = np.array([sp * np.cos(yaw), sp * np.sin(yaw), cp])
+            hx = robot.heading_x  # (cos yaw, sin yaw, 0)
+            zr = np.array([sp * hx[0], sp * hx[1], cp])
             e = np.array([z[1] * zr[2] - z[2] * zr[1], z[2] * zr[0] - z[0] * zr[2], 0.0])
         else:
             e = np.array([z[1], -z[0], 0.0])  # (R e_z) x e_z
@@ -166,8 +169,10 @@ class PostureTask:
         self._cols = FLOATING_BASE_NV + LEG_IDS
         self._q0 = DEFAULT_JOINT_POS[LEG_IDS]
 
-    def rows(self, robot: WheeledRobotModel, ref: Reference, A, b, w) -> None:
+    def constant_rows(self, A, b, w) -> None:
         A[np.arange(self.dim), self._cols] = 1.0
+
+    def rows(self, robot: WheeledRobotModel, ref: Reference, A, b, w) -> None:
         q = robot.q[7 + LEG_IDS]
         dq = robot.v[self._cols]
         b[:] = self.kp * (self._q0 - q) - self.kd * dq
@@ -213,8 +218,7 @@ class HubRecentreTask:
     dim: int = NUM_LEGS
 
     def rows(self, robot: WheeledRobotModel, ref: Reference, A, b, w) -> None:
-        c, s = np.cos(robot.yaw()), np.sin(robot.yaw())
-        hx = np.array([c, s, 0.0])  # heading x axis (world)
+        hx = robot.heading_x  # heading x axis (world)
         A[:, DV] = np.einsum("j,ijk->ik", hx, robot.J_hub)
         A[:, 0:3] -= hx @ robot.R  # minus the base origin's world velocity R v_b
         x_rel = (robot.hub_pos - robot.base_pos) @ hx
@@ -242,8 +246,10 @@ class WheelSpinTask:
     name: str = "wheel_spin"
     dim: int = NUM_LEGS
 
-    def rows(self, robot: WheeledRobotModel, ref: Reference, A, b, w) -> None:
+    def constant_rows(self, A, b, w) -> None:
         A[np.arange(NUM_LEGS), WHEEL_V_IDS] = 1.0
+
+    def rows(self, robot: WheeledRobotModel, ref: Reference, A, b, w) -> None:
         b[:] = self.kd * (ref.wheel_rate - robot.wheel_rate)
         w[:] = 0.0 if (self.only_when_skidding and not ref.skid) else self.weight
         if self.brake_swing and not ref.skid:
@@ -261,8 +267,10 @@ class ForceRegularization:
     name: str = "force"
     dim: int = NF
 
-    def rows(self, robot: WheeledRobotModel, ref: Reference, A, b, w) -> None:
+    def constant_rows(self, A, b, w) -> None:
         A[np.arange(NF), NV + np.arange(NF)] = 1.0
+
+    def rows(self, robot: WheeledRobotModel, ref: Reference, A, b, w) -> None:
         share = self.total_weight / max(int(np.count_nonzero(ref.stance)), 1)
         b[2::3] = np.where(ref.stance, share, 0.0)
         w[:] = self.weight
@@ -316,9 +324,10 @@ class RollingContact:
         A[:, DV] = robot.G.reshape(NF, NV) * kinematic[:, None]
         A[self._rows, self._fn_cols] = 0.0
         A[self._rows, NV + self._rows] = np.where(kinematic, 0.0, 1.0)
-        coeff = np.zeros((NUM_LEGS, 3))
-        coeff[:, :2] = self.mu_slide * ref.slip_dir
-        A[self._rows, self._fn_cols] += np.where(sliding, coeff.ravel(), 0.0)
+        if ref.skid:  # else no row slides (the coefficients would add zeros)
+            coeff = np.zeros((NUM_LEGS, 3))
+            coeff[:, :2] = self.mu_slide * ref.slip_dir
+            A[self._rows, self._fn_cols] += np.where(sliding, coeff.ravel(), 0.0)
         b[:] = np.where(kinematic, rhs.ravel(), 0.0)
 
 
@@ -364,8 +373,10 @@ class FrictionPyramid:
         self._fn_rows = 5 * np.arange(NUM_LEGS) + 4
         self._tangential_rows = np.flatnonzero(np.tile([1, 1, 1, 1, 0], NUM_LEGS))
 
-    def rows(self, robot: WheeledRobotModel, ref: Reference, C, lo, up) -> None:
+    def constant_rows(self, C, lo, up) -> None:
         C[:, F] = self._C
+
+    def rows(self, robot: WheeledRobotModel, ref: Reference, C, lo, up) -> None:
         lo[:] = self._lo
         up[:] = self._up
         lo[self._fn_rows] = np.where(ref.stance, self.f_min, 0.0)

@@ -63,7 +63,6 @@ from atros_wbc.baseline.tasks import (
     SwingWheelTask,
     TorqueLimits,
     WheelSpinTask,
-    rot_z,
 )
 from atros_wbc.control import MotorCommand, RobotState
 from atros_wbc.robot.constants import (
@@ -212,7 +211,10 @@ class _Stack:
         start = 0
         for t in terms:
             sl = slice(start, start + t.dim)
-            self.views.append((self.M[sl], *(v[sl] for v in self.vecs)))
+            view = (self.M[sl], *(v[sl] for v in self.vecs))
+            self.views.append(view)
+            if hasattr(t, "constant_rows"):  # entries that never change: written once
+                t.constant_rows(*view)
             start += t.dim
 
     def fill(self, robot: WheeledRobotModel, ref: Reference) -> None:
@@ -409,8 +411,7 @@ class WholeBodyController:
         ref.lin_vel[:] = self.shaper.lin_vel
         ref.lin_acc[:] = self.shaper.lin_acc
         ref.yaw_rate = self.shaper.yaw_rate
-        yaw = r.yaw()
-        Rh = rot_z(yaw)
+        yaw, Rh = r.heading, r.Rh
         v_ref_world = Rh @ np.array([ref.lin_vel[0], ref.lin_vel[1], 0.0])
         if self.mode == "drive":
             self._skid_steering(Rh)
@@ -433,8 +434,7 @@ class WholeBodyController:
         wheel follows its edge trajectory and the base pitch follows the stairs."""
         ref, r, cfg = self.reference, self.robot, self.config
         self.com[:] = pin.centerOfMass(r.model, r.data, pin.POSITION, False)
-        yaw = r.yaw()
-        Rh = rot_z(yaw)
+        yaw, Rh = r.heading, r.Rh
         direction = 1.0 if command[0] >= 0 else -1.0
         rel_x = (r.hub_pos[:, :2] - r.base_pos[:2]) @ Rh[:2, 0]
         lead = direction * (rel_x - ref.hub_offset[:, 0])
@@ -475,7 +475,7 @@ class WholeBodyController:
         nominal = cfg.base_height if cfg.base_height else self._nominal[0]
         target = nominal - (cfg.stair_crouch if plan.near_edge else 0.0)
         step = 0.2 * self.control_dt  # m per tick: 0.2 m/s
-        ref.height += float(np.clip(target - ref.height, -step, step))
+        ref.height += min(max(target - ref.height, -step), step)
         if plan.phase == "drive" and not plan.near_edge and plan.stance.all():
             self._skid_steering(Rh)  # drive mode's behaviour, unchanged away from edges
         else:

@@ -239,5 +239,5 @@ class WheeledRobotModel:
     def height_above_contacts(self, stance: np.ndarray) -> float:
         """Base height above the mean stance contact point along the normal [m]."""
         heights = (self.base_pos - self.contact_pos) @ self.normal
-        count = int(stance.sum())
+        count = np.count_nonzero(stance)
         return float(heights @ stance / count) if count else float(heights.mean())

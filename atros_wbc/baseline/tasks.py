@@ -314,16 +314,20 @@ class RollingContact:
         self._wheel_of_row = np.repeat(np.arange(NUM_LEGS), 3)
         self._tangential = np.tile([True, True, False], NUM_LEGS)
         self._rows = np.arange(NF)
+        self._f_cols = NV + self._rows  # each row's own force component
         self._fn_cols = NV + 3 * self._wheel_of_row + 2
 
     def rows(self, robot: WheeledRobotModel, ref: Reference, A, b) -> None:
         stance = ref.stance[self._wheel_of_row]
-        sliding = stance & self._tangential & ref.skid
-        kinematic = stance & ~sliding
+        if ref.skid:
+            sliding = stance & self._tangential
+            kinematic = stance & ~sliding
+        else:  # no row slides
+            kinematic = stance
         rhs = -robot.G_drift - self.kd * robot.G_vel
         A[:, DV] = robot.G.reshape(NF, NV) * kinematic[:, None]
         A[self._rows, self._fn_cols] = 0.0
-        A[self._rows, NV + self._rows] = np.where(kinematic, 0.0, 1.0)
+        A[self._rows, self._f_cols] = np.where(kinematic, 0.0, 1.0)
         if ref.skid:  # else no row slides (the coefficients would add zeros)
             coeff = np.zeros((NUM_LEGS, 3))
             coeff[:, :2] = self.mu_slide * ref.slip_dir

@@ -542,7 +542,7 @@ class WholeBodyController:
         then the preconditioner is recomputed; a failed solve is retried once from scratch."""
         A_eq, (b_eq,) = self.eq.M, self.eq.vecs
         C, (lo, up) = self.ineq.M, self.ineq.vecs
-        contacts = (tuple(self.reference.stance), self.reference.skid)
+        contacts = (self.reference.stance.tobytes(), self.reference.skid)
         if not self._initialized:
             self.qp.init(H, g, A_eq, b_eq, C, lo, up)
             self._initialized = True

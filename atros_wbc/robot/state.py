@@ -32,10 +32,35 @@ def _rotate(w, x, y, z, vec: np.ndarray) -> np.ndarray:
     return out
 
 
+def _rotate_one(w: float, x: float, y: float, z: float, vec: np.ndarray) -> np.ndarray:
+    """:func:`_rotate` of one float64 vector ``(3,)`` in Python floats: the same expressions
+    (so the same result to the bit) without NumPy's per-scalar overhead (a controller converts
+    one state every tick)."""
+    vx, vy, vz = vec.tolist()
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return np.array(
+        [
+            vx + w * tx + (y * tz - z * ty),
+            vy + w * ty + (z * tx - x * tz),
+            vz + w * tz + (x * ty - y * tx),
+        ]
+    )
+
+
+def _single(q: np.ndarray, vec: np.ndarray) -> bool:
+    """One float64 quaternion ``(4,)`` and vector ``(3,)`` (the :func:`_rotate_one` case)."""
+    return q.shape == (4,) and vec.shape == (3,) and q.dtype == vec.dtype == np.float64
+
+
 def quat_rotate(quat_wxyz: np.ndarray, vec: np.ndarray) -> np.ndarray:
     """Rotate ``vec (..., 3)`` by the unit quaternion ``quat_wxyz (..., 4)``: ``R(q) v``."""
-    q = np.asarray(quat_wxyz)
-    return _rotate(q[..., 0], q[..., 1], q[..., 2], q[..., 3], np.asarray(vec))
+    q, vec = np.asarray(quat_wxyz), np.asarray(vec)
+    if _single(q, vec):
+        w, x, y, z = q.tolist()
+        return _rotate_one(w, x, y, z, vec)
+    return _rotate(q[..., 0], q[..., 1], q[..., 2], q[..., 3], vec)
 
 
 def quat_to_rpy(quat_wxyz: np.ndarray) -> np.ndarray:
@@ -58,8 +83,11 @@ def quat_rotate_inverse(quat_wxyz: np.ndarray, vec: np.ndarray) -> np.ndarray:
     With a base orientation and a world vector this gives the vector in the base frame
     (e.g. projected gravity from ``(0, 0, -1)``).
     """
-    q = np.asarray(quat_wxyz)
-    return _rotate(q[..., 0], -q[..., 1], -q[..., 2], -q[..., 3], np.asarray(vec))
+    q, vec = np.asarray(quat_wxyz), np.asarray(vec)
+    if _single(q, vec):
+        w, x, y, z = q.tolist()
+        return _rotate_one(w, -x, -y, -z, vec)
+    return _rotate(q[..., 0], -q[..., 1], -q[..., 2], -q[..., 3], vec)
 
 
 def mujoco_to_pinocchio(qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

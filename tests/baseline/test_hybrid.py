@@ -8,8 +8,11 @@ import numpy as np
 import pytest
 
 from atros_wbc.baseline.stairs import (
+    Edge,
+    HeightCache,
     StepPlanner,
     StepPlannerConfig,
+    _polygon_margin,
     probe_edges,
     support_margin,
     swing_over_edge,
@@ -120,6 +123,108 @@ def test_support_margin_sign():
     tri = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
     assert support_margin(np.array([0.2, 0.2]), tri) == pytest.approx(0.2)
     assert support_margin(np.array([1.0, 1.0]), tri[::-1]) < 0
+
+
+def test_support_margin_of_a_triangle_equals_the_polygon_path_to_the_bit():
+    """The triangle path (Python floats, every tick of a support shift) gives exactly what the
+    general polygon path gives, in either vertex order, inside and outside; a degenerate
+    triangle and a square take the general path."""
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        tri = rng.normal(size=(3, 2)) * rng.choice([0.01, 0.3, 10.0])
+        point = rng.normal(size=2) * 0.3
+        for order in (tri, tri[::-1], np.roll(tri, 1, axis=0)):
+            assert support_margin(point, order) == _polygon_margin(point, order)
+    flat = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    assert support_margin(np.array([0.5, 0.5]), flat) == _polygon_margin(np.array([0.5, 0.5]), flat)
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    assert support_margin(np.array([0.5, 0.25]), square) == pytest.approx(0.25)
+
+
+# ---------------------------------------------------------------------------------------------
+# the terrain cache and the probe against the exact query
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def stairs_height():
+    """The stairs scenario's exact height query (box risers on a height field) [m]."""
+    return make_scenario("stairs", seed=0, stairs=StairGeometry(steps=2)).terrain.height_at
+
+
+def nearest_sample(height, cell=0.01):
+    """The exact query at the nearest grid sample: what the cache must return [m]."""
+    return lambda x, y: height(
+        np.rint(np.asarray(x) / cell) * cell, np.rint(np.asarray(y) / cell) * cell
+    )
+
+
+def test_height_cache_returns_the_exact_query_at_the_nearest_sample(stairs_height):
+    """Random points over many tiles (negative coordinates, tile borders, a query spanning
+    tiles, single points, the mosaic growing in every direction) read exactly the uncached
+    query at the nearest 1 cm sample."""
+    cache, exact = HeightCache(stairs_height), nearest_sample(stairs_height)
+    cache.prefill(1.4, 0.0, radius=1.5)
+    prefilled = cache.tiles
+    assert prefilled == 6 * 6  # tiles of 0.64 m: x in [-0.1, 2.9] m -1..4, y in [-1.5, 1.5] -3..2
+    rng = np.random.default_rng(3)
+    for centre in ([1.4, 0.0], [3.5, 0.2], [-2.0, -1.0], [2.0, 2.5], [6.0, 0.0], [1.4, 0.0]):
+        pts = np.asarray(centre) + rng.uniform(-1.0, 1.0, (4, 61, 2))
+        np.testing.assert_array_equal(
+            cache(pts[..., 0], pts[..., 1]), exact(pts[..., 0], pts[..., 1])
+        )
+        x, y = pts[0, 0]
+        assert cache(x, y) == exact(x, y) and np.shape(cache(x, y)) == ()
+    assert cache.tiles > prefilled
+    edges = np.array([-0.005, 0.005, 0.635, 0.645, 0.64 - 1e-12])  # around tile 0's borders
+    np.testing.assert_array_equal(cache(edges, -edges), exact(edges, -edges))
+    assert cache(np.empty(0), np.empty(0)).shape == (0,)
+
+
+def test_height_cache_too_wide_a_query_reads_the_exact_query(stairs_height):
+    """A query wider than the mosaic may grow (and a non-finite point) is answered from the
+    exact query at the nearest samples, uncached; the mosaic starts afresh when it would
+    outgrow ``max_samples``."""
+    cache, exact = HeightCache(stairs_height), nearest_sample(stairs_height)
+    cache.max_samples = 4 * 64 * 64  # four tiles
+    x, y = np.array([0.1, 5.0]), np.array([0.1, 0.2])  # nine tiles apart
+    np.testing.assert_array_equal(cache(x, y), exact(x, y))
+    assert cache.tiles == 0
+    assert cache(0.1, 0.1) == exact(0.1, 0.1) and cache(5.0, 0.2) == exact(5.0, 0.2)
+    assert cache.tiles == 1  # the second tile replaced the first
+    with np.errstate(invalid="ignore"):  # a NaN point does not raise; the others are exact
+        assert cache(np.array([np.nan, 0.1]), np.array([0.0, 0.1]))[1] == exact(0.1, 0.1)
+
+
+def reference_edges(height, contacts_xy, direction_xy, length, step, threshold):
+    """probe_edges written as a loop over the contact points (the definition)."""
+    s = np.arange(0.0, length + step, step)
+    edges = []
+    for c in contacts_xy:
+        z = np.asarray(height(c[0] + s * direction_xy[0], c[1] + s * direction_xy[1]))
+        hits = np.flatnonzero(np.abs(np.diff(z)) > threshold)
+        if hits.size == 0:
+            edges.append(Edge(np.inf, 0.0, float(z[0]), float(z[0])))
+            continue
+        k = int(hits[0])
+        level = float(z[min(k + 2, len(z) - 1)])
+        edges.append(Edge(float(s[k] + 0.5 * step), level - float(z[k]), level, float(z[0])))
+    return edges
+
+
+def test_probe_edges_equals_the_per_wheel_probe(stairs_height):
+    """The vectorized probe returns exactly the per-wheel loop's edges (distance, rise, level,
+    ground) for random stances and headings on the stairs, through the cache."""
+    cache = HeightCache(stairs_height)
+    rng = np.random.default_rng(11)
+    found = 0
+    for _ in range(200):
+        centre = np.array([rng.uniform(0.5, 4.0), rng.uniform(-0.5, 0.5)])
+        yaw = rng.uniform(-np.pi, np.pi)
+        heading = np.array([np.cos(yaw), np.sin(yaw)])
+        contacts = centre + rng.normal(0.0, 0.2, (4, 2))
+        got = probe_edges(cache, contacts, heading, 0.6, 0.01, 0.03)
+        assert got == reference_edges(cache, contacts, heading, 0.6, 0.01, 0.03)
+        found += sum(np.isfinite(e.distance) for e in got)
+    assert found > 100  # the risers were in reach
 
 
 # ---------------------------------------------------------------------------------------------

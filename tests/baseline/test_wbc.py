@@ -9,7 +9,8 @@ import pinocchio as pin
 import pytest
 
 from atros_wbc.baseline.dynamics import WheeledRobotModel
-from atros_wbc.baseline.wbc import WbcConfig, WholeBodyController
+from atros_wbc.baseline.tasks import Reference, rot_z
+from atros_wbc.baseline.wbc import WbcConfig, WholeBodyController, _Stack, build_formulation
 from atros_wbc.control import Controller, RobotState
 from atros_wbc.robot import constants as C
 from atros_wbc.robot.model import standing_qpos
@@ -78,6 +79,58 @@ def test_rolling_constraint_drift_is_the_time_derivative(robot):
             )
             ends.append(robot.G_vel.copy())
         np.testing.assert_allclose((ends[0] - ends[1]) / (2 * dt), predicted, atol=1e-6)
+
+
+def random_state(model, rng) -> tuple[np.ndarray, np.ndarray]:
+    """A Pinocchio state ``(q, v)`` with a random base pose and joint angles in [-1, 1] rad."""
+    q = pin.neutral(model)
+    q[:3] = rng.normal(size=3)
+    quat = rng.normal(size=4)
+    q[3:7] = quat / np.linalg.norm(quat)
+    q[7:] = rng.uniform(-1.0, 1.0, C.NUM_JOINTS)
+    return q, rng.normal(size=22)
+
+
+def test_heading_of_the_update_is_the_yaw_and_its_rotation(robot):
+    """The per-tick heading the tasks read equals ``yaw()`` and ``rot_z(yaw)`` exactly."""
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        robot.update(*random_state(robot.model, rng))
+        assert robot.heading == robot.yaw()
+        np.testing.assert_array_equal(robot.Rh, rot_z(robot.yaw()))
+        np.testing.assert_array_equal(robot.heading_x, rot_z(robot.yaw())[:, 0])
+
+
+@pytest.mark.parametrize("mode", ["drive", "step", "hybrid"])
+def test_stacks_refilled_tick_after_tick_equal_fresh_ones(robot, mode):
+    """The QP matrices rewritten in place (constant entries written once at construction, the
+    sliding rows only while skidding) equal those of a freshly built stack after a tick that
+    skidded with other wheels in stance, then one rolling with a wheel in swing."""
+    cfg = WbcConfig(mode=mode)
+    weight = pin.computeTotalMass(robot.model) * C.GRAVITY
+    rng = np.random.default_rng(6)
+    skidding = Reference(stance=np.array([True, False, True, True]), skid=True, recentre=True)
+    skidding.slip_dir[:] = rng.normal(size=(4, 2))
+    skidding.com_error[:], skidding.kp_com, skidding.pitch = (0.02, -0.01), 64.0, 0.1
+    rolling = Reference(stance=np.array([True, True, False, True]), brake=True)
+    rolling.swing_pos[:] = rng.normal(size=(4, 3))
+
+    def stacks() -> list[_Stack]:  # cost (A, b, w), equalities (A, b), inequalities (C, l, u)
+        terms = build_formulation(cfg, weight)
+        return [_Stack(t, k) for t, k in zip(terms, (2, 1, 2), strict=True)]
+
+    old = stacks()
+    robot.update(*random_state(robot.model, rng))
+    for stack in old:
+        stack.fill(robot, skidding)
+    robot.update(*random_state(robot.model, rng))
+    for stack in old:
+        stack.fill(robot, rolling)
+    for stack, new in zip(old, stacks(), strict=True):
+        new.fill(robot, rolling)
+        np.testing.assert_array_equal(stack.M, new.M)
+        for a, b in zip(stack.vecs, new.vecs, strict=True):
+            np.testing.assert_array_equal(a, b)
 
 
 def test_contact_frame_at_the_default_pose(robot):

@@ -77,6 +77,26 @@ def test_quaternion_rotation_matches_mujoco(states):
         np.testing.assert_allclose(quat_rotate_inverse(qpos[3:7], expected), vec, atol=1e-12)
 
 
+def test_single_vector_rotation_equals_the_batched_path_to_the_bit():
+    """One float64 vector (the controllers' per-tick path, in Python floats) rotates exactly as
+    the same vector in a batch of one (the array path)."""
+    rng = np.random.default_rng(9)
+    for _ in range(500):
+        quat = rng.normal(size=4)
+        quat /= np.linalg.norm(quat)
+        vec = rng.normal(size=3) * rng.choice([1e-3, 1.0, 1e3])
+        for rotate in (quat_rotate, quat_rotate_inverse):
+            one = rotate(quat, vec)
+            assert one.shape == (3,) and one.dtype == np.float64
+            np.testing.assert_array_equal(one, rotate(quat[None], vec[None])[0], strict=True)
+    qpos = rng.normal(size=C.FLOATING_BASE_NQ + C.NUM_JOINTS)
+    qvel = rng.normal(size=C.FLOATING_BASE_NV + C.NUM_JOINTS)
+    q, v = mujoco_to_pinocchio(qpos, qvel)
+    qb, vb = mujoco_to_pinocchio(qpos[None], qvel[None])
+    np.testing.assert_array_equal(q, qb[0])
+    np.testing.assert_array_equal(v, vb[0])
+
+
 def test_total_mass(mj_model, pin_model):
     assert_close(pin.computeTotalMass(pin_model), mujoco.mj_getTotalmass(mj_model))
 

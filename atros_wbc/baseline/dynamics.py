@@ -5,6 +5,9 @@ base twist in the base frame) and fills, without Python loops over joints or row
 
 * the joint-space inertia ``M (22, 22)`` (armature included) and the bias ``h (22,)``
   (Coriolis, gravity and the MJCF's viscous joint damping, which MuJoCo applies as a passive force);
+* the heading: ``heading`` (the yaw of the base x axis about world z [rad], as ``yaw()``), the
+  heading frame ``Rh = R_z(heading)`` and its x axis ``heading_x``, once per update for every
+  task that needs them;
 * per wheel ``i`` (model order FR, FL, RR, RL) the **contact frame** ``E_i = [t l n]`` (rows in
   ``frame[i]``): ``n`` the terrain normal, ``t = a x n / |a x n|`` the rolling direction (``a`` =
   wheel axle), ``l = n x t``; the contact point ``p_c = p_hub - r n_perp`` (one radius below the

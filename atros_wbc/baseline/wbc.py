@@ -200,7 +200,10 @@ def build_formulation(cfg: WbcConfig, total_weight: float) -> tuple[list, list, 
 
 
 class _Stack:
-    """Rows of several terms stacked into one preallocated matrix, with a view per term."""
+    """Rows of several terms stacked into one preallocated matrix, with a view per term.
+
+    A term's ``constant_rows`` (if it has one) writes its entries that never change once, here;
+    ``fill`` then has every term's ``rows`` rewrite the rest in place each tick."""
 
     def __init__(self, terms: list, vectors: int) -> None:
         self.terms = terms

@@ -63,7 +63,6 @@ from atros_wbc.baseline.tasks import (
     SwingWheelTask,
     TorqueLimits,
     WheelSpinTask,
-    rot_z,
 )
 from atros_wbc.control import MotorCommand, RobotState
 from atros_wbc.robot.constants import (
@@ -201,7 +200,10 @@ def build_formulation(cfg: WbcConfig, total_weight: float) -> tuple[list, list, 
 
 
 class _Stack:
-    """Rows of several terms stacked into one preallocated matrix, with a view per term."""
+    """Rows of several terms stacked into one preallocated matrix, with a view per term.
+
+    A term's ``constant_rows`` (if it has one) writes its entries that never change once, here;
+    ``fill`` then has every term's ``rows`` rewrite the rest in place each tick."""
 
     def __init__(self, terms: list, vectors: int) -> None:
         self.terms = terms
@@ -212,7 +214,10 @@ class _Stack:
         start = 0
         for t in terms:
             sl = slice(start, start + t.dim)
-            self.views.append((self.M[sl], *(v[sl] for v in self.vecs)))
+            view = (self.M[sl], *(v[sl] for v in self.vecs))
+            self.views.append(view)
+            if hasattr(t, "constant_rows"):  # entries that never change: written once
+                t.constant_rows(*view)
             start += t.dim
 
     def fill(self, robot: WheeledRobotModel, ref: Reference) -> None:
@@ -409,8 +414,7 @@ class WholeBodyController:
         ref.lin_vel[:] = self.shaper.lin_vel
         ref.lin_acc[:] = self.shaper.lin_acc
         ref.yaw_rate = self.shaper.yaw_rate
-        yaw = r.yaw()
-        Rh = rot_z(yaw)
+        yaw, Rh = r.heading, r.Rh
         v_ref_world = Rh @ np.array([ref.lin_vel[0], ref.lin_vel[1], 0.0])
         if self.mode == "drive":
             self._skid_steering(Rh)
@@ -433,8 +437,7 @@ class WholeBodyController:
         wheel follows its edge trajectory and the base pitch follows the stairs."""
         ref, r, cfg = self.reference, self.robot, self.config
         self.com[:] = pin.centerOfMass(r.model, r.data, pin.POSITION, False)
-        yaw = r.yaw()
-        Rh = rot_z(yaw)
+        yaw, Rh = r.heading, r.Rh
         direction = 1.0 if command[0] >= 0 else -1.0
         rel_x = (r.hub_pos[:, :2] - r.base_pos[:2]) @ Rh[:2, 0]
         lead = direction * (rel_x - ref.hub_offset[:, 0])
@@ -475,7 +478,7 @@ class WholeBodyController:
         nominal = cfg.base_height if cfg.base_height else self._nominal[0]
         target = nominal - (cfg.stair_crouch if plan.near_edge else 0.0)
         step = 0.2 * self.control_dt  # m per tick: 0.2 m/s
-        ref.height += float(np.clip(target - ref.height, -step, step))
+        ref.height += min(max(target - ref.height, -step), step)
         if plan.phase == "drive" and not plan.near_edge and plan.stance.all():
             self._skid_steering(Rh)  # drive mode's behaviour, unchanged away from edges
         else:
@@ -542,7 +545,7 @@ class WholeBodyController:
         then the preconditioner is recomputed; a failed solve is retried once from scratch."""
         A_eq, (b_eq,) = self.eq.M, self.eq.vecs
         C, (lo, up) = self.ineq.M, self.ineq.vecs
-        contacts = (tuple(self.reference.stance), self.reference.skid)
+        contacts = (self.reference.stance.tobytes(), self.reference.skid)
         if not self._initialized:
             self.qp.init(H, g, A_eq, b_eq, C, lo, up)
             self._initialized = True

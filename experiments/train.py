@@ -91,6 +91,12 @@ def main(argv: list[str] | None = None) -> int:
         help="Adam learning rate of the PRPN estimator (stair stage D: 1e-4)",
     )
     parser.add_argument(
+        "--desired-kl",
+        type=positive_float,
+        default=0.01,
+        help="PPO's adaptive schedule target KL per update (smaller: smaller policy steps)",
+    )
+    parser.add_argument(
         "--symmetry",
         action="store_true",
         help="mirror every PPO mini-batch left-right (a turn one way teaches the other)",
@@ -215,6 +221,7 @@ def main(argv: list[str] | None = None) -> int:
                 save_interval=args.save_interval,
                 heading_fraction=args.heading_fraction,
                 estimator_learning_rate=args.estimator_lr,
+                desired_kl=args.desired_kl,
                 max_init_level=args.max_init_level,
                 promote_distance=args.promote_distance,
                 symmetry=args.symmetry,

@@ -52,6 +52,12 @@ class RunSettings:
     the actor's action means on mirrored observations and its mirrored means on the originals
     (action units squared); 0 = augmentation only."""
 
+    desired_kl: float = 0.01
+    """PPO's adaptive learning-rate schedule: the KL divergence per update it steers the step
+    size to (rsl-rl ``desired_kl``); 0.01 in every run before box stair stage 6 (their
+    ``run.json`` has no such field). A smaller value moves the policy less per iteration, so
+    the checkpoints saved side by side differ less (a fine-tune to select in)."""
+
     command_overrides: dict[str, Any] = field(default_factory=dict)
     """Command settings over the variant's (:class:`~atros_wbc.sim.config.CommandConfig`
     fields), e.g. ``{"stair_speed": (0.3, 0.8)}``; empty in every run before box stair stage 2."""
@@ -93,6 +99,8 @@ class RunSettings:
         lr = self.estimator_learning_rate
         if not (lr > 0.0 and math.isfinite(lr)):
             raise ValueError(f"estimator_learning_rate must be a positive number, got {lr}")
+        if not (self.desired_kl > 0.0 and math.isfinite(self.desired_kl)):
+            raise ValueError(f"desired_kl must be a positive number, got {self.desired_kl}")
 
 
 def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
@@ -128,6 +136,7 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
         run_name=f"{settings.variant}-{settings.terrain}",
     )
     cfg["algorithm"]["estimator_learning_rate"] = settings.estimator_learning_rate
+    cfg["algorithm"]["desired_kl"] = settings.desired_kl
     if settings.symmetry:
         cfg["algorithm"]["symmetry_cfg"] = {
             "data_augmentation_func": "atros_wbc.policy.symmetry:augment",

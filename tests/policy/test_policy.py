@@ -434,3 +434,17 @@ def test_bad_policy_metadata_is_refused_naming_the_field(tmp_path, change, messa
     (policy / "policy.json").write_text("{not json")
     with pytest.raises(PolicyLoadError, match="is not valid JSON"):
         PolicyRuntime(policy)
+
+
+def test_desired_kl_steers_the_adaptive_step_and_is_checked():
+    """The run's desired_kl reaches PPO's adaptive schedule, and its learning rate shrinks
+    after an update whose KL exceeded twice the target (rsl-rl's rule)."""
+    small = RunSettings(**{**vars(SMOKE), "desired_kl": 1e-6})
+    runner = quiet(build_runner, small, None)
+    assert runner.alg.desired_kl == 1e-6
+    before = runner.alg.learning_rate
+    quiet(runner.learn, 1)
+    assert runner.alg.learning_rate < before
+    for bad in (0.0, -0.01, math.inf):
+        with pytest.raises(ValueError, match="desired_kl"):
+            RunSettings(**{**vars(SMOKE), "desired_kl": bad})

@@ -1,6 +1,6 @@
 """Screen a training run's checkpoints on the box stair courses, on screening seeds only.
 
-    python experiments/screen.py RUN_DIR [--iterations 100,150 | --every 50] [--episodes 10]
+    python experiments/screen.py RUN_DIR [--iterations 100,150 | --every 50] [--episodes 40]
         [--seed 1000] [--nominal]
 
 Exports each checkpoint, runs ``stairs`` (ascent), ``stairs_backward`` (ascent) and
@@ -26,7 +26,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--every", type=positive_int, default=None, help="every Nth saved iteration"
     )
-    parser.add_argument("--episodes", type=positive_int, default=10)
+    parser.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=40,
+        help="per course (40: a 78 %% rate reads 78 +- 7 %%; 10 episodes read 100 %% for it)",
+    )
     parser.add_argument("--seed", type=nonnegative_int, default=SCREEN_SEED)
     parser.add_argument("--nominal", action="store_true", help="randomization off")
     args = parser.parse_args(argv)

@@ -46,13 +46,15 @@ def neighbours(run_dir: str | Path, iteration: int) -> tuple[int | None, int | N
 def screen_run(
     run_dir: str | Path,
     iterations: list[int],
-    episodes: int = 10,
+    episodes: int = 40,
     seed: int = SCREEN_SEED,
     randomized: bool = True,
     courses: tuple[tuple[str, str], ...] = SCREEN_COURSES,
 ) -> list[dict[str, float]]:
     """One row per checkpoint of ``iterations``: the share of ``episodes`` episodes (seeds
-    ``seed`` on) that completed each course's scored segment, and the falls."""
+    ``seed`` on) that completed each course's scored segment, and the falls. Ten episodes are
+    too few to choose on: a checkpoint that climbs forwards in 31 of 40 screening episodes read
+    10 of 10 on the first ten."""
     if seed < SCREEN_SEED:
         raise ValueError(f"screening seeds start at {SCREEN_SEED} (below are report seeds)")
     rows = []

@@ -15,7 +15,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from atros_wbc.cli import ArgumentParser, nonnegative_int, positive_int
+from atros_wbc.cli import ArgumentParser, nonnegative_float, nonnegative_int, positive_int
 from atros_wbc.policy.selection import SCREEN_SEED, saved_iterations, screen_run
 
 
@@ -34,6 +34,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--seed", type=nonnegative_int, default=SCREEN_SEED)
     parser.add_argument("--nominal", action="store_true", help="randomization off")
+    parser.add_argument(
+        "--action-noise",
+        type=nonnegative_float,
+        default=0.0,
+        help="std of Gaussian noise on every action (a deadlock probe; 0 = as deployed)",
+    )
     args = parser.parse_args(argv)
     saved = saved_iterations(args.run_dir)
     if not saved:
@@ -60,13 +66,20 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         rows = screen_run(
-            args.run_dir, iterations, args.episodes, args.seed, randomized=not args.nominal
+            args.run_dir,
+            iterations,
+            args.episodes,
+            args.seed,
+            randomized=not args.nominal,
+            action_noise=args.action_noise,
         )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     keys = [k for k in rows[0] if k != "iteration"]
     condition = "nominal" if args.nominal else "randomized"
+    if args.action_noise:
+        condition += f", action noise std {args.action_noise}"
     print(f"{args.run_dir}: {args.episodes} episodes per cell, seeds {args.seed}+, {condition}\n")
     print("| iteration | " + " | ".join(keys) + " |")
     print("|---" * (len(keys) + 1) + "|")

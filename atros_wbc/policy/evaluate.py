@@ -46,6 +46,7 @@ def evaluate_policy(
     settle_s: float = 2.0,
     perturbation: dict | None = None,
     stairs: StairGeometry | None = None,
+    action_noise: float = 0.0,
 ) -> dict[str, float]:
     """Success rate, speed tracking, estimator error and the share of episodes that completed
     each course segment (``<segment>_completed``) of ``episodes`` seeded episodes.
@@ -53,8 +54,14 @@ def evaluate_policy(
     ``speed``: the scenario's travel speed (m/s); ``settle_s``: tracking errors are averaged
     after this time (the command ramp and the start transient); ``perturbation``: randomization
     overrides (e.g. a :data:`ROBUSTNESS_CASES` entry; pushes are off unless it sets them);
-    ``stairs``: the flight of a stair scenario (its default if None).
+    ``stairs``: the flight of a stair scenario (its default if None). ``action_noise``: std
+    [action units] of Gaussian noise added to every action (seeded by ``seed``; 0 = the policy's
+    mean, as deployed): a probe of closed-loop deadlocks, fixed points of the deterministic
+    policy that the exploration noise of training escapes.
     """
+    if not (action_noise >= 0.0 and np.isfinite(action_noise)):
+        raise ValueError(f"action_noise must be a finite std >= 0, got {action_noise}")
+    noise_rng = np.random.default_rng(seed)
     session = _session(policy_dir)
     course = make_scenario(scenario, seed=seed, speed=speed, stairs=stairs)
     env = make_env(
@@ -75,6 +82,10 @@ def evaluate_policy(
     farthest = np.full(episodes, -np.inf)  # world x [m] the trailing wheel centre reached
     for step in range(env.max_episode_length):
         actions, velocity = _act(session, obs)
+        if action_noise:
+            actions = actions + noise_rng.normal(0.0, action_noise, actions.shape).astype(
+                actions.dtype
+            )
         truth = obs["velocity_target"].numpy()
         t = step * env.dt
         if t >= settle_s:

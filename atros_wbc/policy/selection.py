@@ -50,11 +50,13 @@ def screen_run(
     seed: int = SCREEN_SEED,
     randomized: bool = True,
     courses: tuple[tuple[str, str], ...] = SCREEN_COURSES,
+    action_noise: float = 0.0,
 ) -> list[dict[str, float]]:
     """One row per checkpoint of ``iterations``: the share of ``episodes`` episodes (seeds
     ``seed`` on) that completed each course's scored segment, and the falls. Ten episodes are
     too few to choose on: a checkpoint that climbs forwards in 31 of 40 screening episodes read
-    10 of 10 on the first ten."""
+    10 of 10 on the first ten. ``action_noise``: see :func:`evaluate_policy` (a probe, not a
+    selection condition)."""
     if seed < SCREEN_SEED:
         raise ValueError(f"screening seeds start at {SCREEN_SEED} (below are report seeds)")
     rows = []
@@ -69,6 +71,7 @@ def screen_run(
                     episodes,
                     seed=seed,
                     perturbation=None if randomized else {"enabled": False},
+                    action_noise=action_noise,
                 )
                 row[f"{course} {segment}"] = result[f"{segment}_completed"]
                 row[f"{course} falls"] = result["fall_rate"]

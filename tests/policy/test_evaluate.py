@@ -30,3 +30,16 @@ def test_yaw_response_holds_each_command_and_measures_the_steady_motion():
     assert all(r["falls"] == 0 and abs(r["speed"] - 1.0) < 0.3 for r in rows)
     with pytest.raises(ValueError, match="settle_s"):
         yaw_response(HYBRID, duration_s=1.0, settle_s=2.0)
+
+
+def test_action_noise_probe_is_seeded_and_perturbs_only_when_asked():
+    """The deadlock probe adds seeded Gaussian noise to the actions: same seed, same result;
+    it perturbs the tracking (noise-free run differs); a negative std is refused."""
+    clean = evaluate_policy(HYBRID, "flat", episodes=2, seed=0, speed=1.0)
+    noisy = evaluate_policy(HYBRID, "flat", episodes=2, seed=0, speed=1.0, action_noise=0.3)
+    again = evaluate_policy(HYBRID, "flat", episodes=2, seed=0, speed=1.0, action_noise=0.3)
+    assert noisy == again
+    assert noisy["speed_error_mps"] != clean["speed_error_mps"]
+    assert noisy["fall_rate"] == 0.0  # 0.3 action units: about half the learned training noise
+    with pytest.raises(ValueError, match="action_noise"):
+        evaluate_policy(HYBRID, "flat", episodes=1, action_noise=-0.1)

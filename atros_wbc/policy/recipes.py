@@ -187,19 +187,6 @@ _BOX4 = replace(
 riser lift paid twice: stage 3 lifted the front pair forwards and left the rear pair against
 the risers), the curriculum levels handed over from stage 3."""
 
-_BOX5 = replace(_BOX4, seed=9, terrain="curriculum-stairs-landings")
-"""Box stair stage 5: stage 4's settings on the grid with short flights and wide landings
-(``curriculum-stairs-landings``): every forward stall of stage 4's checkpoints was the trailing
-pair against the *last* riser with the leading pair already on the landing (screening seeds:
-trailing wheel at 3.12 m, last riser at 3.20 m), a case the full pyramids offer once per tile.
-The curricula of stage 4 handed over (levels and columns; the tiles changed)."""
-
-_BOX6 = replace(_BOX5, seed=10, desired_kl=0.003)
-"""Box stair stage 6: stage 5 continued from its checkpoint 150 with PPO's adaptive step
-steered to a KL of 0.003 per update instead of 0.01: stage 5's forward ascent swung between 5 %
-and 90 % across checkpoints 25 iterations apart (screening seeds), so the policy moves less per
-iteration and neighbouring checkpoints keep what one of them has."""
-
 HYBRID = Recipe(
     name="hybrid",
     description=(

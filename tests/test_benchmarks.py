@@ -130,13 +130,14 @@ def test_wbc_benchmark_reports_every_mode_and_judges_the_worst():
     from atros_wbc.baseline.wbc import MODES
 
     assert {mode for mode, _ in WBC_RUNS.values()} == set(MODES)
-    r = benchmark_wbc(duration_s=0.6)  # 0.1 s after the 0.5 s warm-up: 20 ticks per run
+    r = benchmark_wbc(duration_s=0.6, repeats=2)  # 0.1 s after the 0.5 s warm-up: 20 ticks
     for name in WBC_RUNS:
         keys = [f"{name}_{s}_ms" for s in ("median", "p99", "max")]
         keys += [f"{name}_{phase}_median_ms" for phase in ("model", "assembly", "solve")]
         assert_finite_positive(r, (*keys, f"{name}_ticks"))
         assert r[f"{name}_median_ms"] <= r[f"{name}_p99_ms"] <= r[f"{name}_max_ms"]
         assert r[f"{name}_cold_retries"] >= 0
+        assert r[f"{name}_median_spread_ms"] >= 0.0  # the best of the two repeats is reported
     assert len({r[f"{name}_ticks"] for name in WBC_RUNS}) == 1  # pooled: equal weights
     for stat in ("median", "p99"):
         per_run = {name: r[f"{name}_{stat}_ms"] for name in WBC_RUNS}

@@ -276,19 +276,33 @@ def same_grid_layout(a: str, b: str) -> bool:
     )
 
 
+def _same_tiles(env_state: dict, env) -> bool:
+    """Whether a saved environment state stood on ``env``'s very tiles: the same terrain seed
+    (states saved before the seed was recorded: the same per-environment model shapes, i.e.
+    box pools, the best evidence they hold)."""
+    seed = env_state.get("terrain_seed")
+    if seed is not None:
+        return seed == env.cfg.seed
+    models = env_state.get("models", {})
+    return all(
+        values.shape[1:] == getattr(env.sim.models[0], f).shape for f, values in models.items()
+    )
+
+
 def load_env_state(runner: PRPNRunner, path: str | Path) -> None:
     """Put checkpoint ``path``'s environment state (terrain levels, command curriculum, episode
     progress, randomized models, simulator state) into ``runner``'s environment: a fine-tune
     then starts where the checkpoint's policy was trained instead of restarting the curricula.
     The checkpoint must be of the same number of environments and terrain, or of another
-    terrain grid of the same layout (:func:`same_grid_layout`): then it hands over its
-    curricula alone (:meth:`Go2WEnv.load_curriculum_state`)."""
+    terrain grid of the same layout (:func:`same_grid_layout`) or another seed of the same
+    grid (other tiles): then it hands over its curricula alone
+    (:meth:`Go2WEnv.load_curriculum_state`)."""
     state = torch.load(path, weights_only=False)
     if "env_state" not in state:
         raise CheckpointError(f"checkpoint {path} holds no environment state (stripped)")
     saved, ours = state.get("metadata", {}).get("terrain"), runner.metadata.get("terrain")
-    if saved and ours and saved != ours:
-        if not same_grid_layout(saved, ours):
+    if saved and ours and (saved != ours or not _same_tiles(state["env_state"], runner.env)):
+        if saved != ours and not same_grid_layout(saved, ours):
             raise CheckpointError(
                 f"checkpoint {path} was trained on terrain {saved!r}, not {ours!r}"
             )

@@ -268,6 +268,7 @@ class Go2WEnv(VecEnv):
         sim = self.sim
         return {
             "num_envs": self.num_envs,
+            "terrain_seed": self.cfg.seed,
             "rng": self.rng.bit_generator.state,
             "buffers": {name: getattr(self, name).copy() for name in self._BUFFERS},
             "episode_length": self.episode_length_buf.numpy().copy(),
@@ -302,8 +303,10 @@ class Go2WEnv(VecEnv):
         for name, value in state["buffers"].items():
             getattr(self, name)[...] = value
         self.episode_length_buf[:] = torch.from_numpy(state["episode_length"])
-        for k, v in state["episode_sums"].items():
-            self.episode_sums[k][:] = v
+        # per-episode reward sums (logging only): a fine-tune whose reward terms differ from the
+        # checkpoint's keeps the sums of the terms both have and starts the others at zero
+        for k, sums in self.episode_sums.items():
+            sums[:] = state["episode_sums"].get(k, 0.0)
         for k, v in state["domain"].items():
             getattr(self.domain, k)[...] = v
         self.command_progress = state["command_progress"]

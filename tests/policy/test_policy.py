@@ -108,17 +108,30 @@ def test_init_env_starts_a_fine_tune_in_the_checkpoints_environment_state(tmp_pa
     stairs = RunSettings(num_envs=8, terrain="curriculum-stairs", seed=1, max_init_level=6)
     quiet(train, RunSettings(**{**vars(stairs), "save_interval": 1}), 1, source_dir)
     saved = torch.load(latest_checkpoint(source_dir), weights_only=False)["env_state"]
-    fine = RunSettings(**{**vars(stairs), "seed": 7})  # another seed: other levels and draws
+    assert saved["terrain_seed"] == 1
+    # the same grid (seed): the whole state, robots where the checkpoint left them
+    fine = RunSettings(**{**vars(stairs), "save_interval": 25})
     fresh = quiet(build_runner, fine, None).env
-    assert not np.array_equal(fresh.terrain_level, saved["buffers"]["terrain_level"])
+    assert not np.array_equal(fresh.sim.state, saved["sim"]["state"])
     runner = quiet(
         train, fine, 0, tmp_path / "fine", init_from=latest_checkpoint(source_dir), init_env=True
     )
     env = runner.env.state_dict()
     for name, value in saved["domain"].items():  # the randomized robots and terrain levels
         np.testing.assert_array_equal(env["domain"][name], value)
+    np.testing.assert_array_equal(env["sim"]["state"], saved["sim"]["state"])
     np.testing.assert_array_equal(runner.env.terrain_level, saved["buffers"]["terrain_level"])
     assert runner.current_learning_iteration == 0  # a new run, counted from 0
+    # another seed is another grid (other tiles): the curricula alone, every robot restarted
+    # on its saved level and column of the new tiles
+    reseeded = RunSettings(**{**vars(stairs), "seed": 7})
+    other = quiet(
+        train, reseeded, 0, tmp_path / "v", init_from=latest_checkpoint(source_dir), init_env=True
+    ).env
+    np.testing.assert_array_equal(other.terrain_level, saved["buffers"]["terrain_level"])
+    level, col = other.grid.tile_of(other.state.base_pos[:, 0], other.state.base_pos[:, 1])
+    np.testing.assert_array_equal(level, other.terrain_level)
+    np.testing.assert_array_equal(col, other.terrain_col)
     assert json.loads((tmp_path / "fine" / "run.json").read_text())["init_env"] is True
     with pytest.raises(ValueError, match="give a checkpoint"):
         train(fine, 1, tmp_path / "x", init_env=True)

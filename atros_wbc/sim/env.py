@@ -378,13 +378,9 @@ class Go2WEnv(VecEnv):
 
     def _follow_ground(self) -> None:
         """Move the ground windows after the robots; tell the batch whose models changed."""
-        ground = self.ground
-        window, boxes = ground.window_index.copy(), ground.box_center.copy()
-        ground.follow(self.state.base_pos[:, :2])
-        if len(window):
-            moved = (ground.window_index != window).any(axis=1)
-            moved |= (ground.box_center != boxes).any(axis=1)
-            self.sim.models_changed(np.flatnonzero(moved))
+        moved = self.ground.follow(self.state.base_pos[:, :2])
+        if moved.size:
+            self.sim.models_changed(moved)
 
     def _out_of_bounds(self) -> np.ndarray:
         if self.ground.is_plane:

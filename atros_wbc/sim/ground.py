@@ -297,20 +297,19 @@ class Ground:
         index = self.window_index if window_index is None else window_index
         return np.asarray(hm.origin) + index * hm.resolution + self._half
 
-    def follow(self, base_xy: np.ndarray) -> int:
+    def follow(self, base_xy: np.ndarray) -> np.ndarray:
         """Recentre the height-field windows whose robot moved ``recenter_m`` from the centre,
-        and the box windows whose robot moved ``box_recenter_m``; returns how many windows of
-        either kind were rewritten."""
+        and the box windows whose robot moved ``box_recenter_m``; returns the ids of the
+        environments whose windows (of either kind) were rewritten, ascending."""
         if self.terrain is None:
-            return 0
+            return np.zeros(0, dtype=np.int64)
         far = np.abs(base_xy - self.window_center()).max(axis=1) > self.recenter_m
         ids = np.flatnonzero(far)
         self.recenter(ids, base_xy[ids])
-        count = len(ids)
-        if self.num_slots:
-            near = np.abs(base_xy - self.box_center).max(axis=1) > self.box_recenter_m
-            near[ids] = False
-            box_ids = np.flatnonzero(near)
-            self.recenter_boxes(box_ids, base_xy[box_ids])
-            count += len(box_ids)
-        return count
+        if not self.num_slots:
+            return ids
+        near = np.abs(base_xy - self.box_center).max(axis=1) > self.box_recenter_m
+        near[ids] = False
+        box_ids = np.flatnonzero(near)
+        self.recenter_boxes(box_ids, base_xy[box_ids])
+        return np.flatnonzero(far | near)

@@ -189,7 +189,7 @@ def test_terrain_window_follows_the_robot_and_matches_the_height_map():
     target = env.spawn_xy[0] + (3.0, -2.5)  # beyond the 2 m recentring distance
     env.sim.qpos[0, :2] = target
     env._read_state()
-    assert env.ground.follow(env.state.base_pos[:, :2]) == 1
+    assert env.ground.follow(env.state.base_pos[:, :2]).tolist() == [0]
     mujoco.mj_forward(model, data)
     rng = np.random.default_rng(0)
     points = target + rng.uniform(-1.5, 1.5, (30, 2))

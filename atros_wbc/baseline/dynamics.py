@@ -48,6 +48,17 @@ _YZX = np.array([1, 2, 0])
 _ZXY = np.array([2, 0, 1])
 
 
+def rot_z(yaw: float, out: np.ndarray | None = None) -> np.ndarray:
+    """``R_z(yaw) (3, 3)``: rotation by ``yaw`` [rad] about z (into ``out`` when given)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    if out is None:
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    out[0, 0], out[0, 1], out[0, 2] = c, -s, 0.0
+    out[1, 0], out[1, 1], out[1, 2] = s, c, 0.0
+    out[2, 0], out[2, 1], out[2, 2] = 0.0, 0.0, 1.0
+    return out
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product of ``(n, 3)`` arrays (cheaper than ``np.cross`` for tiny arrays):
     ``(a1 b2 - a2 b1, a2 b0 - a0 b2, a0 b1 - a1 b0)``, the columns gathered in cyclic order."""
@@ -147,11 +158,9 @@ class WheeledRobotModel:
         base = data.oMi[1]
         R = base.rotation
         self.R[:] = R
-        self.heading = yaw = self.yaw()  # once per tick for every task that needs it
-        c, s = np.cos(yaw), np.sin(yaw)
-        Rh = self.Rh
-        Rh[0, 0], Rh[0, 1], Rh[1, 0], Rh[1, 1] = c, -s, s, c
-        self.heading_x[0], self.heading_x[1] = c, s
+        self.heading = self.yaw()  # once per tick for every task that needs it
+        rot_z(self.heading, out=self.Rh)
+        self.heading_x[:] = self.Rh[:, 0]
         self.base_pos[:] = base.translation
         v_b, w_b = v[0:3], v[3:6]
         self.base_vel[:] = R @ v_b

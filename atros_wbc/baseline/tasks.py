@@ -46,11 +46,6 @@ def force_slice(wheel: int) -> slice:
     return slice(NV + 3 * wheel, NV + 3 * wheel + 3)
 
 
-def rot_z(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 @dataclass
 class Reference:
     """What the QP tracks this tick. World frame unless stated; wheels in model order."""

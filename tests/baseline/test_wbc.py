@@ -8,8 +8,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from atros_wbc.baseline.dynamics import WheeledRobotModel
-from atros_wbc.baseline.tasks import Reference, rot_z
+from atros_wbc.baseline.dynamics import WheeledRobotModel, rot_z
+from atros_wbc.baseline.tasks import Reference
 from atros_wbc.baseline.wbc import WbcConfig, WholeBodyController, _Stack, build_formulation
 from atros_wbc.control import Controller, RobotState
 from atros_wbc.robot import constants as C

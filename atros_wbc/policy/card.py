@@ -159,12 +159,9 @@ def recipe_line(record: dict) -> str:
     """The card's line naming the recipe stage whose settings ``record`` (a ``run.json``) ran,
     and the command that reproduces that recipe from scratch (or that none holds them)."""
     from atros_wbc.policy.recipes import RECIPES
-    from atros_wbc.policy.train import RunSettings
+    from atros_wbc.policy.train import native_settings
 
-    # threads: same results; backend and device: the same recipe on other hardware
-    settings = RunSettings(
-        **{**record["settings"], "num_threads": 2, "backend": "native", "device": "cpu"}
-    )
+    settings = native_settings(record["settings"], num_threads=2)  # (threads: same results)
     for recipe in RECIPES.values():
         for stage in recipe.stages:
             if dataclasses.replace(stage.settings, num_threads=2) == settings:

@@ -214,20 +214,11 @@ def export_checkpoint(
     import io
 
     from atros_wbc.policy.runner import latest_checkpoint
-    from atros_wbc.policy.train import RunSettings, build_runner
+    from atros_wbc.policy.train import build_runner, native_settings
 
     run_dir = Path(run_dir)
     record = json.loads((run_dir / "run.json").read_text())
-    # the policy is the same on either physics backend: rebuild it on the native one, on the CPU
-    settings = RunSettings(
-        **{
-            **record["settings"],
-            "num_envs": 1,
-            "num_threads": 1,
-            "backend": "native",
-            "device": "cpu",
-        }
-    )
+    settings = native_settings(record["settings"], num_envs=1, num_threads=1)
     path = run_dir / checkpoint if checkpoint else latest_checkpoint(run_dir)
     with contextlib.redirect_stdout(io.StringIO()):
         runner = build_runner(settings, None)

@@ -149,6 +149,13 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
     return PRPNRunner(env, cfg, log_dir=log_dir, device=settings.device, metadata=metadata)
 
 
+def native_settings(record: dict[str, Any], **fields: Any) -> RunSettings:
+    """The settings of a run's ``run.json`` record (``record["settings"]``) on the native
+    backend on the CPU, ``fields`` overridden: the same policy on either physics backend, so a
+    run trained on a GPU exports, and matches its recipe stage, on any machine."""
+    return RunSettings(**{**record, "backend": "native", "device": "cpu", **fields})
+
+
 def used_run_dir(run_dir: Path) -> bool:
     """Whether ``run_dir`` holds a run's results (settings, curve or checkpoints), which a new
     run there would overwrite or mix with its own."""

@@ -24,6 +24,7 @@ import argparse
 import sys
 
 from atros_wbc.cli import ArgumentParser, positive_int
+from atros_wbc.sim.config import PHYSICS_BACKENDS
 
 AREAS = ("sim", "terrain", "train", "wbc", "safety", "deploy")
 
@@ -102,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--terrain", default=None, help="sim: curriculum, train: flat")
     parser.add_argument("--threads", type=positive_int, default=2)
     parser.add_argument("--symmetry", action="store_true", help="train: mirrored PPO batches")
-    parser.add_argument("--backend", default="native", choices=("native", "warp"), help="sim")
+    parser.add_argument("--backend", default="native", choices=PHYSICS_BACKENDS, help="sim")
     parser.add_argument("--device", default="cuda:0", help="sim --backend warp: Warp device")
     parser.add_argument(
         "--sizes",

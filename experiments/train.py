@@ -44,6 +44,7 @@ from atros_wbc.policy.config import VARIANTS
 from atros_wbc.policy.recipes import RECIPES, Stage, run_recipe
 from atros_wbc.policy.runner import CheckpointError, latest_checkpoint
 from atros_wbc.policy.train import RunSettings, train
+from atros_wbc.sim.config import PHYSICS_BACKENDS
 
 CHECKPOINTS = Path(__file__).resolve().parent.parent / "checkpoints"
 STAGES = {stage.name: stage for stage in RECIPES["hybrid"].stages}
@@ -52,11 +53,11 @@ STAGES = {stage.name: stage for stage in RECIPES["hybrid"].stages}
 def stage_start(name: str) -> tuple[Stage, Path | None]:
     """The hybrid recipe's stage ``name`` and the committed checkpoint it starts from (the
     latest of the stage before it, ``checkpoints/hybrid-<previous>``; None for the first)."""
-    stages = RECIPES["hybrid"].stages
-    index = [s.name for s in stages].index(name)
+    names = list(STAGES)
+    index = names.index(name)
     if index == 0:
-        return stages[0], None
-    return stages[index], latest_checkpoint(CHECKPOINTS / f"hybrid-{stages[index - 1].name}")
+        return STAGES[name], None
+    return STAGES[name], latest_checkpoint(CHECKPOINTS / f"hybrid-{names[index - 1]}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--iterations", type=positive_int, default=None, help="total iterations (default 500)"
     )
-    parser.add_argument("--backend", default="native", choices=("native", "warp"))
+    parser.add_argument("--backend", default="native", choices=PHYSICS_BACKENDS)
     parser.add_argument(
         "--device", default=None, help="torch (and with --backend warp, Warp) device"
     )

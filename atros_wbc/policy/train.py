@@ -16,7 +16,7 @@ import torch
 from atros_wbc.policy.config import VARIANTS, env_overrides, train_config
 from atros_wbc.policy.runner import PRPNRunner, latest_checkpoint, load_env_state
 from atros_wbc.sim import make_env
-from atros_wbc.sim.config import CommandConfig, RewardConfig, with_overrides
+from atros_wbc.sim.config import PHYSICS_BACKENDS, CommandConfig, RewardConfig, with_overrides
 
 
 @dataclass
@@ -92,8 +92,9 @@ class RunSettings:
             raise ValueError(f"mirror_loss_coef must be >= 0, got {self.mirror_loss_coef}")
         if self.mirror_loss_coef and not self.symmetry:
             raise ValueError("mirror_loss_coef needs symmetry=True (the mirror of the batch)")
-        if self.backend not in ("native", "warp"):
-            raise ValueError(f"unknown backend {self.backend!r}; valid: native, warp")
+        if self.backend not in PHYSICS_BACKENDS:
+            valid = ", ".join(PHYSICS_BACKENDS)
+            raise ValueError(f"unknown backend {self.backend!r}; valid: {valid}")
         if self.backend == "native" and self.device != "cpu":
             raise ValueError(f"the native backend runs on the cpu, not {self.device!r}")
         lr = self.estimator_learning_rate

@@ -18,6 +18,11 @@ from atros_wbc.robot.constants import CONTROL_DT, DECIMATION, PHYSICS_DT, POLICY
 from atros_wbc.sim.scenarios import SCENARIO_NAMES
 from atros_wbc.sim.terrain import TERRAIN_MIXES, TERRAIN_TYPES
 
+PHYSICS_BACKENDS: tuple[str, ...] = ("native", "warp")
+"""Physics backends of the batched environment: ``native`` (``mujoco.rollout`` on CPU threads,
+the default) and ``warp`` (MuJoCo Warp on a GPU or Warp's CPU device; the optional ``warp``
+extra)."""
+
 TERRAIN_CHOICES: tuple[str, ...] = (*TERRAIN_MIXES, *TERRAIN_TYPES)
 """Valid ``EnvConfig.terrain`` values: a multi-type grid (``TERRAIN_MIXES``: the full grid,
 the stair-focused one), or a grid of one type ("flat" = plane)."""

@@ -25,7 +25,7 @@ from atros_wbc.robot.constants import (
 from atros_wbc.robot.model import compile_model, load_robot_spec, standing_qpos
 from atros_wbc.robot.state import yaw_of
 from atros_wbc.sim.batch import BatchedSim
-from atros_wbc.sim.config import EnvConfig, TerminationConfig
+from atros_wbc.sim.config import PHYSICS_BACKENDS, EnvConfig, TerminationConfig
 from atros_wbc.sim.ground import Ground
 from atros_wbc.sim.observations import (
     POLICY_DIM,
@@ -56,17 +56,15 @@ from atros_wbc.sim.terrain import (
 )
 
 ACTION_CLIP = 100.0
-BACKENDS: tuple[str, ...] = ("native", "warp")
-"""Physics backends: ``native`` (``mujoco.rollout`` on CPU threads, the default) and ``warp``
-(MuJoCo Warp on a GPU or Warp's CPU device; the optional ``warp`` extra)."""
 
 
 class Go2WEnv(VecEnv):
     """Batched Go2W environment; see :func:`atros_wbc.sim.make_env` for construction."""
 
     def __init__(self, cfg: EnvConfig, device: str = "cpu", backend: str = "native") -> None:
-        if backend not in BACKENDS:
-            raise ValueError(f"unknown backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
+        if backend not in PHYSICS_BACKENDS:
+            valid = ", ".join(PHYSICS_BACKENDS)
+            raise ValueError(f"unknown backend {backend!r}; valid backends: {valid}")
         self.cfg = cfg
         self.device = device
         self.backend = backend

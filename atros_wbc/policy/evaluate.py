@@ -11,6 +11,7 @@ reaches for each commanded one (does it turn at all, and how far short of the co
 
 from __future__ import annotations
 
+import math
 from dataclasses import astuple
 from pathlib import Path
 
@@ -54,7 +55,9 @@ def evaluate_policy(
     ``speed``: the scenario's travel speed (m/s); ``settle_s``: tracking errors are averaged
     after this time (the command ramp and the start transient); ``perturbation``: randomization
     overrides (e.g. a :data:`ROBUSTNESS_CASES` entry; pushes are off unless it sets them);
-    ``stairs``: the flight of a stair scenario (its default if None). ``action_noise``: std
+    ``stairs``: the flight of a stair scenario (its default if None). ``stall_trailing_x_m``:
+    the median world x [m] the trailing wheel centre reached in the episodes that ran out of
+    time standing (where a stall stops; NaN without one). ``action_noise``: std
     [action units] of Gaussian noise added to every action (seeded by ``seed``; 0 = the policy's
     mean, as deployed): a probe of closed-loop deadlocks, fixed points of the deterministic
     policy that the exploration noise of training escapes.
@@ -110,6 +113,7 @@ def evaluate_policy(
             break
     env.close()
     n = np.maximum(samples, 1)
+    stalled = ~success & ~fell  # out of time, standing
     return {
         "episodes": episodes,
         "success_rate": float(success.mean()),
@@ -122,6 +126,7 @@ def evaluate_policy(
             f"{name}_completed": float(np.mean(success | reached))
             for name, reached in segments_reached(farthest, course.segments).items()
         },
+        "stall_trailing_x_m": float(np.median(farthest[stalled])) if stalled.any() else math.nan,
     }
 
 

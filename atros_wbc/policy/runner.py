@@ -310,7 +310,12 @@ def load_env_state(runner: PRPNRunner, path: str | Path) -> None:
             runner.env.load_curriculum_state(state["env_state"])
         except (ValueError, KeyError) as exc:
             raise CheckpointError(f"curricula of {path} do not fit: {exc}") from exc
-        print(f"curricula of {path} ({saved!r}) taken onto {ours!r}", flush=True)
+        seed = state["env_state"].get("terrain_seed")
+        print(
+            f"curricula of {path} (terrain {saved!r}, seed {seed}) taken onto {ours!r}, seed "
+            f"{runner.env.cfg.seed}: other tiles, every robot restarted",
+            flush=True,
+        )
         return
     try:
         runner.env.load_state_dict(state["env_state"])

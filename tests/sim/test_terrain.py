@@ -346,6 +346,10 @@ def test_stairs_are_crisp_pyramids_with_treads_in_range(name):
     assert len(seen) >= 2  # the tread is drawn per tile
 
 
+CFG_ZERO_SHARE = dataclasses.replace(PYRAMIDS, short_flight_share=0.0, short_flight_steps=(1, 2))
+"""Short flights configured but off: must change nothing."""
+
+
 @pytest.mark.parametrize("name", ["stairs_up", "stairs_down"])
 def test_short_flights_end_on_wide_landings_in_their_share(name):
     """short_flight_share 1: every stair tile has 3-5 risers (drawn per tile) and a flat
@@ -370,10 +374,6 @@ def test_short_flights_end_on_wide_landings_in_their_share(name):
         a, b = tile(name, 0.5, seed, PYRAMIDS), tile(name, 0.5, seed, CFG_ZERO_SHARE)
         assert np.array_equal(a.heights, b.heights)
         assert np.array_equal(a.boxes.top, b.boxes.top)
-
-
-CFG_ZERO_SHARE = dataclasses.replace(PYRAMIDS, short_flight_share=0.0, short_flight_steps=(1, 2))
-"""Short flights configured but off: must change nothing."""
 
 
 def test_stairs_landings_grid_cuts_half_the_stair_flights():

@@ -26,6 +26,7 @@ until ``--iterations`` iterations are done.
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import time
@@ -58,6 +59,30 @@ def stage_start(name: str) -> tuple[Stage, Path | None]:
     if index == 0:
         return STAGES[name], None
     return STAGES[name], latest_checkpoint(CHECKPOINTS / f"hybrid-{names[index - 1]}")
+
+
+def new_run(
+    args: argparse.Namespace,
+    settings: RunSettings,
+    iterations: int,
+    name: str,
+    budget_s: float | None,
+    init_from: Path | None,
+    action_std: float | None,
+    init_env: bool = False,
+) -> None:
+    """Train a new run of ``settings`` in ``--run-dir`` (default ``runs/<name>-<time stamp>``)."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    run_dir = args.run_dir or Path("runs") / f"{name}-{stamp}"
+    train(
+        settings,
+        iterations,
+        run_dir,
+        init_from=init_from,
+        action_std=action_std,
+        init_env=init_env,
+        time_budget_s=budget_s,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -194,16 +219,9 @@ def main(argv: list[str] | None = None) -> int:
                 backend=args.backend,
                 device=device,
             )
-            stamp = time.strftime("%Y%m%d-%H%M%S")
-            run_dir = args.run_dir or Path("runs") / f"{args.stage}-{args.backend}-{stamp}"
-            train(
-                settings,
-                args.iterations or stage.iterations,
-                run_dir,
-                init_from=init_from,
-                action_std=stage.action_std,
-                time_budget_s=budget_s,
-            )
+            name = f"{args.stage}-{args.backend}"
+            iterations = args.iterations or stage.iterations
+            new_run(args, settings, iterations, name, budget_s, init_from, stage.action_std)
         elif args.resume is not None:
             train(
                 RunSettings(),
@@ -232,17 +250,9 @@ def main(argv: list[str] | None = None) -> int:
                 backend=args.backend,
                 device=device,
             )
-            stamp = time.strftime("%Y%m%d-%H%M%S")
-            run_dir = args.run_dir or Path("runs") / f"{args.variant}-{args.terrain}-{stamp}"
-            train(
-                settings,
-                args.iterations or 500,
-                run_dir,
-                init_from=args.init_from,
-                action_std=args.action_std,
-                init_env=args.init_env,
-                time_budget_s=budget_s,
-            )
+            name = f"{args.variant}-{args.terrain}"
+            start = (args.init_from, args.action_std, args.init_env)
+            new_run(args, settings, args.iterations or 500, name, budget_s, *start)
     except (CheckpointError, FileNotFoundError, FileExistsError, ValueError, ImportError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

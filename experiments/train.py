@@ -146,6 +146,12 @@ def main(argv: list[str] | None = None) -> int:
         help="terrain curriculum: metres from the spawn point that promote (default half a tile)",
     )
     parser.add_argument(
+        "--riser-start-share",
+        type=nonnegative_float,
+        default=0.0,
+        help="share of the stair-up resets that start at rest against a riser (0..1)",
+    )
+    parser.add_argument(
         "--rewards",
         type=json.loads,
         default={},
@@ -243,6 +249,7 @@ def main(argv: list[str] | None = None) -> int:
                 desired_kl=args.desired_kl,
                 max_init_level=args.max_init_level,
                 promote_distance=args.promote_distance,
+                riser_start_share=args.riser_start_share,
                 symmetry=args.symmetry,
                 mirror_loss_coef=args.mirror_loss,
                 reward_overrides=args.rewards,

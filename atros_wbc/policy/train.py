@@ -44,6 +44,10 @@ class RunSettings:
     """Terrain curriculum: distance from the spawn point [m] that promotes an environment
     (``CurriculumConfig.promote_distance``); None = half a tile, as in every run before stair
     stage F (their ``run.json`` has no such field)."""
+    riser_start_share: float = 0.0
+    """Share of the resets on stair-up tiles that start at rest against a riser
+    (``CurriculumConfig.riser_start_share``); 0 in every run before box stair stage 9 (their
+    ``run.json`` has no such field)."""
     symmetry: bool = False
     """Left-right mirror augmentation of every PPO mini-batch (:mod:`atros_wbc.policy.symmetry`):
     off in every run before the mirrored turning stage (their ``run.json`` has no such field)."""
@@ -111,6 +115,7 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
     overrides["curriculum"] = {
         "max_init_level": settings.max_init_level,
         "promote_distance": settings.promote_distance,
+        "riser_start_share": settings.riser_start_share,
     }
     if settings.reward_overrides:
         # the variant's rewards, then the run's over them (with_overrides merges the weights)

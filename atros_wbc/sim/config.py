@@ -110,11 +110,19 @@ class CurriculumConfig:
     # promotes; None: half a tile (legged_gym). From a stair tile's central pit half a tile is
     # the whole flight (7-10 risers), so the population settles where every riser of it is
     # climbed and rarely meets higher ones; a shorter distance promotes after a few risers
+    riser_start_share: float = 0.0
+    """Share of the resets on ``stairs_up`` tiles with a moving stair command that start at
+    rest with the trailing pair against a riser (the top riser of the flight in half of them)
+    and the leading pair on the level above: the state in which a policy that climbs in motion
+    can stall. Those episodes leave the curriculum levels unchanged. 0 = every reset as before."""
 
     def __post_init__(self) -> None:
         d = self.promote_distance
         if d is not None and not (d > 0.0 and math.isfinite(d)):
             raise ValueError(f"CurriculumConfig.promote_distance must be > 0 m or None, got {d}")
+        share = self.riser_start_share
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"CurriculumConfig.riser_start_share must be in [0, 1], got {share}")
 
 
 @dataclass(frozen=True)

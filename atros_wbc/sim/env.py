@@ -17,12 +17,19 @@ from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.constants import (
     DEFAULT_JOINT_POS,
     FLOATING_BASE_NV,
+    FRONT_LEGS,
     JOINT_RANGE,
     NUM_JOINTS,
     NUM_LEGS,
     WHEEL_MASK,
+    WHEEL_RADIUS,
 )
-from atros_wbc.robot.model import compile_model, load_robot_spec, standing_qpos
+from atros_wbc.robot.model import (
+    compile_model,
+    load_robot_spec,
+    standing_qpos,
+    wheel_positions_base,
+)
 from atros_wbc.robot.state import yaw_of
 from atros_wbc.sim.batch import BatchedSim
 from atros_wbc.sim.config import PHYSICS_BACKENDS, EnvConfig, TerminationConfig
@@ -53,9 +60,15 @@ from atros_wbc.sim.terrain import (
     TerrainGrid,
     generate_terrain,
     grid_config,
+    stair_riser,
 )
 
 ACTION_CLIP = 100.0
+RISER_STALL_OFFSET = np.array([0.0, 0.25, -0.48, 0.0] * 2 + [0.0, 0.65, 0.30, 0.0] * 2)
+"""``(16,)`` rad from ``DEFAULT_JOINT_POS``, model order: the stretched posture (front legs
+reaching forward, rear legs trailing back) in which box-stair policies were found stalled with
+the rear wheels spinning against the top riser (boxstairs4 checkpoint 400 on the screening
+seeds, medians of the stalled episodes). Riser starts draw their legs between 0 and 1 x this."""
 
 
 class Go2WEnv(VecEnv):
@@ -89,6 +102,7 @@ class Go2WEnv(VecEnv):
             self.grid = generate_terrain(grid_config(cfg.terrain), seed=cfg.seed)
             terrain = self.grid.terrain
         self._step_type_ids = [TERRAIN_TYPES.index(name) for name in STEP_TERRAINS]
+        self._stairs_up_id = TERRAIN_TYPES.index("stairs_up")
         if cfg.terrain_sampled and terrain is not None:
             terrain = terrain.sampled()
         self.ground = Ground(terrain, cfg.terrain_window_m, cfg.terrain_window_recenter_m)
@@ -141,6 +155,7 @@ class Go2WEnv(VecEnv):
         }
         self.fault_count = 0  # diverged environments reset since construction
         self._fresh = np.zeros(n, dtype=bool)  # envs whose history must be refilled
+        self._riser_start = np.zeros(n, dtype=bool)  # episode began against a riser
         self._log: dict[str, float] = {}
 
         self._reset_envs(np.arange(n), first=True)
@@ -248,6 +263,7 @@ class Go2WEnv(VecEnv):
         "terrain_col",
         "history",
         "_fresh",
+        "_riser_start",
     )
     _MODEL_FIELDS = (
         "body_mass",
@@ -557,7 +573,106 @@ class Go2WEnv(VecEnv):
             self.commands[env_ids] = self.scenario.command(np.zeros(k))
         else:
             self._resample_commands(env_ids)
+        self._riser_start[env_ids] = False
+        if self.cfg.curriculum.riser_start_share > 0.0:
+            self._start_at_risers(env_ids, qpos)
         self._fresh[env_ids] = True
+
+    def _start_at_risers(self, env_ids: np.ndarray, qpos: np.ndarray) -> None:
+        """Re-pose ``CurriculumConfig.riser_start_share`` of the just reset ``env_ids`` that
+        stand on ``stairs_up`` tiles with a moving stair command: at rest, square to the risers
+        of their heading's flight, the trailing pair's tyres 1 cm before one of its risers (the
+        top riser in half of them, otherwise one drawn uniformly), the leading pair on the level
+        above and the trunk pitched to the wheels' ground heights. ``qpos``: the rows that
+        :meth:`_reset_envs` set for ``env_ids`` (their joint angles are kept)."""
+        types = self.grid.tile_types[self.terrain_level[env_ids], self.terrain_col[env_ids]]
+        moving = self.heading_mode[env_ids] & (np.abs(self.commands[env_ids, 0]) > 0.0)
+        candidate = (types == self._stairs_up_id) & moving
+        chosen = candidate & (self.rng.random(env_ids.size) < self.cfg.curriculum.riser_start_share)
+        rows = np.flatnonzero(chosen)
+        if rows.size == 0:
+            return
+        ids = env_ids[rows]
+        k = ids.size
+        forward = self.commands[ids, 0] > 0.0
+        side = np.round(self.heading_target[ids] / (np.pi / 2)) * (np.pi / 2)
+        travel = np.where(forward, 1.0, -1.0)[:, None] * np.stack([np.cos(side), np.sin(side)], 1)
+        normal = np.stack([-travel[:, 1], travel[:, 0]], axis=1)
+        # the flight along the travel direction from the tile centre (stairs_up climbs outward)
+        centre = self.grid.tile_origins[self.terrain_level[ids], self.terrain_col[ids], :2]
+        ds = 0.01  # m, ray sample spacing
+        s = np.arange(0.0, self.grid.config.tile_size / 2, ds)
+        lateral = self.rng.uniform(-0.2, 0.2, k)
+        start = centre + lateral[:, None] * normal
+        ray = start[:, None] + s[None, :, None] * travel[:, None]
+        heights = self.ground.height_at(ray[..., 0], ray[..., 1])
+        difficulty = self.grid.config.difficulties[self.terrain_level[ids]]
+        riser = np.array([stair_riser(d, self.grid.config) for d in difficulty])
+        jumps = np.diff(heights, axis=1) > 0.5 * riser[:, None]
+        top = self.rng.random(k) < 0.5
+        pick = self.rng.random(k)
+        keep = np.zeros(k, dtype=bool)
+        riser_s = np.zeros(k)
+        for i in range(k):  # a few environments per reset
+            found = np.flatnonzero(jumps[i])
+            if found.size == 0:
+                continue
+            j = found[-1] if top[i] else found[min(int(pick[i] * found.size), found.size - 1)]
+            riser_s[i], keep[i] = s[j] + ds / 2, True
+        if not keep.any():
+            return
+        ids, rows, k = ids[keep], rows[keep], int(keep.sum())
+        travel, riser_s, forward, start = travel[keep], riser_s[keep], forward[keep], start[keep]
+        yaw = side[keep]  # square to the risers (the heading target keeps its noise)
+        # the legs between the standing pose and the stretched one of the stalls seen
+        pose = qpos[rows].copy()
+        stretch = self.rng.uniform(0.0, 1.0, (k, 1))
+        legs = ~WHEEL_MASK
+        pose[:, 7:][:, legs] += stretch * RISER_STALL_OFFSET[legs]
+        pose[:, 7:][:, legs] = np.clip(
+            pose[:, 7:][:, legs], JOINT_RANGE[legs, 0], JOINT_RANGE[legs, 1]
+        )
+        wheels = wheel_positions_base(pose[:, 7:])  # (k, 4, 3) m, base frame
+        # the trunk pitched to the wheels' ground heights, the base placed so that the trailing
+        # centres lie a tyre radius and 1 cm before the riser: a fixed point in a few passes
+        sign = np.where(forward, 1.0, -1.0)
+        heading = sign[:, None] * travel  # the trunk's forward axis (square to the risers)
+        left = np.stack([-heading[:, 1], heading[:, 0]], axis=1)
+        trailing = np.where(forward[:, None], ~FRONT_LEGS, FRONT_LEGS)
+        tyre = np.linspace(-WHEEL_RADIUS, WHEEL_RADIUS, 5)  # m, along the tyre's length
+
+        def place(pitch: np.ndarray) -> tuple[np.ndarray, ...]:
+            """Base xy, wheel centre heights above the base, ground under the tyres, and the
+            pitch [rad, nose up] those grounds ask for, with the trunk at ``pitch``."""
+            cp, sp = np.cos(pitch)[:, None], np.sin(pitch)[:, None]
+            ahead = wheels[..., 0] * cp - wheels[..., 2] * sp  # (k, 4) m, ahead of the base
+            above = wheels[..., 0] * sp + wheels[..., 2] * cp  # (k, 4) m, above the base
+            trail = np.where(trailing, ahead * sign[:, None], 0.0).sum(axis=1) / 2  # m, < 0
+            xy = start + (riser_s - WHEEL_RADIUS - 0.01 - trail)[:, None] * travel
+            centres = (
+                xy[:, None]
+                + ahead[..., None] * heading[:, None]
+                + wheels[..., 1, None] * left[:, None]
+            )
+            # the highest ground under each tyre's length, so that no tyre starts inside a step
+            points = centres[:, :, None] + tyre[:, None] * travel[:, None, None]
+            ground = self.ground.height_at(points[..., 0], points[..., 1]).max(axis=2)
+            rise = ground[:, FRONT_LEGS].mean(axis=1) - ground[:, ~FRONT_LEGS].mean(axis=1)
+            run = ahead[:, FRONT_LEGS].mean(axis=1) - ahead[:, ~FRONT_LEGS].mean(axis=1)
+            return xy, above, ground, np.arctan2(rise, run)
+
+        pitch = np.zeros(k)
+        for _ in range(3):
+            pitch = place(pitch)[3]
+        xy, above, ground, _ = place(pitch)
+        pose[:, 0:2] = xy
+        pose[:, 2] = np.max(ground + WHEEL_RADIUS - above, axis=1) + 0.02
+        pose[:, 3:7] = _quat_from_rpy(np.zeros(k), -pitch, yaw)
+        self.sim.set_state(ids, pose, np.zeros((k, self.sim.nv)))
+        self.ground.recenter(ids, xy)
+        self.spawn_xy[ids] = xy
+        self.dq_prev[ids] = 0.0
+        self._riser_start[ids] = True
 
     def _spawn_pose(self, env_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         k = env_ids.size
@@ -581,6 +696,9 @@ class Go2WEnv(VecEnv):
         commanded = np.linalg.norm(self.commands[env_ids, :2], axis=1) * self.cfg.episode_length_s
         up = distance > promote
         down = (distance < 0.5 * commanded) & ~up
+        # an episode begun against a riser measures one riser, not the tile
+        up &= ~self._riser_start[env_ids]
+        down &= ~self._riser_start[env_ids]
         level = self.terrain_level[env_ids] + up.astype(int) - down.astype(int)
         top = self.grid.config.num_levels
         solved = level >= top

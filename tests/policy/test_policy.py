@@ -202,9 +202,12 @@ def test_max_init_level_spreads_the_starting_levels():
     for bad in (-1, 1.5):
         with pytest.raises(ValueError, match="max_init_level"):
             RunSettings(max_init_level=bad)
-    settings = RunSettings(num_envs=4, terrain="curriculum-stairs", promote_distance=2.5)
+    settings = RunSettings(
+        num_envs=4, terrain="curriculum-stairs", promote_distance=2.5, riser_start_share=0.25
+    )
     env = quiet(build_runner, settings, None).env
     assert env.cfg.curriculum.promote_distance == 2.5  # reaches the environment
+    assert env.cfg.curriculum.riser_start_share == 0.25
 
 
 def test_reward_overrides_reach_the_environment_over_the_variants_weights(tmp_path):

@@ -22,6 +22,7 @@ from atros_wbc.sim.observations import (
     term_slices,
 )
 from atros_wbc.sim.scenarios import make_scenario
+from atros_wbc.sim.terrain import TERRAIN_TYPES, stair_riser
 
 QUIET = {"randomization": {"enabled": False}, "observations": {"noise": False}}
 
@@ -372,3 +373,63 @@ def test_critic_sees_the_last_push_in_the_body_frame():
     assert seen > 16  # pushes happened, and the robots face many headings
     assert np.ptp(yaw_of(env.state.base_quat)) > 1.0
     env.close()
+
+
+def test_riser_starts_put_the_trailing_pair_at_rest_against_a_riser():
+    """riser_start_share 1: every stair-up reset with a moving stair command starts at rest,
+    square to the flight, the trailing tyres 1 cm before a riser, the leading pair on the level
+    above, no tyre inside a step; those episodes leave the curriculum level unchanged."""
+    env = make_env(
+        24,
+        terrain="curriculum-stairs",
+        seed=8,
+        curriculum={"riser_start_share": 1.0, "max_init_level": 6},
+        commands={"stair_speed": (0.3, 0.8)},
+    )
+    starts = np.flatnonzero(env._riser_start)
+    types = env.grid.tile_types[env.terrain_level, env.terrain_col]
+    stairs_up = TERRAIN_TYPES.index("stairs_up")
+    eligible = (types == stairs_up) & env.heading_mode & (np.abs(env.commands[:, 0]) > 0)
+    assert starts.size >= 4 and set(starts) <= set(np.flatnonzero(eligible))
+    data = mujoco.MjData(env.sim.models[0])
+    wheels = [env.sim.models[0].body(name).id for name in C.WHEEL_BODY_NAMES]
+    tyre = np.linspace(-C.WHEEL_RADIUS, C.WHEEL_RADIUS, 9)
+    for i in starts:
+        data.qpos[:] = env.sim.qpos[i]
+        mujoco.mj_kinematics(env.sim.models[0], data)
+        centre = data.xpos[wheels]  # (4, 3) world
+        yaw = yaw_of(env.sim.qpos[i, 3:7][None])[0]
+        sign = 1.0 if env.commands[i, 0] > 0 else -1.0
+        travel = sign * np.array([np.cos(yaw), np.sin(yaw)])
+        assert abs(np.sin(2 * yaw)) < 1e-9  # square to the world-axis flights
+        trailing = ~C.FRONT_LEGS if sign > 0 else C.FRONT_LEGS
+        riser = stair_riser(env.grid.config.difficulties[env.terrain_level[i]], env.grid.config)
+        for w in range(4):
+            xy = centre[w, :2] + tyre[:, None] * travel
+            under = env.ground.height_at(xy[:, 0], xy[:, 1]).max()
+            # above the ground, not inside a step; with the reset's joint noise, and a tyre
+            # straddling a tread's edge, a wheel may start up to a riser and 10 cm high
+            assert -1e-9 <= centre[w, 2] - C.WHEEL_RADIUS - under < riser + 0.1
+        gaps = []  # m, from each trailing tyre's front to the riser ahead of it
+        for w in np.flatnonzero(trailing):
+            ray = centre[w, :2] + np.arange(0.0, 0.5, 0.002)[:, None] * travel
+            rise = env.ground.height_at(ray[:, 0], ray[:, 1]) - env.ground.height_at(*ray[0])
+            gaps.append(0.002 * np.argmax(rise > 0.5 * riser) - C.WHEEL_RADIUS)
+        # the pair 1 cm away on average (the reset's joint noise moves each wheel a few cm)
+        assert 0.0 <= np.mean(gaps) <= 0.02 and -0.03 <= min(gaps) and max(gaps) <= 0.05
+        lead = env.ground.height_at(centre[~trailing, 0], centre[~trailing, 1]).mean()
+        assert lead - env.ground.height_at(centre[trailing, 0], centre[trailing, 1]).mean() > (
+            0.5 * riser
+        )
+    assert np.all(env.sim.qvel[starts] == 0.0)
+    # a riser start's episode neither promotes nor demotes, however far it went
+    levels = env.terrain_level.copy()
+    env.sim.qpos[:, :2] = env.spawn_xy + np.array([3.0, 0.0])
+    env._read_state()
+    env._update_curriculum(np.arange(env.num_envs))
+    assert np.array_equal(env.terrain_level[starts], levels[starts])
+    others = np.setdiff1d(np.arange(env.num_envs), starts)
+    assert np.any(env.terrain_level[others] != levels[others])
+    env.close()
+    with pytest.raises(ValueError, match="riser_start_share"):
+        make_env(1, terrain="curriculum-stairs", curriculum={"riser_start_share": 1.5})

@@ -44,7 +44,13 @@ from atros_wbc.cli import (
 from atros_wbc.policy.config import VARIANTS
 from atros_wbc.policy.recipes import RECIPES, Stage, run_recipe
 from atros_wbc.policy.runner import CheckpointError, latest_checkpoint
-from atros_wbc.policy.train import RunSettings, train
+from atros_wbc.policy.train import (
+    ACTION_GROUPS,
+    ActionStd,
+    RunSettings,
+    check_action_std,
+    train,
+)
 from atros_wbc.sim.config import PHYSICS_BACKENDS
 
 CHECKPOINTS = Path(__file__).resolve().parent.parent / "checkpoints"
@@ -61,6 +67,26 @@ def stage_start(name: str) -> tuple[Stage, Path | None]:
     return STAGES[name], latest_checkpoint(CHECKPOINTS / f"hybrid-{names[index - 1]}")
 
 
+def action_std_arg(text: str) -> ActionStd:
+    """``--action-std``: a positive number, or a JSON object of action group -> std."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError:
+        value = None
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        value = float(value)
+    elif not isinstance(value, dict):
+        groups = ", ".join(ACTION_GROUPS)
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is neither a number nor a JSON object of action groups ({groups}) to stds"
+        )
+    try:
+        check_action_std(value)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
+    return value
+
+
 def new_run(
     args: argparse.Namespace,
     settings: RunSettings,
@@ -68,7 +94,7 @@ def new_run(
     name: str,
     budget_s: float | None,
     init_from: Path | None,
-    action_std: float | None,
+    action_std: ActionStd | None,
     init_env: bool = False,
 ) -> None:
     """Train a new run of ``settings`` in ``--run-dir`` (default ``runs/<name>-<time stamp>``)."""
@@ -181,9 +207,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--action-std",
-        type=positive_float,
+        type=action_std_arg,
         default=None,
-        help="a new run's initial action noise std (e.g. explore again after --init-from)",
+        help="a new run's initial action noise std (e.g. explore again after --init-from): a "
+        f"number, or JSON per group ({', '.join(ACTION_GROUPS)}), e.g. '{{\"front_legs\": 0.05}}'",
     )
     parser.add_argument("--recipe", default=None, help=f"one of: {', '.join(RECIPES)}")
     args = parser.parse_args(argv)

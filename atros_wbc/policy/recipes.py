@@ -35,7 +35,7 @@ class Stage:
     settings: RunSettings
     iterations: int
     """Iterations of the run; its last checkpoint starts the next stage."""
-    action_std: float | None = None
+    action_std: float | dict[str, float] | None = None
     """Initial action noise std of the stage (explore again after the previous stage)."""
     init_env: bool = False
     """Start in the previous stage's environment state (same terrain and number of envs)."""

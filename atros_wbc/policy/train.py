@@ -15,6 +15,7 @@ import torch
 
 from atros_wbc.policy.config import VARIANTS, env_overrides, train_config
 from atros_wbc.policy.runner import PRPNRunner, latest_checkpoint, load_env_state
+from atros_wbc.robot.constants import FRONT_LEGS, JOINT_KINDS, LEG_IDS, WHEEL_IDS
 from atros_wbc.sim import make_env
 from atros_wbc.sim.config import PHYSICS_BACKENDS, CommandConfig, RewardConfig, with_overrides
 
@@ -171,10 +172,43 @@ def used_run_dir(run_dir: Path) -> bool:
     )
 
 
-def set_action_std(runner: PRPNRunner, std: float) -> None:
-    """Set every action's noise std of the runner's actor to ``std`` (action units)."""
+_LEG_OF_LEG_JOINT = LEG_IDS // len(JOINT_KINDS)  # the leg of each leg joint (model order)
+ACTION_GROUPS: dict[str, tuple[int, ...]] = {
+    "front_legs": tuple(int(i) for i in LEG_IDS[FRONT_LEGS[_LEG_OF_LEG_JOINT]]),
+    "rear_legs": tuple(int(i) for i in LEG_IDS[~FRONT_LEGS[_LEG_OF_LEG_JOINT]]),
+    "wheels": tuple(int(i) for i in WHEEL_IDS),
+}
+"""Action indices (model order) that ``action_std`` may set by name."""
+
+ActionStd = float | dict[str, float]
+
+
+def check_action_std(std: ActionStd) -> None:
+    """``ValueError`` unless ``std`` is a positive finite number or a mapping of
+    :data:`ACTION_GROUPS` names to such numbers."""
+    values = std.values() if isinstance(std, dict) else [std]
+    unknown = set(std) - set(ACTION_GROUPS) if isinstance(std, dict) else set()
+    if unknown or not values:
+        valid = ", ".join(ACTION_GROUPS)
+        raise ValueError(f"action_std groups must be among {valid}, got {sorted(unknown)}")
+    for value in values:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"action_std must be a positive number, got {value!r}")
+        if not (value > 0.0 and math.isfinite(value)):
+            raise ValueError(f"action_std must be a positive number, got {value}")
+
+
+def set_action_std(runner: PRPNRunner, std: ActionStd) -> None:
+    """Set the runner's actor's action noise std (action units): every action's to a number,
+    or per :data:`ACTION_GROUPS` name to a mapping's values (the other actions keep theirs)."""
+    check_action_std(std)
+    param = runner.alg.actor.distribution.std_param
     with torch.no_grad():
-        runner.alg.actor.distribution.std_param.fill_(std)
+        if isinstance(std, dict):
+            for group, value in std.items():
+                param[list(ACTION_GROUPS[group])] = value
+        else:
+            param.fill_(std)
 
 
 def train(
@@ -183,7 +217,7 @@ def train(
     run_dir: Path,
     resume: bool = False,
     init_from: Path | None = None,
-    action_std: float | None = None,
+    action_std: ActionStd | None = None,
     init_env: bool = False,
     time_budget_s: float | None = None,
 ) -> PRPNRunner:
@@ -192,7 +226,8 @@ def train(
     With ``resume`` the settings come from ``run_dir/run.json`` and training continues from the
     latest checkpoint there. ``init_from``: start a new run from a checkpoint's networks and
     optimizer state (e.g. a flat-ground policy continued on grass), iteration count restarting.
-    ``action_std``: set the policy's action noise (every action's std, in action units) at the
+    ``action_std``: set the policy's action noise (every action's std, in action units, or
+    per :data:`ACTION_GROUPS` name from a mapping such as ``{"front_legs": 0.05}``) at the
     start of a new run, e.g. to explore again after ``init_from`` a policy whose noise has
     shrunk (PPO learns it on from there). ``init_env``: with ``init_from``, the environment
     starts in the checkpoint's state too (terrain levels, command curriculum; same terrain and
@@ -201,8 +236,8 @@ def train(
     [s] after the runner was built (the time per iteration measured on the run), saving the
     last finished iteration's checkpoint; None trains all ``iterations``.
     """
-    if action_std is not None and not (action_std > 0.0 and math.isfinite(action_std)):
-        raise ValueError(f"action_std must be a positive number, got {action_std}")
+    if action_std is not None:
+        check_action_std(action_std)
     if init_env and init_from is None:
         raise ValueError("init_env takes the environment state of init_from: give a checkpoint")
     if resume and action_std is not None:

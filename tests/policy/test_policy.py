@@ -17,7 +17,7 @@ from atros_wbc.control import RobotState
 from atros_wbc.policy.export import export_policy, policy_metadata
 from atros_wbc.policy.runner import CheckpointError, latest_checkpoint
 from atros_wbc.policy.runtime import PolicyLoadError, PolicyRuntime
-from atros_wbc.policy.train import RunSettings, build_runner, train
+from atros_wbc.policy.train import ACTION_GROUPS, RunSettings, build_runner, train
 
 SMOKE = RunSettings(num_envs=8, terrain="flat", seed=1, save_interval=1, num_steps_per_env=8)
 
@@ -101,6 +101,20 @@ def test_init_from_with_a_new_action_noise(trained, tmp_path):
             train(SMOKE, 1, tmp_path / "d", action_std=bad)
     with pytest.raises(ValueError, match="resumed run keeps"):
         train(SMOKE, 1, tmp_path / "c", resume=True, action_std=0.5)
+    # per action group: the named groups' noise set, the others' kept from the source
+    grouped = {"front_legs": 0.05, "wheels": 0.3}
+    source_actor = torch.load(source, weights_only=False)["actor_state_dict"]
+    source_std = source_actor["distribution.std_param"]
+    runner = quiet(train, SMOKE, 0, tmp_path / "g", init_from=source, action_std=grouped)
+    std = runner.alg.actor.distribution.std_param.detach()
+    assert torch.allclose(std[list(ACTION_GROUPS["front_legs"])], torch.tensor(0.05))
+    assert torch.allclose(std[list(ACTION_GROUPS["wheels"])], torch.tensor(0.3))
+    rear = list(ACTION_GROUPS["rear_legs"])
+    assert torch.equal(std[rear], source_std[rear])
+    assert json.loads((tmp_path / "g" / "run.json").read_text())["action_std"] == grouped
+    for bad in ({"legs": 0.1}, {"wheels": 0.0}, {}):
+        with pytest.raises(ValueError, match="action_std"):
+            train(SMOKE, 1, tmp_path / "h", action_std=bad)
 
 
 def test_init_env_starts_a_fine_tune_in_the_checkpoints_environment_state(tmp_path):

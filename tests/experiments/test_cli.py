@@ -39,7 +39,17 @@ BAD_INPUTS = [
     ("train", ["--save-interval", "0"], "argument --save-interval: 0 must be at least 1"),
     ("train", ["--threads", "0"], "argument --threads: 0 must be at least 1"),
     ("train", ["--promote-distance", "nan"], "'nan' is not a finite number"),
-    ("train", ["--action-std", "-0.5"], "argument --action-std: -0.5 must be > 0"),
+    (
+        "train",
+        ["--action-std", "-0.5"],
+        "argument --action-std: '-0.5': action_std must be a positive number, got -0.5",
+    ),
+    (
+        "train",
+        ["--action-std", '{"legs": 0.1}'],
+        "argument --action-std: '{\"legs\": 0.1}': action_std groups must be among front_legs, "
+        "rear_legs, wheels, got ['legs']",
+    ),
     ("benchmark", ["sim", "--num-envs", "0"], "argument --num-envs: 0 must be at least 1"),
     ("benchmark", ["sim", "--num-envs", "-5"], "argument --num-envs: -5 must be at least 1"),
     ("benchmark", ["sim", "--terrain", "moon"], "unknown terrain 'moon'"),

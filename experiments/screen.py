@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from atros_wbc.cli import ArgumentParser, nonnegative_float, nonnegative_int, positive_int
-from atros_wbc.policy.selection import SCREEN_SEED, saved_iterations, screen_run
+from atros_wbc.policy.selection import SCREEN_COURSES, SCREEN_SEED, saved_iterations, screen_run
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -40,7 +40,24 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="std of Gaussian noise on every action (a deadlock probe; 0 = as deployed)",
     )
+    parser.add_argument(
+        "--courses",
+        default=None,
+        help="comma-separated subset of the screened courses ("
+        + ", ".join(course for course, _ in SCREEN_COURSES)
+        + "; default all)",
+    )
     args = parser.parse_args(argv)
+    courses = SCREEN_COURSES
+    if args.courses is not None:
+        wanted = [c.strip() for c in args.courses.split(",") if c.strip()]
+        known = dict(SCREEN_COURSES)
+        unknown = [c for c in wanted if c not in known]
+        if unknown or not wanted:
+            valid = ", ".join(known)
+            print(f"error: --courses {args.courses!r}: valid courses are {valid}", file=sys.stderr)
+            return 2
+        courses = tuple((c, known[c]) for c in wanted)
     saved = saved_iterations(args.run_dir)
     if not saved:
         print(f"error: no checkpoint (model_<iteration>.pt) in {args.run_dir}", file=sys.stderr)
@@ -71,6 +88,7 @@ def main(argv: list[str] | None = None) -> int:
             args.episodes,
             args.seed,
             randomized=not args.nominal,
+            courses=courses,
             action_noise=args.action_noise,
         )
     except ValueError as exc:

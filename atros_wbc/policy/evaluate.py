@@ -21,6 +21,7 @@ import torch
 
 from atros_wbc.policy.metadata import read_metadata
 from atros_wbc.policy.runtime import check_onnx_digest, open_session
+from atros_wbc.robot.constants import FRONT_LEGS
 from atros_wbc.sim import make_env
 from atros_wbc.sim.scenarios import StairGeometry, make_scenario, segments_reached
 
@@ -57,7 +58,10 @@ def evaluate_policy(
     overrides (e.g. a :data:`ROBUSTNESS_CASES` entry; pushes are off unless it sets them);
     ``stairs``: the flight of a stair scenario (its default if None). ``stall_trailing_x_m``:
     the median world x [m] the trailing wheel centre reached in the episodes that ran out of
-    time standing (where a stall stops; NaN without one). ``action_noise``: std
+    time standing (where a stall stops; NaN without one); ``stall_wheelbase_m``: their median
+    distance [m] between the front and the rear pair's wheel centres along world x at the
+    episode's last step (0.39 m standing at the default pose; a larger one: a stall with the
+    legs stretched apart). ``action_noise``: std
     [action units] of Gaussian noise added to every action (seeded by ``seed``; 0 = the policy's
     mean, as deployed): a probe of closed-loop deadlocks, fixed points of the deterministic
     policy that the exploration noise of training escapes.
@@ -83,6 +87,7 @@ def evaluate_policy(
     fell = np.zeros(episodes, dtype=bool)
     speed_err, yaw_err, est_err, zero_err, samples = (np.zeros(episodes) for _ in range(5))
     farthest = np.full(episodes, -np.inf)  # world x [m] the trailing wheel centre reached
+    wheelbase = np.full(episodes, np.nan)  # m, leading minus trailing pair, at the last step
     for step in range(env.max_episode_length):
         actions, velocity = _act(session, obs)
         if action_noise:
@@ -103,8 +108,11 @@ def evaluate_policy(
         done = done.numpy() & active
         # (a finished env's state is already its reset pose: reaching the goal counts below)
         live = active & ~done
-        trailing = env.state.wheel_pos[live, :, 0].min(axis=1)  # the whole robot has passed
+        wheel_x = env.state.wheel_pos[live, :, 0]
+        trailing = wheel_x.min(axis=1)  # the whole robot has passed
         farthest[live] = np.maximum(farthest[live], trailing)
+        pairs = wheel_x[:, FRONT_LEGS].mean(axis=1) - wheel_x[:, ~FRONT_LEGS].mean(axis=1)
+        wheelbase[live] = np.abs(pairs)
         if done.any():
             success |= done & extras["terminal"]["reached_goal"]
             fell |= done & extras["terminal"]["fell"]
@@ -127,6 +135,7 @@ def evaluate_policy(
             for name, reached in segments_reached(farthest, course.segments).items()
         },
         "stall_trailing_x_m": float(np.median(farthest[stalled])) if stalled.any() else math.nan,
+        "stall_wheelbase_m": float(np.median(wheelbase[stalled])) if stalled.any() else math.nan,
     }
 
 

@@ -18,6 +18,7 @@ def test_shipped_hybrid_drives_the_flat_course_at_the_commanded_speed():
     assert result["speed_error_mps"] < 0.1  # m/s, issue 8's flat target
     assert result["flat_completed"] == 1.0
     assert math.isnan(result["stall_trailing_x_m"])  # no episode stalled
+    assert math.isnan(result["stall_wheelbase_m"])
     # the estimator knows the body velocity far better than guessing zero
     assert result["estimator_velocity_rmse_mps"] < 0.3 * result["zero_predictor_rmse_mps"]
 

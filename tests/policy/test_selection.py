@@ -50,3 +50,10 @@ def test_screening_scores_every_course_on_its_own_seeds(tiny_run, capsys):
     assert "no checkpoint for iterations [99]" in capsys.readouterr().err
     assert screen_cli.main([str(tiny_run), "--seed", "5"]) == 2
     assert "screening seeds start at 1000" in capsys.readouterr().err
+    # a subset of the courses: only its columns, in the order given; an unknown one refused
+    assert screen_cli.main([str(tiny_run), "--iterations", "2", "--episodes", "1",
+                            "--courses", "stairs"]) == 0  # fmt: skip
+    table = capsys.readouterr().out
+    assert "| iteration | stairs ascent | stairs falls |" in table and "stairs_down" not in table
+    assert screen_cli.main([str(tiny_run), "--courses", "stairs,slope"]) == 2
+    assert "--courses 'stairs,slope': valid courses are stairs" in capsys.readouterr().err

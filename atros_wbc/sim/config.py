@@ -161,6 +161,8 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     # the same for the trailing pair alone (rear forwards, front backwards): off by default, a
     # stair stage turns it on
     "riser_lift_trailing": 0.0,
+    # legs stretched apart (the front pair far ahead of the rear): off by default
+    "wheel_spread": 0.0,
     # wheel terms
     "wheel_lateral_slip": -0.5,
     "wheel_acc": -2.5e-9,
@@ -190,6 +192,8 @@ class RewardConfig:
     stumble_ratio: float = 2.0  # wheel_stumble: horizontal / vertical contact force ratio
     # (a wheel standing on a 25 deg slope has 0.47; one climbing a riser face on friction
     # measured 0.6-1.0: the term fires only for a wheel pushed into a face without traction)
+    max_wheel_spread: float = 0.5  # m, wheel_spread: front-to-rear wheel distance it allows
+    # (0.39 m standing at the default pose; the top-riser stalls measured 0.64 m)
     soft_joint_limit: float = 0.9  # fraction of the joint range before joint_limits penalizes
     only_positive: bool = True  # total clipped at 0 per step (legged_gym): no reward for dying
     scale_by_dt: bool = True  # rewards x control period, as legged_gym / HIMLoco

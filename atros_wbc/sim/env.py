@@ -784,11 +784,22 @@ def reward_inputs(
         wheel_clearance=state.wheel_clearance,
         wheel_force_w=state.wheel_force_w,
         wheel_riser=state.wheel_riser,
+        wheel_spread=wheel_spread(state),
         touchdown_air_time=touchdown_air_time,
         collisions=state.collisions[:, 1:],
         terminated=terminated,
         dt=dt,
     )
+
+
+def wheel_spread(state: SimState) -> np.ndarray:
+    """``(N,)`` m: the front pair's wheel centres ahead of the rear pair's, along the trunk's
+    heading (its yaw) in the horizontal plane."""
+    yaw = yaw_of(state.base_quat)
+    pairs = state.wheel_pos[:, FRONT_LEGS, :2].mean(axis=1) - state.wheel_pos[
+        :, ~FRONT_LEGS, :2
+    ].mean(axis=1)
+    return pairs[:, 0] * np.cos(yaw) + pairs[:, 1] * np.sin(yaw)
 
 
 def _quat_from_rpy(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:

@@ -46,6 +46,8 @@ class RewardInputs:
     wheel_clearance: np.ndarray  # (N, 4) m, tyre bottom above the terrain
     wheel_force_w: np.ndarray  # (N, 4, 3) N, net ground contact force on each wheel, world
     wheel_riser: np.ndarray  # (N, 4) m, height of the highest ground near each wheel above it
+    wheel_spread: np.ndarray  # (N,) m, front pair's wheel centres ahead of the rear pair's,
+    # along the trunk's heading in the horizontal plane (0.39 m standing at the default pose)
     touchdown_air_time: np.ndarray  # (N, 4) s, air time of wheels that touched down this step
     collisions: np.ndarray  # (N, C) bool, non-wheel bodies touching the ground
     terminated: np.ndarray  # (N,) bool, fell this step
@@ -186,6 +188,14 @@ def riser_lift_trailing(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     return np.sum(cleared, axis=1) * _commanded_to_move(s)
 
 
+def wheel_spread(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+    """Squared excess [m^2] of the front-to-rear wheel distance over ``max_wheel_spread``:
+    legs stretched apart. Box-stair policies stall at the top riser in that posture (the leading
+    pair driven on over the landing, the trailing pair's wheels spinning against the riser, 0.64
+    m apart: ``evaluate_policy``'s ``stall_wheelbase_m``), from which a rear leg cannot lift."""
+    return np.clip(s.wheel_spread - c.max_wheel_spread, 0.0, None) ** 2
+
+
 def joint_limits(s: RewardInputs, c: RewardConfig) -> np.ndarray:
     low, high = JOINT_RANGE[LEG_IDS, 0], JOINT_RANGE[LEG_IDS, 1]
     mid, half = (low + high) / 2, (high - low) / 2 * c.soft_joint_limit
@@ -253,6 +263,7 @@ REWARD_TERMS: dict[str, RewardFn] = {
         wheel_stumble,
         riser_lift,
         riser_lift_trailing,
+        wheel_spread,
         joint_limits,
         wheel_lateral_slip,
         wheel_acc,

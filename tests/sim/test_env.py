@@ -14,6 +14,7 @@ from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.state import yaw_of
 from atros_wbc.sim import make_env
 from atros_wbc.sim.config import TERRAIN_CHOICES, ObservationConfig
+from atros_wbc.sim.env import wheel_spread
 from atros_wbc.sim.observations import (
     POLICY_DIM,
     POLICY_SLICES,
@@ -433,3 +434,11 @@ def test_riser_starts_put_the_trailing_pair_at_rest_against_a_riser():
     env.close()
     with pytest.raises(ValueError, match="riser_start_share"):
         make_env(1, terrain="curriculum-stairs", curriculum={"riser_start_share": 1.5})
+
+
+def test_wheel_spread_is_the_default_poses_wheelbase_when_standing(flat_env):
+    """The reward input ``wheel_spread``: front pair ahead of the rear pair along the heading,
+    0.386 m at the default pose (FR/FL 0.186 m ahead of the base, RR/RL 0.200 m behind)."""
+    flat_env.step(torch.zeros(flat_env.num_envs, C.NUM_JOINTS))
+    spread = wheel_spread(flat_env.state)
+    assert spread == pytest.approx(np.full(flat_env.num_envs, 0.386), abs=0.02)

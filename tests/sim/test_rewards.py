@@ -38,6 +38,7 @@ def ideal() -> R.RewardInputs:
         wheel_clearance=np.zeros((N, 4)),
         wheel_force_w=np.tile([0.0, 0.0, 40.0], (N, 4, 1)),
         wheel_riser=np.zeros((N, 4)),
+        wheel_spread=np.full(N, 0.39),  # m, the default pose's
         touchdown_air_time=np.zeros((N, 4)),
         collisions=np.zeros((N, 12), dtype=bool),
         terminated=np.zeros(N, dtype=bool),
@@ -85,6 +86,8 @@ def violate(term: str, s: R.RewardInputs) -> None:
         s.elec_power[1, C.LEG_IDS] = 4.0
     elif term == "electrical_wheels":
         s.elec_power[1, C.WHEEL_IDS] = 4.0
+    elif term == "wheel_spread":
+        s.wheel_spread[1] = 0.64  # the top-riser stalls' stretched legs
     elif term == "termination":
         s.terminated[1] = True
     else:
@@ -95,6 +98,7 @@ STEPPING = set(LEGGED_STEPPING_WEIGHTS)  # off by default; tested on their own b
 REWARDS = {"tracking_lin_vel", "tracking_ang_vel", "feet_air_time", "trot_contact", "riser_lift"}
 FINE_TUNING = {"tracking_lin_vel_fine": 0.5}  # off by default, a reward where a stage turns it on
 ELECTRICAL = {"electrical_legs": -2e-5, "electrical_wheels": -2e-5}  # off by default, penalties
+SPREAD = {"wheel_spread": -10.0}  # off by default, a penalty where a stage turns it on
 
 
 def test_weights_name_existing_terms_and_penalties_are_negative():
@@ -105,7 +109,7 @@ def test_weights_name_existing_terms_and_penalties_are_negative():
     assert all(weight > 0 for weight in FINE_TUNING.values())
     assert all(
         DEFAULT_REWARD_WEIGHTS[name] == 0.0
-        for name in STEPPING | set(FINE_TUNING) | set(ELECTRICAL)
+        for name in STEPPING | set(FINE_TUNING) | set(ELECTRICAL) | set(SPREAD)
     )
 
 
@@ -124,7 +128,9 @@ def test_term_sign_on_constructed_case(term):
     else:
         assert values[0] == pytest.approx(0.0, abs=1e-12)
         assert values[1] > 0.0
-    weighted = (DEFAULT_REWARD_WEIGHTS[term] or {**FINE_TUNING, **ELECTRICAL}[term]) * values
+    weighted = (
+        DEFAULT_REWARD_WEIGHTS[term] or {**FINE_TUNING, **ELECTRICAL, **SPREAD}[term]
+    ) * values
     assert weighted[1] < weighted[0]  # violating is always worse
 
 
@@ -268,3 +274,9 @@ def test_riser_lift_trailing_pays_the_rear_pair_forwards_and_the_front_pair_back
     np.testing.assert_allclose(R.riser_lift_trailing(s, CFG), [0.5, 1.0])
     np.testing.assert_allclose(R.riser_lift(s, CFG), [1.5, 1.5])  # all four wheels
     assert DEFAULT_REWARD_WEIGHTS["riser_lift_trailing"] == 0.0  # a stage turns it on
+
+
+def test_wheel_spread_charges_the_squared_excess_over_its_limit():
+    s = ideal()
+    s.wheel_spread[:] = (CFG.max_wheel_spread, CFG.max_wheel_spread + 0.14)
+    assert R.wheel_spread(s, CFG) == pytest.approx([0.0, 0.14**2])

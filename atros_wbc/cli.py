@@ -9,6 +9,7 @@ duration or a speed must be.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 
@@ -30,6 +31,34 @@ def _number(text: str, kind: type) -> float | int:
     if isinstance(value, float) and not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
     return value
+
+
+def action_std_type(allow_zero: bool = False):
+    """A ``type=`` for a noise std [action units]: a number, or a JSON object of action
+    groups (``atros_wbc.robot.constants.ACTION_GROUPS``) to numbers; each finite and > 0
+    (``>= 0`` with ``allow_zero``)."""
+    from atros_wbc.policy.action_noise import check_action_std
+    from atros_wbc.robot.constants import ACTION_GROUPS
+
+    def parse(text: str) -> float | dict[str, float]:
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = None
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            value = float(value)
+        elif not isinstance(value, dict):
+            groups = ", ".join(ACTION_GROUPS)
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is neither a number nor a JSON object of action groups ({groups})"
+            )
+        try:
+            check_action_std(value, "the std", allow_zero)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
+        return value
+
+    return parse
 
 
 def finite_float(text: str) -> float:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from atros_wbc.cli import ArgumentParser, nonnegative_float, nonnegative_int, positive_int
+from atros_wbc.cli import ArgumentParser, action_std_type, nonnegative_int, positive_int
 from atros_wbc.policy.selection import SCREEN_COURSES, SCREEN_SEED, saved_iterations, screen_run
 
 
@@ -36,9 +36,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--nominal", action="store_true", help="randomization off")
     parser.add_argument(
         "--action-noise",
-        type=nonnegative_float,
+        type=action_std_type(allow_zero=True),
         default=0.0,
-        help="std of Gaussian noise on every action (a deadlock probe; 0 = as deployed)",
+        help="std of Gaussian noise on every action, or JSON per action group, e.g. "
+        "'{\"front_legs\": 0.08}' (a deadlock probe; 0 = as deployed)",
     )
     parser.add_argument(
         "--courses",

@@ -35,22 +35,19 @@ from pathlib import Path
 
 from atros_wbc.cli import (
     ArgumentParser,
+    action_std_type,
     finite_float,
     nonnegative_float,
     nonnegative_int,
     positive_float,
     positive_int,
 )
+from atros_wbc.policy.action_noise import ActionStd
 from atros_wbc.policy.config import VARIANTS
 from atros_wbc.policy.recipes import RECIPES, Stage, run_recipe
 from atros_wbc.policy.runner import CheckpointError, latest_checkpoint
-from atros_wbc.policy.train import (
-    ACTION_GROUPS,
-    ActionStd,
-    RunSettings,
-    check_action_std,
-    train,
-)
+from atros_wbc.policy.train import RunSettings, train
+from atros_wbc.robot.constants import ACTION_GROUPS
 from atros_wbc.sim.config import PHYSICS_BACKENDS
 
 CHECKPOINTS = Path(__file__).resolve().parent.parent / "checkpoints"
@@ -65,26 +62,6 @@ def stage_start(name: str) -> tuple[Stage, Path | None]:
     if index == 0:
         return STAGES[name], None
     return STAGES[name], latest_checkpoint(CHECKPOINTS / f"hybrid-{names[index - 1]}")
-
-
-def action_std_arg(text: str) -> ActionStd:
-    """``--action-std``: a positive number, or a JSON object of action group -> std."""
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError:
-        value = None
-    if isinstance(value, int | float) and not isinstance(value, bool):
-        value = float(value)
-    elif not isinstance(value, dict):
-        groups = ", ".join(ACTION_GROUPS)
-        raise argparse.ArgumentTypeError(
-            f"{text!r} is neither a number nor a JSON object of action groups ({groups}) to stds"
-        )
-    try:
-        check_action_std(value)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
-    return value
 
 
 def new_run(
@@ -207,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--action-std",
-        type=action_std_arg,
+        type=action_std_type(),
         default=None,
         help="a new run's initial action noise std (e.g. explore again after --init-from): a "
         f"number, or JSON per group ({', '.join(ACTION_GROUPS)}), e.g. '{{\"front_legs\": 0.05}}'",

@@ -19,6 +19,7 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
+from atros_wbc.policy.action_noise import ActionStd, action_std_vector, check_action_std
 from atros_wbc.policy.metadata import read_metadata
 from atros_wbc.policy.runtime import check_onnx_digest, open_session
 from atros_wbc.robot.constants import FRONT_LEGS
@@ -48,7 +49,7 @@ def evaluate_policy(
     settle_s: float = 2.0,
     perturbation: dict | None = None,
     stairs: StairGeometry | None = None,
-    action_noise: float = 0.0,
+    action_noise: ActionStd = 0.0,
 ) -> dict[str, float]:
     """Success rate, speed tracking, estimator error and the share of episodes that completed
     each course segment (``<segment>_completed``) of ``episodes`` seeded episodes.
@@ -62,12 +63,13 @@ def evaluate_policy(
     distance [m] between the front and the rear pair's wheel centres along world x at the
     episode's last step (0.39 m standing at the default pose; a larger one: a stall with the
     legs stretched apart). ``action_noise``: std
-    [action units] of Gaussian noise added to every action (seeded by ``seed``; 0 = the policy's
-    mean, as deployed): a probe of closed-loop deadlocks, fixed points of the deterministic
-    policy that the exploration noise of training escapes.
+    [action units] of Gaussian noise added to every action, or per action group from a mapping
+    such as ``{"front_legs": 0.08}`` (:mod:`atros_wbc.policy.action_noise`; seeded by ``seed``;
+    0 = the policy's mean, as deployed): a probe of closed-loop deadlocks, fixed points of the
+    deterministic policy that the exploration noise of training escapes.
     """
-    if not (action_noise >= 0.0 and np.isfinite(action_noise)):
-        raise ValueError(f"action_noise must be a finite std >= 0, got {action_noise}")
+    check_action_std(action_noise, "action_noise", allow_zero=True)
+    noise_std = action_std_vector(action_noise)  # (16,), 0 on the actions left noise-free
     noise_rng = np.random.default_rng(seed)
     session = _session(policy_dir)
     course = make_scenario(scenario, seed=seed, speed=speed, stairs=stairs)
@@ -90,10 +92,9 @@ def evaluate_policy(
     wheelbase = np.full(episodes, np.nan)  # m, leading minus trailing pair, at the last step
     for step in range(env.max_episode_length):
         actions, velocity = _act(session, obs)
-        if action_noise:
-            actions = actions + noise_rng.normal(0.0, action_noise, actions.shape).astype(
-                actions.dtype
-            )
+        if noise_std.any():
+            noise = noise_rng.normal(0.0, 1.0, actions.shape) * noise_std  # as normal(0, std)
+            actions = actions + noise.astype(actions.dtype)
         truth = obs["velocity_target"].numpy()
         t = step * env.dt
         if t >= settle_s:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
+from atros_wbc.policy.action_noise import ActionStd
 from atros_wbc.policy.evaluate import evaluate_policy
 from atros_wbc.policy.export import export_checkpoint
 from atros_wbc.policy.runner import checkpoint_iteration
@@ -50,7 +51,7 @@ def screen_run(
     seed: int = SCREEN_SEED,
     randomized: bool = True,
     courses: tuple[tuple[str, str], ...] = SCREEN_COURSES,
-    action_noise: float = 0.0,
+    action_noise: ActionStd = 0.0,
 ) -> list[dict[str, float]]:
     """One row per checkpoint of ``iterations``: the share of ``episodes`` episodes (seeds
     ``seed`` on) that completed each course's scored segment, and the falls. Ten episodes are

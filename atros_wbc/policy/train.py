@@ -13,9 +13,10 @@ from typing import Any
 
 import torch
 
+from atros_wbc.policy.action_noise import ActionStd, check_action_std
 from atros_wbc.policy.config import VARIANTS, env_overrides, train_config
 from atros_wbc.policy.runner import PRPNRunner, latest_checkpoint, load_env_state
-from atros_wbc.robot.constants import FRONT_LEGS, JOINT_KINDS, LEG_IDS, WHEEL_IDS
+from atros_wbc.robot.constants import ACTION_GROUPS
 from atros_wbc.sim import make_env
 from atros_wbc.sim.config import PHYSICS_BACKENDS, CommandConfig, RewardConfig, with_overrides
 
@@ -170,32 +171,6 @@ def used_run_dir(run_dir: Path) -> bool:
     return any((run_dir / name).exists() for name in ("run.json", "learning_curve.csv")) or any(
         run_dir.glob("model_*.pt")
     )
-
-
-_LEG_OF_LEG_JOINT = LEG_IDS // len(JOINT_KINDS)  # the leg of each leg joint (model order)
-ACTION_GROUPS: dict[str, tuple[int, ...]] = {
-    "front_legs": tuple(int(i) for i in LEG_IDS[FRONT_LEGS[_LEG_OF_LEG_JOINT]]),
-    "rear_legs": tuple(int(i) for i in LEG_IDS[~FRONT_LEGS[_LEG_OF_LEG_JOINT]]),
-    "wheels": tuple(int(i) for i in WHEEL_IDS),
-}
-"""Action indices (model order) that ``action_std`` may set by name."""
-
-ActionStd = float | dict[str, float]
-
-
-def check_action_std(std: ActionStd) -> None:
-    """``ValueError`` unless ``std`` is a positive finite number or a mapping of
-    :data:`ACTION_GROUPS` names to such numbers."""
-    values = std.values() if isinstance(std, dict) else [std]
-    unknown = set(std) - set(ACTION_GROUPS) if isinstance(std, dict) else set()
-    if unknown or not values:
-        valid = ", ".join(ACTION_GROUPS)
-        raise ValueError(f"action_std groups must be among {valid}, got {sorted(unknown)}")
-    for value in values:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"action_std must be a positive number, got {value!r}")
-        if not (value > 0.0 and math.isfinite(value)):
-            raise ValueError(f"action_std must be a positive number, got {value}")
 
 
 def set_action_std(runner: PRPNRunner, std: ActionStd) -> None:

@@ -56,6 +56,13 @@ LEG_IDS: np.ndarray = np.flatnonzero(LEG_MASK)
 HIP_IDS: np.ndarray = np.flatnonzero(_kinds == "hip")
 THIGH_IDS: np.ndarray = np.flatnonzero(_kinds == "thigh")
 CALF_IDS: np.ndarray = np.flatnonzero(_kinds == "calf")
+_front_joint = np.repeat(FRONT_LEGS, len(JOINT_KINDS))
+ACTION_GROUPS: dict[str, tuple[int, ...]] = {
+    "front_legs": tuple(int(i) for i in np.flatnonzero(LEG_MASK & _front_joint)),
+    "rear_legs": tuple(int(i) for i in np.flatnonzero(LEG_MASK & ~_front_joint)),
+    "wheels": tuple(int(i) for i in WHEEL_IDS),
+}
+"""Action (joint) indices in model order by group, for per-group noise settings."""
 
 # ---------------------------------------------------------------------------------------------
 # Hardware (Unitree SDK2) motor order

@@ -42,12 +42,12 @@ BAD_INPUTS = [
     (
         "train",
         ["--action-std", "-0.5"],
-        "argument --action-std: '-0.5': action_std must be a positive number, got -0.5",
+        "argument --action-std: '-0.5': the std must be a finite number > 0, got -0.5",
     ),
     (
         "train",
         ["--action-std", '{"legs": 0.1}'],
-        "argument --action-std: '{\"legs\": 0.1}': action_std groups must be among front_legs, "
+        "argument --action-std: '{\"legs\": 0.1}': the std groups must be among front_legs, "
         "rear_legs, wheels, got ['legs']",
     ),
     ("benchmark", ["sim", "--num-envs", "0"], "argument --num-envs: 0 must be at least 1"),

@@ -45,5 +45,16 @@ def test_action_noise_probe_is_seeded_and_perturbs_only_when_asked():
     assert noisy == again
     assert noisy["speed_error_mps"] != clean["speed_error_mps"]
     assert noisy["fall_rate"] == 0.0  # 0.3 action units: about half the learned training noise
-    with pytest.raises(ValueError, match="action_noise"):
-        evaluate_policy(HYBRID, "flat", episodes=1, action_noise=-0.1)
+    # per action group: a group's noise alone perturbs; all three groups at one std are the
+    # scalar std, draw for draw
+    front = evaluate_policy(
+        HYBRID, "flat", episodes=2, seed=0, speed=1.0, action_noise={"front_legs": 0.3}
+    )
+    assert front["speed_error_mps"] not in (clean["speed_error_mps"], noisy["speed_error_mps"])
+    groups = {"front_legs": 0.3, "rear_legs": 0.3, "wheels": 0.3}
+    assert evaluate_policy(HYBRID, "flat", episodes=2, seed=0, speed=1.0, action_noise=groups) == (
+        noisy
+    )
+    for bad in (-0.1, {"legs": 0.1}, {"wheels": -1.0}):
+        with pytest.raises(ValueError, match="action_noise"):
+            evaluate_policy(HYBRID, "flat", episodes=1, action_noise=bad)

@@ -187,29 +187,11 @@ _BOX4 = replace(
 riser lift paid twice: stage 3 lifted the front pair forwards and left the rear pair against
 the risers), the curriculum levels handed over from stage 3."""
 
-_BOX11 = replace(
-    _BOX4,
-    riser_start_share=0.25,
-    reward_overrides={
-        "weights": {
-            "tracking_lin_vel_fine": 0.5,
-            "riser_lift": 1.0,
-            "riser_lift_trailing": 1.0,
-            "electrical_legs": -1e-3,
-            "electrical_wheels": -1e-3,
-            "wheel_spread": -20.0,
-        }
-    },
-)
-"""Box stair stage 11: stage 4's settings plus riser starts (a quarter of the stair-up resets
-at rest against a riser) and ``wheel_spread`` -20 (the stretched posture of the top-riser
-stalls charged), from stage 4's checkpoint 400 with its environment state."""
-
 HYBRID = Recipe(
     name="hybrid",
     description=(
         "The shipped hybrid's lineage (checkpoints/hybrid-flat ... hybrid-stairs11), then the "
-        "stages on box stairs (hybrid-boxstairs1 ... -boxstairs4, -boxstairs11)."
+        "stages on box stairs (hybrid-boxstairs1 ... -boxstairs4)."
     ),
     stages=(
         Stage("flat", RunSettings(num_envs=512, terrain="flat"), 301),
@@ -229,8 +211,7 @@ HYBRID = Recipe(
         Stage("boxstairs1", replace(_FINE, max_init_level=3, seed=5), 651),
         Stage("boxstairs2", _BOX2, 676),
         Stage("boxstairs3", _BOX3, 576),
-        Stage("boxstairs4", _BOX4, 401, init_env=True),
-        Stage("boxstairs11", _BOX11, 401, init_env=True),
+        Stage("boxstairs4", _BOX4, 501, init_env=True),
     ),
 )
 

@@ -122,7 +122,6 @@ def test_the_hybrid_recipe_is_the_committed_lineage():
         "boxstairs2": "hybrid-boxstairs2",
         "boxstairs3": "hybrid-boxstairs3",
         "boxstairs4": "hybrid-boxstairs4",
-        "boxstairs11": "hybrid-boxstairs11",
     }
     stages = {s.name: s for s in RECIPES["hybrid"].stages}
     names = list(stages)

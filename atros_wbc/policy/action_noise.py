@@ -33,6 +33,14 @@ def check_action_std(std: ActionStd, name: str = "action_std", allow_zero: bool 
             raise ValueError(f"{name} must be a finite number {bound}, got {value!r}")
 
 
+def named_actions(std: ActionStd) -> list[int]:
+    """Action indices (model order) that ``std`` sets: all of them for a number, the named
+    groups' for a mapping."""
+    if not isinstance(std, dict):
+        return list(range(NUM_JOINTS))
+    return sorted(i for group in std for i in ACTION_GROUPS[group])
+
+
 def action_std_vector(std: ActionStd) -> np.ndarray:
     """``(16,)`` std per action (model order): ``std`` everywhere, or each named group's value
     on its actions and 0 on the others."""

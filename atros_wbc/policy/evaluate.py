@@ -22,8 +22,8 @@ import torch
 from atros_wbc.policy.action_noise import ActionStd, action_std_vector, check_action_std
 from atros_wbc.policy.metadata import read_metadata
 from atros_wbc.policy.runtime import check_onnx_digest, open_session
-from atros_wbc.robot.constants import FRONT_LEGS
 from atros_wbc.sim import make_env
+from atros_wbc.sim.env import wheel_spread
 from atros_wbc.sim.scenarios import StairGeometry, make_scenario, segments_reached
 
 ROBUSTNESS_CASES: dict[str, dict] = {
@@ -60,13 +60,14 @@ def evaluate_policy(
     ``stairs``: the flight of a stair scenario (its default if None). ``stall_trailing_x_m``:
     the median world x [m] the trailing wheel centre reached in the episodes that ran out of
     time standing (where a stall stops; NaN without one); ``stall_wheelbase_m``: their median
-    distance [m] between the front and the rear pair's wheel centres along world x at the
-    episode's last step (0.39 m standing at the default pose; a larger one: a stall with the
-    legs stretched apart). ``action_noise``: std
-    [action units] of Gaussian noise added to every action, or per action group from a mapping
-    such as ``{"front_legs": 0.08}`` (:mod:`atros_wbc.policy.action_noise`; seeded by ``seed``;
-    0 = the policy's mean, as deployed): a probe of closed-loop deadlocks, fixed points of the
-    deterministic policy that the exploration noise of training escapes.
+    distance [m] of the front pair's wheel centres ahead of the rear pair's along the heading
+    (``sim.env.wheel_spread``, the reward's input) at the episode's last step (0.39 m standing
+    at the default pose; a larger one: a stall with the legs stretched apart).
+    ``action_noise``: std [action units] of Gaussian noise added to every action, or per
+    action group from a mapping such as ``{"front_legs": 0.08}``
+    (:mod:`atros_wbc.policy.action_noise`; seeded by ``seed``; 0 = the policy's mean, as
+    deployed): a probe of closed-loop deadlocks, fixed points of the deterministic policy that
+    the exploration noise of training escapes.
     """
     check_action_std(action_noise, "action_noise", allow_zero=True)
     noise_std = action_std_vector(action_noise)  # (16,), 0 on the actions left noise-free
@@ -89,7 +90,7 @@ def evaluate_policy(
     fell = np.zeros(episodes, dtype=bool)
     speed_err, yaw_err, est_err, zero_err, samples = (np.zeros(episodes) for _ in range(5))
     farthest = np.full(episodes, -np.inf)  # world x [m] the trailing wheel centre reached
-    wheelbase = np.full(episodes, np.nan)  # m, leading minus trailing pair, at the last step
+    wheelbase = np.full(episodes, np.nan)  # m, front pair ahead of the rear, at the last step
     for step in range(env.max_episode_length):
         actions, velocity = _act(session, obs)
         if noise_std.any():
@@ -109,11 +110,9 @@ def evaluate_policy(
         done = done.numpy() & active
         # (a finished env's state is already its reset pose: reaching the goal counts below)
         live = active & ~done
-        wheel_x = env.state.wheel_pos[live, :, 0]
-        trailing = wheel_x.min(axis=1)  # the whole robot has passed
+        trailing = env.state.wheel_pos[live, :, 0].min(axis=1)  # the whole robot has passed
         farthest[live] = np.maximum(farthest[live], trailing)
-        pairs = wheel_x[:, FRONT_LEGS].mean(axis=1) - wheel_x[:, ~FRONT_LEGS].mean(axis=1)
-        wheelbase[live] = np.abs(pairs)
+        wheelbase[live] = wheel_spread(env.state)[live]
         if done.any():
             success |= done & extras["terminal"]["reached_goal"]
             fell |= done & extras["terminal"]["fell"]

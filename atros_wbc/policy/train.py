@@ -13,10 +13,14 @@ from typing import Any
 
 import torch
 
-from atros_wbc.policy.action_noise import ActionStd, check_action_std
+from atros_wbc.policy.action_noise import (
+    ActionStd,
+    action_std_vector,
+    check_action_std,
+    named_actions,
+)
 from atros_wbc.policy.config import VARIANTS, env_overrides, train_config
 from atros_wbc.policy.runner import PRPNRunner, latest_checkpoint, load_env_state
-from atros_wbc.robot.constants import ACTION_GROUPS
 from atros_wbc.sim import make_env
 from atros_wbc.sim.config import PHYSICS_BACKENDS, CommandConfig, RewardConfig, with_overrides
 
@@ -175,15 +179,13 @@ def used_run_dir(run_dir: Path) -> bool:
 
 def set_action_std(runner: PRPNRunner, std: ActionStd) -> None:
     """Set the runner's actor's action noise std (action units): every action's to a number,
-    or per :data:`ACTION_GROUPS` name to a mapping's values (the other actions keep theirs)."""
+    or per action group (``robot.constants.ACTION_GROUPS``) to a mapping's values (the other
+    actions keep theirs)."""
     check_action_std(std)
     param = runner.alg.actor.distribution.std_param
+    ids = named_actions(std)
     with torch.no_grad():
-        if isinstance(std, dict):
-            for group, value in std.items():
-                param[list(ACTION_GROUPS[group])] = value
-        else:
-            param.fill_(std)
+        param[ids] = torch.as_tensor(action_std_vector(std)[ids], dtype=param.dtype)
 
 
 def train(
@@ -202,7 +204,7 @@ def train(
     latest checkpoint there. ``init_from``: start a new run from a checkpoint's networks and
     optimizer state (e.g. a flat-ground policy continued on grass), iteration count restarting.
     ``action_std``: set the policy's action noise (every action's std, in action units, or
-    per :data:`ACTION_GROUPS` name from a mapping such as ``{"front_legs": 0.05}``) at the
+    per action group from a mapping such as ``{"front_legs": 0.05}``) at the
     start of a new run, e.g. to explore again after ``init_from`` a policy whose noise has
     shrunk (PPO learns it on from there). ``init_env``: with ``init_from``, the environment
     starts in the checkpoint's state too (terrain levels, command curriculum; same terrain and

@@ -15,12 +15,15 @@ from tensordict import TensorDict
 
 from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.constants import (
+    ACTION_GROUPS,
+    CALF_IDS,
     DEFAULT_JOINT_POS,
     FLOATING_BASE_NV,
     FRONT_LEGS,
     JOINT_RANGE,
     NUM_JOINTS,
     NUM_LEGS,
+    THIGH_IDS,
     WHEEL_MASK,
     WHEEL_RADIUS,
 )
@@ -64,7 +67,11 @@ from atros_wbc.sim.terrain import (
 )
 
 ACTION_CLIP = 100.0
-RISER_STALL_OFFSET = np.array([0.0, 0.25, -0.48, 0.0] * 2 + [0.0, 0.65, 0.30, 0.0] * 2)
+RISER_STALL_OFFSET = np.zeros(NUM_JOINTS)
+for _group, (_thigh, _calf) in {"front_legs": (0.25, -0.48), "rear_legs": (0.65, 0.30)}.items():
+    _ids = list(ACTION_GROUPS[_group])
+    RISER_STALL_OFFSET[np.intersect1d(_ids, THIGH_IDS)] = _thigh
+    RISER_STALL_OFFSET[np.intersect1d(_ids, CALF_IDS)] = _calf
 """``(16,)`` rad from ``DEFAULT_JOINT_POS``, model order: the stretched posture (front legs
 reaching forward, rear legs trailing back) in which box-stair policies were found stalled with
 the rear wheels spinning against the top riser (boxstairs4 checkpoint 400 on the screening
@@ -607,7 +614,7 @@ class Go2WEnv(VecEnv):
         ray = start[:, None] + s[None, :, None] * travel[:, None]
         heights = self.ground.height_at(ray[..., 0], ray[..., 1])
         difficulty = self.grid.config.difficulties[self.terrain_level[ids]]
-        riser = np.array([stair_riser(d, self.grid.config) for d in difficulty])
+        riser = stair_riser(difficulty, self.grid.config)  # (k,) m
         jumps = np.diff(heights, axis=1) > 0.5 * riser[:, None]
         top = self.rng.random(k) < 0.5
         pick = self.rng.random(k)

@@ -17,7 +17,8 @@ from atros_wbc.control import RobotState
 from atros_wbc.policy.export import export_policy, policy_metadata
 from atros_wbc.policy.runner import CheckpointError, latest_checkpoint
 from atros_wbc.policy.runtime import PolicyLoadError, PolicyRuntime
-from atros_wbc.policy.train import ACTION_GROUPS, RunSettings, build_runner, train
+from atros_wbc.policy.train import RunSettings, build_runner, train
+from atros_wbc.robot.constants import ACTION_GROUPS
 
 SMOKE = RunSettings(num_envs=8, terrain="flat", seed=1, save_interval=1, num_steps_per_env=8)
 

@@ -6,8 +6,9 @@
 Exports each checkpoint, runs ``stairs`` (ascent), ``stairs_backward`` (ascent) and
 ``stairs_down`` (descent) in the batched environment with the training randomization (or
 nominal) on seeds from 1000 (``atros_wbc.policy.selection``: report seeds lie below), and
-prints a Markdown table. Choose a checkpoint here, then report it and its neighbours on report
-seeds (``compare.py``, ``evaluate.py --card``).
+prints a Markdown table. ``--courses stairs,flat`` adds flat-ground tracking at 1.5 m/s
+(nominal model; its speed error in m/s). Choose a checkpoint here, then report it and its
+neighbours on report seeds (``compare.py``, ``evaluate.py --card``).
 """
 
 from __future__ import annotations
@@ -16,7 +17,14 @@ import sys
 from pathlib import Path
 
 from atros_wbc.cli import ArgumentParser, action_std_type, nonnegative_int, positive_int
-from atros_wbc.policy.selection import SCREEN_COURSES, SCREEN_SEED, saved_iterations, screen_run
+from atros_wbc.policy.selection import (
+    SCREEN_COURSES,
+    SCREEN_SEED,
+    TRACKING_COURSES,
+    TRACKING_SPEED,
+    saved_iterations,
+    screen_run,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -44,15 +52,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--courses",
         default=None,
-        help="comma-separated subset of the screened courses ("
+        help="comma-separated screened courses ("
         + ", ".join(course for course, _ in SCREEN_COURSES)
-        + "; default all)",
+        + "; default all; "
+        + ", ".join(course for course, _ in TRACKING_COURSES)
+        + f": speed error at {TRACKING_SPEED} m/s, nominal)",
     )
     args = parser.parse_args(argv)
     courses = SCREEN_COURSES
     if args.courses is not None:
         wanted = [c.strip() for c in args.courses.split(",") if c.strip()]
-        known = dict(SCREEN_COURSES)
+        known = dict(SCREEN_COURSES + TRACKING_COURSES)
         unknown = [c for c in wanted if c not in known]
         if unknown or not wanted:
             valid = ", ".join(known)
@@ -103,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     print("| iteration | " + " | ".join(keys) + " |")
     print("|---" * (len(keys) + 1) + "|")
     for row in rows:
-        cells = [f"{row[k]:.0%}" for k in keys]
+        cells = [f"{row[k]:.3f} m/s" if k.endswith("error") else f"{row[k]:.0%}" for k in keys]
         print(f"| {row['iteration']} | " + " | ".join(cells) + " |")
     return 0
 

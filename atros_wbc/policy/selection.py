@@ -29,6 +29,14 @@ SCREEN_COURSES: tuple[tuple[str, str], ...] = (
 )
 """The screened courses and the segment each is scored on (box stairs, 13 cm, 0.30 m)."""
 
+TRACKING_SPEED = 1.5
+"""Travel speed [m/s] of the screened flat-ground tracking course: the fastest of the flat
+targets (tracking error <= 0.1 m/s at 0.5 / 1.0 / 1.5 m/s), where stair stages lose it first."""
+
+TRACKING_COURSES: tuple[tuple[str, str], ...] = (("flat", "tracking"),)
+"""Screened on request (``courses=``): flat ground at :data:`TRACKING_SPEED` on the nominal
+model, as the flat targets are reported, scored on its speed error [m/s]."""
+
 
 def saved_iterations(run_dir: str | Path) -> list[int]:
     """Iterations of the checkpoints saved in ``run_dir``, ascending."""
@@ -54,10 +62,11 @@ def screen_run(
     action_noise: ActionStd = 0.0,
 ) -> list[dict[str, float]]:
     """One row per checkpoint of ``iterations``: the share of ``episodes`` episodes (seeds
-    ``seed`` on) that completed each course's scored segment, and the falls. Ten episodes are
-    too few to choose on: a checkpoint that climbs forwards in 31 of 40 screening episodes read
-    10 of 10 on the first ten. ``action_noise``: see :func:`evaluate_policy` (a probe, not a
-    selection condition)."""
+    ``seed`` on) that completed each course's scored segment, and the falls; for a course of
+    :data:`TRACKING_COURSES`, its speed error [m/s] (``"<course> speed error"``) instead.
+    Ten episodes are too few to choose on: a checkpoint that climbs forwards in 31 of 40
+    screening episodes read 10 of 10 on the first ten. ``action_noise``: see
+    :func:`evaluate_policy` (a probe, not a selection condition)."""
     if seed < SCREEN_SEED:
         raise ValueError(f"screening seeds start at {SCREEN_SEED} (below are report seeds)")
     rows = []
@@ -66,6 +75,19 @@ def screen_run(
         with tempfile.TemporaryDirectory() as tmp:
             export_checkpoint(run_dir, tmp, f"model_{iteration}.pt")
             for course, segment in courses:
+                if segment == "tracking":
+                    result = evaluate_policy(
+                        tmp,
+                        course,
+                        episodes,
+                        seed=seed,
+                        speed=TRACKING_SPEED,
+                        perturbation={"enabled": False},
+                        action_noise=action_noise,
+                    )
+                    row[f"{course} speed error"] = result["speed_error_mps"]
+                    row[f"{course} falls"] = result["fall_rate"]
+                    continue
                 result = evaluate_policy(
                     tmp,
                     course,

@@ -7,9 +7,13 @@ from pathlib import Path
 
 import pytest
 
+from atros_wbc.policy.evaluate import evaluate_policy
+from atros_wbc.policy.export import export_checkpoint
 from atros_wbc.policy.selection import (
     SCREEN_COURSES,
     SCREEN_SEED,
+    TRACKING_COURSES,
+    TRACKING_SPEED,
     neighbours,
     saved_iterations,
     screen_run,
@@ -28,6 +32,14 @@ def tiny_run(tmp_path_factory):
     settings = RunSettings(num_envs=8, terrain="flat", save_interval=2, num_steps_per_env=8)
     train(settings, 4, run_dir)
     return run_dir
+
+
+def export_dir(run_dir: Path, iteration: int) -> Path:
+    """``run_dir``'s checkpoint ``iteration`` exported next to the run."""
+    out = run_dir.parent / f"export_{iteration}"
+    if not out.exists():
+        export_checkpoint(run_dir, out, f"model_{iteration}.pt")
+    return out
 
 
 def test_saved_iterations_and_neighbours(tiny_run):
@@ -55,5 +67,17 @@ def test_screening_scores_every_course_on_its_own_seeds(tiny_run, capsys):
                             "--courses", "stairs"]) == 0  # fmt: skip
     table = capsys.readouterr().out
     assert "| iteration | stairs ascent | stairs falls |" in table and "stairs_down" not in table
+    # flat tracking on request: its speed error in m/s, on the nominal model at 1.5 m/s
+    rows = screen_run(tiny_run, [2], episodes=2, seed=SCREEN_SEED, courses=TRACKING_COURSES)
+    nominal = evaluate_policy(
+        export_dir(tiny_run, 2), "flat", 2, seed=SCREEN_SEED, speed=TRACKING_SPEED,
+        perturbation={"enabled": False},
+    )  # fmt: skip
+    assert rows[0]["flat speed error"] == pytest.approx(nominal["speed_error_mps"], abs=1e-9)
+    assert rows[0]["flat speed error"] > 0.0
+    assert screen_cli.main([str(tiny_run), "--iterations", "2", "--episodes", "1",
+                            "--courses", "flat"]) == 0  # fmt: skip
+    table = capsys.readouterr().out
+    assert "| iteration | flat speed error | flat falls |" in table and " m/s |" in table
     assert screen_cli.main([str(tiny_run), "--courses", "stairs,slope"]) == 2
     assert "--courses 'stairs,slope': valid courses are stairs" in capsys.readouterr().err

@@ -45,7 +45,7 @@ from atros_wbc.cli import (
 from atros_wbc.policy.action_noise import ActionStd
 from atros_wbc.policy.config import VARIANTS
 from atros_wbc.policy.recipes import RECIPES, Stage, run_recipe
-from atros_wbc.policy.runner import CheckpointError, latest_checkpoint
+from atros_wbc.policy.runner import CheckpointError
 from atros_wbc.policy.train import RunSettings, train
 from atros_wbc.robot.constants import ACTION_GROUPS
 from atros_wbc.sim.config import PHYSICS_BACKENDS
@@ -55,13 +55,17 @@ STAGES = {stage.name: stage for stage in RECIPES["hybrid"].stages}
 
 
 def stage_start(name: str) -> tuple[Stage, Path | None]:
-    """The hybrid recipe's stage ``name`` and the committed checkpoint it starts from (the
-    latest of the stage before it, ``checkpoints/hybrid-<previous>``; None for the first)."""
+    """The hybrid recipe's stage ``name`` and the committed checkpoint it starts from: the one
+    the recipe hands on, the last of the stage before it (``checkpoints/hybrid-<previous>/
+    model_<its iterations - 1>.pt``; the folder may hold later ones); None for the first."""
     names = list(STAGES)
     index = names.index(name)
     if index == 0:
         return STAGES[name], None
-    return STAGES[name], latest_checkpoint(CHECKPOINTS / f"hybrid-{names[index - 1]}")
+    previous = STAGES[names[index - 1]]
+    return STAGES[name], CHECKPOINTS / f"hybrid-{previous.name}" / (
+        f"model_{previous.iterations - 1}.pt"
+    )
 
 
 def new_run(

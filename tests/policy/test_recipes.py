@@ -135,3 +135,9 @@ def test_the_hybrid_recipe_is_the_committed_lineage():
         if previous >= 0:  # started from the previous stage's last checkpoint
             last = stages[names[previous]].iterations - 1
             assert record["init_from"].endswith(f"model_{last}.pt"), (name, record["init_from"])
+            # `train.py --stage NAME` starts from that same committed checkpoint, even where
+            # the folder holds later ones (boxstairs4: 400 handed on, 425 and 500 kept)
+            stage, start = train_cli.stage_start(name)
+            assert stage is stages[name] and start is not None and start.is_file(), name
+            assert start == ROOT / "checkpoints" / runs[names[previous]] / f"model_{last}.pt"
+    assert train_cli.stage_start(names[0]) == (stages[names[0]], None)

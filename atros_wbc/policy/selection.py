@@ -62,7 +62,8 @@ def screen_run(
     action_noise: ActionStd = 0.0,
 ) -> list[dict[str, float]]:
     """One row per checkpoint of ``iterations``: the share of ``episodes`` episodes (seeds
-    ``seed`` on) that completed each course's scored segment, and the falls; for a course of
+    ``seed`` on) that completed each course's scored segment, the whole course (goal reached in
+    time: on ``stairs``, up and down) and the falls; for a course of
     :data:`TRACKING_COURSES`, its speed error [m/s] (``"<course> speed error"``) instead.
     Ten episodes are too few to choose on: a checkpoint that climbs forwards in 31 of 40
     screening episodes read 10 of 10 on the first ten. ``action_noise``: see
@@ -97,6 +98,7 @@ def screen_run(
                     action_noise=action_noise,
                 )
                 row[f"{course} {segment}"] = result[f"{segment}_completed"]
+                row[f"{course} course"] = result["success_rate"]
                 row[f"{course} falls"] = result["fall_rate"]
         rows.append(row)
     return rows

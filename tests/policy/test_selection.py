@@ -67,7 +67,8 @@ def test_screening_scores_every_course_on_its_own_seeds(tiny_run, capsys):
     assert screen_cli.main([str(tiny_run), "--iterations", "2", "--episodes", "1",
                             "--courses", "stairs"]) == 0  # fmt: skip
     table = capsys.readouterr().out
-    assert "| iteration | stairs ascent | stairs course | stairs falls |" in table and "stairs_down" not in table
+    assert "| iteration | stairs ascent | stairs course | stairs falls |" in table
+    assert "stairs_down" not in table
     # flat tracking on request: its speed error in m/s, on the nominal model at 1.5 m/s
     rows = screen_run(tiny_run, [2], episodes=2, seed=SCREEN_SEED, courses=TRACKING_COURSES)
     nominal = evaluate_policy(

@@ -6,8 +6,9 @@
 Exports each checkpoint, runs ``stairs`` (ascent), ``stairs_backward`` (ascent) and
 ``stairs_down`` (descent) in the batched environment with the training randomization (or
 nominal) on seeds from 1000 (``atros_wbc.policy.selection``: report seeds lie below), and
-prints a Markdown table. ``--courses stairs,flat`` adds flat-ground tracking at 1.5 m/s
-(nominal model; its speed error in m/s). Choose a checkpoint here, then report it and its
+prints a Markdown table. ``--courses stairs,flat,yaw`` adds flat-ground tracking at 1.5 m/s
+(nominal model; its speed error in m/s) and the turning response to +-1 rad/s at 1.0 m/s (the
+weaker direction's yaw rate in rad/s). Choose a checkpoint here, then report it and its
 neighbours on report seeds (``compare.py``, ``evaluate.py --card``).
 """
 
@@ -22,6 +23,7 @@ from atros_wbc.policy.selection import (
     SCREEN_SEED,
     TRACKING_COURSES,
     TRACKING_SPEED,
+    TURN_RATE,
     saved_iterations,
     screen_run,
 )
@@ -55,8 +57,8 @@ def main(argv: list[str] | None = None) -> int:
         help="comma-separated screened courses ("
         + ", ".join(course for course, _ in SCREEN_COURSES)
         + "; default all; "
-        + ", ".join(course for course, _ in TRACKING_COURSES)
-        + f": speed error at {TRACKING_SPEED} m/s, nominal)",
+        + f"; flat: speed error at {TRACKING_SPEED} m/s, nominal; yaw: the weaker turning "
+        + f"response to +-{TURN_RATE} rad/s at 1.0 m/s)",
     )
     args = parser.parse_args(argv)
     courses = SCREEN_COURSES
@@ -113,9 +115,18 @@ def main(argv: list[str] | None = None) -> int:
     print("| iteration | " + " | ".join(keys) + " |")
     print("|---" * (len(keys) + 1) + "|")
     for row in rows:
-        cells = [f"{row[k]:.3f} m/s" if k.endswith("error") else f"{row[k]:.0%}" for k in keys]
+        cells = [_cell(k, row[k]) for k in keys]
         print(f"| {row['iteration']} | " + " | ".join(cells) + " |")
     return 0
+
+
+def _cell(key: str, value: float) -> str:
+    """A table cell: a speed error in m/s, a turning response in rad/s, else a share."""
+    if key.endswith("error"):
+        return f"{value:.3f} m/s"
+    if key.endswith("response"):
+        return f"{value:.2f} rad/s"
+    return f"{value:.0%}"
 
 
 if __name__ == "__main__":

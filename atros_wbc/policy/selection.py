@@ -15,7 +15,7 @@ import tempfile
 from pathlib import Path
 
 from atros_wbc.policy.action_noise import ActionStd
-from atros_wbc.policy.evaluate import evaluate_policy
+from atros_wbc.policy.evaluate import evaluate_policy, yaw_response
 from atros_wbc.policy.export import export_checkpoint
 from atros_wbc.policy.runner import checkpoint_iteration
 
@@ -33,9 +33,16 @@ TRACKING_SPEED = 1.5
 """Travel speed [m/s] of the screened flat-ground tracking course: the fastest of the flat
 targets (tracking error <= 0.1 m/s at 0.5 / 1.0 / 1.5 m/s), where stair stages lose it first."""
 
-TRACKING_COURSES: tuple[tuple[str, str], ...] = (("flat", "tracking"),)
+TURN_RATE = 1.0
+"""Yaw-rate command [rad/s] of the screened turning response (at 1.0 m/s, as the yaw-response
+protocol), both ways."""
+
+TRACKING_COURSES: tuple[tuple[str, str], ...] = (("flat", "tracking"), ("yaw", "turning"))
 """Screened on request (``courses=``): flat ground at :data:`TRACKING_SPEED` on the nominal
-model, as the flat targets are reported, scored on its speed error [m/s]."""
+model, as the flat targets are reported, scored on its speed error [m/s]; and the held-command
+yaw response (:func:`~atros_wbc.policy.evaluate.yaw_response`, randomized, ``episodes`` per
+direction at +-:data:`TURN_RATE`), scored on the weaker direction's measured yaw rate in the
+commanded sense [rad/s] (negative: it turns the wrong way)."""
 
 
 def saved_iterations(run_dir: str | Path) -> list[int]:
@@ -64,7 +71,8 @@ def screen_run(
     """One row per checkpoint of ``iterations``: the share of ``episodes`` episodes (seeds
     ``seed`` on) that completed each course's scored segment, the whole course (goal reached in
     time: on ``stairs``, up and down) and the falls; for a course of
-    :data:`TRACKING_COURSES`, its speed error [m/s] (``"<course> speed error"``) instead.
+    :data:`TRACKING_COURSES`, its speed error [m/s] (``"<course> speed error"``) or turning
+    response [rad/s] (``"<course> response"``) instead.
     Ten episodes are too few to choose on: a checkpoint that climbs forwards in 31 of 40
     screening episodes read 10 of 10 on the first ten. ``action_noise``: see
     :func:`evaluate_policy` (a probe, not a selection condition)."""
@@ -76,6 +84,13 @@ def screen_run(
         with tempfile.TemporaryDirectory() as tmp:
             export_checkpoint(run_dir, tmp, f"model_{iteration}.pt")
             for course, segment in courses:
+                if segment == "turning":
+                    right, left = yaw_response(
+                        tmp, yaw_rates=(-TURN_RATE, TURN_RATE), episodes=episodes, seed=seed
+                    )
+                    row[f"{course} response"] = min(-right["yaw_rate"], left["yaw_rate"])
+                    row[f"{course} falls"] = (right["falls"] + left["falls"]) / (2 * episodes)
+                    continue
                 if segment == "tracking":
                     result = evaluate_policy(
                         tmp,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from atros_wbc.policy.evaluate import evaluate_policy
+from atros_wbc.policy.evaluate import evaluate_policy, yaw_response
 from atros_wbc.policy.export import export_checkpoint
 from atros_wbc.policy.selection import (
     SCREEN_COURSES,
@@ -81,5 +81,15 @@ def test_screening_scores_every_course_on_its_own_seeds(tiny_run, capsys):
                             "--courses", "flat"]) == 0  # fmt: skip
     table = capsys.readouterr().out
     assert "| iteration | flat speed error | flat falls |" in table and " m/s |" in table
+    # the turning response: the weaker direction's yaw rate, in the commanded sense
+    rows = screen_run(tiny_run, [2], episodes=2, seed=SCREEN_SEED, courses=(("yaw", "turning"),))
+    right, left = yaw_response(export_dir(tiny_run, 2), yaw_rates=(-1.0, 1.0), episodes=2,
+                               seed=SCREEN_SEED)  # fmt: skip
+    weaker = min(-right["yaw_rate"], left["yaw_rate"])
+    assert rows[0]["yaw response"] == pytest.approx(weaker, abs=1e-9)
+    assert 0.0 <= rows[0]["yaw falls"] <= 1.0
+    assert screen_cli.main([str(tiny_run), "--iterations", "2", "--episodes", "1",
+                            "--courses", "yaw"]) == 0  # fmt: skip
+    assert "| iteration | yaw response | yaw falls |" in capsys.readouterr().out
     assert screen_cli.main([str(tiny_run), "--courses", "stairs,slope"]) == 2
     assert "--courses 'stairs,slope': valid courses are stairs" in capsys.readouterr().err

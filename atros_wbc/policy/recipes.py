@@ -187,11 +187,32 @@ _BOX4 = replace(
 riser lift paid twice: stage 3 lifted the front pair forwards and left the rear pair against
 the risers), the curriculum levels handed over from stage 3."""
 
+_BOX11 = replace(
+    _BOX4,
+    riser_start_share=0.25,
+    reward_overrides={"weights": {**_BOX4.reward_overrides["weights"], "wheel_spread": -20.0}},
+)
+"""Box stair stage 11: stage 4's settings plus riser starts (a quarter of the stair-up resets
+start at rest against a riser, where stage 4's policy stalled) and ``wheel_spread`` -20 (the
+stretched stall posture charged), the curriculum levels handed over from stage 4."""
+
+_BOX13 = replace(
+    _BOX11,
+    terrain="curriculum-stairs-flat",
+    seed=9,
+    max_init_level=5,
+    desired_kl=0.005,
+)
+"""Box stair stage 13: stage 11's rewards on the grid with twice the flat columns (stage 11
+lost flat-ground tracking), with half the policy step (PPO's target KL 0.005) and the action
+noise restarted at std 0.3 (stage 11 ended near 0.65): a smaller exploration noise makes the
+trained noisy policy closer to the deterministic one that is deployed."""
+
 HYBRID = Recipe(
     name="hybrid",
     description=(
         "The shipped hybrid's lineage (checkpoints/hybrid-flat ... hybrid-stairs11), then the "
-        "stages on box stairs (hybrid-boxstairs1 ... -boxstairs4)."
+        "stages on box stairs (hybrid-boxstairs1 ... -boxstairs4, -boxstairs11, -boxstairs13)."
     ),
     stages=(
         Stage("flat", RunSettings(num_envs=512, terrain="flat"), 301),
@@ -211,7 +232,9 @@ HYBRID = Recipe(
         Stage("boxstairs1", replace(_FINE, max_init_level=3, seed=5), 651),
         Stage("boxstairs2", _BOX2, 676),
         Stage("boxstairs3", _BOX3, 576),
-        Stage("boxstairs4", _BOX4, 501, init_env=True),
+        Stage("boxstairs4", _BOX4, 401, init_env=True),
+        Stage("boxstairs11", _BOX11, 401, init_env=True),
+        Stage("boxstairs13", _BOX13, 226, action_std=0.3),
     ),
 )
 

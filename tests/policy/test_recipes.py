@@ -122,6 +122,8 @@ def test_the_hybrid_recipe_is_the_committed_lineage():
         "boxstairs2": "hybrid-boxstairs2",
         "boxstairs3": "hybrid-boxstairs3",
         "boxstairs4": "hybrid-boxstairs4",
+        "boxstairs11": "hybrid-boxstairs11",
+        "boxstairs13": "hybrid-boxstairs13",
     }
     stages = {s.name: s for s in RECIPES["hybrid"].stages}
     names = list(stages)

@@ -56,9 +56,8 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="comma-separated screened courses ("
         + ", ".join(course for course, _ in SCREEN_COURSES)
-        + "; default all; "
-        + f"; flat: speed error at {TRACKING_SPEED} m/s, nominal; yaw: the weaker turning "
-        + f"response to +-{TURN_RATE} rad/s at 1.0 m/s)",
+        + f"; default all; flat: speed error at {TRACKING_SPEED} m/s, nominal; yaw: the "
+        + f"weaker turning response to +-{TURN_RATE} rad/s at 1.0 m/s)",
     )
     args = parser.parse_args(argv)
     courses = SCREEN_COURSES

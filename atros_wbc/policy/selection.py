@@ -91,29 +91,18 @@ def screen_run(
                     row[f"{course} response"] = min(-right["yaw_rate"], left["yaw_rate"])
                     row[f"{course} falls"] = (right["falls"] + left["falls"]) / (2 * episodes)
                     continue
-                if segment == "tracking":
-                    result = evaluate_policy(
-                        tmp,
-                        course,
-                        episodes,
-                        seed=seed,
-                        speed=TRACKING_SPEED,
-                        perturbation={"enabled": False},
-                        action_noise=action_noise,
-                    )
-                    row[f"{course} speed error"] = result["speed_error_mps"]
-                    row[f"{course} falls"] = result["fall_rate"]
-                    continue
+                if segment == "tracking":  # flat targets are reported on the nominal model
+                    conditions = {"speed": TRACKING_SPEED, "perturbation": {"enabled": False}}
+                else:
+                    conditions = {"perturbation": None if randomized else {"enabled": False}}
                 result = evaluate_policy(
-                    tmp,
-                    course,
-                    episodes,
-                    seed=seed,
-                    perturbation=None if randomized else {"enabled": False},
-                    action_noise=action_noise,
+                    tmp, course, episodes, seed=seed, action_noise=action_noise, **conditions
                 )
-                row[f"{course} {segment}"] = result[f"{segment}_completed"]
-                row[f"{course} course"] = result["success_rate"]
+                if segment == "tracking":
+                    row[f"{course} speed error"] = result["speed_error_mps"]
+                else:
+                    row[f"{course} {segment}"] = result[f"{segment}_completed"]
+                    row[f"{course} course"] = result["success_rate"]
                 row[f"{course} falls"] = result["fall_rate"]
         rows.append(row)
     return rows

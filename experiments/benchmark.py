@@ -3,7 +3,7 @@
     python experiments/benchmark.py sim [terrain] [train] [wbc] [safety] [deploy] [--quick]
         [--num-envs N] [--terrain NAME] [--symmetry]
     python experiments/benchmark.py sim --backend warp [--device cuda:0|cpu]
-        [--sizes 1024,4096,8192] [--steps 30] [--terrain curriculum-stairs]
+        [--sizes 1024,4096,8192] [--steps 30] [--terrain curriculum-stairs] [--native-step-path]
 
 Areas: ``sim`` (physics limit vs environment vs per-environment baseline, thread-matched and
 single-threaded), ``terrain`` (the box stair curriculum vs the plane vs the same stairs as a
@@ -12,8 +12,10 @@ single-threaded), ``terrain`` (the box stair curriculum vs the plane vs the same
 call), ``deploy`` (the loop's compute per tick with the physics stamped apart; the command
 period and jitter in-process and over DDS through the sim-to-sim bridge, and the commands'
 arrival at the bridge). ``sim --backend warp`` measures the MuJoCo Warp backend instead:
-env-steps/s at each world count of ``--sizes`` on ``--device`` (physics alone and the full
-environment step, randomization on; on Warp's CPU device use a few worlds and steps). Results
+env-steps/s at each world count of ``--sizes`` on ``--device`` (physics alone, the full
+environment step with randomization on, and the step path with the physics removed; with
+``--native-step-path`` the native backend's step path beside it; on Warp's CPU device use a
+few worlds and steps). Results
 and the commands that produced them are recorded in docs/benchmarks.md; tests/test_benchmarks.py
 runs every area at its smallest size.
 """
@@ -34,7 +36,11 @@ def run_sim(args: argparse.Namespace) -> dict:
         from atros_wbc.sim.benchmark import benchmark_warp_sim
 
         return benchmark_warp_sim(
-            args.sizes, args.steps or 30, args.terrain or "curriculum-stairs", args.device
+            args.sizes,
+            args.steps or 30,
+            args.terrain or "curriculum-stairs",
+            args.device,
+            native_step_path=args.native_step_path,
         )
     from atros_wbc.sim.benchmark import benchmark_sim
 
@@ -112,6 +118,11 @@ def main(argv: list[str] | None = None) -> int:
         help="sim --backend warp: world counts, comma-separated",
     )
     parser.add_argument("--steps", type=positive_int, default=None, help="sim --backend warp")
+    parser.add_argument(
+        "--native-step-path",
+        action="store_true",
+        help="sim --backend warp: also time the native backend's step path at each size",
+    )
     args = parser.parse_args(argv)
     if args.backend == "warp" and args.areas != ["sim"]:
         print("error: --backend warp measures the sim area only", file=sys.stderr)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from atros_wbc.arrays import is_tensor
 from atros_wbc.robot.constants import GRAVITY, LEG_IDS, WHEEL_IDS
 from atros_wbc.trajectory import TrajectoryLog
 
@@ -52,7 +53,9 @@ def joint_power(tau: np.ndarray, dq: np.ndarray) -> np.ndarray:
     """Mechanical power of each joint ``P = tau * dq`` [W], shape of the inputs ``(T, 16)``.
 
     Positive when the actuator does work on the robot (motoring), negative when it absorbs
-    work (braking)."""
+    work (braking). Torch tensors stay tensors on their device."""
+    if is_tensor(tau):
+        return tau * dq
     return np.asarray(tau, dtype=float) * np.asarray(dq, dtype=float)
 
 

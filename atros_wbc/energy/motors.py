@@ -49,9 +49,11 @@ With hardware logs, fit ``alpha`` per group from the battery power
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
+from atros_wbc.arrays import constant, is_tensor, namespace
 from atros_wbc.energy.metrics import integrate, joint_power
 from atros_wbc.robot.constants import CALF_IDS, LEG_IDS, NUM_JOINTS, TORQUE_LIMIT, WHEEL_IDS
 from atros_wbc.trajectory import TrajectoryLog
@@ -161,18 +163,22 @@ class MotorModel:
         """``k_t N`` per joint ``(16,)`` [N m/A]."""
         return np.array([p.joint_torque_constant for p in self.params_per_joint()])
 
-    @property
+    @cached_property
     def joule_coefficient(self) -> np.ndarray:
-        """``alpha = R / (k_t N)^2`` per joint ``(16,)`` [W/(N m)^2]."""
-        return np.array([p.joule_coefficient for p in self.params_per_joint()])
+        """``alpha = R / (k_t N)^2`` per joint ``(16,)`` [W/(N m)^2] (read-only)."""
+        alpha = np.array([p.joule_coefficient for p in self.params_per_joint()])
+        alpha.setflags(write=False)
+        return alpha
 
     def current(self, tau: np.ndarray) -> np.ndarray:
         """Motor current ``I = tau / (k_t N)`` [A] of joint torques ``tau (..., 16)`` [N m]."""
         return np.asarray(tau, dtype=float) / self.joint_torque_constant
 
     def copper_loss(self, tau: np.ndarray) -> np.ndarray:
-        """Joule loss ``R I^2 = alpha tau^2`` [W] per joint, ``tau (..., 16)`` [N m]."""
-        return self.joule_coefficient * np.asarray(tau, dtype=float) ** 2
+        """Joule loss ``R I^2 = alpha tau^2`` [W] per joint, ``tau (..., 16)`` [N m] (a NumPy
+        array, or a torch tensor on its device)."""
+        tau = tau if is_tensor(tau) else np.asarray(tau, dtype=float)
+        return constant(self.joule_coefficient, tau) * tau**2
 
     def joint_electrical_power(self, tau: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """Signed electrical power ``tau dq + R I^2`` [W] per joint ``(..., 16)``; negative
@@ -183,7 +189,8 @@ class MotorModel:
         """Power drawn from the bus per joint [W] ``(..., 16)``: the electrical power with
         generation scaled by ``regen_efficiency`` (0: clipped at 0)."""
         p = self.joint_electrical_power(tau, dq)
-        return np.maximum(p, 0.0) + self.regen_efficiency * np.minimum(p, 0.0)
+        xp = namespace(p)
+        return xp.maximum(p, 0.0) + self.regen_efficiency * xp.minimum(p, 0.0)
 
     def bus_power(self, tau: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """Total electrical power [W] ``(...,)``: all joints' bus power plus the electronics."""

@@ -22,6 +22,7 @@ from typing import Literal
 import mujoco
 import numpy as np
 
+from atros_wbc.arrays import constant, is_tensor, namespace
 from atros_wbc.robot.constants import (
     ACTION_SCALE,
     DEFAULT_JOINT_POS,
@@ -75,6 +76,11 @@ def action_to_targets(action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Leg joints get a position target relative to the default pose and a zero velocity target;
     wheels get a velocity target and a position target of zero (their kp is zero).
     """
+    if is_tensor(action):  # the Warp backend's step path, on the device
+        xp, wheels = namespace(action), constant(WHEEL_MASK, action)
+        scaled = constant(ACTION_SCALE, action) * action
+        q_des = xp.where(wheels, 0.0, constant(DEFAULT_JOINT_POS, action) + scaled)
+        return q_des, xp.where(wheels, scaled, 0.0)
     action = np.asarray(action, dtype=float)
     scaled = ACTION_SCALE * action
     q_des = np.where(WHEEL_MASK, 0.0, DEFAULT_JOINT_POS + scaled)
@@ -83,9 +89,10 @@ def action_to_targets(action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def action_to_ctrl(action: np.ndarray) -> np.ndarray:
-    """MuJoCo ``ctrl`` ``(..., 16)`` for a model in ``"pd"`` mode: leg position, wheel velocity."""
+    """MuJoCo ``ctrl`` ``(..., 16)`` for a model in ``"pd"`` mode: leg position, wheel velocity
+    (NumPy arrays, or torch tensors on their device)."""
     q_des, dq_des = action_to_targets(action)
-    return np.where(WHEEL_MASK, dq_des, q_des)
+    return namespace(q_des).where(constant(WHEEL_MASK, q_des), dq_des, q_des)
 
 
 def configure_actuators(

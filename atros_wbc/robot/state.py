@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from atros_wbc.arrays import constant, is_tensor, namespace
 from atros_wbc.robot.views import BASE_LIN_VEL, BASE_QUAT, base_lin_vel, base_quat
 
 
@@ -25,6 +26,16 @@ def _rotate(w, x, y, z, vec: np.ndarray) -> np.ndarray:
     tx = 2.0 * (y * vz - z * vy)
     ty = 2.0 * (z * vx - x * vz)
     tz = 2.0 * (x * vy - y * vx)
+    if is_tensor(w):  # the Warp backend's step path: torch tensors on the device
+        xp = namespace(w)
+        return xp.stack(
+            [
+                vx + w * tx + (y * tz - z * ty),
+                vy + w * ty + (z * tx - x * tz),
+                vz + w * tz + (x * ty - y * tx),
+            ],
+            axis=-1,
+        )
     out = np.empty((*np.broadcast_shapes(np.shape(vx), np.shape(w)), 3))
     out[..., 0] = vx + w * tx + (y * tz - z * ty)
     out[..., 1] = vy + w * ty + (z * tx - x * tz)
@@ -72,7 +83,11 @@ def quat_to_rpy(quat_wxyz: np.ndarray) -> np.ndarray:
 
 
 def yaw_of(quat_wxyz: np.ndarray) -> np.ndarray:
-    """World yaw (heading) [rad] of unit quaternions ``(..., 4)`` w, x, y, z (body to world)."""
+    """World yaw (heading) [rad] of unit quaternions ``(..., 4)`` w, x, y, z (body to world);
+    NumPy arrays or torch tensors."""
+    if is_tensor(quat_wxyz):
+        w, x, y, z = (quat_wxyz[..., i] for i in range(4))
+        return namespace(quat_wxyz).atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     w, x, y, z = np.moveaxis(np.asarray(quat_wxyz, dtype=float), -1, 0)
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
@@ -81,8 +96,12 @@ def quat_rotate_inverse(quat_wxyz: np.ndarray, vec: np.ndarray) -> np.ndarray:
     """Rotate ``vec (..., 3)`` by the inverse of ``quat_wxyz (..., 4)``: ``R(q)^T v``.
 
     With a base orientation and a world vector this gives the vector in the base frame
-    (e.g. projected gravity from ``(0, 0, -1)``).
+    (e.g. projected gravity from ``(0, 0, -1)``). A torch tensor ``quat_wxyz`` gives a tensor
+    on its device (``vec`` may then be a NumPy constant).
     """
+    if is_tensor(quat_wxyz):
+        q, vec = quat_wxyz, vec if is_tensor(vec) else constant(vec, quat_wxyz)
+        return _rotate(q[..., 0], -q[..., 1], -q[..., 2], -q[..., 3], vec)
     q, vec = np.asarray(quat_wxyz), np.asarray(vec)
     if _single(q, vec):
         w, x, y, z = q.tolist()

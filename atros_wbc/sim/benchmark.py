@@ -27,6 +27,7 @@ import mujoco
 import numpy as np
 import torch
 
+from atros_wbc.arrays import is_tensor
 from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.constants import NUM_JOINTS
 from atros_wbc.robot.views import base_pos
@@ -350,13 +351,17 @@ def benchmark_warp_sim(
     terrain: str = "curriculum-stairs",
     device: str = "cuda:0",
     seed: int = 0,
+    native_step_path: bool = False,
 ) -> dict[str, float]:
     """Env-steps/s of the Warp backend at each world count in ``sizes``, on ``device``:
-    ``warp_<N>_physics_steps_per_s`` (:meth:`WarpSim.step` alone with constant targets, the
-    host round trip included) and ``warp_<N>_env_steps_per_s`` (the full environment step,
-    randomization and pushes on, constant zero actions). One env-step is ``decimation`` (4)
-    physics steps. ``steps``: calls timed per size (the best third counts), after two untimed
-    steps that compile kernels and settle the robots."""
+    ``warp_<N>_physics_steps_per_s`` (:meth:`WarpSim.step` alone with constant targets on
+    the device), ``warp_<N>_env_steps_per_s`` (the full environment step, randomization and
+    pushes on, constant zero actions) and ``warp_<N>_step_path_steps_per_s`` (the same step
+    with the physics removed: :func:`step_path_rate`). One env-step is ``decimation`` (4)
+    physics steps. With ``native_step_path``, also the native backend's step path at the same
+    sizes (NumPy on the host: ``native_<N>_step_path_steps_per_s``) and the ratio
+    ``warp_<N>_step_path_over_native``. ``steps``: calls timed per size (the best third
+    counts), after two untimed steps that compile kernels and settle the robots."""
     from atros_wbc.sim.warp_backend import require_warp
 
     require_warp()
@@ -364,7 +369,44 @@ def benchmark_warp_sim(
     result: dict[str, float] = {"device": device, "terrain": terrain}
     for n in sizes:
         result.update(_warp_rates(n, steps, terrain, device, seed))
+        if native_step_path:
+            env = make_env(n, terrain=terrain, seed=seed, num_threads=1)
+            native = step_path_rate(env, steps)
+            env.close()
+            result[f"native_{n}_step_path_steps_per_s"] = native
+            result[f"warp_{n}_step_path_over_native"] = (
+                result[f"warp_{n}_step_path_steps_per_s"] / native
+            )
     result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return result
+
+
+def step_path_rate(env: Go2WEnv, steps: int) -> float:
+    """Env-steps/s of ``env.step`` (zero actions) with the physics removed: the batch's step
+    returns at once with no fault and the state held, so what is timed is the step path
+    (state, rewards, terminations, observations), the resets of the episodes that time out
+    and the host's bookkeeping, on either backend. Two untimed steps first."""
+    n, sim = env.num_envs, env.sim
+    zeros = torch.zeros(n, NUM_JOINTS, device=env.device)
+    if is_tensor(sim.qpos):
+        no_fault = torch.zeros(n, dtype=torch.bool, device=sim.qpos.device)
+    else:
+        no_fault = np.zeros(n, dtype=bool)
+    physics = sim.step
+    sim.step = lambda ctrl, delay: no_fault
+    try:
+        for _ in range(2):
+            env.step(zeros)
+        return _rate(lambda: _synchronized(env.step(zeros)), steps, n)
+    finally:
+        sim.step = physics
+
+
+def _synchronized(result):
+    """``result`` of a step once the device has finished it (CUDA queues the work; a timer
+    must not stop before it ran)."""
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        torch.cuda.synchronize()
     return result
 
 
@@ -377,15 +419,17 @@ def _warp_rates(n: int, steps: int, terrain: str, device: str, seed: int) -> dic
     for _ in range(2):
         env.step(zeros)
     sim = env.sim
-    ctrl = np.tile(action_to_ctrl(np.zeros(NUM_JOINTS)), (n, 1))
-    no_delay = np.zeros(n, dtype=np.int64)
-    saved = sim.state.copy()
-    physics = _rate(lambda: sim.step(ctrl, no_delay), steps, n)
-    sim.state[:] = saved
-    environment = _rate(lambda: env.step(zeros), steps, n)
+    ctrl = action_to_ctrl(torch.zeros(n, NUM_JOINTS, dtype=torch.float64, device=sim.qpos.device))
+    no_delay = torch.zeros(n, dtype=torch.int64, device=sim.qpos.device)
+    saved = sim.state.clone()
+    physics = _rate(lambda: _synchronized(sim.step(ctrl, no_delay)), steps, n)
+    sim.state.copy_(saved)
+    environment = _rate(lambda: _synchronized(env.step(zeros)), steps, n)
+    step_path = step_path_rate(env, steps)
     env.close()
     return {
         f"warp_{n}_build_s": build_s,
         f"warp_{n}_physics_steps_per_s": physics,
         f"warp_{n}_env_steps_per_s": environment,
+        f"warp_{n}_step_path_steps_per_s": step_path,
     }

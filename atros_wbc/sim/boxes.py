@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from atros_wbc.arrays import Array, is_tensor, namespace
+
 RASTER_RESOLUTIONS = (0.05, 0.025, 0.01, 0.005)
 """Cell sizes [m] tried for the exact top raster (the coarsest on which every box edge lies)."""
 RASTER_MAX_CELLS = 40_000_000
@@ -94,23 +96,7 @@ class Boxes:
         raster = self._raster
         if raster is None:
             return self._top_brute(x, y)
-        tops, origin, res = raster
-        ny, nx = tops.shape
-        fx = (x - origin[0]) / res
-        fy = (y - origin[1]) / res
-        ix = np.floor(fx).astype(np.intp)
-        iy = np.floor(fy).astype(np.intp)
-        # a point on a cell edge belongs to both cells (closed boxes): take the higher
-        on_x = np.abs(fx - np.rint(fx)) < 1e-9
-        on_y = np.abs(fy - np.rint(fy)) < 1e-9
-        out = _lookup(tops, ix, iy, nx, ny)
-        if on_x.any() or on_y.any():
-            jx = np.where(on_x, np.rint(fx).astype(np.intp) - 1, ix)
-            jy = np.where(on_y, np.rint(fy).astype(np.intp) - 1, iy)
-            out = np.maximum(out, _lookup(tops, jx, iy, nx, ny))
-            out = np.maximum(out, _lookup(tops, ix, jy, nx, ny))
-            out = np.maximum(out, _lookup(tops, jx, jy, nx, ny))
-        return out
+        return raster_top(*raster, x, y)
 
     def _top_brute(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         shape = np.broadcast(x, y).shape
@@ -142,10 +128,34 @@ class Boxes:
         return Boxes(lo[keep], hi[keep], self.top[keep], self.bottom[keep], self.group[keep])
 
 
-def _lookup(tops: np.ndarray, ix: np.ndarray, iy: np.ndarray, nx: int, ny: int) -> np.ndarray:
+def raster_top(tops: Array, origin, res: float, x: Array, y: Array) -> Array:
+    """Highest box top [m] over world points ``x, y`` from the exact top raster ``tops (ny,
+    nx)`` (cell ``[iy, ix]`` spans ``origin + ([ix, iy], [ix + 1, iy + 1]) * res``), -inf off
+    it: NumPy arrays, or torch tensors on one device."""
+    xp = namespace(tops, x)
+    ny, nx = tops.shape
+    fx = (x - origin[0]) / res
+    fy = (y - origin[1]) / res
+    ix = xp.astype(xp.floor(fx), xp.int64)
+    iy = xp.astype(xp.floor(fy), xp.int64)
+    # a point on a cell edge belongs to both cells (closed boxes): take the higher
+    on_x = xp.abs(fx - xp.round(fx)) < 1e-9
+    on_y = xp.abs(fy - xp.round(fy)) < 1e-9
+    out = _lookup(tops, ix, iy, nx, ny)
+    if is_tensor(x) or on_x.any() or on_y.any():  # (no host test on a device)
+        jx = xp.where(on_x, xp.astype(xp.round(fx), xp.int64) - 1, ix)
+        jy = xp.where(on_y, xp.astype(xp.round(fy), xp.int64) - 1, iy)
+        out = xp.maximum(out, _lookup(tops, jx, iy, nx, ny))
+        out = xp.maximum(out, _lookup(tops, ix, jy, nx, ny))
+        out = xp.maximum(out, _lookup(tops, jx, jy, nx, ny))
+    return out
+
+
+def _lookup(tops: Array, ix: Array, iy: Array, nx: int, ny: int) -> Array:
+    xp = namespace(tops)
     inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-    values = tops[np.clip(iy, 0, ny - 1), np.clip(ix, 0, nx - 1)].astype(float)
-    return np.where(inside, values, -np.inf)
+    values = xp.astype(tops[xp.clip(iy, 0, ny - 1), xp.clip(ix, 0, nx - 1)], xp.float64)
+    return xp.where(inside, values, -np.inf)
 
 
 def _build_raster(boxes: Boxes) -> tuple[np.ndarray, np.ndarray, float] | None:

@@ -2,7 +2,11 @@
 
 Reads top to bottom: construction (ground, model, batch), ``step`` (action -> targets -> physics ->
 state -> rewards -> terminations -> resets -> observations), then the pieces ``step`` calls.
-Arrays are numpy float64 on the hot path; the rsl-rl boundary converts to float32 torch tensors.
+The step path (state, rewards, terminations, observations) runs on NumPy float64 arrays on the
+native backend and on torch tensors on the simulator's device on the Warp backend (the same
+functions, :mod:`atros_wbc.arrays`); resets, randomization, commands and the curricula run on
+the host with NumPy for both, and read the few per-environment values they need (the base
+pose, the done masks) from the step path. The rsl-rl boundary hands float32 tensors over.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
+from atros_wbc.arrays import constant, is_tensor, like, namespace, to_host
 from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.constants import (
     ACTION_GROUPS,
@@ -131,15 +136,18 @@ class Go2WEnv(VecEnv):
         self._qpos_stand = standing_qpos(model)
         self._kd_nominal = cfg.motor_kd
 
-        # --- buffers --------------------------------------------------------------------------
-        self.episode_length_buf = torch.zeros(n, dtype=torch.long)
+        # --- buffers: the step path's in its namespace (on the device), the others on the host
+        # (the native backend's are all NumPy: ``_dev`` and ``to_host`` pass them through)
+        self._on_device = is_tensor(self.sim.qpos)
+        zeros = lambda *shape, dtype=np.float64: self._dev(np.zeros(shape, dtype))  # noqa: E731
+        self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=self._array_device)
         self.commands = np.zeros((n, 3))
         self.command_progress = 0.0
-        self.actions = np.zeros((n, NUM_JOINTS))
-        self.last_actions = np.zeros((n, NUM_JOINTS))
-        self.last_last_actions = np.zeros((n, NUM_JOINTS))
-        self.dq_prev = np.zeros((n, NUM_JOINTS))
-        self.air_time = np.zeros((n, NUM_LEGS))  # s each wheel has been off the ground
+        self.actions = zeros(n, NUM_JOINTS)
+        self.last_actions = zeros(n, NUM_JOINTS)
+        self.last_last_actions = zeros(n, NUM_JOINTS)
+        self.dq_prev = zeros(n, NUM_JOINTS)
+        self.air_time = zeros(n, NUM_LEGS)  # s each wheel has been off the ground
         self.spawn_xy = np.zeros((n, 2))
         self.push_velocity = np.zeros((n, 3))
         self._push_timer = np.zeros(n, dtype=np.int64)
@@ -152,18 +160,24 @@ class Go2WEnv(VecEnv):
         if self.grid is not None:
             self.terrain_level = np.minimum(self.terrain_level, self.grid.config.num_levels - 1)
         self.domain = Domain.nominal(n)
-        self.history = np.zeros((n, cfg.observations.history_length, POLICY_DIM), np.float32)
-        self._frame = np.zeros((n, POLICY_DIM))
-        self._clean_frame = np.zeros((n, POLICY_DIM))
+        self.history = zeros(n, cfg.observations.history_length, POLICY_DIM, dtype=np.float32)
+        self._frame = zeros(n, POLICY_DIM)
+        self._clean_frame = zeros(n, POLICY_DIM)
         self._critic_slices = term_slices(critic_terms(cfg.observations), POLICY_DIM)
         self._scan_points = height_scan_points(cfg.observations)
         self.episode_sums: dict[str, np.ndarray] = {
-            name: np.zeros(n) for name, w in cfg.rewards.weights.items() if w != 0.0
+            name: zeros(n) for name, w in cfg.rewards.weights.items() if w != 0.0
         }
         self.fault_count = 0  # diverged environments reset since construction
         self._fresh = np.zeros(n, dtype=bool)  # envs whose history must be refilled
         self._riser_start = np.zeros(n, dtype=bool)  # episode began against a riser
         self._log: dict[str, float] = {}
+        # the host buffers the step path reads, as it reads them (device copies on the Warp
+        # backend, refreshed by _mirror; the arrays themselves on the native one)
+        self._commands = self._dev(self.commands)
+        self._push = self._dev(self.push_velocity)
+        self._domain, self._domain_changed = self.domain, True
+        self._base_pos = self._base_quat = np.zeros((n, 0))  # host pose, from _read_state
 
         self._reset_envs(np.arange(n), first=True)
         self._read_state()
@@ -176,19 +190,25 @@ class Go2WEnv(VecEnv):
         return self._obs
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
-        action = np.clip(np.asarray(actions.detach().cpu(), dtype=float), -ACTION_CLIP, ACTION_CLIP)
+        if self._on_device:
+            action = actions.detach().to(self._array_device, torch.float64)
+            action = action.clamp(-ACTION_CLIP, ACTION_CLIP)
+        else:
+            action = np.asarray(actions.detach().cpu(), dtype=float)
+            action = np.clip(action, -ACTION_CLIP, ACTION_CLIP)
+        xp = namespace(action)
         # a non-finite action is a fault of that environment, whatever its actuation delay: it
         # is reset this step and never reaches the motors, the observation or the reward
-        bad_action = ~np.isfinite(action).all(axis=1)
-        action[bad_action] = 0.0
+        bad_action = ~xp.all(xp.isfinite(action), axis=1)
+        action = xp.where(bad_action[:, None], 0.0, action)
         if self.cfg.wheels_braked:
-            action[:, WHEEL_MASK] = 0.0  # velocity target 0 with the brake gain
+            action[:, constant(WHEEL_MASK, action)] = 0.0  # velocity target 0, brake gain
         self.last_last_actions[:] = self.last_actions
         self.last_actions[:] = self.actions
         self.actions[:] = action
         self.dq_prev[:] = self.sim.qvel[:, FLOATING_BASE_NV:]
 
-        diverged = self.sim.step(action_to_ctrl(action), self.domain.delay) | bad_action
+        diverged = self.sim.step(action_to_ctrl(action), self._domain.delay) | bad_action
         self.episode_length_buf += 1
         self._read_state()
         self._follow_ground()
@@ -198,7 +218,7 @@ class Go2WEnv(VecEnv):
         touchdown_air_time = advance_air_time(self.air_time, st.wheel_contact, self.dt)
         inputs = reward_inputs(
             st,
-            self.commands,
+            self._commands,
             self.actions,
             self.last_actions,
             self.last_last_actions,
@@ -208,11 +228,15 @@ class Go2WEnv(VecEnv):
             self.dt,
         )
         reward, terms = compute_rewards(inputs, self.cfg.rewards)
-        reward[diverged] = 0.0
+        reward = xp.where(diverged, 0.0, reward)
         for name, value in terms.items():
-            self.episode_sums[name] += np.where(diverged, 0.0, value)
+            self.episode_sums[name] += xp.where(diverged, 0.0, value)
+        speed_error = xp.linalg.vector_norm(
+            self._commands[:, :2] - st.base_lin_vel_b[:, :2], axis=1
+        )
+        fallen, diverged = to_host(fallen), to_host(diverged)  # the host's resets read them
 
-        time_limit = self.episode_length_buf.numpy() >= self.max_episode_length
+        time_limit = to_host(self.episode_length_buf) >= self.max_episode_length
         out_of_bounds, reached_goal = self._out_of_bounds(), self._reached_goal()
         # a fault truncates the episode; it is not the policy's failure
         time_out = time_limit | out_of_bounds | reached_goal | diverged
@@ -221,8 +245,7 @@ class Go2WEnv(VecEnv):
         if diverged.any():
             self.fault_count += int(diverged.sum())
         self._log["/faults/diverged_resets"] = float(self.fault_count)
-        error = np.linalg.norm(self.commands[:, :2] - st.base_lin_vel_b[:, :2], axis=1)
-        self._log["/tracking/lin_vel_error"] = float(error.mean())
+        self._log["/tracking/lin_vel_error"] = float(to_host(speed_error).mean())
         done_ids = np.flatnonzero(done)
         if done_ids.size:
             self._log["/episode/fall_rate"] = float(fallen[done_ids].mean())
@@ -231,7 +254,7 @@ class Go2WEnv(VecEnv):
         self._advance_timers()
         self._compute_observations()
         extras = {
-            "time_outs": torch.from_numpy(time_out & ~fallen),
+            "time_outs": torch.from_numpy(time_out & ~fallen).to(self.device),
             "log": dict(self._log),
             "terminal": {  # why each environment's episode ended this step (numpy masks)
                 "fell": fallen,
@@ -241,10 +264,9 @@ class Go2WEnv(VecEnv):
                 "diverged": diverged,
             },
         }
-        extras["time_outs"] = extras["time_outs"].to(self.device)
         return (
             self._obs,
-            torch.from_numpy(reward.astype(np.float32)).to(self.device),
+            _as_tensor(reward).to(self.device),
             torch.from_numpy(done).to(self.device),
             extras,
         )
@@ -284,6 +306,15 @@ class Go2WEnv(VecEnv):
         "body_pos",
     )
 
+    _SIM_ARRAYS = (
+        "state",
+        "warmstart",
+        "prev_ctrl",
+        "sensors",
+        "substep_state",
+        "substep_sensors",
+    )
+
     def state_dict(self) -> dict:
         """The environment's complete mutable state (numpy arrays and the RNG state)."""
         sim = self.sim
@@ -291,20 +322,13 @@ class Go2WEnv(VecEnv):
             "num_envs": self.num_envs,
             "terrain_seed": self.cfg.seed,
             "rng": self.rng.bit_generator.state,
-            "buffers": {name: getattr(self, name).copy() for name in self._BUFFERS},
-            "episode_length": self.episode_length_buf.numpy().copy(),
-            "episode_sums": {k: v.copy() for k, v in self.episode_sums.items()},
+            "buffers": {name: np.array(to_host(getattr(self, name))) for name in self._BUFFERS},
+            "episode_length": np.array(to_host(self.episode_length_buf)),
+            "episode_sums": {k: np.array(to_host(v)) for k, v in self.episode_sums.items()},
             "domain": {k: v.copy() for k, v in vars(self.domain).items()},
             "command_progress": self.command_progress,
             "fault_count": self.fault_count,
-            "sim": {
-                "state": sim.state.copy(),
-                "warmstart": sim.warmstart.copy(),
-                "prev_ctrl": sim.prev_ctrl.copy(),
-                "sensors": sim.sensors.copy(),
-                "substep_state": sim.substep_state.copy(),
-                "substep_sensors": sim.substep_sensors.copy(),
-            },
+            "sim": {name: np.array(to_host(getattr(sim, name))) for name in self._SIM_ARRAYS},
             "window_index": None if self.ground.is_plane else self.ground.window_index.copy(),
             "box_center": None if self.ground.is_plane else self.ground.box_center.copy(),
             "obs": {k: v.cpu().numpy().copy() for k, v in self._obs.items()},
@@ -322,18 +346,19 @@ class Go2WEnv(VecEnv):
             )
         self.rng.bit_generator.state = state["rng"]
         for name, value in state["buffers"].items():
-            getattr(self, name)[...] = value
+            _assign(getattr(self, name), value)
         self.episode_length_buf[:] = torch.from_numpy(state["episode_length"])
         # per-episode reward sums (logging only): a fine-tune whose reward terms differ from the
         # checkpoint's keeps the sums of the terms both have and starts the others at zero
         for k, sums in self.episode_sums.items():
-            sums[:] = state["episode_sums"].get(k, 0.0)
+            _assign(sums, state["episode_sums"].get(k, np.zeros(self.num_envs)))
         for k, v in state["domain"].items():
             getattr(self.domain, k)[...] = v
+        self._domain_changed = True
         self.command_progress = state["command_progress"]
         self.fault_count = state["fault_count"]
         for k, v in state["sim"].items():
-            getattr(self.sim, k)[...] = v
+            _assign(getattr(self.sim, k), v)
         for f, values in state["models"].items():
             for model, value in zip(self.sim.models, values, strict=True):
                 getattr(model, f)[...] = value
@@ -349,6 +374,7 @@ class Go2WEnv(VecEnv):
             if self.ground.num_slots:
                 self.ground.recenter_boxes(ids, state["box_center"])
         self._read_state()
+        self._mirror()
         self._obs = TensorDict(
             {k: torch.from_numpy(v.copy()) for k, v in state["obs"].items()},
             batch_size=[self.num_envs],
@@ -382,10 +408,36 @@ class Go2WEnv(VecEnv):
         self._compute_observations()
 
     # =========================================================================================
+    # host <-> step path
+    # =========================================================================================
+    @property
+    def _array_device(self) -> str:
+        """The torch device of the step path's arrays (the CPU for the native backend)."""
+        return str(self.sim.qpos.device) if is_tensor(self.sim.qpos) else "cpu"
+
+    def _dev(self, host: np.ndarray):
+        """A host array as the step path holds it: a copy on the device (Warp backend), the
+        array itself (native backend)."""
+        return like(host, self.sim.qpos)
+
+    def _mirror(self) -> None:
+        """Refresh the step path's copies of the host buffers it reads (commands, the last
+        push; the randomized domain when a reset or a restore changed it): a few small copies
+        per policy step on the Warp backend, nothing on the native one."""
+        if not self._on_device:
+            return
+        self._commands.copy_(torch.from_numpy(self.commands))
+        self._push.copy_(torch.from_numpy(self.push_velocity))
+        if self._domain_changed:
+            self._domain = Domain(**{k: self._dev(v) for k, v in vars(self.domain).items()})
+            self._domain_changed = False
+
+    # =========================================================================================
     # state, terminations
     # =========================================================================================
     def _read_state(self) -> None:
-        """Derive the robot state of every env from the batch's state and sensor rows."""
+        """Derive the robot state of every env from the batch's state and sensor rows (on the
+        batch's device), and the base pose the host reads (``_base_pos``, ``_base_quat``)."""
         sim = self.sim
         self.state = SimState.from_arrays(
             sim.qpos,
@@ -396,10 +448,12 @@ class Go2WEnv(VecEnv):
             self.sensors,
             self.ground,
         )
+        self._base_pos = to_host(self.state.base_pos)
+        self._base_quat = to_host(self.state.base_quat)
 
     def _follow_ground(self) -> None:
         """Move the ground windows after the robots; tell the batch whose models changed."""
-        moved = self.ground.follow(self.state.base_pos[:, :2])
+        moved = self.ground.follow(self._base_pos[:, :2])
         if moved.size:
             self.sim.models_changed(moved)
 
@@ -408,46 +462,52 @@ class Go2WEnv(VecEnv):
             return np.zeros(self.num_envs, dtype=bool)
         x0, x1, y0, y1 = self.ground.terrain.extent
         margin = 1.0
-        x, y = self.state.base_pos[:, 0], self.state.base_pos[:, 1]
+        x, y = self._base_pos[:, 0], self._base_pos[:, 1]
         return (x < x0 + margin) | (x > x1 - margin) | (y < y0 + margin) | (y > y1 - margin)
 
     def _reached_goal(self) -> np.ndarray:
         if self.scenario is None:
             return np.zeros(self.num_envs, dtype=bool)
-        return self.state.base_pos[:, 0] >= self.scenario.goal_x
+        return self._base_pos[:, 0] >= self.scenario.goal_x
 
     # =========================================================================================
     # observations
     # =========================================================================================
     def _compute_observations(self) -> None:
+        self._mirror()
         cfg, st = self.cfg.observations, self.state
-        args = (self.commands, st.base_ang_vel_b, st.gravity_b, st.q, st.dq, self.actions)
+        args = (self._commands, st.base_ang_vel_b, st.gravity_b, st.q, st.dq, self.actions)
         # the "previous action" of the next decision is the action just applied
         policy_frame(self._frame, *args, cfg, self.rng if cfg.noise else None)
         policy_frame(self._clean_frame, *args, cfg, None)
-        self.history[:, :-1] = self.history[:, 1:]
+        if self._on_device:  # (torch refuses overlapping in-place copies)
+            self.history[:, :-1] = self.history[:, 1:].clone()
+        else:
+            self.history[:, :-1] = self.history[:, 1:]
         self.history[:, -1] = self._frame
         if self._fresh.any():  # the first frame of an episode fills the whole history
-            self.history[self._fresh] = self._frame[self._fresh, None, :]
+            fresh = self._dev(self._fresh)
+            first = self._frame[fresh, None, :]
+            self.history[fresh] = first.to(self.history.dtype) if self._on_device else first
             self._fresh[:] = False
         scan = height_scan(st, self.ground, self._scan_points, self.cfg.rewards.base_height_target)
         critic = critic_observation(
             self._clean_frame,
             st,
-            self.domain,
-            self.push_velocity,
+            self._domain,
+            self._push,
             scan,
             cfg,
             self._critic_slices,
             self.cfg.physics_dt,
         )
-        as_tensor = lambda a: torch.from_numpy(a.astype(np.float32, copy=False))  # noqa: E731
+        history = self.history.reshape(self.num_envs, -1)
         self._obs = TensorDict(
             {
-                "policy": as_tensor(self._frame),
-                "history": torch.from_numpy(self.history.reshape(self.num_envs, -1).copy()),
-                "critic": as_tensor(critic),
-                "velocity_target": as_tensor(st.base_lin_vel_b),
+                "policy": _as_tensor(self._frame),
+                "history": history.clone() if self._on_device else torch.from_numpy(history.copy()),
+                "critic": _as_tensor(critic),
+                "velocity_target": _as_tensor(st.base_lin_vel_b),
             },
             batch_size=[self.num_envs],
             device=self.device,
@@ -501,14 +561,14 @@ class Go2WEnv(VecEnv):
         """Yaw-rate commands of the heading-mode environments, from their current yaw."""
         ids = np.flatnonzero(self.heading_mode)
         if ids.size:
-            yaw = yaw_of(self.state.base_quat[ids])
+            yaw = yaw_of(self._base_quat[ids])
             limit = float(np.abs(self._command_ranges()[2]).max())
             self.commands[ids, 2] = heading_rate(self.heading_target[ids], yaw, limit)
 
     def _advance_timers(self) -> None:
         if self.scenario is not None:
-            t = self.episode_length_buf.numpy() * self.dt
-            self.commands[:] = self.scenario.command(t, yaw_of(self.state.base_quat))
+            t = to_host(self.episode_length_buf) * self.dt
+            self.commands[:] = self.scenario.command(t, yaw_of(self._base_quat))
         else:
             self._command_timer -= 1
             self._resample_commands(np.flatnonzero(self._command_timer <= 0))
@@ -524,7 +584,7 @@ class Go2WEnv(VecEnv):
         if ids.size:
             push = np.zeros((ids.size, 3))
             push[:, :2] = self.rng.uniform(-r.push_velocity, r.push_velocity, (ids.size, 2))
-            self.sim.qvel[ids, :3] += push
+            self.sim.qvel[ids, :3] += self._dev(push)
             self.push_velocity[ids] = push
             self._push_timer[ids] = period
 
@@ -561,14 +621,14 @@ class Go2WEnv(VecEnv):
         vel = r.init_base_velocity if r.enabled and not course else 0.0
         qvel[:, 0:6] = self.rng.uniform(-vel, vel, (k, 6))
         self.ground.recenter(env_ids, xy)
-        self.sim.prev_ctrl[env_ids] = action_to_ctrl(np.zeros(NUM_JOINTS))
+        self.sim.prev_ctrl[env_ids] = self._dev(action_to_ctrl(np.zeros(NUM_JOINTS)))
         self.sim.set_state(env_ids, qpos, qvel)
         self.spawn_xy[env_ids] = xy
         # bookkeeping
-        self.episode_length_buf[torch.from_numpy(env_ids)] = 0
+        self.episode_length_buf[torch.from_numpy(env_ids).to(self._array_device)] = 0
         for a in (self.actions, self.last_actions, self.last_last_actions, self.dq_prev):
             a[env_ids] = 0.0
-        self.dq_prev[env_ids] = qvel[:, FLOATING_BASE_NV:]
+        self.dq_prev[env_ids] = self._dev(qvel[:, FLOATING_BASE_NV:])
         self.air_time[env_ids] = 0.0
         for sums in self.episode_sums.values():
             sums[env_ids] = 0.0
@@ -696,7 +756,7 @@ class Go2WEnv(VecEnv):
     def _update_curriculum(self, env_ids: np.ndarray) -> None:
         if self.grid is None or not self.cfg.curriculum.enabled:
             return
-        distance = np.linalg.norm(self.state.base_pos[env_ids, :2] - self.spawn_xy[env_ids], axis=1)
+        distance = np.linalg.norm(self._base_pos[env_ids, :2] - self.spawn_xy[env_ids], axis=1)
         promote = self.cfg.curriculum.promote_distance
         if promote is None:
             promote = self.grid.config.tile_size / 2
@@ -715,19 +775,21 @@ class Go2WEnv(VecEnv):
         c = self.cfg.commands
         weight = self.cfg.rewards.weights.get("tracking_lin_vel", 0.0)
         if c.curriculum and weight > 0 and "tracking_lin_vel" in self.episode_sums:
-            mean = self.episode_sums["tracking_lin_vel"][env_ids].mean() / self.cfg.episode_length_s
+            sums = to_host(self.episode_sums["tracking_lin_vel"][env_ids])
+            mean = sums.mean() / self.cfg.episode_length_s
             if mean > c.curriculum_threshold * weight:
                 self.command_progress = min(1.0, self.command_progress + c.curriculum_step)
 
     def _log_episodes(self, env_ids: np.ndarray) -> None:
         for name, sums in self.episode_sums.items():
             self._log[f"/episode_reward/{name}"] = float(
-                sums[env_ids].mean() / self.cfg.episode_length_s
+                to_host(sums[env_ids]).mean() / self.cfg.episode_length_s
             )
         self._log["/curriculum/terrain_level"] = float(self.terrain_level.mean())
         self._log["/curriculum/command_progress"] = self.command_progress
 
     def _randomize(self, env_ids: np.ndarray) -> None:
+        self._domain_changed = True
         randomize(
             [self.sim.models[i] for i in env_ids],
             env_ids,
@@ -751,10 +813,11 @@ class Go2WEnv(VecEnv):
 def fell(state: SimState, t: TerminationConfig) -> np.ndarray:
     """``(N,)`` falls: trunk tilted past the limit, too low, trunk on the ground, or a joint
     spinning beyond any physical speed."""
+    xp = namespace(state.q)
     tilted = -state.gravity_b[:, 2] < np.cos(np.radians(t.max_tilt_deg))
     low = state.base_height < t.min_base_height
-    trunk = state.collisions[:, 0] if t.base_contact else np.zeros(len(state.q), dtype=bool)
-    spinning = np.abs(state.dq).max(axis=1) > t.max_joint_velocity
+    trunk = state.collisions[:, 0] if t.base_contact else xp.zeros_like(low)
+    spinning = xp.max(xp.abs(state.dq), axis=1) > t.max_joint_velocity
     return tilted | low | trunk | spinning
 
 
@@ -802,11 +865,31 @@ def reward_inputs(
 def wheel_spread(state: SimState) -> np.ndarray:
     """``(N,)`` m: the front pair's wheel centres ahead of the rear pair's, along the trunk's
     heading (its yaw) in the horizontal plane."""
+    xp = namespace(state.wheel_pos)
     yaw = yaw_of(state.base_quat)
-    pairs = state.wheel_pos[:, FRONT_LEGS, :2].mean(axis=1) - state.wheel_pos[
-        :, ~FRONT_LEGS, :2
-    ].mean(axis=1)
-    return pairs[:, 0] * np.cos(yaw) + pairs[:, 1] * np.sin(yaw)
+    front, rear = constant(FRONT_LEGS, yaw), constant(_REAR_LEGS, yaw)
+    pairs = xp.mean(state.wheel_pos[:, front, :2], axis=1) - xp.mean(
+        state.wheel_pos[:, rear, :2], axis=1
+    )
+    return pairs[:, 0] * xp.cos(yaw) + pairs[:, 1] * xp.sin(yaw)
+
+
+_REAR_LEGS = ~FRONT_LEGS
+
+
+def _as_tensor(values) -> torch.Tensor:
+    """A step-path array as the float32 tensor rsl-rl reads (on its device)."""
+    if is_tensor(values):
+        return values.to(torch.float32)
+    return torch.from_numpy(values.astype(np.float32, copy=False))
+
+
+def _assign(target, value: np.ndarray) -> None:
+    """Write the host array ``value`` into the step-path array ``target`` in place."""
+    if is_tensor(target):
+        target.copy_(torch.as_tensor(value))
+    else:
+        target[...] = value
 
 
 def _quat_from_rpy(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from atros_wbc.arrays import is_tensor, namespace
 from atros_wbc.sim.boxes import Boxes, pool_size
 from atros_wbc.sim.scene import BOX_RGBA, GROUND_RGBA, TERRAIN_BASE_THICKNESS, add_flat_ground
 from atros_wbc.sim.terrain import Terrain
@@ -144,9 +145,10 @@ class Ground:
 
     # --- queries --------------------------------------------------------------------------
     def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """World ground height [m] at ``x, y`` [m] (any equal shapes), as MuJoCo's geometry."""
+        """World ground height [m] at ``x, y`` [m] (any equal shapes), as MuJoCo's geometry;
+        torch tensors are answered on their device."""
         if self.terrain is None:
-            return np.zeros(np.shape(x))
+            return namespace(x).zeros_like(x) if is_tensor(x) else np.zeros(np.shape(x))
         return self.terrain.height_at(x, y)
 
     # --- windows --------------------------------------------------------------------------

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from atros_wbc.arrays import Array, constant, like, namespace
 from atros_wbc.robot.constants import DEFAULT_JOINT_POS, NUM_JOINTS, WHEEL_MASK
 from atros_wbc.robot.state import quat_rotate_inverse, yaw_of
 from atros_wbc.sim.config import ObservationConfig
@@ -85,20 +86,23 @@ def policy_frame(
     config: ObservationConfig,
     rng: np.random.Generator | None = None,
 ) -> np.ndarray:
-    """Fill ``out (N, 57)`` with the policy observation; uniform noise when ``rng`` is given."""
+    """Fill ``out (N, 57)`` with the policy observation; uniform noise when ``rng`` is given
+    (drawn on the host, so that both backends draw the same numbers from one generator, and
+    copied to the device for tensors)."""
     n = len(out)
 
-    def noisy(x: np.ndarray, amplitude: float) -> np.ndarray:
+    def noisy(x: Array, amplitude: float) -> Array:
         if rng is None or amplitude == 0.0:
             return x
-        return x + rng.uniform(-amplitude, amplitude, size=x.shape)
+        return x + like(rng.uniform(-amplitude, amplitude, size=tuple(x.shape)), x)
 
     s = POLICY_SLICES
-    out[:, s["command"]] = command * np.asarray(config.command_scale)
+    out[:, s["command"]] = command * like(np.asarray(config.command_scale), command)
     out[:, s["base_ang_vel"]] = noisy(ang_vel_b, config.ang_vel_noise) * config.ang_vel_scale
     out[:, s["projected_gravity"]] = noisy(gravity_b, config.gravity_noise)
-    joint_pos = noisy(q - DEFAULT_JOINT_POS, config.joint_pos_noise) * config.joint_pos_scale
-    joint_pos[:, WHEEL_MASK] = 0.0  # a continuous wheel's angle carries no information
+    joint_pos = q - constant(DEFAULT_JOINT_POS, q)
+    joint_pos = noisy(joint_pos, config.joint_pos_noise) * config.joint_pos_scale
+    joint_pos[:, constant(WHEEL_MASK, q)] = 0.0  # a continuous wheel's angle: no information
     out[:, s["joint_pos"]] = joint_pos
     out[:, s["joint_vel"]] = noisy(dq, config.joint_vel_noise) * config.joint_vel_scale
     out[:, s["last_action"]] = last_action
@@ -117,13 +121,15 @@ def height_scan(
 ) -> np.ndarray:
     """``(N, P)`` ground below the base at the scan ``points (P, 2)`` (yaw-aligned base frame):
     base height above the ground there minus ``nominal_height``, clipped to +-1 m."""
+    xp = namespace(state.base_pos)
     yaw = yaw_of(state.base_quat)
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    c, s = xp.cos(yaw)[:, None], xp.sin(yaw)[:, None]
+    points = constant(points, state.base_pos)
     px, py = points[:, 0], points[:, 1]
     wx = state.base_pos[:, :1] + c * px - s * py
     wy = state.base_pos[:, 1:2] + s * px + c * py
     rel = state.base_pos[:, 2:3] - ground.height_at(wx, wy)
-    return np.clip(rel - nominal_height, -1.0, 1.0)
+    return xp.clip(rel - nominal_height, -1.0, 1.0)
 
 
 def critic_observation(
@@ -138,8 +144,12 @@ def critic_observation(
 ) -> np.ndarray:
     """``(N, 57 + privileged)``: the noise-free policy frame, then :func:`critic_terms`
     (``push_velocity``: the world-frame velocity change [m/s] of the last push, rotated into
-    the body frame here)."""
-    out = np.empty((len(clean_frame), max(s.stop for s in slices.values())), dtype=np.float32)
+    the body frame here). NumPy arrays, or tensors on one device (``domain``'s included)."""
+    xp, shape = namespace(clean_frame), (len(clean_frame), max(s.stop for s in slices.values()))
+    if xp is np:
+        out = np.empty(shape, dtype=np.float32)
+    else:
+        out = xp.empty(shape, dtype=xp.float32, device=clean_frame.device)
     out[:, :POLICY_DIM] = clean_frame
     out[:, slices["base_lin_vel"]] = state.base_lin_vel_b * config.lin_vel_scale
     out[:, slices["wheel_contact"]] = state.wheel_contact

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from atros_wbc.arrays import Array, constant, dot3, namespace
 from atros_wbc.robot.constants import FRONT_LEGS, JOINT_RANGE, LEG_IDS, WHEEL_IDS, WHEEL_RADIUS
 from atros_wbc.sim.config import RewardConfig
 
@@ -54,191 +55,228 @@ class RewardInputs:
     dt: float  # policy period [s]
 
 
-RewardFn = Callable[[RewardInputs, RewardConfig], np.ndarray]
+_c = constant
+_REAR_LEGS = ~FRONT_LEGS
+_LEG_MID = (JOINT_RANGE[LEG_IDS, 0] + JOINT_RANGE[LEG_IDS, 1]) / 2  # rad
+_LEG_HALF_RANGE = (JOINT_RANGE[LEG_IDS, 1] - JOINT_RANGE[LEG_IDS, 0]) / 2  # rad
+
+RewardFn = Callable[[RewardInputs, RewardConfig], Array]
 
 
-def _lin_vel_error_sq(s: RewardInputs) -> np.ndarray:
+def _lin_vel_error_sq(s: RewardInputs) -> Array:
     """``(N,)`` squared horizontal velocity error [(m/s)^2], command minus base, body frame."""
-    return np.sum((s.command[:, :2] - s.base_lin_vel_b[:, :2]) ** 2, axis=1)
+    xp = namespace(s.q)
+    return xp.sum((s.command[:, :2] - s.base_lin_vel_b[:, :2]) ** 2, axis=1)
 
 
-def tracking_lin_vel(s: RewardInputs, c: RewardConfig) -> np.ndarray:
-    return np.exp(-_lin_vel_error_sq(s) / c.tracking_sigma)
+def tracking_lin_vel(s: RewardInputs, c: RewardConfig) -> Array:
+    xp = namespace(s.q)
+    return xp.exp(-_lin_vel_error_sq(s) / c.tracking_sigma)
 
 
-def tracking_lin_vel_fine(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def tracking_lin_vel_fine(s: RewardInputs, c: RewardConfig) -> Array:
     """``tracking_lin_vel`` with the narrower ``tracking_fine_sigma``: steep near zero error,
     where the wide kernel is flat (0.1 m/s slow costs 4 % of it at sigma 0.25, 18 % of this one
     at 0.05), and ~0 at the large errors of a hard climb, which it leaves to the wide kernel."""
-    return np.exp(-_lin_vel_error_sq(s) / c.tracking_fine_sigma)
+    xp = namespace(s.q)
+    return xp.exp(-_lin_vel_error_sq(s) / c.tracking_fine_sigma)
 
 
-def tracking_ang_vel(s: RewardInputs, c: RewardConfig) -> np.ndarray:
-    return np.exp(-((s.command[:, 2] - s.base_ang_vel_b[:, 2]) ** 2) / c.tracking_sigma)
+def tracking_ang_vel(s: RewardInputs, c: RewardConfig) -> Array:
+    xp = namespace(s.q)
+    return xp.exp(-((s.command[:, 2] - s.base_ang_vel_b[:, 2]) ** 2) / c.tracking_sigma)
 
 
-def lin_vel_z(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def lin_vel_z(s: RewardInputs, c: RewardConfig) -> Array:
     return s.base_lin_vel_b[:, 2] ** 2
 
 
-def ang_vel_xy(s: RewardInputs, c: RewardConfig) -> np.ndarray:
-    return np.sum(s.base_ang_vel_b[:, :2] ** 2, axis=1)
+def ang_vel_xy(s: RewardInputs, c: RewardConfig) -> Array:
+    xp = namespace(s.q)
+    return xp.sum(s.base_ang_vel_b[:, :2] ** 2, axis=1)
 
 
-def orientation(s: RewardInputs, c: RewardConfig) -> np.ndarray:
-    return np.sum(s.projected_gravity[:, :2] ** 2, axis=1)
+def orientation(s: RewardInputs, c: RewardConfig) -> Array:
+    xp = namespace(s.q)
+    return xp.sum(s.projected_gravity[:, :2] ** 2, axis=1)
 
 
-def base_height(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def base_height(s: RewardInputs, c: RewardConfig) -> Array:
     return (s.base_height - c.base_height_target) ** 2
 
 
-def joint_acc(s: RewardInputs, c: RewardConfig) -> np.ndarray:
-    acc = (s.dq[:, LEG_IDS] - s.dq_prev[:, LEG_IDS]) / s.dt
-    return np.sum(acc**2, axis=1)
+def joint_acc(s: RewardInputs, c: RewardConfig) -> Array:
+    xp = namespace(s.q)
+    acc = (s.dq[:, _c(LEG_IDS, s.q)] - s.dq_prev[:, _c(LEG_IDS, s.q)]) / s.dt
+    return xp.sum(acc**2, axis=1)
 
 
-def joint_torques(s: RewardInputs, c: RewardConfig) -> np.ndarray:
-    return np.sum(s.tau[:, LEG_IDS] ** 2, axis=1)
+def joint_torques(s: RewardInputs, c: RewardConfig) -> Array:
+    xp = namespace(s.q)
+    return xp.sum(s.tau[:, _c(LEG_IDS, s.q)] ** 2, axis=1)
 
 
-def action_rate(s: RewardInputs, c: RewardConfig) -> np.ndarray:
-    return np.sum((s.action - s.last_action) ** 2, axis=1)
+def action_rate(s: RewardInputs, c: RewardConfig) -> Array:
+    xp = namespace(s.q)
+    return xp.sum((s.action - s.last_action) ** 2, axis=1)
 
 
-def action_smoothness(s: RewardInputs, c: RewardConfig) -> np.ndarray:
-    return np.sum((s.action - 2.0 * s.last_action + s.last_last_action) ** 2, axis=1)
+def action_smoothness(s: RewardInputs, c: RewardConfig) -> Array:
+    xp = namespace(s.q)
+    return xp.sum((s.action - 2.0 * s.last_action + s.last_last_action) ** 2, axis=1)
 
 
-def collision(s: RewardInputs, c: RewardConfig) -> np.ndarray:
-    return s.collisions.sum(axis=1).astype(float)
+def collision(s: RewardInputs, c: RewardConfig) -> Array:
+    xp = namespace(s.q)
+    return xp.astype(xp.sum(s.collisions, axis=1), xp.float64)
 
 
-def foot_clearance(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def foot_clearance(s: RewardInputs, c: RewardConfig) -> Array:
     """Swinging (airborne) wheels: squared height error times horizontal wheel speed."""
-    speed = np.linalg.norm(s.wheel_vel[:, :, :2], axis=2)
+    xp = namespace(s.q)
+    speed = xp.linalg.vector_norm(s.wheel_vel[:, :, :2], axis=2)
     err = (s.wheel_clearance - c.foot_clearance_target) ** 2
-    return np.sum(np.where(s.wheel_contact, 0.0, err * speed), axis=1)
+    return xp.sum(xp.where(s.wheel_contact, 0.0, err * speed), axis=1)
 
 
-def _commanded_to_move(s: RewardInputs) -> np.ndarray:
+def _commanded_to_move(s: RewardInputs) -> Array:
     """``(N,)`` a horizontal command above 0.1 m/s is given (stepping terms pay only then)."""
-    return np.linalg.norm(s.command[:, :2], axis=1) > 0.1
+    xp = namespace(s.q)
+    return xp.linalg.vector_norm(s.command[:, :2], axis=1) > 0.1
 
 
-def feet_air_time(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def feet_air_time(s: RewardInputs, c: RewardConfig) -> Array:
     """Steps: at each touchdown, the swing's air time [s] up to ``air_time_target``, while a
     horizontal command is given. (legged_gym pays ``t_air - target``, which charges the short
     first steps that exploration produces; a braked-wheel Go2W trained with it stood still.)"""
-    steps = np.minimum(s.touchdown_air_time, c.air_time_target)
-    return np.sum(steps, axis=1) * _commanded_to_move(s)
+    xp = namespace(s.q)
+    steps = xp.minimum(s.touchdown_air_time, c.air_time_target)
+    return xp.sum(steps, axis=1) * _commanded_to_move(s)
 
 
-def trot_contact(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def trot_contact(s: RewardInputs, c: RewardConfig) -> Array:
     """1 while exactly one diagonal pair (FR+RL or FL+RR) touches the ground and a horizontal
     command is given: a trot's contact pattern, without a gait clock."""
+    xp = namespace(s.q)
     fr, fl, rr, rl = (s.wheel_contact[:, i] for i in range(4))
     trot = (fr == rl) & (fl == rr) & (fr != fl)
-    return (trot & _commanded_to_move(s)).astype(float)
+    return xp.astype(trot & _commanded_to_move(s), xp.float64)
 
 
-def stance_slip(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def stance_slip(s: RewardInputs, c: RewardConfig) -> Array:
     """Squared horizontal speed of touching wheels [m^2/s^2]: sliding, when they are braked."""
-    speed2 = np.sum(s.wheel_vel[:, :, :2] ** 2, axis=2)
-    return np.sum(np.where(s.wheel_contact, speed2, 0.0), axis=1)
+    xp = namespace(s.q)
+    speed2 = xp.sum(s.wheel_vel[:, :, :2] ** 2, axis=2)
+    return xp.sum(xp.where(s.wheel_contact, speed2, 0.0), axis=1)
 
 
-def wheel_stumble(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def wheel_stumble(s: RewardInputs, c: RewardConfig) -> Array:
     """Count of wheels pushed mostly horizontally by the ground, ``|F_xy| > stumble_ratio *
     |F_z|`` (net contact force, world frame): a tyre rammed into a riser or block face without
     the traction that would lift it (legged_gym's ``feet_stumble``, threshold 5 there)."""
+    xp = namespace(s.q)
     force = s.wheel_force_w
-    horizontal = np.linalg.norm(force[:, :, :2], axis=2)
-    return np.sum(horizontal > c.stumble_ratio * np.abs(force[:, :, 2]), axis=1).astype(float)
+    horizontal = xp.linalg.vector_norm(force[:, :, :2], axis=2)
+    return xp.astype(
+        xp.sum(horizontal > c.stumble_ratio * xp.abs(force[:, :, 2]), axis=1), xp.float64
+    )
 
 
-def riser_lift(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def riser_lift(s: RewardInputs, c: RewardConfig) -> Array:
     """Wheels lifted at a riser: for each wheel with ground at least ``riser_min_height``
     higher within reach (``SimState.wheel_riser``, from the terrain: privileged), the share of
     that riser its tyre bottom has cleared, in [0, 1], while a horizontal command is given.
     Rolling wheels climb steps up to about their radius; higher risers need a leg lifted, which
     a blind robot exploring with Gaussian noise rarely finds on its own. 0 on flat ground, on
     treads away from a riser and going down (the ground near a wheel is then not higher)."""
-    return np.sum(_riser_cleared(s, c), axis=1) * _commanded_to_move(s)
+    xp = namespace(s.q)
+    return xp.sum(_riser_cleared(s, c), axis=1) * _commanded_to_move(s)
 
 
-def _riser_cleared(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def _riser_cleared(s: RewardInputs, c: RewardConfig) -> Array:
     """``(N, 4)`` share in [0, 1] of the riser within reach that each tyre bottom has cleared;
     0 for wheels with no riser higher than ``riser_min_height`` near them."""
+    xp = namespace(s.q)
     riser = s.wheel_riser
     near = riser > c.riser_min_height
-    cleared = np.clip(s.wheel_clearance / np.where(near, riser, 1.0), 0.0, 1.0)
-    return np.where(near, cleared, 0.0)
+    cleared = xp.clip(s.wheel_clearance / xp.where(near, riser, 1.0), 0.0, 1.0)
+    return xp.where(near, cleared, 0.0)
 
 
-def riser_lift_trailing(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def riser_lift_trailing(s: RewardInputs, c: RewardConfig) -> Array:
     """:func:`riser_lift` of the trailing pair only: the rear wheels while the command drives
     forwards (``vx > 0``, body frame), the front wheels while it drives backwards. The trailing
     pair meets each riser with the leading pair already up and the weight on itself; on box
     stairs the shipped policies lift the leading pair and leave the trailing one against the
     last riser, so this term pays for that lift on its own weight."""
+    xp = namespace(s.q)
     forward = s.command[:, :1] > 0.0
-    trailing = np.where(forward, ~FRONT_LEGS, FRONT_LEGS)
-    cleared = np.where(trailing, _riser_cleared(s, c), 0.0)
-    return np.sum(cleared, axis=1) * _commanded_to_move(s)
+    trailing = xp.where(forward, _c(_REAR_LEGS, s.q), _c(FRONT_LEGS, s.q))
+    cleared = xp.where(trailing, _riser_cleared(s, c), 0.0)
+    return xp.sum(cleared, axis=1) * _commanded_to_move(s)
 
 
-def wheel_spread(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def wheel_spread(s: RewardInputs, c: RewardConfig) -> Array:
     """Squared excess [m^2] of the front-to-rear wheel distance over ``max_wheel_spread``:
     legs stretched apart. Box-stair policies stall at the top riser in that posture (the leading
     pair driven on over the landing, the trailing pair's wheels spinning against the riser, 0.64
     m apart: ``evaluate_policy``'s ``stall_wheelbase_m``), from which a rear leg cannot lift."""
-    return np.clip(s.wheel_spread - c.max_wheel_spread, 0.0, None) ** 2
+    xp = namespace(s.q)
+    return xp.clip(s.wheel_spread - c.max_wheel_spread, 0.0, None) ** 2
 
 
-def joint_limits(s: RewardInputs, c: RewardConfig) -> np.ndarray:
-    low, high = JOINT_RANGE[LEG_IDS, 0], JOINT_RANGE[LEG_IDS, 1]
-    mid, half = (low + high) / 2, (high - low) / 2 * c.soft_joint_limit
-    q = s.q[:, LEG_IDS]
-    return np.sum(np.clip(np.abs(q - mid) - half, 0.0, None), axis=1)
+def joint_limits(s: RewardInputs, c: RewardConfig) -> Array:
+    xp = namespace(s.q)
+    half = _c(_LEG_HALF_RANGE, s.q) * c.soft_joint_limit
+    q = s.q[:, _c(LEG_IDS, s.q)]
+    mid = _c(_LEG_MID, s.q)
+    return xp.sum(xp.clip(xp.abs(q - mid) - half, 0.0, None), axis=1)
 
 
-def wheel_lateral_slip(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def wheel_lateral_slip(s: RewardInputs, c: RewardConfig) -> Array:
     """Squared velocity of touching wheels along their axles (sideways skidding) [m^2/s^2]."""
-    lateral = np.einsum("nwk,nwk->nw", s.wheel_vel, s.wheel_axle)
-    return np.sum(np.where(s.wheel_contact, lateral**2, 0.0), axis=1)
+    xp = namespace(s.q)
+    lateral = dot3(s.wheel_vel, s.wheel_axle)
+    return xp.sum(xp.where(s.wheel_contact, lateral**2, 0.0), axis=1)
 
 
-def wheel_acc(s: RewardInputs, c: RewardConfig) -> np.ndarray:
-    acc = (s.dq[:, WHEEL_IDS] - s.dq_prev[:, WHEEL_IDS]) / s.dt
-    return np.sum(acc**2, axis=1)
+def wheel_acc(s: RewardInputs, c: RewardConfig) -> Array:
+    xp = namespace(s.q)
+    acc = (s.dq[:, _c(WHEEL_IDS, s.q)] - s.dq_prev[:, _c(WHEEL_IDS, s.q)]) / s.dt
+    return xp.sum(acc**2, axis=1)
 
 
-def energy_legs(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def _joint_sum(values: Array, ids: np.ndarray) -> Array:
+    """``(N,)`` sum of ``values (N, 16)`` over the joints ``ids`` (model order)."""
+    return namespace(values).sum(values[:, _c(ids, values)], axis=1)
+
+
+def energy_legs(s: RewardInputs, c: RewardConfig) -> Array:
     """Mechanical power of the 12 leg motors, sum |tau * dq| [W] (mean over the policy step)."""
-    return np.sum(s.mech_power[:, LEG_IDS], axis=1)
+    return _joint_sum(s.mech_power, LEG_IDS)
 
 
-def energy_wheels(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def energy_wheels(s: RewardInputs, c: RewardConfig) -> Array:
     """Mechanical power of the 4 wheel motors, sum |tau * dq| [W]."""
-    return np.sum(s.mech_power[:, WHEEL_IDS], axis=1)
+    return _joint_sum(s.mech_power, WHEEL_IDS)
 
 
-def electrical_legs(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def electrical_legs(s: RewardInputs, c: RewardConfig) -> Array:
     """Electrical power the 12 leg motors draw [W]: mechanical power plus copper loss
     (``alpha tau^2``), generation clipped per joint, from the one motor model of
     :mod:`atros_wbc.energy.motors` (mean over the policy step). Holding torque costs here even
     where it does no work."""
-    return np.sum(s.elec_power[:, LEG_IDS], axis=1)
+    return _joint_sum(s.elec_power, LEG_IDS)
 
 
-def electrical_wheels(s: RewardInputs, c: RewardConfig) -> np.ndarray:
+def electrical_wheels(s: RewardInputs, c: RewardConfig) -> Array:
     """Electrical power the 4 wheel motors draw [W] (as :func:`electrical_legs`)."""
-    return np.sum(s.elec_power[:, WHEEL_IDS], axis=1)
+    return _joint_sum(s.elec_power, WHEEL_IDS)
 
 
-def termination(s: RewardInputs, c: RewardConfig) -> np.ndarray:
-    return s.terminated.astype(float)
+def termination(s: RewardInputs, c: RewardConfig) -> Array:
+    xp = namespace(s.q)
+    return xp.astype(s.terminated, xp.float64)
 
 
 REWARD_TERMS: dict[str, RewardFn] = {
@@ -276,32 +314,37 @@ REWARD_TERMS: dict[str, RewardFn] = {
 }
 
 
-def compute_rewards(
-    s: RewardInputs, config: RewardConfig
-) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def compute_rewards(s: RewardInputs, config: RewardConfig) -> tuple[Array, dict[str, Array]]:
     """Total reward ``(N,)`` and each weighted term ``{name: (N,)}`` (terms with weight 0 are
     skipped). Weighted terms are scaled by the policy period when ``config.scale_by_dt``."""
+    xp = namespace(s.q)
     scale = s.dt if config.scale_by_dt else 1.0
     terms = {
         name: weight * scale * REWARD_TERMS[name](s, config)
         for name, weight in config.weights.items()
         if weight != 0.0
     }
-    total = np.sum(list(terms.values()), axis=0) if terms else np.zeros(len(s.q))
+    if not terms:
+        total = xp.zeros_like(s.q[:, 0])
+    elif xp is np:
+        total = np.sum(list(terms.values()), axis=0)
+    else:
+        total = xp.sum(xp.stack(list(terms.values())), axis=0)
     if config.only_positive:
-        total = np.clip(total, 0.0, None)
+        total = xp.clip(total, 0.0, None)
     return total, terms
 
 
-def advance_air_time(air_time: np.ndarray, contact: np.ndarray, dt: float) -> np.ndarray:
+def advance_air_time(air_time: Array, contact: Array, dt: float) -> Array:
     """Advance the wheels' air timers ``(N, 4)`` [s] in place by one policy period ``dt``;
     returns the air time of the wheels that touched down this step (0 for the others)."""
+    xp = namespace(air_time)
     air_time += dt
-    touchdown = np.where(contact & (air_time > dt), air_time, 0.0)
+    touchdown = xp.where(contact & (air_time > dt), air_time, 0.0)
     air_time[contact] = 0.0
     return touchdown
 
 
-def wheel_clearance(wheel_z: np.ndarray, ground_z: np.ndarray) -> np.ndarray:
+def wheel_clearance(wheel_z: Array, ground_z: Array) -> Array:
     """Tyre bottom above the ground [m] from wheel-centre and ground heights ``(N, 4)``."""
     return wheel_z - WHEEL_RADIUS - ground_z

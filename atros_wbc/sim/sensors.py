@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from atros_wbc.arrays import is_tensor
 from atros_wbc.robot.constants import ACTUATOR_NAMES, BASE_BODY_NAME, LEGS, WHEEL_BODY_NAMES
 
 COLLISION_BODIES: tuple[str, ...] = (
@@ -77,7 +78,9 @@ class SensorLayout:
 
     def wheels_touching(self, sensordata: np.ndarray) -> np.ndarray:
         """``(..., 4)`` bool, each wheel in contact, from ``sensordata (..., S)``."""
-        contact = np.asarray(sensordata)[..., self.wheel_contact]
+        contact = (sensordata if is_tensor(sensordata) else np.asarray(sensordata))[
+            ..., self.wheel_contact
+        ]
         return contact.reshape(*contact.shape[:-1], 4, 4)[..., 0] > 0
 
     @classmethod

@@ -1,5 +1,7 @@
 """The robot quantities observations, rewards and terminations read, derived once per step from
-MuJoCo states and sensor rows (batched: every array has a leading environment axis ``N``)."""
+MuJoCo states and sensor rows (batched: every array has a leading environment axis ``N``).
+NumPy arrays on the native backend, torch tensors on the simulator's device on the Warp backend
+(:mod:`atros_wbc.arrays`)."""
 
 from __future__ import annotations
 
@@ -7,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from atros_wbc.arrays import constant, namespace
 from atros_wbc.energy.motors import DEFAULT_MOTORS
 from atros_wbc.robot.state import quat_rotate_inverse
 from atros_wbc.robot.views import (
@@ -69,6 +72,7 @@ class SimState:
     ) -> SimState:
         """From ``qpos (N, nq)``, ``qvel (N, nv)``, ``sensors (N, S)`` after the last physics
         step and the per-physics-step ``substep_sensors (N, D, S)``, ``substep_qvel (N, D, nv)``."""
+        xp = namespace(qpos)
         pos, quat = base_pos(qpos), base_quat(qpos)
         wheel_pos = sensors[:, layout.wheel_pos].reshape(-1, 4, 3)
         contact = sensors[:, layout.wheel_contact].reshape(-1, 4, 4)
@@ -76,8 +80,8 @@ class SimState:
         substep_dq = joint_vel(substep_qvel)
         ground_base = ground.height_at(pos[:, 0], pos[:, 1])
         ground_wheels = ground.height_at(wheel_pos[..., 0], wheel_pos[..., 1])
-        ring = wheel_pos[..., None, :2] + _RING  # (N, 4, 8, 2)
-        ground_ring = ground.height_at(ring[..., 0], ring[..., 1]).max(axis=2)
+        ring = wheel_pos[..., None, :2] + constant(_RING, qpos)  # (N, 4, 8, 2)
+        ground_ring = xp.max(ground.height_at(ring[..., 0], ring[..., 1]), axis=2)
         return cls(
             base_pos=pos,
             base_quat=quat,
@@ -87,16 +91,16 @@ class SimState:
             q=joint_pos(qpos),
             dq=joint_vel(qvel),
             tau=sensors[:, layout.torque],
-            mech_power=np.abs(torque * substep_dq).mean(axis=1),
-            elec_power=DEFAULT_MOTORS.joint_bus_power(torque, substep_dq).mean(axis=1),
+            mech_power=xp.mean(xp.abs(torque * substep_dq), axis=1),
+            elec_power=xp.mean(DEFAULT_MOTORS.joint_bus_power(torque, substep_dq), axis=1),
             wheel_pos=wheel_pos,
             wheel_vel=sensors[:, layout.wheel_vel].reshape(-1, 4, 3),
             wheel_axle=sensors[:, layout.wheel_axle].reshape(-1, 4, 3),
             wheel_contact=layout.wheels_touching(sensors),
-            wheel_force=np.linalg.norm(contact[:, :, 1:], axis=2),
+            wheel_force=xp.linalg.vector_norm(contact[:, :, 1:], axis=2),
             wheel_force_w=contact[:, :, 1:],
             collisions=sensors[:, layout.collision] > 0,
             base_height=pos[:, 2] - ground_base,
             wheel_clearance=wheel_clearance(wheel_pos[..., 2], ground_wheels),
-            wheel_riser=np.maximum(ground_ring - ground_wheels, 0.0),
+            wheel_riser=xp.maximum(ground_ring - ground_wheels, 0.0),
         )

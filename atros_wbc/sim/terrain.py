@@ -17,8 +17,9 @@ from functools import cached_property
 
 import numpy as np
 
+from atros_wbc.arrays import Array, is_tensor, namespace
 from atros_wbc.robot.constants import GRAVITY, WHEEL_RADIUS
-from atros_wbc.sim.boxes import Boxes, terraces
+from atros_wbc.sim.boxes import Boxes, raster_top, terraces
 
 
 @dataclass(frozen=True)
@@ -60,20 +61,31 @@ class HeightMap:
         surface: each cell is split into two triangles along the diagonal from sample
         ``(ix, iy)`` to ``(ix + 1, iy + 1)`` and the height is linear on each. Points outside
         the map take the height of the nearest border point."""
-        ny, nx = self.heights.shape
-        fx = np.clip((np.asarray(x) - self.origin[0]) / self.resolution, 0.0, nx - 1.000001)
-        fy = np.clip((np.asarray(y) - self.origin[1]) / self.resolution, 0.0, ny - 1.000001)
-        ix = fx.astype(np.intp)
-        iy = fy.astype(np.intp)
-        tx = fx - ix
-        ty = fy - iy
-        h = self.heights
-        h00, h11 = h[iy, ix], h[iy + 1, ix + 1]
-        lower = tx >= ty  # the triangle (00, 10, 11)
-        side = np.where(lower, h[iy, ix + 1], h[iy + 1, ix])
-        a = np.where(lower, tx, ty)
-        b = np.where(lower, ty, tx)
-        return h00 + a * (side - h00) + b * (h11 - side)
+        return surface_height(self.heights, self.origin, self.resolution, x, y)
+
+
+def surface_height(
+    heights: Array, origin: tuple[float, float], resolution: float, x: Array, y: Array
+) -> Array:
+    """:meth:`HeightMap.height_at` of the samples ``heights (ny, nx)`` [m]: NumPy arrays, or
+    torch tensors on one device (``x, y`` and ``heights`` alike)."""
+    xp = namespace(heights, x)
+    if xp is np:
+        x, y = np.asarray(x), np.asarray(y)
+    ny, nx = heights.shape
+    fx = xp.clip((x - origin[0]) / resolution, 0.0, nx - 1.000001)
+    fy = xp.clip((y - origin[1]) / resolution, 0.0, ny - 1.000001)
+    ix = xp.astype(fx, xp.int64)
+    iy = xp.astype(fy, xp.int64)
+    tx = fx - ix
+    ty = fy - iy
+    h = heights
+    h00, h11 = h[iy, ix], h[iy + 1, ix + 1]
+    lower = tx >= ty  # the triangle (00, 10, 11)
+    side = xp.where(lower, h[iy, ix + 1], h[iy + 1, ix])
+    a = xp.where(lower, tx, ty)
+    b = xp.where(lower, ty, tx)
+    return h00 + a * (side - h00) + b * (h11 - side)
 
 
 def flat_heightmap(
@@ -102,10 +114,13 @@ class Terrain:
         return self.heightmap.extent
 
     def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Ground height [m] at world points ``x, y`` (any equal shapes).
+        """Ground height [m] at world points ``x, y`` (any equal shapes; torch tensors are
+        answered on their device by :meth:`on_device`'s copy).
 
         Inside a cell of :attr:`_resolved` the answer is one lookup; on cell edges, off the
         boxes and where the height field may rise above them, it is the full query."""
+        if is_tensor(x):
+            return self.on_device(x.device).height_at(x, y)
         if len(self.boxes) == 0:
             return self.heightmap.height_at(x, y)
         resolved = self._resolved
@@ -129,6 +144,14 @@ class Terrain:
 
     def _full_height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return np.maximum(self.heightmap.height_at(x, y), self.boxes.top_at(x, y))
+
+    def on_device(self, device) -> DeviceTerrain:
+        """This terrain's height query on a torch ``device`` (built once per device)."""
+        copies = self.__dict__.setdefault("_device_copies", {})
+        key = str(device)
+        if key not in copies:
+            copies[key] = DeviceTerrain.of(self, device)
+        return copies[key]
 
     @cached_property
     def _resolved(self) -> tuple[np.ndarray, np.ndarray, float] | None:
@@ -207,6 +230,51 @@ BOX_TERRAINS: tuple[str, ...] = ("flat", "stairs_up", "stairs_down", "curbs")
 
 STEP_TERRAINS: tuple[str, ...] = ("stairs_up", "stairs_down", "curbs")
 """The terrain types with vertical risers (``CommandConfig.stair_speed`` applies on them)."""
+
+
+@dataclass(frozen=True, eq=False)
+class DeviceTerrain:
+    """A :class:`Terrain`'s height query on a torch device: the height-map samples and the
+    boxes (their exact top raster, or the boxes themselves for small sets) as tensors there.
+    :meth:`height_at` is the terrain's full query (height map and boxes, the higher), which
+    :meth:`Terrain.height_at`'s cell shortcut equals."""
+
+    heights: Array  # (ny, nx) [m]
+    origin: tuple[float, float]
+    resolution: float
+    raster: tuple[Array, tuple[float, float], float] | None  # box tops per cell
+    boxes: tuple[Array, Array, Array] | None  # lo (k, 2), hi (k, 2), top (k,), no raster
+
+    @classmethod
+    def of(cls, terrain: Terrain, device) -> DeviceTerrain:
+        import torch
+
+        on = lambda a: torch.as_tensor(np.asarray(a), device=device)  # noqa: E731
+        hm, boxes = terrain.heightmap, terrain.boxes
+        raster = brute = None
+        if len(boxes):
+            if boxes._raster is not None:
+                tops, origin, res = boxes._raster
+                raster = (on(tops), tuple(float(v) for v in origin), float(res))
+            else:
+                brute = (on(boxes.lo), on(boxes.hi), on(boxes.top))
+        origin = (float(hm.origin[0]), float(hm.origin[1]))
+        return cls(on(hm.heights), origin, float(hm.resolution), raster, brute)
+
+    def height_at(self, x: Array, y: Array) -> Array:
+        """Ground height [m] at world points ``x, y`` (tensors of equal shapes, this device)."""
+        h = surface_height(self.heights, self.origin, self.resolution, x, y)
+        if self.raster is not None:
+            tops, origin, res = self.raster
+            return namespace(h).maximum(h, raster_top(tops, origin, res, x, y))
+        if self.boxes is not None:
+            lo, hi, top = self.boxes
+            inside = (x[..., None] >= lo[:, 0]) & (x[..., None] <= hi[:, 0])
+            inside &= (y[..., None] >= lo[:, 1]) & (y[..., None] <= hi[:, 1])
+            xp = namespace(h)
+            tops = xp.max(xp.where(inside, top, -np.inf), axis=-1)
+            return xp.maximum(h, tops)
+        return h
 
 
 def terrain_type_index(name: str) -> int:

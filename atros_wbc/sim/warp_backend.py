@@ -7,11 +7,13 @@ native backend: :class:`~atros_wbc.sim.env.Go2WEnv` keeps its host ``MjModel`` p
 randomization and the ground windows keep writing into them, and the observations, rewards,
 terminations and curriculum read the same :class:`~atros_wbc.sim.sim_state.SimState` rows.
 
-Per policy step the batch crosses between host and device once each way: the state rows,
-warm starts, per-world model fields that changed (resets, re-posed box pools) and the
-``(N, decimation, nu)`` targets go up; the ``decimation`` physics steps run on the device with
-the per-substep states and sensors gathered there (torch views of the Warp arrays); the
-``(N, decimation, state + sensors)`` block comes back down.
+The batch's arrays (:attr:`~WarpSim.state`, :attr:`~WarpSim.sensors`, the per-substep
+blocks, warm starts, previous targets) are float64 torch tensors on the device with the native
+layout, and :class:`~atros_wbc.sim.env.Go2WEnv` computes its state, rewards, terminations and
+observations from them there (:mod:`atros_wbc.arrays`). Per policy step only the per-world
+model fields that changed (resets, re-posed box pools) and the reset rows (state, and sensors
+from a host forward pass) go up; the ``decimation`` physics steps run on the device, the
+per-substep states and sensors gathered there (torch views of the Warp arrays).
 
 Ground. Per-world model fields (``body_pos``, ``geom_pos``, ``geom_size``, ``geom_aabb``,
 ``geom_rbound``, friction, solref, masses, gains) carry each environment's box pool and
@@ -31,7 +33,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from atros_wbc.sim.batch import BatchedSim
+from atros_wbc.sim.batch import FULLPHYSICS, BatchedSim, _state_offset
 from atros_wbc.sim.ground import GROUND_NAME, Ground
 
 WORLD_FIELDS: tuple[str, ...] = (
@@ -166,8 +168,8 @@ class WarpSim(BatchedSim):
     :func:`shared_ground_spec`); ``keep``: per field of :data:`WORLD_FIELDS`, a boolean mask
     of the entries (same shape as the field) whose device values are never overwritten from
     the host models (the whole-map height field's pose and extent).
-    The host arrays (:attr:`state`, :attr:`sensors`, :attr:`substep_state`, ...) have the
-    native backend's layout and meaning."""
+    The batch's arrays (:attr:`state`, :attr:`sensors`, :attr:`substep_state`, ...) have the
+    native backend's layout and meaning, as float64 tensors on the device."""
 
     def __init__(
         self,
@@ -224,11 +226,25 @@ class WarpSim(BatchedSim):
         self.naconmax, self.njmax = options.contacts_per_world * n, options.constraints_per_world
         self.overflow_count = 0  # policy steps whose shared contact pool overflowed
         self._fields = {name: view(getattr(self._m, name)) for name in WORLD_FIELDS}
+        # the batch's arrays (BatchedSim's layout and meaning) as float64 tensors on the device
+        on = lambda a: torch.as_tensor(a, device=self._tdevice).clone()  # noqa: E731
+        self.state, self.warmstart = on(self.state), on(self.warmstart)
+        self.prev_ctrl, self.sensors = on(self.prev_ctrl), on(self.sensors)
+        self.substep_state, self.substep_sensors = on(self.substep_state), on(self.substep_sensors)
         nstate = self.state.shape[1]
-        self._dev_out = torch.zeros(
-            (n, decimation, nstate + model.nsensordata), dtype=torch.float64, device=self._tdevice
+        q0 = _state_offset(model, mujoco.mjtState.mjSTATE_QPOS)
+        v0 = _state_offset(model, mujoco.mjtState.mjSTATE_QVEL)
+        self._q0, self._v0 = q0, v0
+        self.time, self.qpos, self.qvel = (
+            self.state[:, 0],
+            self.state[:, q0 : q0 + self.nq],
+            self.state[:, v0 : v0 + self.nv],
         )
+        self.substep_qvel = self.substep_state[:, :, v0 : v0 + self.nv]
+        self._substep = torch.arange(decimation, device=self._tdevice)[None, :, None]
+        self._qpos0 = torch.as_tensor(model.qpos0, device=self._tdevice)
         self._nstate = nstate
+        del self._control  # the controls are assembled on the device
 
     # --- host -> device ---------------------------------------------------------------------
     def models_changed(self, env_ids: np.ndarray) -> None:
@@ -237,8 +253,29 @@ class WarpSim(BatchedSim):
         self._dirty[np.atleast_1d(env_ids)] = True
 
     def set_state(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        super().set_state(env_ids, qpos, qvel)
-        self.models_changed(env_ids)  # a reset re-randomizes and recentres the ground first
+        """As :meth:`BatchedSim.set_state`: ``qpos (k, nq)``, ``qvel (k, nv)`` (host arrays)
+        written into the device rows ``env_ids``, time 0, no warm start, and those rows'
+        sensors from a forward pass of their host models (with their ``prev_ctrl``); their
+        per-world model fields go up before the next step (a reset re-randomizes and
+        recentres the ground first)."""
+        torch = self._torch
+        ids = np.atleast_1d(env_ids)
+        rows = np.zeros((ids.size, self._nstate))
+        rows[:, self._q0 : self._q0 + self.nq] = qpos
+        rows[:, self._v0 : self._v0 + self.nv] = qvel
+        ctrl = self.prev_ctrl[torch.from_numpy(ids).to(self._tdevice)].cpu().numpy()
+        sensors = np.empty((ids.size, self.sensors.shape[1]))
+        data = self._scratch
+        for i, env in enumerate(ids):
+            mujoco.mj_setState(self.models[env], data, rows[i], FULLPHYSICS)
+            data.ctrl[:] = ctrl[i]
+            mujoco.mj_forward(self.models[env], data)
+            sensors[i] = data.sensordata
+        index = torch.from_numpy(ids).to(self._tdevice)
+        self.state[index] = torch.from_numpy(rows).to(self._tdevice)
+        self.warmstart[index] = 0.0
+        self.sensors[index] = torch.from_numpy(sensors).to(self._tdevice)
+        self.models_changed(ids)
 
     def _upload_models(self) -> None:
         ids = np.flatnonzero(self._dirty)
@@ -264,26 +301,25 @@ class WarpSim(BatchedSim):
         self._dirty[:] = False
 
     # --- stepping ---------------------------------------------------------------------------
-    def step(self, ctrl: np.ndarray, delay: np.ndarray) -> np.ndarray:
-        """As :meth:`BatchedSim.step`, on the device."""
+    def step(self, ctrl, delay):
+        """As :meth:`BatchedSim.step`, on the device: ``ctrl (N, nu)`` and ``delay (N,)``
+        tensors on it; returns the diverged mask there. Only the changed per-world model
+        fields come from the host (and one number back: the contact pool's peak)."""
         torch, wp = self._torch, self._wp
         held = self._substep < delay[:, None, None]
-        np.copyto(self._control, ctrl[:, None, :])
-        np.copyto(self._control, self.prev_ctrl[:, None, :], where=held)
-        start_time = self.time.copy()
-        bad_input = ~np.isfinite(self.state).all(axis=1)
-        if bad_input.any():
-            self.state[bad_input] = 0.0
-            self.warmstart[bad_input] = 0.0
-            self.qpos[bad_input] = self.models[0].qpos0
+        control = torch.where(held, self.prev_ctrl[:, None, :], ctrl[:, None, :])
+        start_time = self.time.clone()
+        bad_input = ~torch.isfinite(self.state).all(dim=1)
+        # never hand NaN to MuJoCo Warp (masked writes: no host round trip)
+        self.state.copy_(torch.where(bad_input[:, None], 0.0, self.state))
+        self.warmstart.copy_(torch.where(bad_input[:, None], 0.0, self.warmstart))
+        self.qpos.copy_(torch.where(bad_input[:, None], self._qpos0, self.qpos))
         self._upload_models()
-        dev = self._tdevice
-        self._time.copy_(torch.from_numpy(self.time).to(dev))
-        self._qpos.copy_(torch.from_numpy(self.qpos).to(dev))
-        self._qvel.copy_(torch.from_numpy(self.qvel).to(dev))
-        self._qacc_warmstart.copy_(torch.from_numpy(self.warmstart).to(dev))
-        control = torch.from_numpy(self._control).to(dev)
-        out, ns, nq = self._dev_out, self._nstate, self.nq
+        self._time.copy_(self.time)
+        self._qpos.copy_(self.qpos)
+        self._qvel.copy_(self.qvel)
+        self._qacc_warmstart.copy_(self.warmstart)
+        q0, v0, nq, nv = self._q0, self._v0, self.nq, self.nv
         self._sync_torch()
         peak_nefc = torch.zeros_like(self._nefc)
         peak_nacon = torch.zeros_like(self._nacon)
@@ -296,37 +332,36 @@ class WarpSim(BatchedSim):
                 else:
                     wp.capture_launch(self._graph)
                 wp.synchronize_device(self.device)
-                out[:, k, 0] = self._time
-                out[:, k, 1 : 1 + nq] = self._qpos
-                out[:, k, 1 + nq : ns] = self._qvel
-                out[:, k, ns:] = self._sensordata
+                out = self.substep_state[:, k]
+                out[:, 0] = self._time
+                out[:, q0 : q0 + nq] = self._qpos
+                out[:, v0 : v0 + nv] = self._qvel
+                self.substep_sensors[:, k] = self._sensordata
                 torch.maximum(peak_nefc, self._nefc, out=peak_nefc)
                 torch.maximum(peak_nacon, self._nacon, out=peak_nacon)
-        host = out.cpu().numpy()
         # constraint rows or contacts beyond the allocation were dropped: those worlds' steps
         # are not MuJoCo's, so they count as diverged (a world's rows; the shared contact pool:
         # every world, which the sizes make rare)
-        overflow = peak_nefc.cpu().numpy() > self.njmax
-        if int(peak_nacon.cpu()[0]) > self.naconmax:
+        overflow = peak_nefc > self.njmax
+        contacts = int(peak_nacon.max())
+        if contacts > self.naconmax:
             self.overflow_count += 1
             warnings.warn(
-                f"MuJoCo Warp contact pool overflow ({int(peak_nacon.cpu()[0])} contacts > "
+                f"MuJoCo Warp contact pool overflow ({contacts} contacts > "
                 f"{self.naconmax}): every world is reset; raise WarpOptions.contacts_per_world",
                 RuntimeWarning,
                 stacklevel=2,
             )
-            overflow[:] = True
-        self.substep_state[...] = host[..., :ns]
-        self.substep_sensors[...] = host[..., ns:]
-        np.copyto(self.state, self.substep_state[:, -1])
-        np.copyto(self.sensors, self.substep_sensors[:, -1])
-        np.copyto(self.prev_ctrl, ctrl)
+            overflow = torch.ones_like(overflow)
+        self.state.copy_(self.substep_state[:, -1])
+        self.sensors.copy_(self.substep_sensors[:, -1])
+        self.prev_ctrl.copy_(ctrl)
         if self.decimation > 1:
-            np.subtract(self.substep_qvel[:, -1], self.substep_qvel[:, -2], out=self.warmstart)
+            torch.sub(self.substep_qvel[:, -1], self.substep_qvel[:, -2], out=self.warmstart)
             self.warmstart /= self.dt
         expected = start_time + self.decimation * self.dt
-        stalled = np.abs(self.time - expected) > 0.5 * self.dt
-        return bad_input | stalled | overflow | ~np.isfinite(self.state).all(axis=1)
+        stalled = torch.abs(self.time - expected) > 0.5 * self.dt
+        return bad_input | stalled | overflow | ~torch.isfinite(self.state).all(dim=1)
 
     def _sync_torch(self) -> None:
         if self._tdevice.type == "cuda":

@@ -14,11 +14,15 @@ cached in ~/.cache/warp afterwards), hence ``slow``.
 
 from __future__ import annotations
 
+import warnings
+
 import mujoco
 import numpy as np
 import pytest
 import torch
+from torch.overrides import TorchFunctionMode
 
+from atros_wbc.arrays import is_tensor
 from atros_wbc.sim import make_env
 from atros_wbc.sim.ground import GROUND_NAME
 from atros_wbc.sim.observations import POLICY_DIM, critic_terms, term_slices
@@ -191,7 +195,8 @@ def test_warp_height_field_contacts_lie_on_the_native_ones():
         for e in range(2):
             model = env.sim.models[e]
             data = mujoco.MjData(model)
-            mujoco.mj_setState(model, data, env.sim.state[e], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+            state = env.sim.state[e].numpy()
+            mujoco.mj_setState(model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
             mujoco.mj_forward(model, data)
             native = np.array([c.pos for c in data.contact]).reshape(-1, 3)
             for pair in {tuple(g) for g in geom[world == e]}:
@@ -219,3 +224,94 @@ def test_warp_on_a_height_field_stays_near_native_within_the_episode():
     assert error["policy"] < GRASS_POLICY_OBS
     assert error["velocity_target"] < GRASS_VELOCITY
     assert error["reward"] < GRASS_REWARD
+
+
+@pytest.mark.slow
+def test_the_warp_step_path_reads_back_only_the_pose_and_the_masks(monkeypatch):
+    """On the Warp backend the state, rewards, terminations and observations are computed from
+    tensors on the device: in a step without resets the host reads back at most 7 numbers a
+    world (the base pose, the done masks, the contact pool's peak), never the
+    ``(N, decimation, state + sensors)`` block the physics produces."""
+    env = make_env(NUM_ENVS, backend="warp", device="cpu", **SETTINGS)
+    zeros = torch.zeros(NUM_ENVS, 16)
+    env.step(zeros)
+    on_device = (env.sim.substep_sensors, env.state.base_pos, env.state.wheel_riser, env.actions)
+    assert all(is_tensor(a) for a in (*on_device, env.history, env.episode_sums["termination"]))
+    block = env.sim.substep_state.numel() + env.sim.substep_sensors.numel()
+    moved: list[int] = []
+    for method in ("cpu", "numpy", "tolist"):
+        real = getattr(torch.Tensor, method)
+
+        def spy(self, *args, _real=real, **kwargs):
+            moved.append(self.numel())
+            return _real(self, *args, **kwargs)
+
+        monkeypatch.setattr(torch.Tensor, method, spy)
+    _, _, done, _ = env.step(zeros)
+    monkeypatch.undo()
+    assert not done.any()
+    assert moved and max(moved) <= 7 * NUM_ENVS < block
+    env.close()
+
+
+def _holds_array(value) -> bool:
+    if isinstance(value, np.ndarray):
+        return True
+    if isinstance(value, (list, tuple)):
+        return any(_holds_array(v) for v in value)
+    if isinstance(value, dict):
+        return any(_holds_array(v) for v in value.values())
+    return False
+
+
+class _HostArraySpy(TorchFunctionMode):
+    """Records every torch operation handed a NumPy array, but for the explicit copies to the
+    device and indexing with host indices (both work on a CUDA device; an arithmetic operation
+    between a host array and a CUDA tensor does not)."""
+
+    ALLOWED = ("as_tensor", "from_numpy", "tensor", "__getitem__", "__setitem__")
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.mixed: list[str] = []
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        name = getattr(func, "__name__", str(func))
+        if name not in self.ALLOWED and (_holds_array(args) or _holds_array(kwargs)):
+            self.mixed.append(name)
+        return func(*args, **kwargs)
+
+
+@pytest.mark.slow
+def test_the_warp_step_path_never_mixes_host_arrays_into_device_operations(monkeypatch):
+    """What the CPU device cannot show by itself: on a CUDA device a NumPy array meeting a
+    device tensor in an operation fails (or silently copies per call). Over 22 steps, the
+    time-out reset of every world at step 20 included, no torch operation receives a host
+    array and NumPy never converts a tensor (``__array__``), so the step path is the same on
+    ``cuda:0``: host values reach it only through explicit copies."""
+    env = make_env(NUM_ENVS, backend="warp", device="cpu", **SETTINGS)
+    zeros = torch.zeros(NUM_ENVS, 16)
+    env.step(zeros)
+    converted: list[int] = []
+    real = torch.Tensor.__array__
+
+    def spy(self, *args, **kwargs):
+        converted.append(self.numel())
+        return real(self, *args, **kwargs)
+
+    spy_mode = _HostArraySpy()
+    with spy_mode:
+        monkeypatch.setattr(torch.Tensor, "__array__", spy)
+        resets = 0
+        for _ in range(22):
+            resets += int(env.step(zeros)[2].sum())
+        monkeypatch.undo()
+    # the probe sees a mix when there is one
+    with _HostArraySpy() as probe, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # NumPy's own deprecation note on the mixed operation
+        _ = torch.ones(2) - np.ones(2)
+    assert probe.mixed
+    assert resets == NUM_ENVS
+    assert spy_mode.mixed == [] and converted == []
+    env.close()

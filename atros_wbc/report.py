@@ -267,12 +267,28 @@ PROTOCOLS: dict[str, Protocol] = {
 """Every protocol by name, in page order."""
 
 
-def _git_commit() -> str:
+REPORT_OUTPUTS = ("results", "docs/results.md")
+"""What the report itself writes (its changes do not make the measured code dirty)."""
+
+
+def git_commit(root: Path = ROOT) -> str:
+    """The short commit of ``root``'s checkout, with ``+dirty`` when tracked files other than
+    the report's own outputs (:data:`REPORT_OUTPUTS`) differ from it: a row measured on
+    uncommitted code says so. ``unknown`` outside a git checkout."""
     try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
-        )
-        return out.stdout.strip() or "unknown"
+        head = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True
+        ).stdout.strip()
+        if not head:
+            return "unknown"
+        excluded = [f":(exclude){path}" for path in REPORT_OUTPUTS]
+        changed = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *excluded],
+            cwd=root,
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+        return f"{head}+dirty" if changed else head
     except OSError:
         return "unknown"
 
@@ -288,7 +304,7 @@ def run_protocol(
     file (same episodes); the other rows stay, each row keeps the commit that measured it."""
     protocol = PROTOCOLS[name]
     n = protocol.episodes if episodes is None else episodes
-    commit = _git_commit()
+    commit = git_commit()
     tables = protocol.run(n, controllers)
     for rows in tables.values():
         for row in rows:

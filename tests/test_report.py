@@ -73,3 +73,31 @@ def test_measuring_some_controllers_again_keeps_the_other_rows(tmp_path):
         assert rows[0]["success_rate"] == 0.123
     with pytest.raises(ValueError, match="holds 1 episodes per row"):
         report.run_protocol("stairs-randomized", 2, results, ("legged",))
+
+
+def test_a_row_measured_on_uncommitted_code_says_so(tmp_path):
+    """The commit stamp of a measured row: the checkout's short commit, ``+dirty`` once a
+    tracked file other than the report's own outputs differs from it."""
+    import subprocess
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    for path in ("atros_wbc/x.py", "results/a.json", "docs/results.md"):
+        (tmp_path / path).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / path).write_text("0\n")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "c")
+    clean = report.git_commit(tmp_path)
+    assert re.fullmatch(r"[0-9a-f]{7,}", clean)
+    (tmp_path / "results/a.json").write_text("1\n")  # the report's own output
+    (tmp_path / "docs/results.md").write_text("1\n")
+    (tmp_path / "notes.txt").write_text("untracked\n")
+    assert report.git_commit(tmp_path) == clean
+    (tmp_path / "atros_wbc/x.py").write_text("1\n")
+    assert report.git_commit(tmp_path) == f"{clean}+dirty"
+    assert report.git_commit(tmp_path / "atros_wbc" / "..") == f"{clean}+dirty"
+    outside = tmp_path.parent / f"{tmp_path.name}-nogit"
+    outside.mkdir()
+    assert report.git_commit(outside) == "unknown"

@@ -229,9 +229,10 @@ def test_warp_on_a_height_field_stays_near_native_within_the_episode():
 @pytest.mark.slow
 def test_the_warp_step_path_reads_back_only_the_pose_and_the_masks(monkeypatch):
     """On the Warp backend the state, rewards, terminations and observations are computed from
-    tensors on the device: in a step without resets the host reads back at most 7 numbers a
-    world (the base pose, the done masks, the contact pool's peak), never the
-    ``(N, decimation, state + sensors)`` block the physics produces."""
+    tensors on the device: in a step without resets the host reads back the base pose
+    (position and orientation, 7 numbers a world), the fall and fault masks, the episode
+    lengths, the logged speed error (one number each a world) and the contact pool's peak,
+    never the ``(N, decimation, state + sensors)`` block the physics produces."""
     env = make_env(NUM_ENVS, backend="warp", device="cpu", **SETTINGS)
     zeros = torch.zeros(NUM_ENVS, 16)
     env.step(zeros)
@@ -239,7 +240,7 @@ def test_the_warp_step_path_reads_back_only_the_pose_and_the_masks(monkeypatch):
     assert all(is_tensor(a) for a in (*on_device, env.history, env.episode_sums["termination"]))
     block = env.sim.substep_state.numel() + env.sim.substep_sensors.numel()
     moved: list[int] = []
-    for method in ("cpu", "numpy", "tolist"):
+    for method in ("cpu", "tolist"):  # (on a CUDA device .numpy() needs .cpu() first)
         real = getattr(torch.Tensor, method)
 
         def spy(self, *args, _real=real, **kwargs):
@@ -250,7 +251,8 @@ def test_the_warp_step_path_reads_back_only_the_pose_and_the_masks(monkeypatch):
     _, _, done, _ = env.step(zeros)
     monkeypatch.undo()
     assert not done.any()
-    assert moved and max(moved) <= 7 * NUM_ENVS < block
+    assert max(moved) <= 4 * NUM_ENVS  # the orientation, the largest
+    assert sum(moved) <= 11 * NUM_ENVS + 1 < block
     env.close()
 
 

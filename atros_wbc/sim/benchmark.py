@@ -357,11 +357,13 @@ def benchmark_warp_sim(
     ``warp_<N>_physics_steps_per_s`` (:meth:`WarpSim.step` alone with constant targets on
     the device), ``warp_<N>_env_steps_per_s`` (the full environment step, randomization and
     pushes on, constant zero actions) and ``warp_<N>_step_path_steps_per_s`` (the same step
-    with the physics removed: :func:`step_path_rate`). One env-step is ``decimation`` (4)
-    physics steps. With ``native_step_path``, also the native backend's step path at the same
-    sizes (NumPy on the host: ``native_<N>_step_path_steps_per_s``) and the ratio
-    ``warp_<N>_step_path_over_native``. ``steps``: calls timed per size (the best third
-    counts), after two untimed steps that compile kernels and settle the robots."""
+    with the physics removed: :func:`step_path_rate`), and the host's microseconds per world
+    for a reset and a moved box window (``warp_<N>_reset_us_per_world``,
+    ``warp_<N>_box_window_us_per_world``: :func:`host_world_costs`). One env-step is
+    ``decimation`` (4) physics steps. With ``native_step_path``, also the native backend's
+    step path at the same sizes (NumPy on the host: ``native_<N>_step_path_steps_per_s``)
+    and the ratio ``warp_<N>_step_path_over_native``. ``steps``: calls timed per size (the
+    best third counts), after two untimed steps that compile kernels and settle the robots."""
     from atros_wbc.sim.warp_backend import require_warp
 
     require_warp()
@@ -426,10 +428,43 @@ def _warp_rates(n: int, steps: int, terrain: str, device: str, seed: int) -> dic
     sim.state.copy_(saved)
     environment = _rate(lambda: _synchronized(env.step(zeros)), steps, n)
     step_path = step_path_rate(env, steps)
+    reset_us, window_us = host_world_costs(env)
     env.close()
     return {
         f"warp_{n}_build_s": build_s,
         f"warp_{n}_physics_steps_per_s": physics,
         f"warp_{n}_env_steps_per_s": environment,
         f"warp_{n}_step_path_steps_per_s": step_path,
+        f"warp_{n}_reset_us_per_world": reset_us,
+        f"warp_{n}_box_window_us_per_world": window_us,
     }
+
+
+def host_world_costs(env: Go2WEnv, worlds: int = 64) -> tuple[float, float]:
+    """The host's time [us] per world for what the step path leaves to it, on ``worlds``
+    worlds spread over the batch: a reset (curriculum, randomization of the host models,
+    spawn, the reset rows' sensors, the upload of their model fields) and a box window moved
+    by 0.5 m (the pool re-posed, uploaded). Each the best of three."""
+    ids = np.unique(np.linspace(0, env.num_envs - 1, worlds).round().astype(np.int64))
+    sim, ground = env.sim, env.ground
+
+    def reset() -> None:
+        env._reset_envs(ids)
+        sim._upload_models()
+
+    def move() -> None:
+        if ground.num_slots:
+            ground.recenter_boxes(ids, ground.box_center[ids] + 0.5)
+            sim.models_changed(ids)
+        sim._upload_models()
+
+    costs = []
+    for fn in (reset, move):
+        best = np.inf
+        for _ in range(3):
+            start = time.perf_counter()
+            fn()
+            _synchronized(None)
+            best = min(best, time.perf_counter() - start)
+        costs.append(best / ids.size * 1e6)
+    return costs[0], costs[1]

@@ -128,6 +128,49 @@ class Boxes:
         return Boxes(lo[keep], hi[keep], self.top[keep], self.bottom[keep], self.group[keep])
 
 
+class BoxBuckets:
+    """The boxes of a set sorted into square cells of side ``cell`` [m] (each box into every
+    cell its closed footprint touches), for the windows of a side below ``cell``: such a
+    window touches at most 2 x 2 cells, so its candidate boxes are the ones of the 2 x 2 block
+    at its lower-left corner's cell (:meth:`candidates`), a few dozen instead of the set."""
+
+    def __init__(self, boxes: Boxes, cell: float) -> None:
+        if not cell > 0:
+            raise ValueError(f"cell must be positive, got {cell}")
+        self.cell = float(cell)
+        self.origin = boxes.lo.min(axis=0) if len(boxes) else np.zeros(2)
+        top = boxes.hi.max(axis=0) if len(boxes) else np.zeros(2)
+        nx, ny = (int(v) for v in np.floor((top - self.origin) / cell) + 1)
+        self.shape = (ny, nx)
+        first, last = self._cell(boxes.lo), self._cell(boxes.hi)
+        members: list[list[int]] = [[] for _ in range(ny * nx)]
+        for i, ((ax, ay), (bx, by)) in enumerate(zip(first, last, strict=True)):
+            for iy in range(ay, by + 1):
+                for ix in range(ax, bx + 1):
+                    members[iy * nx + ix].append(i)
+        blocks = []  # per cell: the ascending union of its 2 x 2 block's members
+        for iy in range(ny):
+            for ix in range(nx):
+                cells = [(y, x) for y in (iy, iy + 1) for x in (ix, ix + 1) if y < ny and x < nx]
+                blocks.append(sorted({b for y, x in cells for b in members[y * nx + x]}))
+        width = max((len(b) for b in blocks), default=0)
+        self._blocks = np.full((ny * nx, max(width, 1)), -1, dtype=np.intp)
+        for c, block in enumerate(blocks):
+            self._blocks[c, : len(block)] = block
+
+    def _cell(self, xy: np.ndarray) -> np.ndarray:
+        """``(k, 2)`` cell indices ``(ix, iy)`` of world points ``xy (k, 2)`` [m], clipped."""
+        index = np.floor((np.asarray(xy, dtype=float) - self.origin) / self.cell).astype(np.intp)
+        return np.clip(index, 0, np.array(self.shape[::-1]) - 1)
+
+    def candidates(self, lower_left: np.ndarray) -> np.ndarray:
+        """``(k, C)`` ascending indices of the boxes that may overlap the windows (of side
+        below :attr:`cell`) whose lower-left corners are ``lower_left (k, 2)`` [m], -1 after
+        the last one: every box that overlaps a window is in its row."""
+        ix, iy = self._cell(lower_left).T
+        return self._blocks[iy * self.shape[1] + ix]
+
+
 def raster_top(tops: Array, origin, res: float, x: Array, y: Array) -> Array:
     """Highest box top [m] over world points ``x, y`` from the exact top raster ``tops (ny,
     nx)`` (cell ``[iy, ix]`` spans ``origin + ([ix, iy], [ix + 1, iy + 1]) * res``), -inf off

@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 
 from atros_wbc.arrays import is_tensor, namespace
-from atros_wbc.sim.boxes import Boxes, pool_size
+from atros_wbc.sim.boxes import BoxBuckets, Boxes, pool_size
 from atros_wbc.sim.scene import BOX_RGBA, GROUND_RGBA, TERRAIN_BASE_THICKNESS, add_flat_ground
 from atros_wbc.sim.terrain import Terrain
 
@@ -66,6 +66,8 @@ class Ground:
             )
         self.box_half = box_window_m / 2
         self.box_recenter_m = box_recenter_m
+        # cells a little wider than the window: a window then touches at most 2 x 2 of them
+        self._buckets = BoxBuckets(self.boxes, 1.05 * box_window_m)
         if terrain is None:
             return
         heightmap = terrain.heightmap
@@ -81,6 +83,9 @@ class Ground:
         lowest = min(self._low, float(self.boxes.bottom.min()) if len(self.boxes) else 0.0)
         self._park_z = lowest - PARK_DEPTH
         self._hidden = self._hidden_samples() if len(self.boxes) else None
+        if self._hidden is not None:  # summed-area table: hidden samples in [0, y) x [0, x)
+            self._hidden_table = np.zeros((ny + 1, nx + 1), dtype=np.int64)
+            self._hidden_table[1:, 1:] = self._hidden.cumsum(axis=0).cumsum(axis=1)
 
     @property
     def is_plane(self) -> bool:
@@ -192,6 +197,10 @@ class Ground:
         ]
         self._bvh = slice(adr, adr + num)
         self._child = child.copy()
+        slots = self.geom_ids(model)[1:]
+        contiguous = np.array_equal(slots, np.arange(slots[0], slots[0] + slots.size))
+        self._pool_geoms = slice(slots[0], slots[-1] + 1) if contiguous else slots
+        self._ground_body = model.body(GROUND_NAME).id
         for m in self._models:  # poses come from geom_pos, never the body's frame alone
             m.geom_sameframe[self.geom_ids(m)[1:]] = 0
 
@@ -220,76 +229,118 @@ class Ground:
 
     def recenter_boxes(self, env_ids: np.ndarray, xy: np.ndarray) -> None:
         """Pose the box pools of ``env_ids`` for the squares of side ``box_window_m`` centred
-        at world ``xy (k, 2)`` [m]; lower the height field where it is hidden there."""
-        h = self.box_half
-        for env, (cx, cy) in zip(np.atleast_1d(env_ids), xy, strict=True):
+        at world ``xy (k, 2)`` [m]; lower the height field where it is hidden there. All
+        windows are computed at once; each model then takes its rows."""
+        env_ids = np.atleast_1d(env_ids)
+        if env_ids.size == 0:
+            return
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        pos, size, aabb, on = self._pool_poses(*self._window_boxes(xy), xy)
+        rbound = np.linalg.norm(size, axis=2)
+        ground_z = np.where(self._hidden_around(xy), self._park_z - self._elevation, self._low)
+        ids, body = self._pool_geoms, self._ground_body
+        for i, env in enumerate(env_ids):
             model = self._models[env]
-            local = self.boxes.overlapping(cx - h, cx + h, cy - h, cy + h)
-            if len(local) > self.num_slots:  # cannot happen for windows up to a tile wide
-                raise RuntimeError(
-                    f"{len(local)} boxes overlap a window; the pool has {self.num_slots}"
-                )
-            self._pose_pool(model, local, (cx, cy))
-            self._place_hfield(model, (cx, cy))
+            model.body_pos[self._pool_body] = 0.0
+            model.geom_pos[ids] = pos[i]
+            model.geom_size[ids] = size[i]
+            model.geom_aabb[ids, :3] = 0.0
+            model.geom_aabb[ids, 3:] = size[i]
+            model.geom_rbound[ids] = rbound[i]
+            model.geom_contype[ids] = on[i]
+            model.geom_conaffinity[ids] = on[i]
+            model.bvh_aabb[self._bvh] = aabb[i]
+            model.body_pos[body, 2] = ground_z[i]
         self.box_center[env_ids] = xy
 
-    def _pose_pool(self, model: mujoco.MjModel, boxes: Boxes, centre) -> None:
-        k = len(boxes)
-        ids = self.geom_ids(model)[1:]
-        slots = self._slot_order
-        order = np.argsort(0.5 * (boxes.lo[:, 0] + boxes.hi[:, 0]), kind="stable")
-        pos = np.empty((self.num_slots, 3))
-        size = np.empty((self.num_slots, 3))
-        used = slots[:k]
-        pos[used, :2] = 0.5 * (boxes.lo + boxes.hi)[order]
-        pos[used, 2] = 0.5 * (boxes.top + boxes.bottom)[order]
-        size[used, :2] = 0.5 * (boxes.hi - boxes.lo)[order]
-        size[used, 2] = 0.5 * (boxes.top - boxes.bottom)[order]
-        parked = slots[k:]
-        pos[parked] = (centre[0], centre[1], self._park_z)
-        size[parked] = 0.01
-        model.body_pos[self._pool_body] = 0.0
-        model.geom_pos[ids] = pos
-        model.geom_size[ids] = size
-        model.geom_aabb[ids, :3] = 0.0
-        model.geom_aabb[ids, 3:] = size
-        model.geom_rbound[ids] = np.linalg.norm(size, axis=1)
-        on = np.zeros(self.num_slots, dtype=np.int32)
-        on[used] = 1
-        model.geom_contype[ids] = on
-        model.geom_conaffinity[ids] = on
-        # refit the mid-phase tree: leaves are the geoms' boxes, parents the union of children
-        aabb = model.bvh_aabb[self._bvh]
-        lo = np.empty((len(aabb), 3))
-        hi = np.empty((len(aabb), 3))
-        leaf_slots = self._leaf_slots
-        lo[self._leaf_nodes] = pos[leaf_slots] - size[leaf_slots]
-        hi[self._leaf_nodes] = pos[leaf_slots] + size[leaf_slots]
-        for nodes in self._internal_by_depth:
-            a, b = self._child[nodes, 0], self._child[nodes, 1]
-            lo[nodes] = np.minimum(lo[a], lo[b])
-            hi[nodes] = np.maximum(hi[a], hi[b])
-        aabb[:, :3] = 0.5 * (lo + hi)
-        aabb[:, 3:] = 0.5 * (hi - lo)
-        model.bvh_aabb[self._bvh] = aabb
+    def _window_boxes(self, centres: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The boxes overlapping the box windows centred at ``centres (k, 2)`` [m], clipped to
+        them, in the set's order, padded to the pool: ``lo``, ``hi`` ``(k, slots, 2)``,
+        ``top``, ``bottom`` ``(k, slots)`` [m] and ``valid (k, slots)``."""
+        h, slots = self.box_half, self.num_slots
+        corner = centres - h
+        candidates = self._buckets.candidates(corner)  # (k, C), ascending, -1 after
+        if candidates.shape[1] < slots:
+            pad = np.full((len(centres), slots - candidates.shape[1]), -1, dtype=np.intp)
+            candidates = np.concatenate([candidates, pad], axis=1)
+        lo = np.maximum(self.boxes.lo[candidates], corner[:, None, :])
+        hi = np.minimum(self.boxes.hi[candidates], (centres + h)[:, None, :])
+        keep = (candidates >= 0) & np.all(hi > lo, axis=2)
+        count = keep.sum(axis=1)
+        if count.max(initial=0) > slots:  # cannot happen for windows up to a tile wide
+            raise RuntimeError(f"{count.max()} boxes overlap a window; the pool has {slots}")
+        first = np.argsort(~keep, axis=1, kind="stable")[:, :slots]  # kept ones, in order
+        index = np.take_along_axis(candidates, first, axis=1)
+        valid = np.arange(slots)[None, :] < count[:, None]
+        return (
+            np.take_along_axis(lo, first[..., None], axis=1),
+            np.take_along_axis(hi, first[..., None], axis=1),
+            self.boxes.top[index],
+            self.boxes.bottom[index],
+            valid,
+        )
 
-    def _place_hfield(self, model: mujoco.MjModel, centre) -> None:
-        """Raise the height field of ``model`` into place, or lower it out of reach where every
-        sample the robot can touch from the box window is hidden under boxes."""
+    def _pool_poses(
+        self,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        top: np.ndarray,
+        bottom: np.ndarray,
+        valid: np.ndarray,
+        centres: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The pools' geoms for the windows' boxes (:meth:`_window_boxes`), all windows at
+        once: ``pos``, ``size`` ``(k, slots, 3)`` [m] (the boxes in the tree's leaf order by
+        x, the unused slots parked below the window's centre ``centres (k, 2)``), the
+        refitted mid-phase tree ``aabb (k, nodes, 6)`` (leaves the geoms' boxes, parents the
+        union of their children) and ``on (k, slots)`` (1 for the posed geoms: they collide)."""
+        k, slots = valid.shape
+        key = np.where(valid, 0.5 * (lo[..., 0] + hi[..., 0]), np.inf)
+        order = np.argsort(key, axis=1, kind="stable")  # x order, the unused slots last
+        rows_pos = np.empty((k, slots, 3))
+        rows_size = np.empty((k, slots, 3))
+        rows_pos[..., :2] = np.take_along_axis(0.5 * (lo + hi), order[..., None], axis=1)
+        rows_pos[..., 2] = np.take_along_axis(0.5 * (top + bottom), order, axis=1)
+        rows_size[..., :2] = np.take_along_axis(0.5 * (hi - lo), order[..., None], axis=1)
+        rows_size[..., 2] = np.take_along_axis(0.5 * (top - bottom), order, axis=1)
+        parked, free = ~valid, slots - valid.sum(axis=1)
+        below = [np.repeat(centres[:, 0], free), np.repeat(centres[:, 1], free)]
+        rows_pos[parked] = np.column_stack([*below, np.full(int(free.sum()), self._park_z)])
+        rows_size[parked] = 0.01
+        pos, size = np.empty_like(rows_pos), np.empty_like(rows_size)
+        pos[:, self._slot_order] = rows_pos  # row j of a window goes to the tree's j-th slot
+        size[:, self._slot_order] = rows_size
+        on = np.zeros((k, slots), dtype=np.int32)
+        on[:, self._slot_order] = valid
+        nodes = self._child.shape[0]
+        node_lo, node_hi = np.empty((k, nodes, 3)), np.empty((k, nodes, 3))
+        leaf = self._leaf_slots
+        node_lo[:, self._leaf_nodes] = pos[:, leaf] - size[:, leaf]
+        node_hi[:, self._leaf_nodes] = pos[:, leaf] + size[:, leaf]
+        for level in self._internal_by_depth:
+            a, b = self._child[level, 0], self._child[level, 1]
+            node_lo[:, level] = np.minimum(node_lo[:, a], node_lo[:, b])
+            node_hi[:, level] = np.maximum(node_hi[:, a], node_hi[:, b])
+        aabb = np.concatenate([0.5 * (node_lo + node_hi), 0.5 * (node_hi - node_lo)], axis=2)
+        return pos, size, aabb, on
+
+    def _hidden_around(self, centres: np.ndarray) -> np.ndarray:
+        """``(k,)`` whether every height-field sample the robot can touch from the box windows
+        centred at ``centres (k, 2)`` [m] is hidden under boxes (the height field is then
+        lowered out of reach), from the hidden samples' summed-area table."""
         hm = self.terrain.heightmap
-        res = hm.resolution
+        res, (ny, nx) = hm.resolution, hm.shape
         reach = self.box_recenter_m + CONTACT_REACH + res
-        ix0, iy0 = (
-            int(np.floor((c - reach - o) / res)) for c, o in zip(centre, hm.origin, strict=True)
-        )
-        ix1, iy1 = (
-            int(np.ceil((c + reach - o) / res)) + 1 for c, o in zip(centre, hm.origin, strict=True)
-        )
-        ny, nx = hm.shape
-        patch = self._hidden[max(iy0, 0) : min(iy1, ny), max(ix0, 0) : min(ix1, nx)]
-        body = model.body(GROUND_NAME).id
-        hidden = patch.size > 0 and bool(patch.all())
-        model.body_pos[body, 2] = self._park_z - self._elevation if hidden else self._low
+        origin = np.asarray(hm.origin, dtype=float)
+        start = np.floor((centres - reach - origin) / res).astype(np.intp)
+        stop = np.ceil((centres + reach - origin) / res).astype(np.intp) + 1
+        x0, y0 = np.minimum(np.maximum(start, 0), [nx, ny]).T
+        x1, y1 = np.minimum(stop[:, 0], nx), np.minimum(stop[:, 1], ny)
+        x1, y1 = np.maximum(x1, x0), np.maximum(y1, y0)
+        table = self._hidden_table
+        count = table[y1, x1] - table[y0, x1] - table[y1, x0] + table[y0, x0]
+        area = (y1 - y0) * (x1 - x0)
+        return (area > 0) & (count == area)
 
     def window_center(self, window_index: np.ndarray | None = None) -> np.ndarray:
         """World ``(N, 2)`` centres [m] of the height-field windows that start at the sample

@@ -2,6 +2,8 @@
 risers are vertical, robots stand on every terrain type, and the re-posed box pool collides as a
 freshly compiled model of the same boxes does."""
 
+import copy
+
 import mujoco
 import numpy as np
 import pytest
@@ -10,7 +12,7 @@ import torch
 from atros_wbc.robot.constants import NUM_JOINTS
 from atros_wbc.robot.model import compile_model, load_robot_spec
 from atros_wbc.sim import make_env
-from atros_wbc.sim.ground import Ground
+from atros_wbc.sim.ground import CONTACT_REACH, Ground
 from atros_wbc.sim.scenarios import STAIR_SCENARIOS, StairGeometry, make_scenario
 from atros_wbc.sim.scene import add_terrain
 from atros_wbc.sim.terrain import (
@@ -222,3 +224,63 @@ def test_one_lookup_height_equals_the_full_query_on_cells_edges_and_height_field
     y[4000:12000] = np.round(y[4000:12000] / 0.05) * 0.05
     np.testing.assert_array_equal(terrain.height_at(x, y), terrain._full_height(x, y))
     assert terrain.height_at(x[0], y[0]) == terrain._full_height(x[:1], y[:1])[0]
+
+
+def test_box_windows_of_many_robots_at_once_equal_each_window_on_its_own():
+    """Re-posing many pools in one call (bucketed candidates, the batched pose and the
+    summed-area test of the hidden height field) gives each model what its window asks for
+    alone: the posed boxes are the set's boxes overlapping the window, clipped, and the height
+    field is lowered exactly where every sample the robot can reach is under boxes. Centres
+    at random, on the buckets' cell edges, on box edges and off the map."""
+    grid = generate_terrain(ALL_TYPES, seed=3)
+    ground = Ground(grid.terrain)
+    spec = load_robot_spec()
+    ground.add_to_spec(spec)
+    model = compile_model(spec, "pd")
+    rng = np.random.default_rng(7)
+    x0, x1, y0, y1 = grid.terrain.extent
+    centres = [
+        np.column_stack([rng.uniform(x0 - 2, x1 + 2, 150), rng.uniform(y0 - 2, y1 + 2, 150)])
+    ]
+    cell, origin = ground._buckets.cell, ground._buckets.origin
+    centres.append(origin + cell * rng.integers(0, 6, (40, 2)) + ground.box_half)  # cell edges
+    edge = ground.boxes.lo[rng.integers(0, len(ground.boxes), 40)] + ground.box_half
+    centres.append(edge)  # a window edge on a box edge: zero overlap, not posed
+    tiles = grid.tile_origins[..., :2].reshape(-1, 2)
+    centres.append(tiles + rng.uniform(-0.3, 0.3, tiles.shape))  # stair, pit and box tiles
+    centres = np.vstack(centres)
+    models = [copy.copy(model) for _ in range(len(centres))]
+    ground.bind(models)
+    ground.recenter_boxes(np.arange(len(centres)), centres)
+    ids = ground.geom_ids(model)[1:]
+    hm, h = grid.terrain.heightmap, ground.box_half
+    lowered = 0
+    for m, (cx, cy) in zip(models, centres, strict=True):
+        local = ground.boxes.overlapping(cx - h, cx + h, cy - h, cy + h)
+        on = m.geom_contype[ids] > 0
+        assert on.sum() == len(local)
+        posed = np.column_stack([m.geom_pos[ids][on], m.geom_size[ids][on]])
+        expected = np.column_stack(
+            [
+                0.5 * (local.lo + local.hi),
+                0.5 * (local.top + local.bottom),
+                0.5 * (local.hi - local.lo),
+                0.5 * (local.top - local.bottom),
+            ]
+        )
+        key = lambda a: a[np.lexsort(a.T[::-1])]  # noqa: E731
+        np.testing.assert_array_equal(key(posed), key(expected))
+        reach = ground.box_recenter_m + CONTACT_REACH + hm.resolution
+        i0, j0 = (
+            int(np.floor((c - reach - o) / hm.resolution))
+            for c, o in zip((cx, cy), hm.origin, strict=True)
+        )
+        i1, j1 = (
+            int(np.ceil((c + reach - o) / hm.resolution)) + 1
+            for c, o in zip((cx, cy), hm.origin, strict=True)
+        )
+        patch = ground._hidden[max(j0, 0) : min(j1, hm.shape[0]), max(i0, 0) : min(i1, hm.shape[1])]
+        hidden = patch.size > 0 and bool(patch.all())
+        assert (m.body_pos[ground._ground_body, 2] < ground._low) == hidden
+        lowered += hidden
+    assert 0 < lowered < len(centres)

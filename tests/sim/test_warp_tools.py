@@ -127,12 +127,22 @@ def test_gpu_burst_rejects_bad_input_before_installing(args, message):
 def test_warp_benchmark_prints_a_rate_per_world_count():
     from atros_wbc.sim.benchmark import benchmark_warp_sim
 
-    result = benchmark_warp_sim((2, 3), steps=3, terrain="stairs_up", device="cpu")
+    result = benchmark_warp_sim(
+        (2, 3), steps=3, terrain="stairs_up", device="cpu", native_step_path=True
+    )
     for n in (2, 3):
-        assert result[f"warp_{n}_physics_steps_per_s"] > 0
-        assert (
-            0 < result[f"warp_{n}_env_steps_per_s"] < 10 * result[f"warp_{n}_physics_steps_per_s"]
+        physics = result[f"warp_{n}_physics_steps_per_s"]
+        assert physics > 0
+        assert 0 < result[f"warp_{n}_env_steps_per_s"] < 10 * physics
+        # without the physics the step is faster than the physics alone on Warp's CPU device
+        assert result[f"warp_{n}_step_path_steps_per_s"] > physics
+        assert result[f"native_{n}_step_path_steps_per_s"] > 0
+        ratio = (
+            result[f"warp_{n}_step_path_steps_per_s"] / result[f"native_{n}_step_path_steps_per_s"]
         )
+        assert result[f"warp_{n}_step_path_over_native"] == pytest.approx(ratio)
+        assert result[f"warp_{n}_reset_us_per_world"] > 0
+        assert result[f"warp_{n}_box_window_us_per_world"] > 0
 
 
 @pytest.mark.slow

@@ -78,9 +78,9 @@ class BatchedSim:
         except Exception:
             pass
 
-    def models_changed(self, env_ids: np.ndarray) -> None:
-        """Note that the models of ``env_ids`` were written to (nothing to do here: the rollout
-        reads the models themselves)."""
+    def models_changed(self, env_ids: np.ndarray, fields: tuple[str, ...] | None = None) -> None:
+        """Note that ``fields`` (default: any) of the models of ``env_ids`` were written to
+        (nothing to do here: the rollout reads the models themselves)."""
 
     def set_state(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Write ``qpos (k, nq)``, ``qvel (k, nv)`` into the rows ``env_ids``; time restarts at 0

@@ -33,6 +33,7 @@ from atros_wbc.robot.constants import NUM_JOINTS
 from atros_wbc.robot.views import base_pos
 from atros_wbc.sim import make_env
 from atros_wbc.sim.env import Go2WEnv
+from atros_wbc.sim.ground import WINDOW_FIELDS
 from atros_wbc.sim.reference_env import SyncVectorEnv
 
 
@@ -455,7 +456,7 @@ def host_world_costs(env: Go2WEnv, worlds: int = 64) -> tuple[float, float]:
     def move() -> None:
         if ground.num_slots:
             ground.recenter_boxes(ids, ground.box_center[ids] + 0.5)
-            sim.models_changed(ids)
+            sim.models_changed(ids, WINDOW_FIELDS)
         sim._upload_models()
 
     costs = []

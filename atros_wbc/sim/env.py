@@ -41,7 +41,7 @@ from atros_wbc.robot.model import (
 from atros_wbc.robot.state import yaw_of
 from atros_wbc.sim.batch import BatchedSim
 from atros_wbc.sim.config import PHYSICS_BACKENDS, EnvConfig, TerminationConfig
-from atros_wbc.sim.ground import Ground
+from atros_wbc.sim.ground import WINDOW_FIELDS, Ground
 from atros_wbc.sim.observations import (
     POLICY_DIM,
     critic_observation,
@@ -455,7 +455,7 @@ class Go2WEnv(VecEnv):
         """Move the ground windows after the robots; tell the batch whose models changed."""
         moved = self.ground.follow(self._base_pos[:, :2])
         if moved.size:
-            self.sim.models_changed(moved)
+            self.sim.models_changed(moved, WINDOW_FIELDS)
 
     def _out_of_bounds(self) -> np.ndarray:
         if self.ground.is_plane:

@@ -41,6 +41,12 @@ and wheels; the Go2W's wheel centres sit about 0.36 m from it); the box window i
 before it leaves this margin."""
 
 
+WINDOW_FIELDS: tuple[str, ...] = ("body_pos", "geom_pos", "geom_size", "geom_aabb", "geom_rbound")
+"""The per-environment ``MjModel`` fields that moving a window (:meth:`Ground.recenter`,
+:meth:`Ground.recenter_boxes`) writes and a batch may keep per world (besides them: the
+window's height-field samples, the pool's collision flags and mid-phase tree)."""
+
+
 class Ground:
     """The plane (``terrain=None``) or a world terrain with per-environment windows."""
 

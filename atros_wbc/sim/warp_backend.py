@@ -193,7 +193,8 @@ class WarpSim(BatchedSim):
         self._keep = {
             name: (mask, getattr(device_model, name)[mask]) for name, mask in (keep or {}).items()
         }
-        self._dirty = np.ones(num_envs, dtype=bool)  # every world's fields go up before step 1
+        # per field, the worlds whose host values go up before the next step (all, at first)
+        self._dirty = {name: np.ones(num_envs, dtype=bool) for name in WORLD_FIELDS}
         self._static_geoms = _static_geoms(device_model)
         self._static_bodies = device_model.geom_bodyid[self._static_geoms]
         n = num_envs
@@ -247,10 +248,13 @@ class WarpSim(BatchedSim):
         del self._control  # the controls are assembled on the device
 
     # --- host -> device ---------------------------------------------------------------------
-    def models_changed(self, env_ids: np.ndarray) -> None:
-        """Mark the host models of ``env_ids`` as changed: their per-world fields are uploaded
-        before the next step."""
-        self._dirty[np.atleast_1d(env_ids)] = True
+    def models_changed(self, env_ids: np.ndarray, fields: tuple[str, ...] | None = None) -> None:
+        """Mark ``fields`` (default: every one of :data:`WORLD_FIELDS`) of the host models of
+        ``env_ids`` as changed: they are uploaded before the next step."""
+        ids = np.atleast_1d(env_ids)
+        for name in WORLD_FIELDS if fields is None else fields:
+            if name in self._dirty:
+                self._dirty[name][ids] = True
 
     def set_state(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """As :meth:`BatchedSim.set_state`: ``qpos (k, nq)``, ``qvel (k, nv)`` (host arrays)
@@ -277,28 +281,39 @@ class WarpSim(BatchedSim):
         self.sensors[index] = torch.from_numpy(sensors).to(self._tdevice)
         self.models_changed(ids)
 
+    def _host_rows(self, name: str, ids: np.ndarray) -> np.ndarray:
+        """Field ``name`` of the host models ``ids``, stacked, with the device's own values
+        where :attr:`_keep` holds them (the whole-map height field's pose and extent)."""
+        host = np.stack([getattr(self.models[i], name) for i in ids])
+        if name in self._keep:
+            mask, value = self._keep[name]
+            host[:, mask] = value
+        return host
+
     def _upload_models(self) -> None:
-        ids = np.flatnonzero(self._dirty)
-        if ids.size == 0:
-            return
         torch = self._torch
-        index = torch.from_numpy(ids).to(self._tdevice)
-        hosts = {}
+        to_device = lambda ids: torch.from_numpy(ids).to(self._tdevice)  # noqa: E731
         for name, dev in self._fields.items():
-            host = np.stack([getattr(self.models[i], name) for i in ids])
-            if name in self._keep:
-                mask, value = self._keep[name]
-                host[:, mask] = value
-            hosts[name] = host
-            dev[index] = torch.from_numpy(host.reshape((ids.size, *dev.shape[1:]))).to(dev)
+            ids = np.flatnonzero(self._dirty[name])
+            if ids.size:
+                host = self._host_rows(name, ids).reshape((ids.size, *dev.shape[1:]))
+                dev[to_device(ids)] = torch.from_numpy(host).to(dev)
         # MuJoCo Warp poses world-welded geoms once, when the Data is made: pose the moved
         # ground geoms here (their bodies hang from the world, unrotated, as the geoms do)
-        geoms = self._static_geoms
-        xpos = hosts["body_pos"][:, self._static_bodies] + hosts["geom_pos"][:, geoms]
-        rows = self._geom_xpos[index]
-        rows[:, torch.from_numpy(geoms)] = torch.from_numpy(xpos).to(rows)
-        self._geom_xpos[index] = rows
-        self._dirty[:] = False
+        moved = np.flatnonzero(self._dirty["body_pos"] | self._dirty["geom_pos"])
+        if moved.size:
+            geoms = self._static_geoms
+            body_pos, geom_pos = (
+                self._host_rows("body_pos", moved),
+                self._host_rows("geom_pos", moved),
+            )
+            xpos = body_pos[:, self._static_bodies] + geom_pos[:, geoms]
+            index = to_device(moved)
+            rows = self._geom_xpos[index]
+            rows[:, torch.from_numpy(geoms)] = torch.from_numpy(xpos).to(rows)
+            self._geom_xpos[index] = rows
+        for dirty in self._dirty.values():
+            dirty[:] = False
 
     # --- stepping ---------------------------------------------------------------------------
     def step(self, ctrl, delay):

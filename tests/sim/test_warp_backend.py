@@ -24,7 +24,7 @@ from torch.overrides import TorchFunctionMode
 
 from atros_wbc.arrays import is_tensor
 from atros_wbc.sim import make_env
-from atros_wbc.sim.ground import GROUND_NAME
+from atros_wbc.sim.ground import GROUND_NAME, WINDOW_FIELDS
 from atros_wbc.sim.observations import POLICY_DIM, critic_terms, term_slices
 from atros_wbc.sim.warp_backend import WORLD_FIELDS
 
@@ -316,4 +316,38 @@ def test_the_warp_step_path_never_mixes_host_arrays_into_device_operations(monke
     assert probe.mixed
     assert resets == NUM_ENVS
     assert spy_mode.mixed == [] and converted == []
+    env.close()
+
+
+@pytest.mark.slow
+def test_a_moved_box_window_reaches_the_device():
+    """Moving a world's box window uploads just the window's fields (``WINDOW_FIELDS``) of
+    that world, and with them the world positions of its ground geoms: afterwards every
+    per-world field on the device equals the host models again, and the re-posed pool geoms
+    sit where the host put them."""
+    env = make_env(2, backend="warp", device="cpu", **SETTINGS)
+    env.step(torch.zeros(2, 16))
+    sim, ground = env.sim, env.ground
+    before = {name: sim._fields[name].numpy().copy() for name in WORLD_FIELDS}
+    moved = np.array([1])
+    ground.recenter_boxes(moved, ground.box_center[moved] + 0.5)
+    sim.models_changed(moved, WINDOW_FIELDS)
+    assert [n for n, d in sim._dirty.items() if d.any()] == [
+        n for n in WORLD_FIELDS if n in WINDOW_FIELDS
+    ]
+    sim._upload_models()
+    both = np.arange(2)
+    changed = set()
+    for name in WORLD_FIELDS:
+        device = sim._fields[name].numpy()
+        host = sim._host_rows(name, both).reshape(device.shape)
+        np.testing.assert_allclose(device, host, rtol=1e-6, atol=1e-6, err_msg=name)
+        if not np.array_equal(device, before[name]):
+            changed.add(name)
+    assert changed and changed <= set(WINDOW_FIELDS)
+    np.testing.assert_array_equal(sim._fields["geom_pos"].numpy()[0], before["geom_pos"][0])
+    pool = ground.geom_ids(sim.models[1])[1:]
+    model = sim.models[1]
+    expected = model.body_pos[model.geom_bodyid[pool]] + model.geom_pos[pool]
+    np.testing.assert_allclose(sim._geom_xpos.numpy()[1][pool], expected, atol=1e-6)
     env.close()

@@ -31,7 +31,9 @@ MODEL_PATH = ASSETS_DIR / "go2w" / "go2w.xml"
 LEGS: tuple[str, ...] = ("FR", "FL", "RR", "RL")
 """Leg prefixes in model order (equal to the hardware order of the legs)."""
 FRONT_LEGS: np.ndarray = np.array([leg.startswith("F") for leg in LEGS])
-"""``(4,)`` bool in leg order: the front pair (FR, FL); ``~FRONT_LEGS`` is the rear pair."""
+"""``(4,)`` bool in leg order: the front pair (FR, FL)."""
+REAR_LEGS: np.ndarray = ~FRONT_LEGS
+"""``(4,)`` bool in leg order: the rear pair (RR, RL)."""
 LEG_JOINT_KINDS: tuple[str, ...] = ("hip", "thigh", "calf")
 JOINT_KINDS: tuple[str, ...] = (*LEG_JOINT_KINDS, "wheel")
 

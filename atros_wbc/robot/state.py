@@ -26,20 +26,16 @@ def _rotate(w, x, y, z, vec: np.ndarray) -> np.ndarray:
     tx = 2.0 * (y * vz - z * vy)
     ty = 2.0 * (z * vx - x * vz)
     tz = 2.0 * (x * vy - y * vx)
+    rotated = (
+        vx + w * tx + (y * tz - z * ty),
+        vy + w * ty + (z * tx - x * tz),
+        vz + w * tz + (x * ty - y * tx),
+    )
     if is_tensor(w):  # the Warp backend's step path: torch tensors on the device
-        xp = namespace(w)
-        return xp.stack(
-            [
-                vx + w * tx + (y * tz - z * ty),
-                vy + w * ty + (z * tx - x * tz),
-                vz + w * tz + (x * ty - y * tx),
-            ],
-            axis=-1,
-        )
+        return namespace(w).stack(rotated, axis=-1)
     out = np.empty((*np.broadcast_shapes(np.shape(vx), np.shape(w)), 3))
-    out[..., 0] = vx + w * tx + (y * tz - z * ty)
-    out[..., 1] = vy + w * ty + (z * tx - x * tz)
-    out[..., 2] = vz + w * tz + (x * ty - y * tx)
+    for i, component in enumerate(rotated):
+        out[..., i] = component
     return out
 
 

@@ -50,6 +50,7 @@ class BatchedSim:
         self.state = np.zeros((num_envs, nstate))
         q0 = _state_offset(model, mujoco.mjtState.mjSTATE_QPOS)
         v0 = _state_offset(model, mujoco.mjtState.mjSTATE_QVEL)
+        self._q0, self._v0 = q0, v0
         self.time = self.state[:, 0]
         self.qpos = self.state[:, q0 : q0 + self.nq]
         self.qvel = self.state[:, v0 : v0 + self.nv]
@@ -85,16 +86,30 @@ class BatchedSim:
     def set_state(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Write ``qpos (k, nq)``, ``qvel (k, nv)`` into the rows ``env_ids``; time restarts at 0
         and the sensors of those rows are refreshed by a forward pass."""
-        self.state[env_ids] = 0.0
+        rows, sensors = self._reset_rows(env_ids, qpos, qvel, self.prev_ctrl[env_ids])
+        self.state[env_ids] = rows
         self.warmstart[env_ids] = 0.0
-        self.qpos[env_ids] = qpos
-        self.qvel[env_ids] = qvel
+        self.sensors[env_ids] = sensors
+
+    def _reset_rows(
+        self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The state rows ``(k, nstate)`` of ``qpos``, ``qvel`` at time 0 and the sensors
+        ``(k, nsensordata)`` of a forward pass of each environment's model there with the
+        targets ``ctrl (k, nu)`` (on the reset scratch data)."""
+        ids = np.atleast_1d(env_ids)
+        rows = np.zeros((ids.size, self.state.shape[1]))
+        rows[:, self._q0 : self._q0 + self.nq] = qpos
+        rows[:, self._v0 : self._v0 + self.nv] = qvel
+        ctrl = np.broadcast_to(ctrl, (ids.size, self.nu))
+        sensors = np.empty((ids.size, self.sensors.shape[1]))
         data = self._scratch
-        for env in np.atleast_1d(env_ids):
-            mujoco.mj_setState(self.models[env], data, self.state[env], FULLPHYSICS)
-            data.ctrl[:] = self.prev_ctrl[env]
+        for i, env in enumerate(ids):
+            mujoco.mj_setState(self.models[env], data, rows[i], FULLPHYSICS)
+            data.ctrl[:] = ctrl[i]
             mujoco.mj_forward(self.models[env], data)
-            self.sensors[env] = data.sensordata
+            sensors[i] = data.sensordata
+        return rows, sensors
 
     def step(self, ctrl: np.ndarray, delay: np.ndarray) -> np.ndarray:
         """Advance every env by ``decimation`` physics steps with ``ctrl (N, nu)``; env ``i``

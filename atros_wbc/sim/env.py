@@ -28,6 +28,7 @@ from atros_wbc.robot.constants import (
     JOINT_RANGE,
     NUM_JOINTS,
     NUM_LEGS,
+    REAR_LEGS,
     THIGH_IDS,
     WHEEL_MASK,
     WHEEL_RADIUS,
@@ -351,7 +352,7 @@ class Go2WEnv(VecEnv):
         # per-episode reward sums (logging only): a fine-tune whose reward terms differ from the
         # checkpoint's keeps the sums of the terms both have and starts the others at zero
         for k, sums in self.episode_sums.items():
-            _assign(sums, state["episode_sums"].get(k, np.zeros(self.num_envs)))
+            _assign(sums, state["episode_sums"].get(k, 0.0))
         for k, v in state["domain"].items():
             getattr(self.domain, k)[...] = v
         self._domain_changed = True
@@ -867,14 +868,11 @@ def wheel_spread(state: SimState) -> np.ndarray:
     heading (its yaw) in the horizontal plane."""
     xp = namespace(state.wheel_pos)
     yaw = yaw_of(state.base_quat)
-    front, rear = constant(FRONT_LEGS, yaw), constant(_REAR_LEGS, yaw)
+    front, rear = constant(FRONT_LEGS, yaw), constant(REAR_LEGS, yaw)
     pairs = xp.mean(state.wheel_pos[:, front, :2], axis=1) - xp.mean(
         state.wheel_pos[:, rear, :2], axis=1
     )
     return pairs[:, 0] * xp.cos(yaw) + pairs[:, 1] * xp.sin(yaw)
-
-
-_REAR_LEGS = ~FRONT_LEGS
 
 
 def _as_tensor(values) -> torch.Tensor:

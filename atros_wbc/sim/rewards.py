@@ -16,7 +16,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from atros_wbc.arrays import Array, constant, dot3, namespace
-from atros_wbc.robot.constants import FRONT_LEGS, JOINT_RANGE, LEG_IDS, WHEEL_IDS, WHEEL_RADIUS
+from atros_wbc.robot.constants import (
+    FRONT_LEGS,
+    JOINT_RANGE,
+    LEG_IDS,
+    REAR_LEGS,
+    WHEEL_IDS,
+    WHEEL_RADIUS,
+)
 from atros_wbc.sim.config import RewardConfig
 
 
@@ -56,7 +63,6 @@ class RewardInputs:
 
 
 _c = constant
-_REAR_LEGS = ~FRONT_LEGS
 _LEG_MID = (JOINT_RANGE[LEG_IDS, 0] + JOINT_RANGE[LEG_IDS, 1]) / 2  # rad
 _LEG_HALF_RANGE = (JOINT_RANGE[LEG_IDS, 1] - JOINT_RANGE[LEG_IDS, 0]) / 2  # rad
 
@@ -211,7 +217,7 @@ def riser_lift_trailing(s: RewardInputs, c: RewardConfig) -> Array:
     last riser, so this term pays for that lift on its own weight."""
     xp = namespace(s.q)
     forward = s.command[:, :1] > 0.0
-    trailing = xp.where(forward, _c(_REAR_LEGS, s.q), _c(FRONT_LEGS, s.q))
+    trailing = xp.where(forward, _c(REAR_LEGS, s.q), _c(FRONT_LEGS, s.q))
     cleared = xp.where(trailing, _riser_cleared(s, c), 0.0)
     return xp.sum(cleared, axis=1) * _commanded_to_move(s)
 

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from atros_wbc.sim.batch import FULLPHYSICS, BatchedSim, _state_offset
+from atros_wbc.sim.batch import BatchedSim
 from atros_wbc.sim.ground import GROUND_NAME, Ground
 
 WORLD_FIELDS: tuple[str, ...] = (
@@ -232,10 +232,7 @@ class WarpSim(BatchedSim):
         self.state, self.warmstart = on(self.state), on(self.warmstart)
         self.prev_ctrl, self.sensors = on(self.prev_ctrl), on(self.sensors)
         self.substep_state, self.substep_sensors = on(self.substep_state), on(self.substep_sensors)
-        nstate = self.state.shape[1]
-        q0 = _state_offset(model, mujoco.mjtState.mjSTATE_QPOS)
-        v0 = _state_offset(model, mujoco.mjtState.mjSTATE_QVEL)
-        self._q0, self._v0 = q0, v0
+        q0, v0 = self._q0, self._v0  # BatchedSim's offsets of qpos and qvel in a state row
         self.time, self.qpos, self.qvel = (
             self.state[:, 0],
             self.state[:, q0 : q0 + self.nq],
@@ -244,7 +241,6 @@ class WarpSim(BatchedSim):
         self.substep_qvel = self.substep_state[:, :, v0 : v0 + self.nv]
         self._substep = torch.arange(decimation, device=self._tdevice)[None, :, None]
         self._qpos0 = torch.as_tensor(model.qpos0, device=self._tdevice)
-        self._nstate = nstate
         del self._control  # the controls are assembled on the device
 
     # --- host -> device ---------------------------------------------------------------------
@@ -264,18 +260,8 @@ class WarpSim(BatchedSim):
         recentres the ground first)."""
         torch = self._torch
         ids = np.atleast_1d(env_ids)
-        rows = np.zeros((ids.size, self._nstate))
-        rows[:, self._q0 : self._q0 + self.nq] = qpos
-        rows[:, self._v0 : self._v0 + self.nv] = qvel
-        ctrl = self.prev_ctrl[torch.from_numpy(ids).to(self._tdevice)].cpu().numpy()
-        sensors = np.empty((ids.size, self.sensors.shape[1]))
-        data = self._scratch
-        for i, env in enumerate(ids):
-            mujoco.mj_setState(self.models[env], data, rows[i], FULLPHYSICS)
-            data.ctrl[:] = ctrl[i]
-            mujoco.mj_forward(self.models[env], data)
-            sensors[i] = data.sensordata
         index = torch.from_numpy(ids).to(self._tdevice)
+        rows, sensors = self._reset_rows(ids, qpos, qvel, self.prev_ctrl[index].cpu().numpy())
         self.state[index] = torch.from_numpy(rows).to(self._tdevice)
         self.warmstart[index] = 0.0
         self.sensors[index] = torch.from_numpy(sensors).to(self._tdevice)
@@ -335,7 +321,6 @@ class WarpSim(BatchedSim):
         self._qvel.copy_(self.qvel)
         self._qacc_warmstart.copy_(self.warmstart)
         q0, v0, nq, nv = self._q0, self._v0, self.nq, self.nv
-        self._sync_torch()
         peak_nefc = torch.zeros_like(self._nefc)
         peak_nacon = torch.zeros_like(self._nacon)
         with wp.ScopedDevice(self.device):

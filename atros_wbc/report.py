@@ -23,6 +23,7 @@ from atros_wbc.compare import run_comparison
 from atros_wbc.evaluation import CONTROLLERS, POLICIES_DIR
 from atros_wbc.robot.constants import ASSETS_DIR
 from atros_wbc.sim.scenarios import DEFAULT_SPEEDS, SLOPE_DEG, SLOPE_RUN
+from atros_wbc.versions import stack_versions, version_differences
 
 ROOT = ASSETS_DIR.parent
 RESULTS_DIR = ROOT / "results"
@@ -310,17 +311,30 @@ def run_protocol(
         for row in rows:
             row["commit"] = commit
     path = results_dir / f"{name}.json"
+    versions = stack_versions()
     if controllers is not None and path.exists():
         old = json.loads(path.read_text())
         if old["episodes"] != n:
             raise ValueError(f"{path} holds {old['episodes']} episodes per row, not {n}")
+        differ = version_differences(old.get("versions", {}), versions)
+        if differ or "versions" not in old:
+            raise ValueError(
+                f"{path} was measured under another stack ({'; '.join(differ) or 'not recorded'}):"
+                " measure every row again (leave out --controllers)"
+            )
         for table, rows in old["tables"].items():
             fresh = {r.get("controller"): r for r in tables.get(table, [])}
             tables[table] = [fresh.pop(r.get("controller"), r) for r in rows] + list(fresh.values())
     command = f"python experiments/report.py --only {name}"
     if n != protocol.episodes:
         command += f" --episodes {n}"
-    payload = {"protocol": name, "command": command, "episodes": n, "tables": tables}
+    payload = {
+        "protocol": name,
+        "command": command,
+        "episodes": n,
+        "versions": versions,
+        "tables": tables,
+    }
     results_dir.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(payload, indent=1, allow_nan=True) + "\n")
@@ -423,6 +437,27 @@ def _commits(data: dict) -> str:
     found = sorted({r.get("commit", data.get("commit", "?")) for t in data["tables"].values()
                     for r in t})  # fmt: skip
     return ", ".join(found) if found else data.get("commit", "?")
+
+
+def _stack(data: dict) -> str:
+    versions = data.get("versions")
+    if not versions:
+        return "an unrecorded stack"
+    names = {"mujoco": "MuJoCo", "torch": "torch", "onnxruntime": "onnxruntime"}
+    return ", ".join(f"{label} {versions[key]}" for key, label in names.items() if key in versions)
+
+
+def stale_results(results_dir: Path = RESULTS_DIR) -> list[str]:
+    """One line per result file measured under another stack than the running one (or under
+    an unrecorded one): re-rendering it shows numbers this installation would not reproduce."""
+    running = stack_versions()
+    lines = []
+    for name, data in load_results(results_dir).items():
+        if "versions" not in data:
+            lines.append(f"{name}: measured under an unrecorded stack")
+        elif differ := version_differences(data["versions"], running):
+            lines.append(f"{name}: {'; '.join(differ)}")
+    return lines
 
 
 def load_results(results_dir: Path = RESULTS_DIR) -> dict[str, dict]:
@@ -588,7 +623,7 @@ def render(results_dir: Path = RESULTS_DIR) -> str:
             f"## {protocol.title}",
             "",
             f"{protocol.description} {data['episodes']} episodes per row; `{data['command']}` "
-            f"(measured at commit {_commits(data)}).",
+            f"(measured at commit {_commits(data)} under {_stack(data)}).",
             "",
         ]
         for table, rows in data["tables"].items():

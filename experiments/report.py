@@ -17,7 +17,14 @@ import sys
 from pathlib import Path
 
 from atros_wbc.cli import ArgumentParser, positive_int
-from atros_wbc.report import DOC_PATH, PROTOCOLS, RESULTS_DIR, run_protocol, write_doc
+from atros_wbc.report import (
+    DOC_PATH,
+    PROTOCOLS,
+    RESULTS_DIR,
+    run_protocol,
+    stale_results,
+    write_doc,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -55,6 +62,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"error: {exc}", file=sys.stderr)
                 return 2
             print(f"  wrote {path}", flush=True)
+    for line in stale_results(args.results):
+        print(f"warning: {line}: the page shows it as measured", file=sys.stderr)
     print(f"rendered {write_doc(args.results, args.doc)}")
     return 0
 

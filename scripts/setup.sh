@@ -7,17 +7,18 @@
 #                                  # and the warp extra (MuJoCo Warp: the backend parity tests)
 #   bash scripts/setup.sh --warp   # runtime dependencies and the MuJoCo Warp backend
 #
-# torch is installed first, pinned to a tested release, so that no other package pulls an
-# unpinned (multi-GB CUDA) build. On a CPU-only machine without a local wheel, pick the CPU build:
+# Every package is installed from the tested set in constraints.txt (pip constraints: the physics
+# and learning stack the results were measured under; refreshed on purpose, see docs/ARCHITECTURE.md
+# "Pinned stack"). torch is installed first, so that no other package pulls a (multi-GB CUDA) build. On a CPU-only machine without a local wheel, pick the CPU build:
 #   TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu bash scripts/setup.sh
 # Environment: PYTHON (interpreter, default python3, >= 3.10), VENV (default .venv),
-# TORCH_VERSION (default 2.13.0), TORCH_INDEX_URL (optional index for torch only).
+# TORCH_INDEX_URL (optional index for torch only). torch's version is constraints.txt's.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 PYTHON=${PYTHON:-python3}
 VENV=${VENV:-.venv}
-TORCH_VERSION=${TORCH_VERSION:-2.13.0}
+TORCH_VERSION=$(sed -n "s/^torch==//p" constraints.txt)
 
 extras=""
 case "${1:-}" in
@@ -40,6 +41,6 @@ if ! "$VENV/bin/python" -c "import torch" 2>/dev/null; then
   echo "installing torch==$TORCH_VERSION ..."
   pip_install ${TORCH_INDEX_URL:+--index-url "$TORCH_INDEX_URL"} "torch==$TORCH_VERSION"
 fi
-echo "installing atros-wbc$extras ..."
-pip_install -e ".$extras"
+echo "installing atros-wbc$extras (constraints.txt) ..."
+pip_install -c constraints.txt -e ".$extras"
 "$VENV/bin/python" -c "import atros_wbc, mujoco, pinocchio, proxsuite, torch, rsl_rl; print('environment ready:', '$VENV')"

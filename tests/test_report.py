@@ -101,3 +101,30 @@ def test_a_row_measured_on_uncommitted_code_says_so(tmp_path):
     outside = tmp_path.parent / f"{tmp_path.name}-nogit"
     outside.mkdir()
     assert report.git_commit(outside) == "unknown"
+
+
+def test_results_name_their_stack_and_a_stale_one_is_flagged(tmp_path, capsys):
+    """Each result file records the versions that measured it, the page names them, and
+    re-rendering a file measured under another stack warns; re-measuring some rows of it is
+    refused (a file never mixes stacks)."""
+    import report as report_cli
+
+    from atros_wbc.versions import stack_versions
+
+    results, doc = tmp_path / "results", tmp_path / "results.md"
+    args = ["--results", str(results), "--doc", str(doc)]
+    assert report_cli.main(["--only", "yaw", "--episodes", "1", *args]) == 0
+    data = json.loads((results / "yaw.json").read_text())
+    assert data["versions"] == stack_versions()
+    assert f"under MuJoCo {data['versions']['mujoco']}, torch " in doc.read_text()
+    assert report.stale_results(results) == []
+    data["versions"]["mujoco"] = "3.0.0"
+    (results / "yaw.json").write_text(json.dumps(data))
+    capsys.readouterr()
+    assert report_cli.main(["--render", *args]) == 0
+    err = capsys.readouterr().err
+    assert "warning: yaw: mujoco 3.0.0 (measured) vs" in err
+    assert "under MuJoCo 3.0.0" in doc.read_text()
+    code = report_cli.main(["--only", "yaw", "--episodes", "1", "--controllers", "hybrid", *args])
+    assert code == 2
+    assert "measured under another stack" in capsys.readouterr().err

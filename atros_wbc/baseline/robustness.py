@@ -22,7 +22,6 @@ import sys
 from collections import deque
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
 from atros_wbc.compare import segments_completed
@@ -73,11 +72,7 @@ def perturbed_world(scenario_name: str, seed: int, case: dict) -> ScenarioWorld:
     world = ScenarioWorld(make_scenario(scenario_name, seed=seed, stairs=stairs))
     model = world.model
     if "payload_kg" in case:
-        trunk = model.body("base").id
-        mass = model.body_mass[trunk]
-        model.body_inertia[trunk] *= (mass + case["payload_kg"]) / mass
-        model.body_mass[trunk] = mass + case["payload_kg"]
-        world.mass = float(mujoco.mj_getTotalmass(model))
+        world.add_payload(case["payload_kg"])
     if "friction" in case:
         ground = model.geom_bodyid == 0  # the terrain: height field and boxes on the world
         model.geom_friction[ground, 0] = case["friction"]

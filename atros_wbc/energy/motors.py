@@ -16,22 +16,24 @@ amplitude-invariant field-oriented control with ``I`` the q-axis current, ``R = 
 ``alpha`` enters the energy; ``k_t`` and ``N`` separately only give the current. Friction and
 inverter losses are not modelled.
 
-Default constants (see ``docs/energy.md``): no Go2W torque constant or resistance is published
-(``../shared/reference/wbc_safety_energy.md`` section 4, ``go2w_model.md`` section 11), so these
-are estimates, good to perhaps a factor of two in ``alpha``:
+Default constants (see ``docs/energy.md``), one definition in :mod:`atros_wbc.robot.constants`
+shared with the motors' torque-speed envelope (:func:`atros_wbc.robot.actuation.torque_limits`).
+No Go2W torque constant or resistance is published (``../shared/reference/wbc_safety_energy.md``
+section 4, ``go2w_model.md`` section 11), so these are estimates, good to perhaps a factor of two
+in ``alpha``:
 
 * gear ratio 6.33 for hip, thigh and wheel: the GO-M8010-6 actuator's public reduction;
 * calf: the same motor with the knee's extra linkage reduction, taken as the ratio of the knee to
   the hip limits in :mod:`atros_wbc.robot.constants` (45.43 / 23.7 = 30.1 / 15.70 = 1.917), so
   ``N = 6.33 * 1.917 = 12.13``;
-* ``k_t = 0.10`` N m/A: the back-EMF bound ``k_t <= (sqrt(3)/2) V_bus / omega_rotor,max`` with the
-  24 V rating and ``30.1 rad/s * 6.33 = 190.5 rad/s`` at the rotor gives 0.109; the peak torque
-  ``23.7 / 6.33 = 3.74 N m`` at roughly 40 A gives 0.094;
-* ``R = 0.17`` ohm: an 80 mm-class outrunner of this size (the MIT Mini Cheetah / CubeMars AK80
-  class) has a phase resistance near 0.17 ohm; with ``R`` used directly in ``R I^2`` this gives a
-  Joule power of about 100 W for a Go2-size robot walking (thigh about 5 N m RMS, calf about
-  10 N m RMS), which with about 70 W of positive mechanical power and the electronics is
-  consistent with the Go2's 1-2 h endurance on a 230-430 Wh battery;
+* ``k_t = 0.1345`` N m/A: the back-EMF at the no-load speed, ``k_t = (sqrt(3)/2) V_bus /
+  omega_rotor,max`` with the pack's nominal 29.6 V (8 Li-ion cells; 28-33.6 V) and
+  ``30.1 rad/s * 6.33 = 190.5 rad/s`` at the rotor; the peak torque ``23.7 / 6.33 = 3.74 N m``
+  then takes 27.8 A;
+* ``R = 1.5 * 0.17 = 0.255`` ohm effective: an 80 mm-class outrunner of this size (the MIT Mini
+  Cheetah / CubeMars AK80 class) has a phase resistance near 0.17 ohm, and the copper loss of
+  the q-axis current under field-oriented control is ``1.5 R_phase I^2``. With these ``alpha``
+  is 0.352 W/(N m)^2 at hip, thigh and wheel and 0.096 at the calf;
 * wheels: the hub motors have the hip motor's ratings (23.7 N m, 30.1 rad/s), so the same motor;
 * ``eta = 0`` (no regeneration, clipped per joint): an upper bound on the consumption that does
   not depend on unknowns: whether the BMS accepts charge, the drivers' regeneration efficiency,
@@ -55,13 +57,17 @@ import numpy as np
 
 from atros_wbc.arrays import constant, is_tensor, namespace
 from atros_wbc.energy.metrics import integrate, joint_power
-from atros_wbc.robot.constants import CALF_IDS, LEG_IDS, NUM_JOINTS, TORQUE_LIMIT, WHEEL_IDS
+from atros_wbc.robot.constants import (
+    CALF_IDS,
+    GEAR_RATIO,
+    HIP_IDS,
+    LEG_IDS,
+    MOTOR_RESISTANCE,
+    MOTOR_TORQUE_CONSTANT,
+    NUM_JOINTS,
+    WHEEL_IDS,
+)
 from atros_wbc.trajectory import TrajectoryLog
-
-GO_M8010_GEAR_RATIO = 6.33
-"""Reduction of the Unitree GO-M8010-6 actuator (hip, thigh, wheel)."""
-KNEE_EXTRA_RATIO = float(TORQUE_LIMIT[CALF_IDS[0]] / TORQUE_LIMIT[0])
-"""Extra knee reduction, from the knee/hip torque limits (45.43 / 23.7 = 1.917)."""
 
 
 @dataclass(frozen=True)
@@ -100,21 +106,21 @@ class MotorParams:
 
 
 HIP_THIGH_MOTOR = MotorParams(
-    torque_constant=0.10,
-    gear_ratio=GO_M8010_GEAR_RATIO,
-    resistance=0.17,
+    torque_constant=MOTOR_TORQUE_CONSTANT,
+    gear_ratio=float(GEAR_RATIO[HIP_IDS[0]]),
+    resistance=MOTOR_RESISTANCE,
     name="GO-M8010-6 (hip, thigh), estimated",
 )
 CALF_MOTOR = MotorParams(
-    torque_constant=0.10,
-    gear_ratio=GO_M8010_GEAR_RATIO * KNEE_EXTRA_RATIO,
-    resistance=0.17,
+    torque_constant=MOTOR_TORQUE_CONSTANT,
+    gear_ratio=float(GEAR_RATIO[CALF_IDS[0]]),
+    resistance=MOTOR_RESISTANCE,
     name="GO-M8010-6 with knee linkage (calf), estimated",
 )
 WHEEL_MOTOR = MotorParams(
-    torque_constant=0.10,
-    gear_ratio=GO_M8010_GEAR_RATIO,
-    resistance=0.17,
+    torque_constant=MOTOR_TORQUE_CONSTANT,
+    gear_ratio=float(GEAR_RATIO[WHEEL_IDS[0]]),
+    resistance=MOTOR_RESISTANCE,
     name="wheel hub motor, hip ratings, estimated",
 )
 

@@ -2,7 +2,18 @@
 
 Motor law (what a Unitree motor driver computes, per joint)::
 
-    tau = clip(kp * (q_des - q) + kd * (dq_des - dq) + tau_ff, -tau_limit, tau_limit)
+    tau = clip(kp * (q_des - q) + kd * (dq_des - dq) + tau_ff, tau_lo(dq), tau_hi(dq))
+
+Torque-speed envelope (:func:`torque_limits`, the DC-equivalent motor ``V = R I + k_t N dq``
+with the current limit of :data:`~atros_wbc.robot.constants.TORQUE_LIMIT`)::
+
+    tau_hi(dq) = clip(tau_V * (1 - dq / dq_0), -tau_max, tau_max)
+    tau_lo(dq) = clip(-tau_V * (1 + dq / dq_0), -tau_max, tau_max)
+
+``tau_V = k_t N V / R`` is the voltage-limited stall torque and ``dq_0 = V / (k_t N)`` the no-load
+speed (:data:`~atros_wbc.robot.constants.VELOCITY_LIMIT`): flat at ``tau_max`` up to the knee
+speed, then falling to zero motoring torque at ``dq_0``; braking (torque against the motion) is
+current-limited only.
 
 Action mapping (policy output ``a`` in model order, shape ``(..., 16)``)::
 
@@ -26,11 +37,18 @@ from atros_wbc.arrays import constant, is_tensor, namespace
 from atros_wbc.robot.constants import (
     ACTION_SCALE,
     DEFAULT_JOINT_POS,
+    JOINT_TORQUE_CONSTANT,
+    MOTOR_VOLTAGE,
     POLICY_KD,
     POLICY_KP,
     TORQUE_LIMIT,
+    VOLTAGE_STALL_TORQUE,
     WHEEL_MASK,
 )
+
+NO_LOAD_SPEED: np.ndarray = MOTOR_VOLTAGE / JOINT_TORQUE_CONSTANT
+"""``(16,)`` joint speed [rad/s] at which the drive voltage leaves no motoring torque (equal to
+:data:`~atros_wbc.robot.constants.VELOCITY_LIMIT` to its printed digits)."""
 
 ActuationMode = Literal["pd", "torque"]
 ACTUATION_MODES: tuple[str, ...] = ("pd", "torque")
@@ -54,6 +72,23 @@ def motor_law(
     return kp * (q_des - q) + kd * (dq_des - dq) + tau_ff
 
 
+def torque_limits(
+    dq: np.ndarray, tau_limit: np.ndarray | float = TORQUE_LIMIT
+) -> tuple[np.ndarray, np.ndarray]:
+    """The torque-speed envelope ``(tau_lo, tau_hi)`` [N m] at joint speeds ``dq (..., 16)``
+    [rad/s], model order (module docstring): current-limited at ``tau_limit`` [N m], voltage-
+    limited near the no-load speed. ``tau_lo <= tau_hi`` everywhere; NumPy arrays, or torch
+    tensors on their device."""
+    xp = namespace(dq)
+    stall, speed = constant(VOLTAGE_STALL_TORQUE, dq), constant(NO_LOAD_SPEED, dq)
+    if is_tensor(dq) and not is_tensor(tau_limit):
+        tau_limit = constant(np.broadcast_to(tau_limit, NO_LOAD_SPEED.shape).copy(), dq)
+    x = dq / speed
+    hi = xp.clip(stall * (1.0 - x), -tau_limit, tau_limit)
+    lo = xp.clip(-stall * (1.0 + x), -tau_limit, tau_limit)
+    return lo, hi
+
+
 def motor_torque(
     q: np.ndarray,
     dq: np.ndarray,
@@ -64,10 +99,12 @@ def motor_torque(
     tau_ff: np.ndarray | float = 0.0,
     tau_limit: np.ndarray | float = TORQUE_LIMIT,
 ) -> np.ndarray:
-    """Joint torque [N m] from the motor law (:func:`motor_law`), saturated at ``tau_limit``
-    (what the drivers apply). Arguments as :func:`motor_law`'s."""
+    """Joint torque [N m] from the motor law (:func:`motor_law`), saturated by the torque-speed
+    envelope at ``dq`` (:func:`torque_limits` with current limit ``tau_limit``): what the
+    drivers apply. Arguments as :func:`motor_law`'s."""
     tau = motor_law(q, dq, q_des, dq_des, kp, kd, tau_ff)
-    return np.clip(tau, -tau_limit, tau_limit)
+    lo, hi = torque_limits(dq, tau_limit)
+    return np.clip(tau, lo, hi)
 
 
 def action_to_targets(action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

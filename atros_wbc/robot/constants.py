@@ -118,7 +118,39 @@ JOINT_RANGE: np.ndarray = np.array(
 TORQUE_LIMIT: np.ndarray = per_joint(hip=23.7, thigh=23.7, calf=45.43, wheel=23.7)
 """Motor torque saturation [N m]."""
 VELOCITY_LIMIT: np.ndarray = per_joint(hip=30.1, thigh=30.1, calf=15.70, wheel=30.1)
-"""Motor speed limits [rad/s] (not enforced by the simulator; used by safety layers)."""
+"""Motor speed limits [rad/s]: the no-load joint speed at the nominal pack voltage, where the
+torque-speed envelope (:func:`atros_wbc.robot.actuation.torque_limits`) leaves no motoring
+torque; the safety layers bound commanded speeds by it."""
+
+# ---------------------------------------------------------------------------------------------
+# Motors: the electrical constants behind the torque-speed envelope and the energy model
+# (docs/model.md "Motors"; atros_wbc.energy.motors). No Go2W torque constant or resistance is
+# published; these are the documented estimates.
+# ---------------------------------------------------------------------------------------------
+BUS_VOLTAGE = 29.6
+"""Nominal pack voltage [V]: 8 Li-ion cells in series (8 x 3.7 V; 28 V empty, 33.6 V full)."""
+GEAR_RATIO: np.ndarray = per_joint(hip=6.33, thigh=6.33, calf=6.33 * 45.43 / 23.7, wheel=6.33)
+"""Rotor-to-joint reduction [-]: the GO-M8010-6's 6.33; the calf adds the knee linkage's
+45.43 / 23.7 = 1.917 (the knee/hip torque-limit ratio); the wheel hub motors take the hip's."""
+MOTOR_PHASE_RESISTANCE = 0.17
+"""Winding phase resistance [ohm] (an 80 mm-class outrunner of this size, estimated)."""
+MOTOR_RESISTANCE = 1.5 * MOTOR_PHASE_RESISTANCE
+"""Effective resistance [ohm] defined by copper loss = R I^2 with I the q-axis current under
+amplitude-invariant field-oriented control (1.5 x the phase resistance)."""
+MOTOR_VOLTAGE = np.sqrt(3.0) / 2.0 * BUS_VOLTAGE
+"""DC-equivalent drive voltage [V]: ``V = R I + k_t omega_rotor`` holds with this bound for a
+space-vector-modulated three-phase motor (phase amplitude V_bus / sqrt(3), times 1.5 for the
+amplitude-invariant q-axis current)."""
+MOTOR_TORQUE_CONSTANT = float(MOTOR_VOLTAGE / (VELOCITY_LIMIT[0] * GEAR_RATIO[0]))
+"""Rotor torque constant k_t [N m/A], from the back-EMF at the no-load speed: the hip's
+30.1 rad/s x 6.33 at the nominal pack voltage gives 0.1345 (equal for every joint: the calf's
+15.70 rad/s is the same rotor speed through its larger reduction)."""
+JOINT_TORQUE_CONSTANT: np.ndarray = MOTOR_TORQUE_CONSTANT * GEAR_RATIO
+"""Torque per ampere at the joint ``k_t N`` [N m/A], model order."""
+VOLTAGE_STALL_TORQUE: np.ndarray = JOINT_TORQUE_CONSTANT * MOTOR_VOLTAGE / MOTOR_RESISTANCE
+"""Joint torque [N m] the drive voltage could push at standstill (``k_t N V / R``), far above
+the current limit :data:`TORQUE_LIMIT`: the envelope is current-limited at low speed and
+voltage-limited near the no-load speed."""
 
 WHEEL_RADIUS = 0.086
 """Tyre radius [m]."""

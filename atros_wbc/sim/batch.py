@@ -4,7 +4,9 @@ One :class:`mujoco.MjModel` per environment (so domain randomization and the ter
 per environment), a persistent native thread pool, and preallocated state, control and sensor
 arrays: no per-environment Python on the step path. Each call advances every environment by
 ``decimation`` physics steps with its targets held, except for the first ``delay[i]`` substeps,
-which still use the previous targets (actuation delay).
+which still use the previous targets (actuation delay). The actuators' force range is the
+motors' torque-speed envelope (:func:`~atros_wbc.robot.actuation.torque_limits`) at the joint
+speeds at the start of the call, held over its substeps (20 ms at the policy rate).
 
 State layout (MuJoCo ``mjSTATE_FULLPHYSICS`` for this model): ``[time, qpos (nq), qvel (nv)]``
 plus any activation/plugin state (none for the Go2W); offsets are computed, not assumed.
@@ -17,6 +19,8 @@ import copy
 import mujoco
 import numpy as np
 from mujoco import rollout
+
+from atros_wbc.robot.actuation import torque_limits
 
 FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -43,6 +47,8 @@ class BatchedSim:
         self.decimation = decimation
         self.dt = model.opt.timestep
         self.models = [copy.copy(model) for _ in range(num_envs)]
+        self._forcerange = [m.actuator_forcerange for m in self.models]  # views, written per step
+        self._joint_vel = slice(model.nv - model.nu, model.nv)  # the actuated joints' qvel
         self._datas = [mujoco.MjData(model) for _ in range(max(1, num_threads))]
         self._pool = rollout.Rollout(nthread=num_threads) if num_threads > 1 else None
         self.nq, self.nv, self.nu = model.nq, model.nv, model.nu
@@ -111,6 +117,13 @@ class BatchedSim:
             sensors[i] = data.sensordata
         return rows, sensors
 
+    def _apply_torque_envelope(self) -> None:
+        """Each model's actuator force range: the torque-speed envelope at its joint speeds."""
+        lo, hi = torque_limits(self.qvel[:, self._joint_vel])
+        limits = np.stack([lo, hi], axis=-1)
+        for forcerange, row in zip(self._forcerange, limits, strict=True):
+            forcerange[:] = row
+
     def step(self, ctrl: np.ndarray, delay: np.ndarray) -> np.ndarray:
         """Advance every env by ``decimation`` physics steps with ``ctrl (N, nu)``; env ``i``
         keeps its previous ctrl for the first ``delay[i]`` substeps. Returns a boolean ``(N,)``
@@ -125,6 +138,7 @@ class BatchedSim:
             self.state[bad_input] = 0.0
             self.warmstart[bad_input] = 0.0
             self.qpos[bad_input] = self.models[0].qpos0
+        self._apply_torque_envelope()
         kwargs = {
             "nstep": self.decimation,
             "state": self.substep_state,

@@ -322,7 +322,9 @@ REWARD_TERMS: dict[str, RewardFn] = {
 
 def compute_rewards(s: RewardInputs, config: RewardConfig) -> tuple[Array, dict[str, Array]]:
     """Total reward ``(N,)`` and each weighted term ``{name: (N,)}`` (terms with weight 0 are
-    skipped). Weighted terms are scaled by the policy period when ``config.scale_by_dt``."""
+    skipped). Weighted terms are scaled by the policy period when ``config.scale_by_dt``. With
+    ``config.only_positive`` the sum of every term but ``termination`` is clipped at 0 and the
+    termination term added after the clip, so a fall is never erased by the clip."""
     xp = namespace(s.q)
     scale = s.dt if config.scale_by_dt else 1.0
     terms = {
@@ -330,14 +332,17 @@ def compute_rewards(s: RewardInputs, config: RewardConfig) -> tuple[Array, dict[
         for name, weight in config.weights.items()
         if weight != 0.0
     }
-    if not terms:
+    shaped = [value for name, value in terms.items() if name != "termination"]
+    if not shaped:
         total = xp.zeros_like(s.q[:, 0])
     elif xp is np:
-        total = np.sum(list(terms.values()), axis=0)
+        total = np.sum(shaped, axis=0)
     else:
-        total = xp.sum(xp.stack(list(terms.values())), axis=0)
+        total = xp.sum(xp.stack(shaped), axis=0)
     if config.only_positive:
         total = xp.clip(total, 0.0, None)
+    if "termination" in terms:  # after the clip (legged_gym): a fall always costs its weight
+        total = total + terms["termination"]
     return total, terms
 
 

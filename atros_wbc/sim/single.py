@@ -6,10 +6,14 @@ compare (:mod:`atros_wbc.evaluation`), the deploy ``sim`` backend
 and the controllers' tests (:mod:`atros_wbc.sim.runs`), and the per-environment reference
 environment of the simulator benchmark (:mod:`atros_wbc.sim.reference_env`).
 
-* :meth:`SingleRobotSim.motor_step` is the physics-rate motor law: the torque of a
-  :class:`~atros_wbc.control.MotorCommand` at the state before the step
-  (:func:`~atros_wbc.robot.actuation.motor_torque`), applied in torque mode, as the motor
-  drivers do between two controller calls.
+* :meth:`SingleRobotSim.motor_step` is the physics-rate motor law of a
+  :class:`~atros_wbc.control.MotorCommand`, run inside the model's actuators as in training:
+  gain 1 on ``ctrl = kp q* + kd dq* + tau_ff``, bias ``-kp q - kd dq``, force range the
+  torque-speed envelope at the state before the step
+  (:func:`~atros_wbc.robot.actuation.torque_limits`). MuJoCo's ``implicitfast`` integrator
+  then treats the motor damping implicitly, so a stiff loop (a braked wheel: kd 5 N m s/rad on
+  0.011 kg m^2, kd dt / I = 2.2 at 5 ms) stays stable at any physics step; an explicit torque
+  held over the step would chatter into saturation.
 * :meth:`SingleRobotSim.step` applies actuator inputs as they are (``"pd"`` models: the motor
   law inside MuJoCo's actuators).
 * :meth:`SingleRobotSim.record` appends the state after a step to a
@@ -30,6 +34,7 @@ import numpy as np
 
 from atros_wbc.control import Controller, MotorCommand, RobotState
 from atros_wbc.recorder import TrajectoryRecorder
+from atros_wbc.robot.actuation import torque_limits
 from atros_wbc.robot.constants import BASE_BODY_NAME, WHEEL_BODY_NAMES
 from atros_wbc.robot.views import (
     base_ang_vel,
@@ -80,6 +85,8 @@ class SingleRobotSim:
         self.layout = layout
         self._base = model.body(BASE_BODY_NAME).id
         self._wheels = np.array([model.body(name).id for name in WHEEL_BODY_NAMES])
+        self._actuators = _ActuatorSettings.of(model)  # as loaded; step() applies them
+        self._motor_law = False  # the actuators hold a motor law (motor_step) right now
 
     @property
     def dt(self) -> float:
@@ -102,22 +109,42 @@ class SingleRobotSim:
         return robot_state(self.model, self.data)
 
     def motor_step(self, command: MotorCommand, wrench: np.ndarray | None = None) -> np.ndarray:
-        """One physics step under the motor law of ``command`` (a torque-mode model): the
-        saturated torque at the joint state before the step becomes ``ctrl``. ``wrench``: a
-        world-frame force and torque ``(6,)`` [N, N m] on the base during the step. Returns the
-        torque ``(16,)`` [N m, model order]."""
-        d = self.data
-        tau = command.torque(joint_pos(d.qpos), joint_vel(d.qvel))
-        d.ctrl[:] = tau
+        """One physics step under the motor law of ``command`` (module docstring: inside the
+        actuators, damping implicit, saturated by the torque-speed envelope at the joint speeds
+        before the step). ``wrench``: a world-frame force and torque ``(6,)`` [N, N m] on the
+        base during the step. Returns the actuator torque ``(16,)`` [N m, model order] at the
+        state before the step (``data.actuator_force``; equal to
+        :meth:`~atros_wbc.control.MotorCommand.torque` there)."""
+        m, d = self.model, self.data
+        kp, kd = np.asarray(command.kp, float), np.asarray(command.kd, float)
+        lo, hi = torque_limits(joint_vel(d.qvel))
+        if not self._motor_law:
+            m.actuator_gaintype[:] = mujoco.mjtGain.mjGAIN_FIXED
+            m.actuator_gainprm[:] = 0.0
+            m.actuator_gainprm[:, 0] = 1.0
+            m.actuator_biastype[:] = mujoco.mjtBias.mjBIAS_AFFINE
+            m.actuator_biasprm[:] = 0.0
+            m.actuator_ctrllimited[:] = 0
+            m.actuator_forcelimited[:] = 1
+            self._motor_law = True
+        m.actuator_biasprm[:, 1] = -kp
+        m.actuator_biasprm[:, 2] = -kd
+        m.actuator_forcerange[:, 0] = lo
+        m.actuator_forcerange[:, 1] = hi
+        d.ctrl[:] = kp * command.q + kd * command.dq + command.tau
         if wrench is not None:
             d.xfrc_applied[self._base] = wrench
-        mujoco.mj_step(self.model, d)
-        return tau
+        mujoco.mj_step(m, d)
+        return d.actuator_force.copy()
 
     def step(self, ctrl: np.ndarray | None = None, wrench: np.ndarray | None = None) -> None:
-        """One physics step with actuator inputs ``ctrl (16,)`` (``None``: the current ones);
-        ``wrench`` as in :meth:`motor_step`."""
+        """One physics step with actuator inputs ``ctrl (16,)`` (``None``: the current ones) to
+        the actuators as loaded (after a :meth:`motor_step` they are set back first); ``wrench``
+        as in :meth:`motor_step`."""
         d = self.data
+        if self._motor_law:
+            self._actuators.apply(self.model)
+            self._motor_law = False
         if ctrl is not None:
             d.ctrl[:] = ctrl
         if wrench is not None:
@@ -150,6 +177,29 @@ class SingleRobotSim:
             command,
             self.wheel_contact(),
         )
+
+
+_ACTUATOR_FIELDS = (
+    "actuator_gaintype",
+    "actuator_gainprm",
+    "actuator_biastype",
+    "actuator_biasprm",
+    "actuator_ctrllimited",
+    "actuator_forcelimited",
+    "actuator_forcerange",
+)
+
+
+class _ActuatorSettings(dict):
+    """A model's actuator parameters (:data:`_ACTUATOR_FIELDS`), to put back later."""
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel) -> _ActuatorSettings:
+        return cls({name: getattr(model, name).copy() for name in _ACTUATOR_FIELDS})
+
+    def apply(self, model: mujoco.MjModel) -> None:
+        for name, value in self.items():
+            getattr(model, name)[:] = value
 
 
 def control_steps(control_dt: float, physics_dt: float) -> int:

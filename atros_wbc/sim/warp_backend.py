@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from atros_wbc.robot.actuation import torque_limits
 from atros_wbc.sim.batch import BatchedSim
 from atros_wbc.sim.ground import GROUND_NAME, Ground
 
@@ -54,6 +55,7 @@ WORLD_FIELDS: tuple[str, ...] = (
     "actuator_gainprm",
     "actuator_biasprm",
     "actuator_acc0",
+    "actuator_forcerange",
 )
 """``MjModel`` fields with a per-world copy on the device: what randomization
 (:func:`~atros_wbc.sim.randomization.randomize` and the ``mj_setConst`` it runs) and the ground
@@ -302,6 +304,12 @@ class WarpSim(BatchedSim):
             dirty[:] = False
 
     # --- stepping ---------------------------------------------------------------------------
+    def _apply_torque_envelope(self) -> None:
+        """As :meth:`BatchedSim._apply_torque_envelope`, on the device (no host round trip)."""
+        lo, hi = torque_limits(self.qvel[:, self._joint_vel])
+        forcerange = self._fields["actuator_forcerange"]
+        forcerange.copy_(self._torch.stack([lo, hi], dim=-1).to(forcerange))
+
     def step(self, ctrl, delay):
         """As :meth:`BatchedSim.step`, on the device: ``ctrl (N, nu)`` and ``delay (N,)``
         tensors on it; returns the diverged mask there. Only the changed per-world model
@@ -316,6 +324,7 @@ class WarpSim(BatchedSim):
         self.warmstart.copy_(torch.where(bad_input[:, None], 0.0, self.warmstart))
         self.qpos.copy_(torch.where(bad_input[:, None], self._qpos0, self.qpos))
         self._upload_models()
+        self._apply_torque_envelope()
         self._time.copy_(self.time)
         self._qpos.copy_(self.qpos)
         self._qvel.copy_(self.qvel)

@@ -23,11 +23,9 @@ from atros_wbc.robot.constants import (
 from atros_wbc.robot.model import compile_model, load_robot_spec, standing_qpos
 from atros_wbc.robot.views import BASE_QUAT, base_pos, base_xy, joint_pos
 from atros_wbc.sim.scenarios import START_OFFSET_RAD, Scenario
-from atros_wbc.sim.scene import add_terrain
+from atros_wbc.sim.scene import add_terrain, decorate_terrain
 from atros_wbc.sim.sensors import SensorLayout, add_env_sensors
 
-GROUND_RGBA = [0.55, 0.62, 0.5, 1.0]
-"""Colour of a scenario's ground (the height field)."""
 START_CLEARANCE = 0.005
 """Height [m] the robot starts above its standing height on the scenario's start."""
 
@@ -40,7 +38,7 @@ class ScenarioWorld:
         self.scenario = scenario
         spec = load_robot_spec()
         geoms = add_terrain(spec, scenario.terrain, name="ground")
-        geoms[0].rgba = GROUND_RGBA
+        decorate_terrain(spec, geoms, scenario.terrain.boxes)  # looks only: no physics
         spec.worldbody.add_light(
             pos=[0, 0, 5], dir=[0.3, 0.2, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
         )
@@ -52,9 +50,28 @@ class ScenarioWorld:
         add_env_sensors(spec)
         self.model = compile_model(spec, "torque")
         self.layout = SensorLayout.from_model(self.model)
-        self.mass = float(mujoco.mj_getTotalmass(self.model))  # the ground is on world
+        self._set_mass_dependents()
+
+    def _set_mass_dependents(self) -> None:
+        """The robot's mass and the wheels' rolling resistance that scales with it."""
+        model = self.model
+        self.mass = float(mujoco.mj_getTotalmass(model))  # the ground is on world
         wheel_dofs = FLOATING_BASE_NV + WHEEL_IDS
-        self.model.dof_frictionloss[wheel_dofs] = profile.wheel_friction_loss(self.mass)
+        model.dof_frictionloss[wheel_dofs] = self.scenario.contact_profile.wheel_friction_loss(
+            self.mass
+        )
+
+    def add_payload(self, payload_kg: float, body: str = "base") -> None:
+        """Add ``payload_kg`` [kg] to ``body`` at its centre of mass (inertia scaled with the
+        mass), as training's randomization does, with the rolling resistance of the new mass
+        and the derived quantities recomputed."""
+        model = self.model
+        trunk = model.body(body).id
+        mass = model.body_mass[trunk]
+        model.body_inertia[trunk] *= (mass + payload_kg) / mass
+        model.body_mass[trunk] = mass + payload_kg
+        mujoco.mj_setConst(model, mujoco.MjData(model))  # derived quantities of the masses
+        self._set_mass_dependents()
 
     def initial_qpos(self, rng: np.random.Generator) -> np.ndarray:
         """``qpos (nq,)`` at the scenario's start: standing, heading the start yaw and leg

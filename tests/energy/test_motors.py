@@ -13,7 +13,6 @@ from atros_wbc.energy import (
     fit_joule_coefficients,
     summarize,
 )
-from atros_wbc.energy.motors import GO_M8010_GEAR_RATIO, KNEE_EXTRA_RATIO
 from atros_wbc.robot.constants import CALF_IDS, HIP_IDS, LEG_IDS, NUM_JOINTS, WHEEL_IDS
 from atros_wbc.trajectory import TrajectoryLog
 
@@ -83,11 +82,19 @@ def test_electrical_energy_of_a_log_with_electronics():
 
 
 def test_default_constants_and_their_derivation():
-    assert KNEE_EXTRA_RATIO == pytest.approx(45.43 / 23.7)
+    """k_t from the back-EMF at the no-load speed and the nominal pack voltage (29.6 V, 8S),
+    copper loss with the effective resistance 1.5 x 0.17 ohm (field-oriented control)."""
+    k_t = np.sqrt(3.0) / 2.0 * 29.6 / (30.1 * 6.33)
+    assert k_t == pytest.approx(0.1345, abs=1e-4)
     alpha = DEFAULT_MOTORS.joule_coefficient
-    assert alpha[HIP_IDS] == pytest.approx(0.17 / (0.1 * GO_M8010_GEAR_RATIO) ** 2)
-    assert alpha[CALF_IDS] == pytest.approx(0.17 / (0.1 * GO_M8010_GEAR_RATIO * 45.43 / 23.7) ** 2)
+    assert alpha[HIP_IDS] == pytest.approx(1.5 * 0.17 / (k_t * 6.33) ** 2)
+    assert alpha[CALF_IDS] == pytest.approx(1.5 * 0.17 / (k_t * 6.33 * 45.43 / 23.7) ** 2)
     np.testing.assert_array_equal(alpha[WHEEL_IDS], alpha[HIP_IDS])
+    # the peak torque's current and the copper loss it makes at a hip: 27.8 A, 197 W
+    assert DEFAULT_MOTORS.current(np.full(NUM_JOINTS, 23.7))[0] == pytest.approx(27.8, abs=0.05)
+    assert DEFAULT_MOTORS.copper_loss(np.full(NUM_JOINTS, 23.7))[0] == pytest.approx(
+        0.255 * (23.7 / (k_t * 6.33)) ** 2
+    )
     assert DEFAULT_MOTORS.regen_efficiency == 0.0
     assert DEFAULT_MOTORS.electronics_power == 0.0
 

@@ -280,3 +280,19 @@ def test_wheel_spread_charges_the_squared_excess_over_its_limit():
     s = ideal()
     s.wheel_spread[:] = (CFG.max_wheel_spread, CFG.max_wheel_spread + 0.14)
     assert R.wheel_spread(s, CFG) == pytest.approx([0.0, 0.14**2])
+
+
+def test_a_fall_costs_its_full_termination_weight_after_the_clip():
+    """The termination term is added after the clip at zero (legged_gym): a falling robot
+    whose other terms sum to something small still pays the whole ``-2 x dt``; summing it
+    before the clip (the old order) erased most of it."""
+    s = ideal()
+    s.terminated[1] = True
+    s.base_lin_vel_b[1, 0] = 0.5  # tracking pays less: the shaped sum stays positive
+    total, terms = R.compute_rewards(s, CFG)
+    shaped = sum(v for name, v in terms.items() if name != "termination")
+    assert terms["termination"][1] == pytest.approx(-2.0 * 0.02)
+    assert 0.0 < shaped[1] < 2.0 * 0.02  # the case where clipping the whole sum erases a fall
+    assert total[1] == pytest.approx(shaped[1] - 0.04)
+    assert total[1] < 0.0  # clipping the sum would have given max(shaped - 0.04, 0) = 0
+    assert total[0] == pytest.approx(max(sum(v for v in terms.values())[0], 0.0))

@@ -384,3 +384,21 @@ def test_ray_casts_equal_the_height_query_over_the_whole_map(name):
         x = rng.uniform(x_min, x_max, 100)
         h = ray_heights(sc.terrain, x, y=float(y))
         np.testing.assert_allclose(h, sc.terrain.height_at(x, np.full_like(x, y)), atol=1e-4)
+
+
+def test_a_payload_updates_the_mass_its_rolling_resistance_and_derived_quantities():
+    """``ScenarioWorld.add_payload`` as training's randomization: 3 kg on the trunk raise the
+    robot's mass, scale the wheels' rolling resistance (c_rr x load x r) with it and refresh
+    MuJoCo's derived quantities (the trunk's subtree mass)."""
+    from atros_wbc.robot.constants import FLOATING_BASE_NV, WHEEL_IDS
+    from atros_wbc.sim.world import ScenarioWorld
+
+    world = ScenarioWorld(make_scenario("flat"))
+    wheel_dofs = FLOATING_BASE_NV + WHEEL_IDS
+    mass, rolling = world.mass, world.model.dof_frictionloss[wheel_dofs].copy()
+    subtree = world.model.body_subtreemass[world.model.body("base").id]
+    world.add_payload(3.0)
+    assert world.mass == pytest.approx(mass + 3.0)
+    rolling_now = world.model.dof_frictionloss[wheel_dofs]
+    np.testing.assert_allclose(rolling_now, rolling * world.mass / mass)
+    assert world.model.body_subtreemass[world.model.body("base").id] == pytest.approx(subtree + 3.0)

@@ -114,3 +114,121 @@ def add_terrain(
     as ``{name}_box_{k}``; returns the geoms, the height field first."""
     field = add_heightfield(spec, terrain.heightmap, name=name)
     return [field, *add_boxes(spec, terrain.boxes, name=f"{name}_box")]
+
+
+# --- looks: textures, materials, sky and headlight (rendering only, no physics) -------------
+
+SKY_RGB = ((0.3, 0.5, 0.78), (0.86, 0.9, 0.95))
+"""Gradient skybox colours: zenith, nadir (linear RGB in [0, 1])."""
+SKY_SIZE = 128
+"""Skybox face size [px] (a smooth gradient needs few)."""
+GRID_RGB = ((0.56, 0.6, 0.54), (0.46, 0.5, 0.45), (0.82, 0.84, 0.8))
+"""Ground checker: the two cell colours and the grid lines."""
+GRID_CELL = 0.5
+"""Side of one checker cell of the ground [m] (grid lines every 0.5 m)."""
+GRID_SIZE = 256
+"""Ground texture size [px] (2 x 2 cells with their edge lines)."""
+TREAD_RGB = ((0.84, 0.76, 0.6), (0.56, 0.48, 0.37))
+"""Tread (box top) colours of alternate step levels: light sandstone, darker."""
+RISER_RGB = (0.3, 0.29, 0.3)
+"""Colour of every box side (risers and the stairs' flanks)."""
+STEP_TEXTURE_SIZE = 128
+"""Face size [px] of the box textures: the colours blend over about one texel at the edges."""
+HEADLIGHT = {"ambient": (0.25, 0.25, 0.25), "diffuse": (0.35, 0.35, 0.35), "specular": (0, 0, 0)}
+"""The camera's headlight: even fill light without highlights (MuJoCo's examples)."""
+DEFAULT_GEOM_RGBA = (0.5, 0.5, 0.5, 1.0)
+"""MuJoCo's default geom colour: a geom with it takes its material's colour."""
+
+
+def add_sky_and_headlight(spec: mujoco.MjSpec) -> None:
+    """Give ``spec`` a gradient skybox (zenith to nadir) and a soft headlight (in place)."""
+    zenith, nadir = SKY_RGB
+    spec.add_texture(
+        name="sky",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=list(zenith),
+        rgb2=list(nadir),
+        width=SKY_SIZE,
+        height=6 * SKY_SIZE,
+    )
+    light = spec.visual.headlight
+    light.ambient, light.diffuse = HEADLIGHT["ambient"], HEADLIGHT["diffuse"]
+    light.specular = HEADLIGHT["specular"]
+
+
+def add_grid_material(spec: mujoco.MjSpec, name: str = "grid") -> str:
+    """Add a checker texture with grid lines every ``GRID_CELL`` m and its material ``name``
+    (uniform in world units on planes and height fields); returns the material's name."""
+    light, dark, line = GRID_RGB
+    spec.add_texture(
+        name=name,
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        mark=mujoco.mjtMark.mjMARK_EDGE,
+        rgb1=list(light),
+        rgb2=list(dark),
+        markrgb=list(line),
+        width=GRID_SIZE,
+        height=GRID_SIZE,
+    )
+    material = spec.add_material(name=name, texuniform=True, reflectance=0.0)
+    material.texrepeat = [1 / GRID_CELL] * 2  # texuniform: the texture (2 x 2 cells) spans 2 / texrepeat m
+    material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = name
+    return name
+
+
+def add_step_materials(spec: mujoco.MjSpec, name: str = "step") -> tuple[str, str]:
+    """Add two box materials ``{name}_0``, ``{name}_1``: a cube texture each whose top and
+    bottom faces have the tread colours ``TREAD_RGB`` and whose four sides ``RISER_RGB``;
+    returns their names. The sides agree, so coplanar flanks of stacked boxes look alike."""
+    size = STEP_TEXTURE_SIZE
+    names = []
+    for k, tread in enumerate(TREAD_RGB):
+        # GL cube-map face order, stacked vertically: +x, -x, +y, -y, +z (top), -z (bottom)
+        faces = [RISER_RGB] * 4 + [tread] * 2
+        pixels = np.concatenate(
+            [np.broadcast_to(np.round(255 * np.array(c)), (size, size, 3)) for c in faces]
+        ).astype(np.uint8)
+        texture = spec.add_texture(
+            name=f"{name}_{k}",
+            type=mujoco.mjtTexture.mjTEXTURE_CUBE,
+            width=size,
+            height=6 * size,
+            nchannel=3,
+        )
+        texture.data = pixels.tobytes()
+        material = spec.add_material(name=f"{name}_{k}", reflectance=0.0)
+        material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = f"{name}_{k}"
+        names.append(f"{name}_{k}")
+    return names[0], names[1]
+
+
+def step_levels(top: np.ndarray, tolerance: float = 1e-6) -> np.ndarray:
+    """``(k,)`` int: the rank of each box's ``top`` [m] among the distinct top heights (tops
+    within ``tolerance`` [m] are one level), 0 for the lowest. Alternate levels of a flight
+    get alternate materials, whatever the order of its boxes."""
+    top = np.asarray(top, dtype=float)
+    if top.size == 0:
+        return np.zeros(0, dtype=np.intp)
+    order = np.sort(top)
+    distinct = order[np.concatenate([[True], np.diff(order) > tolerance])]
+    return np.searchsorted(distinct, top - tolerance, side="left")
+
+
+def decorate_terrain(
+    spec: mujoco.MjSpec, geoms: list[mujoco.MjsGeom], boxes: Boxes
+) -> None:
+    """Give the geoms of :func:`add_terrain` (height field first, then ``boxes``) their looks:
+    the ground the grid material, the boxes the step materials alternating by level
+    (:func:`step_levels`); adds the sky and headlight. Only materials, textures and colours
+    change: no physical property of any geom."""
+    add_sky_and_headlight(spec)
+    grid = add_grid_material(spec)
+    steps = add_step_materials(spec)
+    field, *box_geoms = geoms
+    if len(box_geoms) != len(boxes):
+        raise ValueError(f"{len(box_geoms)} box geoms for {len(boxes)} boxes")
+    field.material, field.rgba = grid, list(DEFAULT_GEOM_RGBA)
+    for geom, level in zip(box_geoms, step_levels(boxes.top), strict=True):
+        geom.material, geom.rgba = steps[level % 2], list(DEFAULT_GEOM_RGBA)

@@ -65,6 +65,17 @@ def run(args, episodes: int, speed: float, braked: bool, stairs) -> None:
                 f"| {r['command_yaw_rate']:+.1f} | {r['yaw_rate']:+.2f} | {r['speed']:.2f} | "
                 f"{r['falls']} |"
             )
+    if args.reward_scale:
+        from atros_wbc.policy.evaluate import reward_rates
+
+        n = 4 if args.episodes is None else args.episodes
+        rates = reward_rates(args.policy, speed, n, args.seed or 0, wheels_braked=braked)
+        tracking = rates.get("tracking_lin_vel", float("nan"))
+        print(f"{args.policy} on flat at {speed} m/s, {n} episodes, default weights\n")
+        print("| term | weighted reward per s | share of tracking_lin_vel |")
+        print("|---|---|---|")
+        for name, rate in sorted(rates.items(), key=lambda kv: -abs(kv[1])):
+            print(f"| {name} | {rate:+.2e} | {abs(rate) / tracking:.2e} |")
     if args.scenario is not None:
         from atros_wbc.policy.evaluate import evaluate_policy
 
@@ -92,6 +103,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--card", action="store_true")
     parser.add_argument("--robustness", action="store_true")
     parser.add_argument("--yaw-response", action="store_true")
+    parser.add_argument(
+        "--reward-scale",
+        action="store_true",
+        help="each reward term's weighted reward per second while driving on flat ground",
+    )
     parser.add_argument("--scenario", default=None, help=", ".join(SCENARIO_NAMES))
     parser.add_argument(
         "--randomized", action="store_true", help="scenario: training randomization"
@@ -110,8 +126,10 @@ def main(argv: list[str] | None = None) -> int:
         "--seed", type=nonnegative_int, default=None, help="card: 100, robustness: 0"
     )
     args = parser.parse_args(argv)
-    if not (args.card or args.robustness or args.yaw_response or args.scenario):
-        parser.error("give --card, --robustness, --yaw-response and/or --scenario")
+    if not (
+        args.card or args.robustness or args.yaw_response or args.reward_scale or args.scenario
+    ):
+        parser.error("give --card, --robustness, --yaw-response, --reward-scale and/or --scenario")
     if not (args.policy / "policy.json").is_file():
         print(f"error: no policy.json in {args.policy}", file=sys.stderr)
         return 2

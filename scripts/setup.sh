@@ -9,7 +9,8 @@
 #
 # Every package is installed from the tested set in constraints.txt (pip constraints: the physics
 # and learning stack the results were measured under; refreshed on purpose, see docs/ARCHITECTURE.md
-# "Pinned stack"). torch is installed first, so that no other package pulls a (multi-GB CUDA) build. On a CPU-only machine without a local wheel, pick the CPU build:
+# "Pinned stack"). torch is installed first, so that no other package pulls a (multi-GB CUDA)
+# build. On a CPU-only machine without a local wheel, pick the CPU build:
 #   TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu bash scripts/setup.sh
 # Environment: PYTHON (interpreter, default python3, >= 3.10), VENV (default .venv),
 # TORCH_INDEX_URL (optional index for torch only). torch's version is constraints.txt's.

@@ -20,6 +20,7 @@ import onnxruntime as ort
 import torch
 
 from atros_wbc.policy.action_noise import ActionStd, action_std_vector, check_action_std
+from atros_wbc.policy.config import env_overrides
 from atros_wbc.policy.metadata import read_metadata
 from atros_wbc.policy.runtime import check_onnx_digest, open_session
 from atros_wbc.sim import make_env
@@ -205,6 +206,45 @@ def yaw_response(
         }
         for k, rate in enumerate(yaw_rates)
     ]
+
+
+def reward_rates(
+    policy_dir: str | Path,
+    speed: float = 1.0,
+    episodes: int = 4,
+    seed: int = 0,
+    duration_s: float = 6.0,
+    wheels_braked: bool = False,
+) -> dict[str, float]:
+    """How much each reward term weighs while a policy drives: the mean weighted reward per
+    second [1/s] of every term (the environment's default weights, those of the hybrid
+    variant; the legged variant's stepping terms too with ``wheels_braked``), over ``episodes``
+    environments holding ``(speed, 0, 0)`` on flat ground for ``duration_s``, nominal model,
+    no noise. Terms with weight 0 are left out; ``termination`` counts the falls."""
+    session = _session(policy_dir)
+    variant = "legged" if wheels_braked else "hybrid"
+    overrides = env_overrides(variant)
+    overrides.pop("commands", None)
+    env = make_env(
+        episodes,
+        seed=seed,
+        terrain="flat",
+        episode_length_s=duration_s + 1.0,
+        **overrides,
+        commands={"resample_interval_s": duration_s + 1.0, "curriculum": False},
+        randomization={"enabled": False},
+        observations={"noise": False},
+    )
+    command = np.tile([speed, 0.0, 0.0], (episodes, 1))
+    env.commands[:] = command
+    obs = env.get_observations()
+    for _ in range(round(duration_s / env.dt)):
+        actions, _ = _act(session, obs)
+        obs, _, _, _ = env.step(torch.from_numpy(actions))
+        env.commands[:] = command
+    sums = {name: float(np.mean(value)) / duration_s for name, value in env.episode_sums.items()}
+    env.close()
+    return {name: rate for name, rate in sums.items() if rate != 0.0}
 
 
 def _session(policy_dir: str | Path) -> ort.InferenceSession:

@@ -166,9 +166,12 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     # wheel terms
     "wheel_lateral_slip": -0.5,
     "wheel_acc": -2.5e-9,
-    # the paper's energy-aware term: mechanical power sum |tau * dq| by group
-    "energy_legs": -2e-5,
-    "energy_wheels": -2e-5,
+    # the paper's energy-aware term: mechanical power sum |tau * dq| by group, per W. Scaled so
+    # that walking where rolling would do costs about what a 0.15 m/s tracking error costs at
+    # 1 m/s (the legged policy's 100 W against the hybrid's 17 W: 0.08 per s); at -2e-5 it was
+    # 1/3,000 of the tracking reward while rolling (docs/policy.md "Reward scale")
+    "energy_legs": -1e-3,
+    "energy_wheels": -1e-3,
     # its electrical counterpart (mechanical power + copper loss, energy.motors): off by default
     "electrical_legs": 0.0,
     "electrical_wheels": 0.0,

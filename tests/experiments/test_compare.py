@@ -202,7 +202,8 @@ def test_an_existing_folder_that_compare_did_not_write_is_never_replaced(tmp_pat
 def test_compare_on_a_stair_course_prints_its_segments(tmp_path, capsys):
     """The shipped hybrid rolls down the box stairs (seed 0): the stair table shows the descent
     and the whole course completed, and the summary holds each segment's time to its end, legs
-    lifted share and step events; the segment-shaded base-height plot is written."""
+    lifted share and step events (the table prints the same); the segment-shaded base-height
+    plot is written."""
     out = tmp_path / "down"
     args = ["--terrain", "stairs_down", "--controllers", "hybrid", "--episodes", "1"]
     assert compare.main([*args, "--out", str(out)]) == 0
@@ -213,6 +214,9 @@ def test_compare_on_a_stair_course_prints_its_segments(tmp_path, capsys):
     row = read_csv(out / "summary.csv")[0]
     assert float(row["descent/completed"]) == 1.0
     assert 0.0 < float(row["descent/time_to_end_s"]) < float(row["runout/time_to_end_s"])
-    assert 0.0 <= float(row["descent/legs_lifted_fraction"]) <= 1.0
-    assert float(row["descent/step_events"]) >= 0.0
+    # it rolls down: legs lifted in at most 5 % of the descent (the target), no step taken
+    assert float(row["descent/legs_lifted_fraction"]) <= 0.05
+    assert float(row["descent/step_events"]) == 0.0
+    lifted = float(row["descent/legs_lifted_fraction"])
+    assert table[2].split()[3:5] == [f"{lifted:.0%}", f"{float(row['descent/step_events']):.1f}"]
     assert (out / "base_height.png").read_bytes().startswith(PNG_SIGNATURE)

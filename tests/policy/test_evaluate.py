@@ -58,3 +58,19 @@ def test_action_noise_probe_is_seeded_and_perturbs_only_when_asked():
     for bad in (-0.1, {"legs": 0.1}, {"wheels": -1.0}):
         with pytest.raises(ValueError, match="action_noise"):
             evaluate_policy(HYBRID, "flat", episodes=1, action_noise=bad)
+
+
+def test_reward_rates_weigh_the_energy_terms_by_the_power_the_policy_draws():
+    """The hybrid rolls at 1 m/s: every weighted term's rate per second is reported, the
+    tracking reward dominates, and the energy terms equal their weight times the mechanical
+    power the environment measures (about 17 W rolling)."""
+    from atros_wbc.policy.evaluate import reward_rates
+    from atros_wbc.sim.config import DEFAULT_REWARD_WEIGHTS
+
+    rates = reward_rates(HYBRID, episodes=2, duration_s=3.0)
+    assert rates["tracking_lin_vel"] > 0.8  # of at most 1 per second
+    energy = rates["energy_legs"] + rates["energy_wheels"]
+    power = energy / DEFAULT_REWARD_WEIGHTS["energy_legs"]  # W, both groups share the weight
+    assert 5.0 < power < 40.0
+    assert abs(energy) > abs(rates["joint_torques"])  # the energy term now outweighs it
+    assert "feet_air_time" not in rates  # a legged-only term, weight 0 for the hybrid

@@ -9,7 +9,9 @@ that the ``imageio-ffmpeg`` package ships (no system ffmpeg).
 
 Headless rendering needs an offscreen GL backend, chosen by ``MUJOCO_GL`` before MuJoCo is
 first imported: ``egl`` (Mesa's software EGL works without a GPU) or ``osmesa`` (libOSMesa).
-Every problem is raised as :class:`VideoError` with a one-line message for the scripts to print.
+Both are system libraries that pip does not install: :data:`GL_PACKAGES` on Debian/Ubuntu,
+``scripts/install_gl.sh`` installs them (README, "Video"). Every problem is raised as
+:class:`VideoError` with a one-line message for the scripts to print.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ CAMERA_AZIMUTH = 120.0
 CAMERA_ELEVATION = -15.0
 """Camera elevation [deg] (negative: looking down)."""
 SUFFIX = ".mp4"
+GL_PACKAGES = "libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri (EGL), libosmesa6 (OSMesa)"
+"""The Debian/Ubuntu packages of the offscreen GL backends (``scripts/install_gl.sh``)."""
 _TIME_TOLERANCE = 1e-9  # s: a frame time this close to a sample's time is that sample's
 
 
@@ -90,8 +94,8 @@ def open_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Rend
             causes = [_one_line(w.message) for w in caught[:1]]  # the first says why
             causes.append(f"{type(exc).__name__}: {_one_line(exc)}")
             hint = (
-                "install Mesa's EGL (libegl1, libgl1-mesa-dri) or libosmesa6 and set "
-                "MUJOCO_GL=egl or MUJOCO_GL=osmesa"
+                f"install {GL_PACKAGES} (Debian/Ubuntu: sudo bash scripts/install_gl.sh) and "
+                "set MUJOCO_GL=egl or MUJOCO_GL=osmesa"
             )
             raise VideoError(
                 f"offscreen rendering unavailable with MUJOCO_GL={gl_backend()} "

@@ -73,7 +73,7 @@ def record_videos(
     written = []
     for name, path in videos.items():
         log = TrajectoryLog.from_csv(out / "trajectories" / f"{name}_seed{seed}.csv")
-        with tqdm(desc=f"video {path.name}", unit="frame", leave=False) as bar:
+        with tqdm(desc=f"video {path.name}", unit="frame", leave=False, disable=None) as bar:
 
             def progress(done: int, total: int, bar=bar) -> None:
                 bar.total = total
@@ -126,7 +126,9 @@ def main(argv: list[str] | None = None) -> int:
         except VideoError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-    bar = tqdm(total=args.episodes * len(controllers), desc=f"compare {args.terrain}", unit="ep")
+    total = args.episodes * len(controllers)
+    # disable=None: no bar when stderr is not a terminal (a log file or pipe gets no \r updates)
+    bar = tqdm(total=total, desc=f"compare {args.terrain}", unit="ep", disable=None)
 
     def progress(message: str) -> None:
         bar.set_postfix_str(message, refresh=False)

@@ -217,7 +217,8 @@ def record(args, name: str, controller: Controller, world: ScenarioWorld) -> int
     renderer = open_renderer(world.model, args.width, args.height)  # fails before the episode
     try:
         result = run_episode(name, controller, world, args.seed, args.duration)
-        bar = tqdm(desc=f"video {args.video.name}", unit="frame", leave=False)
+        # disable=None: no bar when stderr is not a terminal (no \r updates in a log or pipe)
+        bar = tqdm(desc=f"video {args.video.name}", unit="frame", leave=False, disable=None)
 
         def progress(done: int, total: int) -> None:
             bar.total = total

@@ -44,4 +44,11 @@ if ! "$VENV/bin/python" -c "import torch" 2>/dev/null; then
 fi
 echo "installing atros-wbc$extras (constraints.txt) ..."
 pip_install -c constraints.txt -e ".$extras"
+# offscreen video (play.py --video, compare.py --video, their tests) needs system GL libraries:
+# --test installs them where it can (root on Debian/Ubuntu), otherwise say what to install
+if [ "$extras" = "[test,hardware,warp]" ]; then
+  bash scripts/install_gl.sh
+elif ! "$PYTHON" -c 'import ctypes.util, sys; sys.exit(not (ctypes.util.find_library("EGL") or ctypes.util.find_library("OSMesa")))' 2>/dev/null; then
+  bash scripts/install_gl.sh --hint
+fi
 "$VENV/bin/python" -c "import atros_wbc, mujoco, pinocchio, proxsuite, torch, rsl_rl; print('environment ready:', '$VENV')"

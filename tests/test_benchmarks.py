@@ -125,10 +125,35 @@ def test_train_benchmark_structure_and_ratio():
 
 
 # --- wbc and safety ----------------------------------------------------------------------------
-def test_wbc_benchmark_reports_every_mode_and_judges_the_worst():
+def test_wbc_benchmark_reports_every_mode_and_judges_the_worst(monkeypatch):
+    """Every run's figures and the worst-run verdicts, and the pooled row computed from exactly
+    the reported runs' ticks. What the pooled row must satisfy is what holds for such a pool:
+
+    * pooled median: between the smallest and the largest run median. With ``k`` runs of ``n``
+      ticks each and ``m`` the smallest run median, at most ``n / 2`` ticks of a run lie below
+      its median, so at most ``N / 2`` of the ``N = k n`` pooled ticks lie below ``m``; when
+      exactly ``N / 2`` do, the pooled median is ``(largest lower middle + smallest upper
+      middle) / 2``, at least the median of the run that holds that upper middle (symmetric
+      above; odd sizes likewise);
+    * pooled p99: not bounded above by the runs' p99s (np.percentile interpolates between
+      neighbouring ticks, and a pool's top ticks are the runs' tails together: five runs of 19
+      ticks at 1 ms and one at 4 ms read p99 3.43 ms each, their pool 4 ms), but between the
+      pooled median and max, and at least the smallest run p99 ``P`` while ``k ceil(0.99 (n -
+      1)) <= floor(0.99 (N - 1))``: at most ``ceil(0.99 (n - 1))`` ticks of a run lie below its
+      p99, so the pool's interpolation starts at a tick >= ``P`` (true for every n up to 80 with
+      five runs)."""
+    from atros_wbc.baseline import benchmark
     from atros_wbc.baseline.benchmark import TARGETS_MS, WBC_RUNS, benchmark_wbc
     from atros_wbc.baseline.wbc import MODES
 
+    samples: dict[str, np.ndarray] = {}  # prefix -> the tick times [s] its figures come from
+    stats = benchmark._stats
+
+    def recording_stats(samples_s, prefix):
+        samples[prefix] = np.array(samples_s, dtype=float)
+        return stats(samples_s, prefix)
+
+    monkeypatch.setattr(benchmark, "_stats", recording_stats)
     assert {mode for mode, _ in WBC_RUNS.values()} == set(MODES)
     r = benchmark_wbc(duration_s=0.6, repeats=2)  # 0.1 s after the 0.5 s warm-up: 20 ticks
     for name in WBC_RUNS:
@@ -138,14 +163,25 @@ def test_wbc_benchmark_reports_every_mode_and_judges_the_worst():
         assert r[f"{name}_median_ms"] <= r[f"{name}_p99_ms"] <= r[f"{name}_max_ms"]
         assert r[f"{name}_cold_retries"] >= 0
         assert r[f"{name}_median_spread_ms"] >= 0.0  # the best of the two repeats is reported
+        assert len(samples[name]) == r[f"{name}_ticks"]
     assert len({r[f"{name}_ticks"] for name in WBC_RUNS}) == 1  # pooled: equal weights
     for stat in ("median", "p99"):
         per_run = {name: r[f"{name}_{stat}_ms"] for name in WBC_RUNS}
         assert r[f"wbc_{stat}_ms"] == max(per_run.values())
         assert per_run[r[f"wbc_{stat}_worst"]] == r[f"wbc_{stat}_ms"]
         assert r[f"wbc_{stat}_target_met"] is (r[f"wbc_{stat}_ms"] <= TARGETS_MS[f"wbc_{stat}"])
-        # the pooled sample lies within the runs' range
-        assert min(per_run.values()) <= r[f"wbc_pooled_{stat}_ms"] <= max(per_run.values())
+    # the pool is the reported (best) repeat of every run, each once, and nothing else
+    pooled = np.concatenate([samples[name] for name in WBC_RUNS])
+    assert np.array_equal(samples["wbc_pooled"], pooled)
+    pooled_ms = 1e3 * pooled
+    assert r["wbc_pooled_median_ms"] == float(np.median(pooled_ms))
+    assert r["wbc_pooled_p99_ms"] == float(np.percentile(pooled_ms, 99))
+    medians = [r[f"{name}_median_ms"] for name in WBC_RUNS]
+    assert min(medians) <= r["wbc_pooled_median_ms"] <= max(medians)
+    assert r["wbc_pooled_median_ms"] <= r["wbc_pooled_p99_ms"] <= r["wbc_pooled_max_ms"]
+    k, n = len(WBC_RUNS), int(r["wbc_drive_ticks"])
+    assert k * math.ceil(0.99 * (n - 1)) <= math.floor(0.99 * (k * n - 1))  # the bound holds
+    assert min(r[f"{name}_p99_ms"] for name in WBC_RUNS) <= r["wbc_pooled_p99_ms"]
     assert r["wbc_pooled_max_ms"] == max(r[f"{name}_max_ms"] for name in WBC_RUNS)
 
 

@@ -119,7 +119,7 @@ def add_terrain(
 # --- looks: textures, materials, sky and headlight (rendering only, no physics) -------------
 
 SKY_RGB = ((0.3, 0.5, 0.78), (0.86, 0.9, 0.95))
-"""Gradient skybox colours: zenith, nadir (linear RGB in [0, 1])."""
+"""Gradient skybox colours: zenith, nadir (RGB in [0, 1])."""
 SKY_SIZE = 128
 """Skybox face size [px] (a smooth gradient needs few)."""
 GRID_RGB = ((0.56, 0.6, 0.54), (0.46, 0.5, 0.45), (0.82, 0.84, 0.8))
@@ -130,12 +130,12 @@ GRID_SIZE = 256
 """Ground texture size [px] (2 x 2 cells with their edge lines)."""
 TREAD_RGB = ((0.84, 0.76, 0.6), (0.56, 0.48, 0.37))
 """Tread (box top) colours of alternate step levels: light sandstone, darker."""
-RISER_RGB = (0.3, 0.29, 0.3)
+RISER_RGB = (0.44, 0.42, 0.41)
 """Colour of every box side (risers and the stairs' flanks)."""
 STEP_TEXTURE_SIZE = 128
 """Face size [px] of the box textures: the colours blend over about one texel at the edges."""
 HEADLIGHT = {"ambient": (0.25, 0.25, 0.25), "diffuse": (0.35, 0.35, 0.35), "specular": (0, 0, 0)}
-"""The camera's headlight: even fill light without highlights (MuJoCo's examples)."""
+"""The camera's headlight: an even fill light without highlights (RGB intensities)."""
 DEFAULT_GEOM_RGBA = (0.5, 0.5, 0.5, 1.0)
 """MuJoCo's default geom colour: a geom with it takes its material's colour."""
 
@@ -173,7 +173,7 @@ def add_grid_material(spec: mujoco.MjSpec, name: str = "grid") -> str:
         height=GRID_SIZE,
     )
     material = spec.add_material(name=name, texuniform=True, reflectance=0.0)
-    material.texrepeat = [1 / GRID_CELL] * 2  # texuniform: the texture (2 x 2 cells) spans 2 / texrepeat m
+    material.texrepeat = [1 / GRID_CELL] * 2  # texuniform: one texture per 2 / texrepeat m
     material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = name
     return name
 
@@ -216,9 +216,7 @@ def step_levels(top: np.ndarray, tolerance: float = 1e-6) -> np.ndarray:
     return np.searchsorted(distinct, top - tolerance, side="left")
 
 
-def decorate_terrain(
-    spec: mujoco.MjSpec, geoms: list[mujoco.MjsGeom], boxes: Boxes
-) -> None:
+def decorate_terrain(spec: mujoco.MjSpec, geoms: list[mujoco.MjsGeom], boxes: Boxes) -> None:
     """Give the geoms of :func:`add_terrain` (height field first, then ``boxes``) their looks:
     the ground the grid material, the boxes the step materials alternating by level
     (:func:`step_levels`); adds the sky and headlight. Only materials, textures and colours

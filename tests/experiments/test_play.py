@@ -1,6 +1,11 @@
 """experiments/play.py and compare.py --video: MP4s recorded offscreen (or one line saying which
-GL capability is missing), refusals that change nothing, and the viewer's command and sync hooks
-(with a stand-in viewer: these machines have no display)."""
+GL capability is missing), refusals that change nothing, a rendered stairs frame whose steps can
+be told apart, and the viewer's command and sync hooks (with a stand-in viewer: these machines
+have no display).
+
+The tests that render need an offscreen GL backend (``MUJOCO_GL=egl`` or ``osmesa``: system
+libraries, ``scripts/install_gl.sh``). Without one they skip, saying so; under CI (``CI=true``)
+they fail instead, so a CI machine cannot pass without recording a video."""
 
 from __future__ import annotations
 
@@ -29,6 +34,21 @@ GL_BACKENDS = ("egl", "osmesa")
 GL_MISSING = "offscreen rendering unavailable with MUJOCO_GL="
 SMALL = ["--fps", "10", "--width", "160", "--height", "120"]  # 160 x 120 px, 10 frames/s
 DURATION = 0.5  # s of simulated time per recorded episode
+
+
+def in_ci() -> bool:
+    """Whether this run is a CI run: ``CI`` set to true, 1 or yes (CI services set CI=true)."""
+    return os.environ.get("CI", "").strip().lower() in ("true", "1", "yes")
+
+
+def no_gl(reason: str) -> None:
+    """Skip for want of offscreen GL with ``reason`` (and where to get it), or fail under CI."""
+    message = reason
+    if "scripts/install_gl.sh" not in message:
+        message += "; install the GL libraries with scripts/install_gl.sh (README, Video)"
+    if in_ci():
+        pytest.fail(f"CI=true: the video tests must run, but {message}", pytrace=False)
+    pytest.skip(message)
 
 
 def run_script(script: str, args: list[str], cwd: Path, gl: str) -> subprocess.CompletedProcess:
@@ -68,7 +88,7 @@ def read_video(path: Path) -> list[np.ndarray]:
 def recorded(tmp_path_factory) -> tuple[str, Path, subprocess.CompletedProcess]:
     """``play.py --video`` under each offscreen backend in turn until one works: (backend,
     video, process). A backend that fails must say so in one line, exit 2 and leave no file;
-    the tests that need a video skip only when no backend works, saying so."""
+    the tests that need a video skip only when no backend works, saying so (fail under CI)."""
     tmp = tmp_path_factory.mktemp("play")
     failures = []
     for gl in GL_BACKENDS:
@@ -79,7 +99,7 @@ def recorded(tmp_path_factory) -> tuple[str, Path, subprocess.CompletedProcess]:
             return gl, video, proc
         failures.append(assert_one_line_exit_2(proc, f"{GL_MISSING}{gl}"))
         assert sorted(p.name for p in tmp.iterdir()) == []  # no video, no partial file
-    pytest.skip(
+    no_gl(
         "no offscreen GL backend (MUJOCO_GL=egl or osmesa) works on this machine; play.py "
         f"reported it in one line with exit 2: {failures[0]}"
     )
@@ -96,6 +116,113 @@ def test_play_records_an_mp4_with_the_expected_frames(recorded):
     assert all(10.0 < f.mean() < 245.0 for f in frames)  # a scene, not a blank buffer
     assert f"wrote {video}: {expected} frames, 160 x 120 px, 10 fps" in proc.stdout
     assert sorted(p.name for p in video.parent.iterdir() if p.name.startswith(".")) == []
+    assert "\r" not in proc.stderr  # stderr is a pipe: no progress bar's carriage returns
+
+
+def test_no_gl_skips_for_developers_and_fails_under_ci(monkeypatch):
+    monkeypatch.delenv("CI", raising=False)
+    with pytest.raises(pytest.skip.Exception, match=r"scripts/install_gl\.sh"):
+        no_gl("no backend")
+    for value in ("true", "TRUE", "1"):
+        monkeypatch.setenv("CI", value)
+        with pytest.raises(pytest.fail.Exception, match="CI=true: the video tests must run"):
+            no_gl("no backend")
+    monkeypatch.setenv("CI", "false")
+    with pytest.raises(pytest.skip.Exception):
+        no_gl("no backend")
+
+
+STAIRS_FRAME = """
+import sys
+
+import mujoco
+import numpy as np
+
+from atros_wbc.evaluation import ScenarioWorld
+from atros_wbc.sim.scenarios import make_scenario
+from atros_wbc.video import open_renderer
+
+width, height = 640, 480
+world = ScenarioWorld(make_scenario("stairs", seed=0))
+model, data = world.model, mujoco.MjData(world.model)
+data.qpos[:] = world.initial_qpos(np.random.default_rng(0))
+data.qpos[:2] = (-2.5, 3.5)  # the robot out of the picture
+mujoco.mj_forward(model, data)
+camera = mujoco.MjvCamera()
+camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+camera.lookat[:] = (2.6, 0.0, 0.35)
+camera.distance, camera.azimuth, camera.elevation = 3.0, 0.0, -20.0  # facing the risers
+renderer = open_renderer(model, width, height)
+renderer.update_scene(data, camera)
+image = renderer.render().copy()
+eye = mujoco.mjv_averageCamera(renderer.scene.camera[0], renderer.scene.camera[1])
+renderer.close()
+pos, forward, up = np.array(eye.pos), np.array(eye.forward), np.array(eye.up)
+right = np.cross(forward, up)
+half_height = 0.5 * (eye.frustum_top - eye.frustum_bottom)  # at the near plane
+half_width = half_height * width / height
+
+
+def pixel(point):
+    d = np.asarray(point) - pos  # world [m] -> the near plane, as MuJoCo's mono camera
+    scale = eye.frustum_near / (d @ forward)
+    x, y = scale * (d @ right), scale * (d @ up)
+    u = (x - eye.frustum_center + half_width) / (2 * half_width)
+    v = (eye.frustum_top - y) / (2 * half_height)
+    return round(v * height), round(u * width)
+
+
+boxes = world.scenario.terrain.boxes
+order = np.argsort(boxes.top)
+front, top = boxes.lo[order, 0], boxes.top[order]  # riser x [m] and tread height [m] per step
+treads, risers, below = [], [], 0.0
+for k in range(len(order)):
+    end = front[k + 1] if k + 1 < len(order) else front[k] + 0.3
+    treads.append(pixel(((front[k] + end) / 2, 0.0, top[k])))
+    risers.append(pixel((front[k] - 1e-3, 0.0, (below + top[k]) / 2)))
+    below = top[k]
+np.savez(sys.argv[1], image=image, treads=treads, risers=risers, lookat=pixel(camera.lookat))
+"""
+
+
+def test_a_stairs_frame_shows_every_tread_and_riser_apart(recorded, tmp_path):
+    """The stairs scenario from the front: each tread's colour differs from the risers above and
+    below it and from the next tread's (the steps alternate two materials), so the steps can be
+    counted; measured on pixels at the projected centres of every tread and riser."""
+    gl, _, _ = recorded
+    out = tmp_path / "frame.npz"
+    env = {**os.environ, "MUJOCO_GL": gl}
+    proc = subprocess.run(
+        [sys.executable, "-c", STAIRS_FRAME, str(out)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    frame = np.load(out)
+    image = frame["image"].astype(float)
+    assert tuple(frame["lookat"]) == (240, 320)  # the projection: the look-at point is centred
+
+    def colour(row_col) -> np.ndarray:  # mean RGB of 5 x 5 px there
+        r, c = row_col
+        return image[r - 2 : r + 3, c - 2 : c + 3].reshape(-1, 3).mean(axis=0)
+
+    treads = [colour(p) for p in frame["treads"]]
+    risers = [colour(p) for p in frame["risers"]]
+    assert len(treads) == 5  # the scenario's flight
+
+    def apart(a: np.ndarray, b: np.ndarray) -> float:  # RGB distance [0, 255]
+        return float(np.linalg.norm(a - b))
+
+    for k, tread in enumerate(treads):
+        assert apart(tread, risers[k]) > 60.0, k  # the riser below it
+        if k + 1 < len(treads):
+            assert apart(tread, risers[k + 1]) > 60.0, k  # the riser above it
+            assert apart(tread, treads[k + 1]) > 60.0, k  # the next tread
+    rows = [int(p[0]) for pair in zip(frame["risers"], frame["treads"], strict=True) for p in pair]
+    assert rows == sorted(rows, reverse=True)  # bottom to top: riser, tread, riser, tread, ...
 
 
 def test_missing_gl_is_one_line_and_exit_2(tmp_path):
@@ -180,6 +307,7 @@ def test_compare_video_records_each_controllers_first_episode(recorded, tmp_path
     args += ["--duration", "0.25", "--out", str(tmp_path / "out"), "--video", "v.mp4"]
     proc = run_script("compare.py", args, tmp_path, gl)
     assert proc.returncode == 0, proc.stderr
+    assert "\r" not in proc.stderr  # stderr is a pipe: no progress bars
     expected = frame_count(0.25, DEFAULT_FPS)  # 8: at 0, 1/30, ..., 7/30 s
     for name in ("v_hybrid.mp4", "v_hybrid_safety.mp4"):
         frames = read_video(tmp_path / name)

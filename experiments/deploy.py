@@ -109,10 +109,11 @@ def main(argv: list[str] | None = None) -> int:
     if result.log is None:
         return 1
     result.log.to_csv(out / "trajectory.csv")
-    if result.log.time[-1] <= result.policy_start:
+    policy_log = result.policy_log()
+    if policy_log is None:
         print(f"  the policy never ran; wrote {out}/trajectory.csv")
         return 1
-    summary = summarize(result.log.slice_time(result.policy_start, result.log.time[-1]))
+    summary = summarize(policy_log)
     summary.update({
         "reason": result.reason,
         "policy_steps": result.policy_steps,

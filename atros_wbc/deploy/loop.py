@@ -35,7 +35,7 @@ import numpy as np
 from atros_wbc.control import Controller, MotorCommand
 from atros_wbc.deploy.interface import LowState, RobotInterface, damping_command
 from atros_wbc.recorder import TrajectoryRecorder
-from atros_wbc.robot.actuation import motor_law
+from atros_wbc.robot.actuation import motor_law, torque_limits
 from atros_wbc.robot.constants import (
     DEFAULT_JOINT_POS,
     LEG_MASK,
@@ -126,14 +126,18 @@ class WallClock:
 def limit_torque(
     command: MotorCommand, q: np.ndarray, dq: np.ndarray, tau_limit: np.ndarray = TORQUE_LIMIT
 ) -> MotorCommand:
-    """The command whose motor law at the measured ``q``, ``dq`` stays within ``tau_limit``.
+    """The command whose motor law at the measured ``q`` [rad], ``dq`` [rad/s] (model order)
+    stays inside the drivers' torque-speed envelope ``[tau_lo(dq), tau_hi(dq)]``
+    (:func:`~atros_wbc.robot.actuation.torque_limits`, current limit ``tau_limit`` [N m]).
 
-    Where ``kp (q* - q) + kd (dq* - dq) + tau_ff`` exceeds the limit, the position target moves
-    (joints with kp > 0), else the velocity target (kd > 0), else the feed-forward, by exactly the
-    excess; commands inside the limits are returned unchanged (the same object).
+    Where ``kp (q* - q) + kd (dq* - dq) + tau_ff`` leaves the envelope, the position target
+    moves (joints with kp > 0), else the velocity target (kd > 0), else the feed-forward, by
+    exactly the excess, so that the law there equals the torque the drivers would clip it to;
+    commands inside the envelope are returned unchanged (the same object).
     """
     tau = motor_law(q, dq, command.q, command.dq, command.kp, command.kd, command.tau)
-    excess = np.clip(tau, -tau_limit, tau_limit) - tau
+    lo, hi = torque_limits(np.asarray(dq, dtype=float), tau_limit)
+    excess = np.clip(tau, lo, hi) - tau
     if not np.any(excess):
         return command
     kp, kd = np.asarray(command.kp, float), np.asarray(command.kd, float)
@@ -194,6 +198,19 @@ class DeployResult:
     policy_start: float | None = None
     interventions: int = 0  # policy steps where the safety filter changed the action
     policy_steps: int = 0
+
+    def policy_log(self) -> TrajectoryLog | None:
+        """The log of the policy phase alone, from :attr:`policy_start` to the first damping
+        write (the stand-up, the settling and the damping that ends every run left out: the
+        energy and the cost of transport of the controller, not of the shutdown). ``None``
+        when the policy never ran."""
+        if self.log is None or self.policy_start is None:
+            return None
+        end = self.log.time[-1] if self.damping_time is None else self.damping_time
+        ran = (self.log.time >= self.policy_start) & (self.log.time < end)
+        if ran.sum() < 2:
+            return None
+        return self.log.slice_mask(ran)
 
     @property
     def periods(self) -> np.ndarray:

@@ -125,7 +125,11 @@ class PolicyRuntime:
         return action
 
     def motor_command(self, action: np.ndarray) -> MotorCommand:
-        """Motor-law inputs for ``action``: leg position targets, wheel velocity targets."""
+        """Motor-law inputs for ``action`` ``(16,)``: leg position targets [rad], wheel velocity
+        targets [rad/s]. The ignored joints (metadata ``action.ignored``: the legged policy's
+        braked wheels) get action 0 whatever ``action`` holds there, so that a filter or any
+        other step between :meth:`compute_action` and here cannot release a brake."""
+        action = np.where(self.ignored, 0.0, np.asarray(action, dtype=float))
         scaled = self.action_scale * action
         q = np.where(self.velocity_joint, 0.0, self.default_pos + scaled)
         dq = np.where(self.velocity_joint, scaled, 0.0)

@@ -20,7 +20,7 @@ from atros_wbc.deploy.sim import SimClock, SimRobot, SimRobotConfig
 from atros_wbc.deploy.sim2sim import compare, training_rollout
 from atros_wbc.policy.runtime import PolicyRuntime
 from atros_wbc.robot import constants as C
-from atros_wbc.robot.actuation import action_to_ctrl
+from atros_wbc.robot.actuation import action_to_ctrl, torque_limits
 from atros_wbc.sim import make_env
 
 POLICIES = C.ASSETS_DIR / "policies"
@@ -65,20 +65,51 @@ def test_deployed_motor_law_equals_the_training_actuators(variant):
     env.close()
 
 
-def test_limit_torque_moves_targets_by_exactly_the_excess():
-    rng = np.random.default_rng(0)
-    q, dq = rng.normal(size=16), rng.normal(size=16)
+def test_limit_torque_cuts_each_joint_to_its_envelope_by_hand():
+    """A constructed command, worked out by hand with the torque-speed envelope (hip, thigh,
+    wheel: current limit 23.7 N m, flat to 21.8 rad/s, then 85.6 (1 - dq / 30.1) N m of
+    motoring; calf 45.43 N m; braking current-limited only). Only the joints whose law leaves
+    the envelope move, each by its excess; the others keep their exact values."""
+    q = np.array([0.0, 0.8, -1.5, 0.0, 0.0, 0.8, -1.5, 0.0, 0.0, 0.8, -1.5, 0.0] + [0.0] * 4)
+    dq = np.zeros(16)
+    dq[[2, 4, 5, 7]] = [10.0, 25.0, 25.0, 25.0]
+    kp, kd = C.POLICY_KP.copy(), C.POLICY_KD.copy()
+    kp[6] = kd[6] = 0.0  # FL calf: feed-forward only
+    q_des, dq_des, tau_ff = q.copy(), np.zeros(16), np.zeros(16)
+    q_des[0] = 2.0  # FR hip at rest: 25 x 2 = 50 N m > 23.7
+    q_des[1] = 0.9  # FR thigh: 2.5 N m, inside
+    q_des[2] = -3.5  # FR calf at 10 rad/s: 25 x (-2) - 5 = -55 N m < -45.43
+    dq_des[3] = 100.0  # FR wheel (kp 0): 0.5 x 100 = 50 N m > 23.7
+    q_des[4] = 1.2  # FL hip at 25 rad/s: 30 - 12.5 = 17.5 N m, above tau_hi(25) = 14.5058
+    q_des[5] = -0.8  # FL thigh braking at 25 rad/s: -40 - 12.5 = -52.5 N m < -23.7
+    tau_ff[6] = 50.0  # FL calf, feed-forward only: 50 N m > 45.43
+    dq_des[7] = 40.0  # FL wheel at 25 rad/s: 7.5 N m of motoring, inside
+    wild = MotorCommand(q=q_des, dq=dq_des, kp=kp, kd=kd, tau=tau_ff)
+    safe = limit_torque(wild, q, dq)
+    tau_hi_25 = 85.61266367 * (1.0 - 25.0 / 30.1)  # VOLTAGE_STALL_TORQUE (1 - dq / dq_0)
+    expected_q = q_des.copy()
+    expected_q[0] = 23.7 / 25.0
+    expected_q[2] = -1.5 + (-45.43 + 5.0) / 25.0
+    expected_q[4] = (tau_hi_25 + 12.5) / 25.0
+    expected_q[5] = 0.8 + (-23.7 + 12.5) / 25.0
+    expected_dq = dq_des.copy()
+    expected_dq[3] = 23.7 / 0.5
+    expected_tau = tau_ff.copy()
+    expected_tau[6] = 45.43
+    np.testing.assert_allclose(safe.q, expected_q, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(safe.dq, expected_dq, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(safe.tau, expected_tau, rtol=0, atol=1e-9)
+    moved = {"q": [0, 2, 4, 5], "dq": [3], "tau": [6]}  # kp > 0; kp = 0 < kd; no gain
+    for name, before in (("q", q_des), ("dq", dq_des), ("tau", tau_ff)):
+        keep = ~np.isin(np.arange(16), moved[name])
+        np.testing.assert_array_equal(getattr(safe, name)[keep], before[keep], err_msg=name)
+    # the law of the result at the measured state is what the drivers would have clipped to
+    law = safe.kp * (safe.q - q) + safe.kd * (safe.dq - dq) + safe.tau
+    np.testing.assert_allclose(law, wild.torque(q, dq), rtol=0, atol=1e-9)
+    assert law[4] == pytest.approx(14.5058, abs=1e-4)  # the envelope, not the 23.7 N m limit
+    # a command inside the envelope comes back as the same object
     inside = MotorCommand(q=q + 0.01, kp=C.POLICY_KP.copy(), kd=C.POLICY_KD.copy())
     assert limit_torque(inside, q, dq) is inside
-    gains = {"kp": C.POLICY_KP.copy(), "kd": C.POLICY_KD.copy()}
-    wild = MotorCommand(
-        q=q + 5.0, dq=np.where(C.WHEEL_MASK, 200.0, 0.0), tau=np.full(16, 3.0), **gains
-    )
-    raw = wild.kp * (wild.q - q) + wild.kd * (wild.dq - dq) + wild.tau
-    assert np.any(np.abs(raw) > C.TORQUE_LIMIT)
-    safe = limit_torque(wild, q, dq)
-    law = safe.kp * (safe.q - q) + safe.kd * (safe.dq - dq) + safe.tau
-    np.testing.assert_allclose(law, np.clip(raw, -C.TORQUE_LIMIT, C.TORQUE_LIMIT), atol=1e-9)
 
 
 class RandomActions:
@@ -97,23 +128,33 @@ class RandomActions:
         return self.runtime.motor_command(self.rng.uniform(-10.0, 10.0, C.NUM_JOINTS))
 
 
-def motor_law(result) -> np.ndarray:
-    w, m = result.written, result.measured
-    ok = np.all(np.isfinite(m["q"]), axis=1)
-    return (w["kp"] * (w["q"] - m["q"]) + w["kd"] * (w["dq"] - m["dq"]) + w["tau"])[ok]
+def motor_law_at(written: dict, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """The unsaturated law ``kp (q* - q) + kd (dq* - dq) + tau`` of written commands [N m]."""
+    w = written
+    return w["kp"] * (w["q"] - q) + w["kd"] * (w["dq"] - dq) + w["tau"]
 
 
-def test_commanded_torques_never_exceed_the_limits_over_10000_steps():
+def test_the_simulated_drivers_never_clip_a_guarded_command_over_10000_steps():
+    """Uniformly random actions at the clip (far beyond the limits) for 19 s at 500 Hz, the
+    physics at 500 Hz too, without sensor noise or latency, so that each tick's measured state
+    is the state the drivers act on during the next physics step. MuJoCo's actuators (their
+    force range set from the envelope at the joint speeds) then apply exactly the guarded law:
+    the guard left the drivers nothing to clip, on every joint and tick."""
+    sim = SimRobot(SimRobotConfig(seed=1, noise=False, latency_s=0.0, physics_dt=0.002))
     config = LoopConfig(standup_s=0.5, settle_s=0.2, duration_s=19.3, max_tilt_deg=180.0)
-    result, _ = run_loop(RandomActions(seed=0), config)
+    result, _ = run_loop(RandomActions(seed=0), config, sim=sim)
     assert result.reason == "completed"
-    tau = motor_law(result)
-    assert tau.shape[0] >= 10_000
-    assert np.all(np.abs(tau) <= C.TORQUE_LIMIT + 1e-9)
-    # the guard had work to do: the random targets ask for far more than the limits
-    assert result.policy_steps > 900
-    raw_kp = result.written["kp"]
-    assert np.any(np.isclose(np.abs(tau), C.TORQUE_LIMIT) & (raw_kp > 0))
+    m, w = result.measured, result.written
+    law = motor_law_at(w, m["q"], m["dq"])
+    assert law.shape[0] >= 10_000 and result.policy_steps > 900
+    applied = result.log.tau[1:]  # torque of the physics step after each write
+    np.testing.assert_allclose(applied, law[:-1], rtol=0, atol=1e-9)
+    # the guard had work to do: the laws sit on the envelope's bounds on many ticks, some of
+    # them on its voltage-limited part (below the current limit, at speed)
+    lo, hi = torque_limits(m["dq"], C.TORQUE_LIMIT)
+    at_bound = np.isclose(law, hi, atol=1e-9) | np.isclose(law, lo, atol=1e-9)
+    assert at_bound[w["kp"] > 0].mean() > 0.3
+    assert np.any(at_bound & (np.abs(law) < C.TORQUE_LIMIT - 1.0))
 
 
 def test_sim_backend_drives_5m_and_matches_the_training_simulator():
@@ -126,7 +167,11 @@ def test_sim_backend_drives_5m_and_matches_the_training_simulator():
     start = log.time >= result.policy_start
     travelled = log.base_pos[start][-1, 0] - log.base_pos[start][0, 0]
     assert travelled > 5.0
-    assert np.all(np.abs(sim.applied_torque) <= C.TORQUE_LIMIT)
+    # every written command is inside the drivers' envelope at the measured state
+    law = motor_law_at(result.written, result.measured["q"], result.measured["dq"])
+    lo, hi = torque_limits(result.measured["dq"], C.TORQUE_LIMIT)
+    assert np.all((law >= lo - 1e-9) & (law <= hi + 1e-9))
+    assert result.interventions <= 0.02 * result.policy_steps  # measured: none of 401 steps
     t_train, p_train, vx_train = training_rollout(POLICIES / "hybrid", schedule, schedule.duration)
     deployed = (log.base_pos[start], log.base_quat[start], log.base_lin_vel[start])
     report = compare(log.time[start] - result.policy_start, *deployed, t_train, p_train, vx_train)

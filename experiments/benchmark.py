@@ -2,13 +2,16 @@
 
     python experiments/benchmark.py sim [terrain] [train] [wbc] [safety] [deploy] [--quick]
         [--num-envs N] [--terrain NAME] [--symmetry]
+    python experiments/benchmark.py train --profile [--terrain curriculum-stairs]
+        [--num-envs 256] [--symmetry]
     python experiments/benchmark.py sim --backend warp [--device cuda:0|cpu]
         [--sizes 1024,4096,8192] [--steps 30] [--terrain curriculum-stairs] [--native-step-path]
 
 Areas: ``sim`` (physics limit vs environment vs per-environment baseline, thread-matched and
 single-threaded), ``terrain`` (the box stair curriculum vs the plane vs the same stairs as a
-5 cm height field), ``train`` (environment plus PPO update vs environment alone), ``wbc``
-(whole-body QP tick per mode, the targets judged on the worst), ``safety`` (safety-filter
+5 cm height field), ``train`` (environment plus PPO update vs environment alone; with
+``--profile`` the stair recipe's run, each iteration's wall time split by job into a table),
+``wbc`` (whole-body QP tick per mode, the targets judged on the worst), ``safety`` (safety-filter
 call), ``deploy`` (the loop's compute per tick with the physics stamped apart; the command
 period and jitter in-process and over DDS through the sim-to-sim bridge, and the commands'
 arrival at the bridge). ``sim --backend warp`` measures the MuJoCo Warp backend instead:
@@ -72,14 +75,19 @@ def run_terrain(args: argparse.Namespace) -> dict:
 def run_train(args: argparse.Namespace) -> dict:
     from atros_wbc.policy.benchmark import benchmark_train
 
-    n = args.num_envs or (128 if args.quick else 512)
-    terrain = args.terrain or "flat"
+    if args.profile:  # the stair recipe's run: 256 environments on the stair curriculum
+        n = args.num_envs or (128 if args.quick else 256)
+        terrain = args.terrain or "curriculum-stairs"
+    else:
+        n = args.num_envs or (128 if args.quick else 512)
+        terrain = args.terrain or "flat"
     return benchmark_train(
         n,
         1 if args.quick else 3,
         terrain=terrain,
         num_threads=args.threads,
         symmetry=args.symmetry,
+        profile=args.profile,
     )
 
 
@@ -109,6 +117,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--terrain", default=None, help="sim: curriculum, train: flat")
     parser.add_argument("--threads", type=positive_int, default=2)
     parser.add_argument("--symmetry", action="store_true", help="train: mirrored PPO batches")
+    parser.add_argument(
+        "--profile",
+        action="store_true",
+        help="train: the stair recipe's settings, each iteration's time by job (a table)",
+    )
     parser.add_argument("--backend", default="native", choices=PHYSICS_BACKENDS, help="sim")
     parser.add_argument("--device", default="cuda:0", help="sim --backend warp: Warp device")
     parser.add_argument(
@@ -124,6 +137,9 @@ def main(argv: list[str] | None = None) -> int:
         help="sim --backend warp: also time the native backend's step path at each size",
     )
     args = parser.parse_args(argv)
+    if args.profile and "train" not in args.areas:
+        print("error: --profile profiles the train area", file=sys.stderr)
+        return 2
     if args.backend == "warp" and args.areas != ["sim"]:
         print("error: --backend warp measures the sim area only", file=sys.stderr)
         return 2
@@ -157,11 +173,18 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         print(f"== {area} ==")
         for key, value in result.items():
+            if area == "train" and args.profile and key.startswith("profile/"):
+                continue  # the table below
             if isinstance(value, float):
                 text = f"{value:,.0f}" if abs(value) >= 100 else f"{value:.3g}"
             else:
                 text = str(value)
             print(f"  {key:34s} {text}")
+        if area == "train" and args.profile:
+            from atros_wbc.policy.benchmark import profile_table
+
+            print("== train profile (s per iteration, share) ==")
+            print(profile_table(result))
     return 0
 
 

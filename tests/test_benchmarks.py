@@ -89,7 +89,7 @@ def test_terrain_benchmarks_structure_and_ratios():
         physics_by_terrain_type,
         wheel_shape_rates,
     )
-    from atros_wbc.sim.terrain import TERRAIN_TYPES
+    from atros_wbc.sim.terrain_types import TERRAIN_TYPES
 
     r = benchmark_terrains(4, steps=3)
     for protocol in ("standing", "random"):
@@ -122,6 +122,126 @@ def test_train_benchmark_structure_and_ratio():
     assert r["num_envs"] == 8 and r["terrain"] == "flat" and r["symmetry"] is False
     ratio = r["training_steps_per_s"] / r["env_only_steps_per_s"]
     assert r["training_over_env"] == pytest.approx(ratio)
+
+
+def test_profile_times_exclusive_sections_and_is_a_no_op_when_off():
+    """Nested sections on a scripted clock: each gets its time less its children's, a name met
+    twice adds up, and the time outside every section is ``other``. Off, a marker is the shared
+    no-op and a wrapped method only calls through."""
+    from atros_wbc import profiling
+
+    ticks = iter([0.0, 1.0, 1.5, 3.0, 3.5, 4.0, 6.0, 10.0])  # s, one per clock read
+    profile = profiling.Profile(clock=lambda: next(ticks))
+    with profiling.profiling(profile):
+        start = profile.clock()  # 0
+        with profiling.section("outer"):  # 1 .. 6
+            with profiling.section("inner"):  # 1.5 .. 3
+                pass
+            with profiling.section("inner"):  # 3.5 .. 4
+                pass
+        total = profile.clock() - start  # 10
+    assert profile.seconds == {"outer": 5.0 - 2.0, "inner": 1.5 + 0.5}
+    assert profile.calls == {"outer": 1, "inner": 2}
+    rows = profiling.shares(profile.seconds, total)
+    assert rows["other"] == (5.0, 0.5) and rows["outer"] == (3.0, 0.3)
+    assert profiling.active() is None
+    assert profiling.section("a") is profiling.section("b")  # off: one shared no-op
+
+    class Thing:
+        def twice(self, x):
+            return 2 * x
+
+    thing, other, method = Thing(), Thing(), Thing.twice
+    undo = profiling.wrap_method(thing, "twice", "twice")
+    assert thing.twice(3) == 6 and Thing.twice is method  # the class is untouched
+    with profiling.profiling() as found:
+        thing.twice(1)
+        other.twice(1)  # other instances are not wrapped
+    assert found.calls == {"twice": 1}
+    undo()
+    assert "twice" not in vars(thing)
+
+
+def _seeded_iteration(profiled: bool):
+    """One training iteration, seed 0: 16 environments on flat ground, the stair recipe's PPO
+    settings (mirrored batches and mirror loss), 8 steps per environment, half the
+    environments 3 steps before their time limit (resets mid-rollout). Returns what it
+    computed and, ``profiled``, its :class:`IterationProfile`."""
+    import contextlib
+    import dataclasses
+    import io
+
+    from atros_wbc.policy.benchmark import profile_learn, stair_recipe_settings
+    from atros_wbc.policy.train import build_runner
+
+    torch.set_num_threads(1)
+    settings = dataclasses.replace(stair_recipe_settings(16, "flat", 2, True), num_steps_per_env=8)
+    with contextlib.redirect_stdout(io.StringIO()):
+        runner = build_runner(settings, None)
+        losses = []
+        update = runner.alg.update
+        runner.alg.update = lambda: losses.append(update()) or losses[-1]
+        env = runner.env
+        env.episode_length_buf[::2] = env.max_episode_length - 3
+        found = profile_learn(runner, 1) if profiled else runner.learn(1)
+    alg, storage = runner.alg, runner.alg.storage
+    nets = (alg.actor, alg.critic, alg.target_encoder, alg.prototypes)
+    computed = {
+        "losses": losses,
+        "params": [p.detach().clone() for net in nets for p in net.parameters()],
+        "obs": {k: v.clone() for k, v in env.get_observations().items()},
+        "rollout": [storage.rewards.clone(), storage.dones.clone(), storage.actions.clone()],
+        "sim_state": env.sim.state.copy(),
+        "resets": int(storage.dones.sum()),
+    }
+    env.close()
+    return computed, found
+
+
+def test_train_profile_sections_and_a_profiled_iteration_computes_the_same():
+    """Every section of PROFILE_SECTIONS entered, non-negative, the shares (with ``other``)
+    adding up to 1; and the profiled iteration bit-identical to the unprofiled one: PPO and
+    estimator losses, every network parameter after the update, the rollout's rewards, dones
+    and actions, the observations and the simulator state."""
+    from atros_wbc.policy.benchmark import PROFILE_SECTIONS
+
+    plain, _ = _seeded_iteration(profiled=False)
+    timed, found = _seeded_iteration(profiled=True)
+    assert plain["resets"] >= 8  # the resets ran (and were profiled)
+    assert plain["losses"] == timed["losses"] and len(plain["losses"]) == 1
+    for a, b in zip(plain["params"], timed["params"], strict=True):
+        assert torch.equal(a, b)
+    for a, b in zip(plain["rollout"], timed["rollout"], strict=True):
+        assert torch.equal(a, b)
+    assert plain["obs"].keys() == timed["obs"].keys()
+    for key in plain["obs"]:
+        assert torch.equal(plain["obs"][key], timed["obs"][key]), key
+    np.testing.assert_array_equal(plain["sim_state"], timed["sim_state"])
+
+    assert found.iterations == 1 and found.total_s > 0
+    missing = [name for name in PROFILE_SECTIONS if found.calls[name] == 0]
+    assert not missing, missing
+    rows = found.rows()
+    assert list(rows) == [*PROFILE_SECTIONS, "other"]
+    assert all(s >= 0.0 and share >= 0.0 for s, share in rows.values()), rows
+    assert sum(share for _, share in rows.values()) == pytest.approx(1.0, abs=1e-9)
+    assert sum(s for s, _ in rows.values()) == pytest.approx(found.total_s, abs=1e-9)
+
+
+def test_train_benchmark_profile_keys_and_table():
+    from atros_wbc.policy.benchmark import PROFILE_SECTIONS, benchmark_train, profile_table
+
+    r = benchmark_train(8, iterations=1, terrain="flat", num_threads=1, symmetry=True, profile=True)
+    assert r["settings"] == "stair recipe" and r["torch_threads"] == 1
+    ratio = r["training_steps_per_s"] / r["env_only_steps_per_s"]
+    assert r["training_over_env"] == pytest.approx(ratio)
+    names = [*PROFILE_SECTIONS, "other"]
+    assert sum(r[f"profile/{n}_share"] for n in names) == pytest.approx(1.0, abs=1e-9)
+    assert sum(r[f"profile/{n}_s"] for n in names) == pytest.approx(r["profile/total_s"])
+    # the training rate is of the profiled iterations: 24 steps of 8 environments each
+    assert r["training_steps_per_s"] == pytest.approx(24 * 8 / r["profile/total_s"])
+    table = profile_table(r)
+    assert all(f"  {n} " in table for n in names)
 
 
 # --- wbc and safety ----------------------------------------------------------------------------

@@ -1,7 +1,7 @@
 """Step planner of the whole-body controller's ``hybrid`` mode: where and when a wheel steps.
 
 The planner reads the terrain through a height query ``height(x, y) -> z`` [m] (world frame;
-in simulation the scenario's :meth:`~atros_wbc.sim.terrain.Terrain.height_at`, i.e. privileged
+in simulation the scenario's :meth:`~atros_wbc.sim.heightmap.Terrain.height_at`, i.e. privileged
 knowledge of the ground) along each wheel's path and decides, per control tick:
 
 * **drive** while the ground ahead of every wheel is drivable: no height jump larger than

@@ -23,6 +23,7 @@ from rsl_rl.algorithms import PPO
 from rsl_rl.modules import MLP
 
 from atros_wbc.policy.prpn import PRPNActor
+from atros_wbc.profiling import section
 
 PROBE_SAMPLES = 2048
 """Rollout samples on which the policy change of the estimator update is measured."""
@@ -79,11 +80,15 @@ class PRPNPPO(PPO):
         # PPO first: training the encoder before it would change the actor's inputs (v, z) after
         # the rollout, and the adaptive schedule would read that as a large KL and stall the
         # learning rate. ``storage.clear()`` only rewinds the write index, the data stays.
-        losses = super().update()
-        probe = self._probe_observations()
-        before = self._actor_output(probe)
-        estimator = self.update_estimator()
-        estimator["estimator_policy_kl"] = self._policy_kl(before, self._actor_output(probe))
+        with section("ppo_update"):
+            losses = super().update()
+        with section("estimator_kl_probe"):
+            probe = self._probe_observations()
+            before = self._actor_output(probe)
+        with section("estimator_update"):
+            estimator = self.update_estimator()
+        with section("estimator_kl_probe"):
+            estimator["estimator_policy_kl"] = self._policy_kl(before, self._actor_output(probe))
         return {**losses, **estimator}
 
     def _probe_observations(self, max_samples: int = PROBE_SAMPLES):

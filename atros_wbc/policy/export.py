@@ -36,7 +36,7 @@ from atros_wbc.sim.config import EnvConfig
 from atros_wbc.sim.env import ACTION_CLIP
 from atros_wbc.sim.observations import POLICY_TERMS
 from atros_wbc.sim.scenarios import HEADING_GAIN
-from atros_wbc.sim.terrain import GRASS_GROUND, HARD_GROUND
+from atros_wbc.sim.terrain_types import GRASS_GROUND, HARD_GROUND
 
 
 def policy_metadata(env_cfg: EnvConfig, variant: str, extra: dict | None = None) -> dict:

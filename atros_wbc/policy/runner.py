@@ -24,7 +24,8 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
 
-from atros_wbc.sim.terrain import TERRAIN_MIXES, column_types, grid_config
+from atros_wbc.sim.terrain_grid import column_types
+from atros_wbc.sim.terrain_tiles import TERRAIN_MIXES, grid_config
 
 CURVE_FIELDS = (
     "iteration",

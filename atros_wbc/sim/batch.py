@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from atros_wbc.profiling import section
 from atros_wbc.robot.actuation import torque_limits
 
 FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -92,7 +93,8 @@ class BatchedSim:
     def set_state(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Write ``qpos (k, nq)``, ``qvel (k, nv)`` into the rows ``env_ids``; time restarts at 0
         and the sensors of those rows are refreshed by a forward pass."""
-        rows, sensors = self._reset_rows(env_ids, qpos, qvel, self.prev_ctrl[env_ids])
+        with section("reset_forward"):
+            rows, sensors = self._reset_rows(env_ids, qpos, qvel, self.prev_ctrl[env_ids])
         self.state[env_ids] = rows
         self.warmstart[env_ids] = 0.0
         self.sensors[env_ids] = sensors
@@ -138,7 +140,8 @@ class BatchedSim:
             self.state[bad_input] = 0.0
             self.warmstart[bad_input] = 0.0
             self.qpos[bad_input] = self.models[0].qpos0
-        self._apply_torque_envelope()
+        with section("torque_envelope"):
+            self._apply_torque_envelope()
         kwargs = {
             "nstep": self.decimation,
             "state": self.substep_state,
@@ -146,10 +149,11 @@ class BatchedSim:
             "skip_checks": True,
             "initial_warmstart": self.warmstart,
         }
-        if self._pool is not None:
-            self._pool.rollout(self.models, self._datas, self.state, self._control, **kwargs)
-        else:
-            rollout.rollout(self.models, self._datas[0], self.state, self._control, **kwargs)
+        with section("physics"):
+            if self._pool is not None:
+                self._pool.rollout(self.models, self._datas, self.state, self._control, **kwargs)
+            else:
+                rollout.rollout(self.models, self._datas[0], self.state, self._control, **kwargs)
         np.copyto(self.state, self.substep_state[:, -1])
         np.copyto(self.sensors, self.substep_sensors[:, -1])
         np.copyto(self.prev_ctrl, ctrl)

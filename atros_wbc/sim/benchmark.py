@@ -271,7 +271,7 @@ def physics_by_terrain_type(
     """Physics-only env-steps/s (``mujoco.rollout`` of the environment's models with constant
     zero-action controls, robots standing) on the plane and on a grid of each terrain type
     alone, with each rate over the plane's: where a mixed curriculum's physics time goes."""
-    from atros_wbc.sim.terrain import TERRAIN_TYPES
+    from atros_wbc.sim.terrain_types import TERRAIN_TYPES
 
     torch.set_num_threads(1)
     out: dict[str, float] = {}

@@ -16,7 +16,8 @@ import numpy as np
 
 from atros_wbc.robot.constants import CONTROL_DT, DECIMATION, PHYSICS_DT, POLICY_KD, WHEEL_MASK
 from atros_wbc.sim.scenarios import SCENARIO_NAMES
-from atros_wbc.sim.terrain import TERRAIN_MIXES, TERRAIN_TYPES
+from atros_wbc.sim.terrain_tiles import TERRAIN_MIXES
+from atros_wbc.sim.terrain_types import TERRAIN_TYPES
 
 PHYSICS_BACKENDS: tuple[str, ...] = ("native", "warp")
 """Physics backends of the batched environment: ``native`` (``mujoco.rollout`` on CPU threads,

@@ -18,6 +18,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from atros_wbc.arrays import constant, is_tensor, like, namespace, to_host
+from atros_wbc.profiling import section
 from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.constants import (
     ACTION_GROUPS,
@@ -63,14 +64,9 @@ from atros_wbc.sim.scenarios import (
 )
 from atros_wbc.sim.sensors import SensorLayout, add_env_sensors
 from atros_wbc.sim.sim_state import SimState
-from atros_wbc.sim.terrain import (
-    STEP_TERRAINS,
-    TERRAIN_TYPES,
-    TerrainGrid,
-    generate_terrain,
-    grid_config,
-    stair_riser,
-)
+from atros_wbc.sim.terrain_grid import TerrainGrid, generate_terrain
+from atros_wbc.sim.terrain_tiles import grid_config, stair_riser
+from atros_wbc.sim.terrain_types import STEP_TERRAINS, TERRAIN_TYPES
 
 ACTION_CLIP = 100.0
 RISER_STALL_OFFSET = np.zeros(NUM_JOINTS)
@@ -209,39 +205,45 @@ class Go2WEnv(VecEnv):
         self.actions[:] = action
         self.dq_prev[:] = self.sim.qvel[:, FLOATING_BASE_NV:]
 
-        diverged = self.sim.step(action_to_ctrl(action), self._domain.delay) | bad_action
+        with section("batch_rest"):
+            diverged = self.sim.step(action_to_ctrl(action), self._domain.delay) | bad_action
         self.episode_length_buf += 1
-        self._read_state()
-        self._follow_ground()
+        with section("state"):
+            self._read_state()
+        with section("ground_windows"):
+            self._follow_ground()
 
         st = self.state
-        fallen = fell(st, self.cfg.termination) & ~diverged
-        touchdown_air_time = advance_air_time(self.air_time, st.wheel_contact, self.dt)
-        inputs = reward_inputs(
-            st,
-            self._commands,
-            self.actions,
-            self.last_actions,
-            self.last_last_actions,
-            self.dq_prev,
-            touchdown_air_time,
-            fallen,
-            self.dt,
-        )
-        reward, terms = compute_rewards(inputs, self.cfg.rewards)
-        reward = xp.where(diverged, 0.0, reward)
-        for name, value in terms.items():
-            self.episode_sums[name] += xp.where(diverged, 0.0, value)
-        speed_error = xp.linalg.vector_norm(
-            self._commands[:, :2] - st.base_lin_vel_b[:, :2], axis=1
-        )
+        with section("terminations"):
+            fallen = fell(st, self.cfg.termination) & ~diverged
+        with section("rewards"):
+            touchdown_air_time = advance_air_time(self.air_time, st.wheel_contact, self.dt)
+            inputs = reward_inputs(
+                st,
+                self._commands,
+                self.actions,
+                self.last_actions,
+                self.last_last_actions,
+                self.dq_prev,
+                touchdown_air_time,
+                fallen,
+                self.dt,
+            )
+            reward, terms = compute_rewards(inputs, self.cfg.rewards)
+            reward = xp.where(diverged, 0.0, reward)
+            for name, value in terms.items():
+                self.episode_sums[name] += xp.where(diverged, 0.0, value)
+            speed_error = xp.linalg.vector_norm(
+                self._commands[:, :2] - st.base_lin_vel_b[:, :2], axis=1
+            )
         fallen, diverged = to_host(fallen), to_host(diverged)  # the host's resets read them
 
-        time_limit = to_host(self.episode_length_buf) >= self.max_episode_length
-        out_of_bounds, reached_goal = self._out_of_bounds(), self._reached_goal()
-        # a fault truncates the episode; it is not the policy's failure
-        time_out = time_limit | out_of_bounds | reached_goal | diverged
-        done = fallen | time_out
+        with section("terminations"):
+            time_limit = to_host(self.episode_length_buf) >= self.max_episode_length
+            out_of_bounds, reached_goal = self._out_of_bounds(), self._reached_goal()
+            # a fault truncates the episode; it is not the policy's failure
+            time_out = time_limit | out_of_bounds | reached_goal | diverged
+            done = fallen | time_out
         self._log = {}
         if diverged.any():
             self.fault_count += int(diverged.sum())
@@ -250,10 +252,14 @@ class Go2WEnv(VecEnv):
         done_ids = np.flatnonzero(done)
         if done_ids.size:
             self._log["/episode/fall_rate"] = float(fallen[done_ids].mean())
-            self._reset_envs(done_ids)
-            self._read_state()
-        self._advance_timers()
-        self._compute_observations()
+            with section("resets"):
+                self._reset_envs(done_ids)
+            with section("state"):
+                self._read_state()
+        with section("commands"):
+            self._advance_timers()
+        with section("observations"):
+            self._compute_observations()
         extras = {
             "time_outs": torch.from_numpy(time_out & ~fallen).to(self.device),
             "log": dict(self._log),
@@ -598,7 +604,8 @@ class Go2WEnv(VecEnv):
             self._update_curriculum(env_ids)
         k = env_ids.size
         r = self.cfg.randomization
-        self._randomize(env_ids)
+        with section("randomization"):
+            self._randomize(env_ids)
         # initial state
         qpos = np.tile(self._qpos_stand, (k, 1))
         qvel = np.zeros((k, self.sim.nv))
@@ -621,7 +628,8 @@ class Go2WEnv(VecEnv):
         qpos[:, 2] = footprint.max(axis=1) + self._qpos_stand[2] + 0.02
         vel = r.init_base_velocity if r.enabled and not course else 0.0
         qvel[:, 0:6] = self.rng.uniform(-vel, vel, (k, 6))
-        self.ground.recenter(env_ids, xy)
+        with section("ground_windows"):
+            self.ground.recenter(env_ids, xy)
         self.sim.prev_ctrl[env_ids] = self._dev(action_to_ctrl(np.zeros(NUM_JOINTS)))
         self.sim.set_state(env_ids, qpos, qvel)
         self.spawn_xy[env_ids] = xy
@@ -640,7 +648,8 @@ class Go2WEnv(VecEnv):
         if self.scenario is not None:
             self.commands[env_ids] = self.scenario.command(np.zeros(k))
         else:
-            self._resample_commands(env_ids)
+            with section("commands"):
+                self._resample_commands(env_ids)
         self._riser_start[env_ids] = False
         if self.cfg.curriculum.riser_start_share > 0.0:
             self._start_at_risers(env_ids, qpos)

@@ -28,8 +28,8 @@ import numpy as np
 
 from atros_wbc.arrays import is_tensor, namespace
 from atros_wbc.sim.boxes import BoxBuckets, Boxes, pool_size
+from atros_wbc.sim.heightmap import Terrain
 from atros_wbc.sim.scene import BOX_RGBA, GROUND_RGBA, TERRAIN_BASE_THICKNESS, add_flat_ground
-from atros_wbc.sim.terrain import Terrain
 
 GROUND_NAME = "ground"
 BOXES_NAME = "ground_boxes"

@@ -19,7 +19,7 @@ from atros_wbc.robot.constants import (
     WHEEL_IDS,
 )
 from atros_wbc.sim.config import RandomizationConfig
-from atros_wbc.sim.terrain import CONTACT_PROFILES
+from atros_wbc.sim.terrain_types import CONTACT_PROFILES
 
 
 @dataclass

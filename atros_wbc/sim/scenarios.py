@@ -22,15 +22,10 @@ from itertools import pairwise
 import numpy as np
 
 from atros_wbc.sim.boxes import Boxes
-from atros_wbc.sim.terrain import (
-    BOX_SKIRT,
-    CONTACT_PROFILES,
-    ContactProfile,
-    HeightMap,
-    Terrain,
-    TerrainConfig,
-)
-from atros_wbc.sim.terrain import grass_terrain as _grass_terrain
+from atros_wbc.sim.heightmap import HeightMap, Terrain
+from atros_wbc.sim.terrain_tiles import BOX_SKIRT, TerrainConfig
+from atros_wbc.sim.terrain_tiles import grass_terrain as _grass_terrain
+from atros_wbc.sim.terrain_types import CONTACT_PROFILES, ContactProfile
 
 SCENARIO_NAMES: tuple[str, ...] = (
     "flat",

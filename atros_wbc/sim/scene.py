@@ -16,7 +16,7 @@ from atros_wbc.robot.actuation import ActuationMode
 from atros_wbc.robot.constants import MODEL_PATH, POLICY_KD, POLICY_KP
 from atros_wbc.robot.model import compile_model, load_robot_spec
 from atros_wbc.sim.boxes import Boxes
-from atros_wbc.sim.terrain import HeightMap, Terrain
+from atros_wbc.sim.heightmap import HeightMap, Terrain
 
 GROUND_FRICTION = (0.8, 0.005, 0.0001)
 """Sliding, torsional [m], rolling [m] friction of hard flat ground."""

@@ -23,7 +23,8 @@ from atros_wbc.sim.observations import (
     term_slices,
 )
 from atros_wbc.sim.scenarios import make_scenario
-from atros_wbc.sim.terrain import TERRAIN_TYPES, stair_riser
+from atros_wbc.sim.terrain_tiles import stair_riser
+from atros_wbc.sim.terrain_types import TERRAIN_TYPES
 
 QUIET = {"randomization": {"enabled": False}, "observations": {"noise": False}}
 

@@ -15,12 +15,9 @@ from atros_wbc.sim import make_env
 from atros_wbc.sim.ground import CONTACT_REACH, Ground
 from atros_wbc.sim.scenarios import STAIR_SCENARIOS, StairGeometry, make_scenario
 from atros_wbc.sim.scene import add_terrain
-from atros_wbc.sim.terrain import (
-    BOX_TERRAINS,
-    TERRAIN_TYPES,
-    TerrainConfig,
-    generate_terrain,
-)
+from atros_wbc.sim.terrain_grid import generate_terrain
+from atros_wbc.sim.terrain_tiles import TerrainConfig
+from atros_wbc.sim.terrain_types import BOX_TERRAINS, TERRAIN_TYPES
 
 ALL_TYPES = TerrainConfig(
     num_levels=3, num_cols=len(TERRAIN_TYPES), proportions=dict.fromkeys(TERRAIN_TYPES, 1.0)

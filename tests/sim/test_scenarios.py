@@ -17,7 +17,7 @@ from atros_wbc.sim.scenarios import (
     stair_layout,
 )
 from atros_wbc.sim.scene import add_terrain
-from atros_wbc.sim.terrain import CONTACT_PROFILES
+from atros_wbc.sim.terrain_types import CONTACT_PROFILES
 
 
 def ray_heights(terrain, x: np.ndarray, y: float) -> np.ndarray:

@@ -28,7 +28,8 @@ from atros_wbc.sim.randomization import Domain
 from atros_wbc.sim.rewards import REWARD_TERMS, compute_rewards
 from atros_wbc.sim.scenarios import make_scenario
 from atros_wbc.sim.sim_state import SimState
-from atros_wbc.sim.terrain import generate_terrain, grid_config
+from atros_wbc.sim.terrain_grid import generate_terrain
+from atros_wbc.sim.terrain_tiles import grid_config
 
 N = 12
 

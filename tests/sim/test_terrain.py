@@ -9,24 +9,24 @@ import numpy as np
 import pytest
 
 from atros_wbc.robot.constants import WHEEL_RADIUS
+from atros_wbc.sim.heightmap import HeightMap, Terrain
 from atros_wbc.sim.scene import add_terrain
-from atros_wbc.sim.terrain import (
-    BOX_TERRAINS,
-    CONTACT_PROFILES,
+from atros_wbc.sim.terrain_grid import column_types, generate_terrain
+from atros_wbc.sim.terrain_tiles import (
     OUTER_RING_MIN,
     STAIRS_CURRICULUM,
     STAIRS_TRACKING_CURRICULUM,
     SUB_TERRAINS,
     TERRAIN_MIXES,
-    TERRAIN_TYPES,
     BoxTile,
-    HeightMap,
-    Terrain,
     TerrainConfig,
-    column_types,
-    generate_terrain,
     grid_config,
     stair_riser,
+)
+from atros_wbc.sim.terrain_types import (
+    BOX_TERRAINS,
+    CONTACT_PROFILES,
+    TERRAIN_TYPES,
     terrain_type_index,
 )
 

@@ -537,6 +537,46 @@ def _targets(results: dict[str, dict]) -> list[str]:
     return lines
 
 
+PREVIOUS_DIR = RESULTS_DIR / "before-physics-correction"
+"""The compare protocols' JSON as measured before the physics and energy correction of
+2026-12 (``git show 96c4ba6:results/<protocol>.json``): :func:`_moved` renders what changed."""
+MOVED_WHY = (
+    "Why: the single-robot simulator of every evaluation applied the motor law explicitly, "
+    "once per 5 ms physics step, where training runs it inside MuJoCo's implicit actuators; a "
+    "braked wheel (the legged policy's kd 5 N m s/rad on 0.011 kg m^2) then "
+    "chattered into torque saturation and its brakes did positive work. The law now runs "
+    'inside the actuators in every path (docs/model.md "Actuation"). The motors have a '
+    'torque-speed envelope (docs/model.md "Motors"), and the electrical model takes k_t '
+    "at the pack's nominal 29.6 V with the effective resistance 1.5 R_phase (docs/energy.md): "
+    "copper loss per N m^2 fell by 17 % at hip, thigh and wheel."
+)
+
+
+def _moved(results: dict[str, dict], previous_dir: Path = PREVIOUS_DIR) -> list[str]:
+    """Before and after the physics correction: each compare row's speed and cost of
+    transport in the previous measurement (:data:`PREVIOUS_DIR`) and now."""
+    previous = load_results(previous_dir) if Path(previous_dir).is_dir() else {}
+    lines = [
+        "| protocol | course | controller | speed m/s before | now | CoT mech before | now | "
+        "CoT elec before | now |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, old in previous.items():
+        if name not in results:
+            continue
+        for table, rows in old["tables"].items():
+            now = {r["controller"]: r for r in results[name]["tables"].get(table, [])}
+            for row in rows:
+                new = now.get(row["controller"])
+                if new is None or "cot_elec" not in row:
+                    continue
+                cells = [name, table, row["controller"]]
+                for key, kind in (("mean_speed_mps", "2"), ("cot_mech", "3"), ("cot_elec", "3")):
+                    cells += [_fmt(row.get(key), kind), _fmt(new.get(key), kind)]
+                lines.append("| " + " | ".join(cells) + " |")
+    return lines if len(lines) > 2 else []
+
+
 def _ablation(results: dict[str, dict]) -> list[str]:
     """hybrid vs no-energy: electrical and mechanical CoT on flat, grass and the descent."""
     sources = [
@@ -613,6 +653,18 @@ def render(results_dir: Path = RESULTS_DIR) -> str:
             "without energy terms (from the compare protocols below, nominal model).",
             "",
             *ablation,
+            "",
+        ]
+    moved = _moved(results)
+    if moved:
+        out += [
+            "## What the physics correction moved",
+            "",
+            "The compare rows as measured before the correction of 2026-12 (commit 96c4ba6, "
+            "`results/before-physics-correction/`) and now, same seeds and episodes. "
+            f"{MOVED_WHY}",
+            "",
+            *moved,
             "",
         ]
     for name, protocol in PROTOCOLS.items():

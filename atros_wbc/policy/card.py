@@ -139,18 +139,25 @@ def refresh_evaluation(policy_dir: Path, episodes: int = 20, seed: int = 100) ->
     """Re-run a shipped card's evaluation (after an evaluation-protocol change) and replace
     its evaluation section and ``evaluation.json``; the training record stays."""
     policy_dir = Path(policy_dir)
-    card = policy_dir / "training_card.md"
     variant = json.loads((policy_dir / "policy.json").read_text())["variant"]
     evals = card_evaluation(policy_dir, variant, episodes, seed)
+    return replace_evaluation(policy_dir, evals, episodes, seed)
+
+
+def replace_evaluation(policy_dir: Path, evals: dict, episodes: int, seed: int) -> Path:
+    """Write ``evals`` (as :func:`card_evaluation` returns them) into ``evaluation.json`` and
+    into the card's evaluation section: its heading, text and table, nothing else (what
+    follows the table, such as a selection section written by hand, stays as it is)."""
+    policy_dir = Path(policy_dir)
+    card = policy_dir / "training_card.md"
     text = card.read_text().splitlines()
     start = next(i for i, line in enumerate(text) if line.startswith(EVALUATION_HEADING))
-    end = next(
-        i
-        for i in range(start + 1, len(text))
-        if text[i].startswith(("Produced by", "## "))  # the selection section stays
-    )
+    table = next(i for i in range(start + 1, len(text)) if text[i].startswith("|"))
+    end = next((i for i in range(table, len(text)) if not text[i].startswith("|")), len(text))
+    if end < len(text) and not text[end].strip():
+        end += 1  # the blank line the section ends with
     new = [*text[:start], *evaluation_section(evals, episodes, seed), "", *text[end:]]
-    card.write_text("\n".join(new) + "\n")
+    card.write_text("\n".join(new).rstrip("\n") + "\n")
     (policy_dir / "evaluation.json").write_text(json.dumps(evals, indent=2))
     return card
 

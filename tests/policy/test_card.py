@@ -43,3 +43,29 @@ def test_the_card_names_the_recipe_stage_and_its_command():
     assert "python experiments/train.py --recipe hybrid --run-dir runs/hybrid" in line
     record["settings"]["seed"] = 12345  # settings no recipe holds
     assert "none of" in recipe_line(record)
+
+
+def test_refreshing_the_evaluation_keeps_what_follows_its_table(tmp_path):
+    """The shipped hybrid's card has a hand-written selection section right after the
+    evaluation table (no heading between them): replacing the evaluation rewrites the table
+    and leaves that section, the training record and everything else, as they were."""
+    import json
+    import shutil
+
+    from atros_wbc.policy.card import replace_evaluation
+    from atros_wbc.robot.constants import ASSETS_DIR
+
+    policy = tmp_path / "hybrid"
+    shutil.copytree(ASSETS_DIR / "policies" / "hybrid", policy)
+    before = (policy / "training_card.md").read_text()
+    evals = json.loads((policy / "evaluation.json").read_text())
+    first = next(iter(evals))
+    evals[first] = {**evals[first], "success_rate": 0.5}
+    replace_evaluation(policy, evals, 20, 100)
+    after = (policy / "training_card.md").read_text()
+    changed = [
+        (a, b) for a, b in zip(before.splitlines(), after.splitlines(), strict=True) if a != b
+    ]
+    assert len(changed) == 1 and changed[0][1].startswith(f"| {first} | 50% |")
+    assert "Recipe `hybrid` through stage `boxstairs13`; screened" in after
+    assert json.loads((policy / "evaluation.json").read_text())[first]["success_rate"] == 0.5

@@ -21,8 +21,18 @@ from pathlib import Path
 
 from atros_wbc.compare import run_comparison
 from atros_wbc.evaluation import CONTROLLERS, POLICIES_DIR
+from atros_wbc.policy.tracking import (
+    DEFAULT_DURATION_S,
+    DEFAULT_SETTLE_S,
+    GRASS_LEVEL,
+    GRASS_LEVEL_DIFFICULTY,
+    TRACKING_VX,
+    TRACKING_VY,
+    TRACKING_WZ,
+    tracking_grid,
+)
 from atros_wbc.robot.constants import ASSETS_DIR
-from atros_wbc.sim.scenarios import DEFAULT_SPEEDS, SLOPE_DEG, SLOPE_RUN
+from atros_wbc.sim.scenarios import DEFAULT_SPEEDS, GRASS_DIFFICULTY, SLOPE_DEG, SLOPE_RUN
 from atros_wbc.versions import stack_versions, version_differences
 
 ROOT = ASSETS_DIR.parent
@@ -63,6 +73,10 @@ class Protocol:
     episodes: int
     run: Callable[[int, tuple[str, ...] | None], dict]
     """``run(episodes, controllers)``: tables of rows; ``controllers`` None = all of them."""
+    figure: Callable[[dict, Path], Path] | None = None
+    """``figure(tables, folder)``: draws the protocol's figure from its tables (as written to
+    the JSON) into ``folder`` (:func:`figure_dir`) when the protocol is measured; the page
+    links it, :func:`render` never draws."""
 
 
 def _pick(row: dict, keys: tuple[str, ...]) -> dict:
@@ -184,6 +198,65 @@ def _yaw(episodes: int, only=None) -> dict:
     return {"hybrid": yaw_response(POLICIES_DIR / "hybrid", episodes=episodes, seed=0)}
 
 
+TRACKING_TABLES: tuple[tuple[str, bool], ...] = (
+    ("flat", False),
+    ("flat", True),
+    ("grass", False),
+    ("grass", True),
+)
+"""(terrain, randomized) of the tracking protocol's tables, named ``"<terrain>, nominal"`` or
+``"<terrain>, randomized"``."""
+TRACKING_FIGURE = "tracking.png"
+"""File name of the tracking heat maps, beside the page (:func:`figure_dir`)."""
+
+
+def _tracking_table(terrain: str, randomized: bool) -> str:
+    return f"{terrain}, {'randomized' if randomized else 'nominal'}"
+
+
+def _tracking(episodes: int, only=None) -> dict:
+    from atros_wbc.policy.tracking import command_tracking
+
+    if only is not None and "hybrid" not in only:
+        return {}
+    return {
+        _tracking_table(terrain, randomized): command_tracking(
+            POLICIES_DIR / "hybrid", terrain, randomized, episodes, seed=0
+        )
+        for terrain, randomized in TRACKING_TABLES
+    }
+
+
+def _tracking_figure(tables: dict, folder: Path) -> Path:
+    from atros_wbc.policy.tracking import plot_tracking
+
+    return plot_tracking(tables, Path(folder) / TRACKING_FIGURE)
+
+
+_GRID = tracking_grid()
+_TRACKING_DESCRIPTION = (
+    "`command_tracking` (`atros_wbc/policy/tracking.py`): the shipped hybrid holds each command "
+    f"(vx, vy, wz) of a grid ({len(_GRID)} commands: vx in "
+    f"{{{', '.join(f'{v:g}' for v in TRACKING_VX)}}} m/s, vy in "
+    f"{{{', '.join(f'{v:g}' for v in TRACKING_VY)}}} m/s, wz in "
+    f"{{{', '.join(f'{v:g}' for v in TRACKING_WZ)}}} rad/s; each axis alone and vx x wz in "
+    f"full) for {DEFAULT_DURATION_S:g} s from standstill, all commands in one batch of the "
+    "training environment (batch seed 0), the command rewritten every step, heading hold and "
+    "pushes off; on the plane and on the grass training grid (start level "
+    f"{GRASS_LEVEL}, difficulty {GRASS_LEVEL_DIFFICULTY:.2f}; the grass course's is "
+    f"{GRASS_DIFFICULTY:g}), nominal (no randomization, no observation noise) and randomized "
+    "(training randomization and observation noise). Over the samples after "
+    f"{DEFAULT_SETTLE_S:g} s of the environments that did not fall, body frame: ratio = mean "
+    "measured / commanded per commanded axis (n/a: not commanded); cross-axis = drift on the "
+    "axes not commanded, per environment the norm of its mean linear velocity on them "
+    "[m/s] and the magnitude of its mean yaw rate [rad/s]; RMSE of the linear velocity "
+    "against the command; power = mean bus power of the 16 motors; CoT elec = bus energy / "
+    "(m g path length), n/a without a linear command; wheel off = share of the time with a "
+    "wheel off the ground (contacts debounced as the mode metrics: lifts and drops). The heat "
+    "maps show the vx x wz ratios."
+)
+
+
 PROTOCOLS: dict[str, Protocol] = {
     p.name: p
     for p in (
@@ -263,12 +336,20 @@ PROTOCOLS: dict[str, Protocol] = {
             4,
             _yaw,
         ),
+        Protocol(
+            "tracking",
+            "Command tracking of the hybrid: held commands on flat and grass",
+            _TRACKING_DESCRIPTION,
+            4,
+            _tracking,
+            _tracking_figure,
+        ),
     )
 }
 """Every protocol by name, in page order."""
 
 
-REPORT_OUTPUTS = ("results", "docs/results.md")
+REPORT_OUTPUTS = ("results", "docs/results.md", f"docs/{TRACKING_FIGURE}")
 """What the report itself writes (its changes do not make the measured code dirty)."""
 
 
@@ -339,7 +420,18 @@ def run_protocol(
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(payload, indent=1, allow_nan=True) + "\n")
     tmp.replace(path)
+    if protocol.figure is not None and tables:
+        protocol.figure(tables, figure_dir(results_dir))
     return path
+
+
+def figure_dir(results_dir: Path = RESULTS_DIR) -> Path:
+    """Where a protocol's figure goes: beside the page, ``docs/``, for the project's own
+    results folder; the results folder itself for any other (a results folder elsewhere keeps
+    its page beside it: ``--results X --doc X/results.md``)."""
+    if Path(results_dir).resolve() == RESULTS_DIR.resolve():
+        return DOC_PATH.parent
+    return Path(results_dir)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -431,6 +523,52 @@ _YAW_COLS = [
     ("speed", "speed m/s", "2"),
     ("falls", "falls", "0"),
 ]
+_TRACKING_COLS = [
+    ("ratio_vx", "vx ratio", "2"),
+    ("ratio_vy", "vy ratio", "2"),
+    ("ratio_wz", "wz ratio", "2"),
+    ("cross_lin_mps", "cross-axis m/s", "2"),
+    ("cross_yaw_radps", "cross-axis rad/s", "3"),
+    ("lin_rmse_mps", "RMSE m/s", "2"),
+    ("falls", "falls", "0"),
+    ("power_elec_W", "power W", "0"),
+    ("cot_elec", "CoT elec", "2"),
+    ("lifted_share", "wheel off", "%"),
+]
+
+
+def _moving(row: dict) -> tuple[bool, bool, bool]:
+    """Which axes of a tracking row are commanded (vx, vy, wz non-zero)."""
+    return row["command_vx"] != 0.0, row["command_vy"] != 0.0, row["command_wz"] != 0.0
+
+
+_TRACKING_MODES: tuple[tuple[str, Callable[[dict], bool]], ...] = (
+    ("standing", lambda r: _moving(r) == (False, False, False)),
+    ("straight (vx only)", lambda r: _moving(r) == (True, False, False)),
+    ("sideways (vy only)", lambda r: _moving(r) == (False, True, False)),
+    ("turning in place", lambda r: _moving(r) == (False, False, True)),
+    ("turning while driving", lambda r: _moving(r) == (True, False, True)),
+)
+"""Kinds of command of the tracking grid, for the page's summary of how the robot moves."""
+
+
+def _tracking_modes(data: dict) -> list[str]:
+    """Per table and kind of command: the mean over its commands of the share of time with a
+    wheel off the ground and of the bus power (how the policy turns and what it costs)."""
+    kinds = [name for name, _ in _TRACKING_MODES]
+    lines = [
+        "| table | " + " | ".join(f"{k}: wheel off | power W" for k in kinds) + " |",
+        "|---" * (1 + 2 * len(kinds)) + "|",
+    ]
+    for table, rows in data["tables"].items():
+        cells = [table]
+        for _, chosen in _TRACKING_MODES:
+            picked = [r for r in rows if chosen(r)]
+            for key, kind in (("lifted_share", "%"), ("power_elec_W", "0")):
+                values = [r[key] for r in picked if math.isfinite(r.get(key, math.nan))]
+                cells.append(_fmt(sum(values) / len(values), kind) if values else "n/a")
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
 
 
 def _commits(data: dict) -> str:
@@ -528,6 +666,8 @@ def _targets(results: dict[str, dict]) -> list[str]:
         rmse = hybrid.get("tracking_rmse_lin_mps", math.nan)
         rows.append(("tracking RMSE hybrid, flat 1.0 m/s", "<= 0.10 m/s", rmse,
                      lambda v: v <= 0.1, "2"))  # fmt: skip
+    if "tracking" in results:
+        rows += _tracking_targets(results["tracking"]["tables"])
     if not rows:
         return []
     lines = ["| target | wanted | measured | |", "|---|---|---|---|"]
@@ -535,6 +675,56 @@ def _targets(results: dict[str, dict]) -> list[str]:
         verdict = "met" if math.isfinite(value) and ok(value) else "**missed**"
         lines.append(f"| {name} | {wanted} | {_fmt(value, kind)} | {verdict} |")
     return lines
+
+
+def _worst(rows: list[dict], key: str, chosen: Callable[[dict], bool], ratio: bool):
+    """The worst ``key`` of the ``chosen`` tracking rows and its command: the ratio farthest
+    from 1 (``ratio``) or the largest error; NaN (and that command) when one is NaN (every
+    environment of it fell), NaN and no command when none is chosen."""
+    picked = [(r.get(key, math.nan), r["controller"]) for r in rows if chosen(r)]
+    if not picked:
+        return math.nan, ""
+    for value, label in picked:
+        if not math.isfinite(value):
+            return math.nan, label
+    return max(picked, key=lambda p: abs(p[0] - 1.0) if ratio else p[0])
+
+
+def _tracking_targets(tables: dict[str, list[dict]]) -> list[tuple]:
+    """Issue 37's tracking targets on the flat tables, nominal and randomized: each with the
+    worst command of those it covers."""
+    out: list[tuple] = []
+    for table in ("flat, nominal", "flat, randomized"):
+        rows = tables.get(table)
+        if not rows:
+            continue
+        checks = [
+            ("yaw ratio, |wz| 0.5-1.5 rad/s at vx 0-1.5 m/s", "0.8-1.2", "ratio_wz", True,
+             lambda r: r["command_vx"] in (0.0, 0.5, 1.0, 1.5) and r["command_vy"] == 0.0
+             and abs(r["command_wz"]) in (0.5, 1.0, 1.5),
+             lambda v: 0.8 <= v <= 1.2, "2"),
+            ("lateral ratio, |vy| 0.3 and 0.5 m/s", "0.7-1.3", "ratio_vy", True,
+             lambda r: _moving(r) == (False, True, False) and abs(r["command_vy"]) in (0.3, 0.5),
+             lambda v: 0.7 <= v <= 1.3, "2"),
+            ("forward RMSE, vx 0.5-1.5 m/s straight", "<= 0.10 m/s", "lin_rmse_mps", False,
+             lambda r: _moving(r) == (True, False, False) and r["command_vx"] in (0.5, 1.0, 1.5),
+             lambda v: v <= 0.1, "2"),
+            ("forward ratio at vx 2.0 m/s (1.8 m/s reached)", ">= 0.90", "ratio_vx", True,
+             lambda r: _moving(r) == (True, False, False) and r["command_vx"] == 2.0,
+             lambda v: v >= 0.9, "2"),
+            ("yaw drift under a straight command (vx > 0)", "<= 0.05 rad/s", "cross_yaw_radps",
+             False, lambda r: _moving(r) == (True, False, False) and r["command_vx"] > 0.0,
+             lambda v: v <= 0.05, "3"),
+        ]  # fmt: skip
+        for name, wanted, key, ratio, chosen, ok, kind in checks:
+            value, label = _worst(rows, key, chosen, ratio)
+            where = f", worst {label}" if label else ""
+            out.append((f"{name}, {table}{where}", wanted, value, ok, kind))
+        # the ratios above are over the environments standing: a fall is a miss of its own
+        falls = float(sum(r["falls"] for r in rows))
+        out.append((f"falls, every command of the grid, {table}", "0", falls,
+                    lambda v: v == 0.0, "0"))  # fmt: skip
+    return out
 
 
 PREVIOUS_DIR = RESULTS_DIR / "before-physics-correction"
@@ -678,6 +868,15 @@ def render(results_dir: Path = RESULTS_DIR) -> str:
             f"(measured at commit {_commits(data)} under {_stack(data)}).",
             "",
         ]
+        if name == "tracking":
+            out += [
+                f"![Tracking ratios over vx x wz, each table]({TRACKING_FIGURE})",
+                "",
+                "How it moves, per kind of command (means over the commands of each kind):",
+                "",
+                *_tracking_modes(data),
+                "",
+            ]
         for table, rows in data["tables"].items():
             if name.startswith("compare-stairs"):
                 cols, first = _STAIR_COLS[table], "controller"
@@ -692,6 +891,8 @@ def render(results_dir: Path = RESULTS_DIR) -> str:
             elif name == "yaw":
                 cols, first = _YAW_COLS, "policy"
                 rows = [{"controller": table, **r} for r in rows]
+            elif name == "tracking":
+                cols, first = _TRACKING_COLS, "command (vx m/s, vy m/s, wz rad/s)"
             else:
                 cols, first = _COMPARE_COLS, "controller"
             if len(data["tables"]) > 1 or name.startswith("compare-stairs"):

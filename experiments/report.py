@@ -6,8 +6,10 @@
     python experiments/report.py --only compare-flat --controllers hybrid,hybrid+safety
 
 Protocols (atros_wbc.report.PROTOCOLS): compare-flat, compare-grass, compare-slope,
-compare-stairs, stairs-randomized, stairs-neighbours, stairs-geometry, robustness, yaw. Each
-writes results/<protocol>.json (replaced atomically); the page renders every JSON present.
+compare-stairs, stairs-randomized, stairs-neighbours, stairs-geometry, robustness, yaw,
+tracking. Each writes results/<protocol>.json (replaced atomically); the page renders every
+JSON present. The tracking protocol also draws its heat maps, tracking.png, beside the page
+(docs/; beside the JSON for a --results folder elsewhere).
 Cards: experiments/evaluate.py POLICY --card.
 """
 

@@ -699,11 +699,11 @@ def _tracking_targets(tables: dict[str, list[dict]]) -> list[tuple]:
         if not rows:
             continue
         checks = [
-            ("yaw ratio, |wz| 0.5-1.5 rad/s at vx 0-1.5 m/s", "0.8-1.2", "ratio_wz", True,
+            ("yaw ratio, wz +-0.5 to +-1.5 rad/s at vx 0-1.5 m/s", "0.8-1.2", "ratio_wz", True,
              lambda r: r["command_vx"] in (0.0, 0.5, 1.0, 1.5) and r["command_vy"] == 0.0
              and abs(r["command_wz"]) in (0.5, 1.0, 1.5),
              lambda v: 0.8 <= v <= 1.2, "2"),
-            ("lateral ratio, |vy| 0.3 and 0.5 m/s", "0.7-1.3", "ratio_vy", True,
+            ("lateral ratio, vy +-0.3 and +-0.5 m/s", "0.7-1.3", "ratio_vy", True,
              lambda r: _moving(r) == (False, True, False) and abs(r["command_vy"]) in (0.3, 0.5),
              lambda v: 0.7 <= v <= 1.3, "2"),
             ("forward RMSE, vx 0.5-1.5 m/s straight", "<= 0.10 m/s", "lin_rmse_mps", False,

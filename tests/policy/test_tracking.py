@@ -208,9 +208,9 @@ def test_protocol_renders_its_tables_targets_and_figure(tmp_path, monkeypatch):
     # turning in place: one of its six commands lifts a wheel half the time at 120 W
     assert "| flat, nominal | 0% | 40 | 0% | 40 | 0% | 40 | 8% | 53 | 0% | 40 |" in page
     targets = [
-        "| yaw ratio, |wz| 0.5-1.5 rad/s at vx 0-1.5 m/s, flat, nominal, worst (0.0, 0.0, 0.5) "
-        "| 0.8-1.2 | 0.03 | **missed** |",
-        "| lateral ratio, |vy| 0.3 and 0.5 m/s, flat, nominal, worst (0.0, -0.5, 0.0) | 0.7-1.3 "
+        "| yaw ratio, wz +-0.5 to +-1.5 rad/s at vx 0-1.5 m/s, flat, nominal, worst "
+        "(0.0, 0.0, 0.5) | 0.8-1.2 | 0.03 | **missed** |",
+        "| lateral ratio, vy +-0.3 and +-0.5 m/s, flat, nominal, worst (0.0, -0.5, 0.0) | 0.7-1.3 "
         "| 0.25 | **missed** |",
         "| forward RMSE, vx 0.5-1.5 m/s straight, flat, nominal, worst (0.5, 0.0, 0.0) "
         "| <= 0.10 m/s | 0.02 | met |",
@@ -218,7 +218,7 @@ def test_protocol_renders_its_tables_targets_and_figure(tmp_path, monkeypatch):
         "| >= 0.90 | 0.95 | met |",
         "| yaw drift under a straight command (vx > 0), flat, nominal, worst (1.0, 0.0, 0.0) "
         "| <= 0.05 rad/s | 0.070 | **missed** |",
-        "| yaw ratio, |wz| 0.5-1.5 rad/s at vx 0-1.5 m/s, flat, randomized, worst "
+        "| yaw ratio, wz +-0.5 to +-1.5 rad/s at vx 0-1.5 m/s, flat, randomized, worst "
         "(0.0, 0.0, -1.5) | 0.8-1.2 | 1.00 | met |",
         "| forward ratio at vx 2.0 m/s (1.8 m/s reached), flat, randomized, worst "
         "(2.0, 0.0, 0.0) | >= 0.90 | n/a | **missed** |",

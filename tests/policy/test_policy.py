@@ -48,6 +48,23 @@ def test_smoke_training_writes_checkpoints_and_finite_losses(trained):
     assert json.loads((run_dir / "run.json").read_text())["settings"]["variant"] == "hybrid"
 
 
+def assert_resumed_identically(straight, resumed, tmp_path, networks, column: str) -> None:
+    """The runner resumed from a checkpoint (folder ``b``) ends with the same ``networks``
+    (``alg`` attributes) bit for bit as the one that ran straight through (folder ``a``), and
+    both learning curves hold the same ``mean_reward`` and ``column``."""
+    for name in networks:
+        a = getattr(straight.alg, name).state_dict()
+        b = getattr(resumed.alg, name).state_dict()
+        for key in a:
+            torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
+    curves = []
+    for run in ("a", "b"):
+        with (tmp_path / run / "learning_curve.csv").open() as f:
+            rows = list(csv.DictReader(f))
+        curves.append([(r["mean_reward"], r[column]) for r in rows])
+    assert curves[0] == curves[1]
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_resume_continues_at_the_right_iteration_with_identical_results(tmp_path, seed):
     """2 + 2 iterations equal 4 bit for bit, at seed 0 with environments reset (re-randomized)
@@ -63,16 +80,8 @@ def test_resume_continues_at_the_right_iteration_with_identical_results(tmp_path
     resumed = quiet(train, settings, 4, tmp_path / "b", resume=True)
     assert resumed.current_learning_iteration == straight.current_learning_iteration == 4
     assert latest_checkpoint(tmp_path / "b").name == "model_3.pt"
-    a, b = straight.alg.actor.state_dict(), resumed.alg.actor.state_dict()
-    for key in a:
-        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
     # the episode statistics go on as if never interrupted (the logger's buffers are saved)
-    curves = []
-    for run in ("a", "b"):
-        with (tmp_path / run / "learning_curve.csv").open() as f:
-            rows = list(csv.DictReader(f))
-        curves.append([(r["mean_reward"], r["mean_episode_length_s"]) for r in rows])
-    assert curves[0] == curves[1]
+    assert_resumed_identically(straight, resumed, tmp_path, ("actor",), "mean_episode_length_s")
 
 
 def test_a_torn_last_curve_row_is_dropped_on_resume(tmp_path):

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import csv
 import io
 import math
 from dataclasses import replace
@@ -45,6 +44,7 @@ import torch
 from atros_wbc.policy.algorithm import PRPNPPO, MainPassSymmetry, MirroredBatch, _EncoderMemo
 from atros_wbc.policy.recipes import _STAIRS
 from atros_wbc.policy.train import RunSettings, build_runner, train
+from tests.policy.test_policy import assert_resumed_identically
 
 SETTINGS = replace(_STAIRS, num_envs=16)
 """The stair recipe's run settings at 16 environments (24 steps each: 384 samples)."""
@@ -279,15 +279,5 @@ def test_resume_with_the_mirror_loss_is_bit_identical(tmp_path):
     quiet(train, settings, 2, tmp_path / "b")
     resumed = quiet(train, settings, 4, tmp_path / "b", resume=True)
     assert resumed.current_learning_iteration == straight.current_learning_iteration == 4
-    for a, b in (
-        (straight.alg.actor.state_dict(), resumed.alg.actor.state_dict()),
-        (straight.alg.critic.state_dict(), resumed.alg.critic.state_dict()),
-    ):
-        for key in a:
-            torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
-    curves = []
-    for run in ("a", "b"):
-        with (tmp_path / run / "learning_curve.csv").open() as f:
-            rows = list(csv.DictReader(f))
-        curves.append([(r["mean_reward"], r["estimator_velocity_loss"]) for r in rows])
-    assert curves[0] == curves[1]
+    networks = ("actor", "critic")
+    assert_resumed_identically(straight, resumed, tmp_path, networks, "estimator_velocity_loss")

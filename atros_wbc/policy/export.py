@@ -124,12 +124,17 @@ def policy_metadata(env_cfg: EnvConfig, variant: str, extra: dict | None = None)
             "kp": POLICY_KP.tolist(),
             "kd": kd.tolist(),
             "torque_limit": TORQUE_LIMIT.tolist(),
-            "law": "tau = clip(kp (q* - q) + kd (dq* - dq), -limit, limit)",
+            "law": (
+                "tau = clip(kp (q* - q) + kd (dq* - dq), tau_lo(dq), tau_hi(dq)): the motors' "
+                "torque-speed envelope, current-limited at torque_limit, no motoring torque left "
+                "at the velocity limit (atros_wbc.robot.actuation.torque_limits)"
+            ),
             "rate_hz": 1.0 / env_cfg.physics_dt,
             "implementation": (
                 f"MuJoCo {mujoco.__version__} general actuators (legs: gain kp, bias -kp q - kd "
-                "dq; wheels: gain kd, bias -kd dq; forcerange = torque_limit), evaluated every "
-                "physics step, implicitfast integrator; targets held for control_dt"
+                "dq; wheels: gain kd, bias -kd dq; forcerange = the envelope at each policy "
+                "step's joint speeds), evaluated every physics step, implicitfast integrator; "
+                "targets held for control_dt"
             ),
             "delay_s": delay,
         },

@@ -3,7 +3,7 @@
     python experiments/benchmark.py sim [terrain] [train] [wbc] [safety] [deploy] [--quick]
         [--num-envs N] [--terrain NAME] [--symmetry]
     python experiments/benchmark.py train --profile [--terrain curriculum-stairs]
-        [--num-envs 256] [--symmetry]
+        [--num-envs 256] [--symmetry] [--learner-threads N]
     python experiments/benchmark.py sim --backend warp [--device cuda:0|cpu]
         [--sizes 1024,4096,8192] [--steps 30] [--terrain curriculum-stairs] [--native-step-path]
 
@@ -24,6 +24,12 @@ runs every area at its smallest size.
 """
 
 from __future__ import annotations
+
+import os
+
+# before torch is imported: idle OpenMP threads sleep at once (as experiments/train.py sets)
+if __name__ == "__main__":  # run as a script (imported by the tests: torch is loaded already)
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse
 import sys
@@ -88,6 +94,7 @@ def run_train(args: argparse.Namespace) -> dict:
         num_threads=args.threads,
         symmetry=args.symmetry,
         profile=args.profile,
+        learner_threads=args.learner_threads,
     )
 
 
@@ -115,7 +122,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="a smaller run, under a minute")
     parser.add_argument("--num-envs", type=positive_int, default=None)
     parser.add_argument("--terrain", default=None, help="sim: curriculum, train: flat")
-    parser.add_argument("--threads", type=positive_int, default=2)
+    parser.add_argument("--threads", type=positive_int, default=2, help="physics threads")
+    parser.add_argument(
+        "--learner-threads",
+        type=positive_int,
+        default=None,
+        help="train: torch threads of the PPO and estimator update (default: RunSettings')",
+    )
     parser.add_argument("--symmetry", action="store_true", help="train: mirrored PPO batches")
     parser.add_argument(
         "--profile",

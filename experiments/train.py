@@ -4,7 +4,7 @@
         [--terrain flat|curriculum|grass|...] [--seed 0] [--run-dir runs/hybrid] \\
         [--resume RUN_DIR] [--init-from CHECKPOINT] [--action-std 0.8] [--heading-fraction 0.75]
         [--estimator-lr 1e-4] [--max-init-level 6] [--symmetry [--mirror-loss 1.0]]
-        [--rewards JSON] [--commands JSON]
+        [--rewards JSON] [--commands JSON] [--threads 2] [--learner-threads N]
 
     python experiments/train.py --recipe hybrid|no-energy|legged [--run-dir runs/<recipe>]
 
@@ -21,10 +21,23 @@ committed checkpoint of the stage before it (``checkpoints/hybrid-<previous>``).
 start, writing the last iteration's checkpoint. Writes TensorBoard logs, ``learning_curve.csv``
 and atomic checkpoints ``model_<it>.pt`` every ``--save-interval`` iterations into the run
 directory; ``--resume RUN_DIR`` continues the run (same settings, from its latest checkpoint)
-until ``--iterations`` iterations are done.
+until ``--iterations`` iterations are done. ``--threads`` steps the physics on that many threads
+during the rollout (torch runs it on one); ``--learner-threads`` runs the PPO and estimator
+update on that many torch threads (saved in ``run.json``: a resumed run keeps it); the script
+sets ``OMP_WAIT_POLICY=PASSIVE`` (unless set) so that idle OpenMP threads sleep instead of
+spinning.
 """
 
 from __future__ import annotations
+
+import os
+
+# Before torch is imported (libgomp reads it once): OpenMP threads that sleep at once instead of
+# spinning, so that the update's second torch thread (--learner-threads 2) yields its core to
+# the physics pool and to other processes (spinning made the update 4-25x slower whenever
+# another process held a core; docs/benchmarks.md). The rollout's single thread is unaffected.
+if __name__ == "__main__":  # run as a script (imported by the tests: torch is loaded already)
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse
 import json
@@ -109,7 +122,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stage", default=None, help="a stage of the hybrid recipe")
     parser.add_argument("--terrain", default="flat")
     parser.add_argument("--seed", type=nonnegative_int, default=0)
-    parser.add_argument("--threads", type=positive_int, default=2)
+    parser.add_argument("--threads", type=positive_int, default=2, help="physics threads")
+    parser.add_argument(
+        "--learner-threads",
+        type=positive_int,
+        default=None,
+        help=f"torch threads of the PPO and estimator update (default {RunSettings.learner_threads}"
+        "; a resumed run keeps its own)",
+    )
     parser.add_argument("--save-interval", type=positive_int, default=25)
     parser.add_argument(
         "--heading-fraction",
@@ -219,6 +239,22 @@ def main(argv: list[str] | None = None) -> int:
         if args.resume is not None or args.init_from is not None:
             print("error: --recipe runs its own stages; drop --resume/--init-from", file=sys.stderr)
             return 2
+    if args.resume is not None and args.learner_threads is not None:
+        print(
+            "error: a resumed run keeps the learner threads of its run.json (results differ "
+            "between thread counts by rounding); drop --learner-threads",
+            file=sys.stderr,
+        )
+        return 2
+    if args.recipe is not None and args.learner_threads is not None:
+        print(
+            "error: --recipe runs its stages' own settings; drop --learner-threads",
+            file=sys.stderr,
+        )
+        return 2
+    learner_threads = (
+        {} if args.learner_threads is None else {"learner_threads": args.learner_threads}
+    )
     try:
         if args.recipe is not None:
             run_dir = args.run_dir or Path("runs") / args.recipe
@@ -232,6 +268,7 @@ def main(argv: list[str] | None = None) -> int:
                 num_threads=args.threads,
                 backend=args.backend,
                 device=device,
+                **learner_threads,
             )
             name = f"{args.stage}-{args.backend}"
             iterations = args.iterations or stage.iterations
@@ -264,6 +301,7 @@ def main(argv: list[str] | None = None) -> int:
                 command_overrides=args.commands,
                 backend=args.backend,
                 device=device,
+                **learner_threads,
             )
             name = f"{args.variant}-{args.terrain}"
             start = (args.init_from, args.action_std, args.init_env)

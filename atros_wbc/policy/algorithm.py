@@ -33,6 +33,13 @@ loss) computes what rsl-rl-lib's ``PPO.update`` computes, with three recomputati
   so the encoder's ``(v, z)`` on a mini-batch is the same in every epoch; it is computed in the
   first and reused (checked: the same input tensor, and no encoder parameter or normalizer
   buffer replaced or written in place since). Bit-identical.
+
+``learner_threads`` (:func:`torch_threads`): the whole update (PPO, the estimator and its
+policy-drift probe) runs on that many torch intra-op threads, the rollout on the count set
+outside it (one in training: the physics pool has the cores then). Float32 reductions split
+across threads add in another order, so the update differs from the one-thread update by
+rounding (``tests/policy/test_update_equivalence.py`` states the tolerance); at a fixed count
+it is deterministic, and a resumed run keeps its count (``run.json``).
 """
 
 from __future__ import annotations
@@ -55,6 +62,23 @@ from atros_wbc.profiling import section
 
 PROBE_SAMPLES = 2048
 """Rollout samples on which the policy change of the estimator update is measured."""
+
+
+@contextlib.contextmanager
+def torch_threads(count: int | None) -> Iterator[None]:
+    """torch's intra-op thread count set to ``count`` for the block and the previous count
+    restored after it (also when the block raises); None leaves the count as it is."""
+    previous = torch.get_num_threads()
+    if count is None or count == previous:
+        yield
+        return
+    if count < 1:
+        raise ValueError(f"torch thread count must be >= 1, got {count}")
+    torch.set_num_threads(count)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 def sinkhorn(scores: torch.Tensor, epsilon: float = 0.05, iterations: int = 3) -> torch.Tensor:
@@ -204,8 +228,11 @@ class PRPNPPO(PPO):
         mirror_loss_from_main_pass: bool = True,
         mirror_once_per_update: bool = True,
         encode_once_per_update: bool = True,
+        learner_threads: int | None = None,
         **kwargs,
     ) -> None:
+        if learner_threads is not None and learner_threads < 1:
+            raise ValueError(f"learner_threads must be >= 1, got {learner_threads}")
         super().__init__(actor, critic, storage, **kwargs)
         if not isinstance(actor, PRPNActor):
             raise TypeError("PRPNPPO needs a PRPNActor")
@@ -216,6 +243,8 @@ class PRPNPPO(PPO):
         """Gather and mirror each mini-batch once per update, not once per epoch."""
         self.encode_once_per_update = encode_once_per_update
         """Compute the detached encoder's ``(v, z)`` on each mini-batch once per update."""
+        self.learner_threads = learner_threads
+        """torch intra-op threads of :meth:`update` (None: the count set outside it)."""
         self._encoder_memo: _EncoderMemo | None = None  # during an update (_update_shortcuts)
         latent = actor.latent_dim
         self.velocity_group, self.target_group = velocity_group, target_group
@@ -233,6 +262,12 @@ class PRPNPPO(PPO):
         self.estimator_optimizer = torch.optim.Adam(params, lr=estimator_learning_rate)
 
     def update(self) -> dict[str, float]:
+        """PPO's update, then the estimator's, on :attr:`learner_threads` torch threads (the
+        rollout's count restored after)."""
+        with torch_threads(self.learner_threads):
+            return self._update()
+
+    def _update(self) -> dict[str, float]:
         # PPO first: training the encoder before it would change the actor's inputs (v, z) after
         # the rollout, and the adaptive schedule would read that as a large KL and stall the
         # learning rate. ``storage.clear()`` only rewinds the write index, the data stays.

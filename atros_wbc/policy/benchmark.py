@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -54,12 +55,16 @@ ENV_SECTIONS: tuple[str, ...] = tuple(_NAMES[: _NAMES.index("env_step_rest") + 1
 
 
 def stair_recipe_settings(
-    num_envs: int, terrain: str, num_threads: int, symmetry: bool
+    num_envs: int,
+    terrain: str,
+    num_threads: int,
+    symmetry: bool,
+    learner_threads: int | None = None,
 ) -> RunSettings:
     """The stair recipe's run settings (:data:`atros_wbc.policy.recipes._STAIRS`: estimator
     learning rate 1e-4, heading commands, curriculum start levels 0-6, mirrored batches with the
     mirror loss) at ``num_envs`` environments on ``terrain``; without ``symmetry`` no mirroring
-    and no mirror loss."""
+    and no mirror loss; ``learner_threads`` None: the recipe's."""
     return replace(
         _STAIRS,
         num_envs=num_envs,
@@ -67,6 +72,7 @@ def stair_recipe_settings(
         num_threads=num_threads,
         symmetry=symmetry,
         mirror_loss_coef=_STAIRS.mirror_loss_coef if symmetry else 0.0,
+        learner_threads=_STAIRS.learner_threads if learner_threads is None else learner_threads,
     )
 
 
@@ -165,24 +171,28 @@ def benchmark_train(
     num_threads: int = 2,
     symmetry: bool = False,
     profile: bool = False,
+    learner_threads: int | None = None,
 ) -> dict[str, float]:
     """Env-steps/s of the environment alone (random actions) and of full PPO iterations
-    (``symmetry``: mirrored mini-batches, as the stair recipe trains).
+    (``symmetry``: mirrored mini-batches, as the stair recipe trains), threaded as
+    ``experiments/train.py`` trains: the physics on ``num_threads``, the rest of the rollout
+    (and the environment alone) on one torch thread, the update on ``learner_threads`` (None:
+    the settings' default, :attr:`RunSettings.learner_threads`).
 
-    ``profile``: the run as the stair recipe trains instead (:func:`stair_recipe_settings`,
-    one torch thread as ``experiments/train.py`` sets), the training iterations profiled
-    (:func:`profile_learn`): ``profile/<section>_s`` [s per iteration] and
-    ``profile/<section>_share`` for every section of :data:`PROFILE_SECTIONS` and ``other``,
-    ``profile/total_s`` the iteration's wall time (the training rate is of the same
-    iterations)."""
+    ``profile``: the run as the stair recipe trains instead (:func:`stair_recipe_settings`),
+    the training iterations profiled (:func:`profile_learn`): ``profile/<section>_s`` [s per
+    iteration] and ``profile/<section>_share`` for every section of :data:`PROFILE_SECTIONS`
+    and ``other``, ``profile/total_s`` the iteration's wall time (the training rate is of the
+    same iterations)."""
     if profile:
-        settings = stair_recipe_settings(num_envs, terrain, num_threads, symmetry)
-        torch_threads = 1
+        settings = stair_recipe_settings(num_envs, terrain, num_threads, symmetry, learner_threads)
     else:
         settings = RunSettings(
             num_envs=num_envs, terrain=terrain, num_threads=num_threads, symmetry=symmetry
         )
-        torch_threads = num_threads
+        if learner_threads is not None:
+            settings = replace(settings, learner_threads=learner_threads)
+    torch_threads = 1
     torch.set_num_threads(torch_threads)
     result: dict = {}
     with contextlib.redirect_stdout(io.StringIO()):
@@ -213,6 +223,8 @@ def benchmark_train(
         "symmetry": symmetry,
         "settings": "stair recipe" if profile else "RunSettings defaults",
         "torch_threads": torch_threads,
+        "learner_threads": settings.learner_threads,
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "unset"),
         "env_only_steps_per_s": env_rate,
         "training_steps_per_s": train_rate,
         "training_over_env": train_rate / env_rate,

@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +36,14 @@ class RunSettings:
     terrain: str = "flat"
     seed: int = 0
     num_threads: int = 2
+    """Threads of the physics pool (``mujoco.rollout``) during the rollout."""
+    learner_threads: int = 1
+    """torch intra-op threads of the PPO and estimator update (``PRPNPPO.learner_threads``);
+    the rollout runs on one. Results differ from another count by float32 rounding (reduction
+    order), so a resumed run keeps its count; 1 in every run before the setting (their
+    ``run.json`` has no such field). More than 1 needs ``OMP_WAIT_POLICY=PASSIVE`` before torch
+    starts (``experiments/train.py`` sets it): spin-waiting OpenMP threads made the update
+    4-25x slower whenever another process held a core (docs/benchmarks.md)."""
     save_interval: int = 25
     num_steps_per_env: int = 24
     heading_fraction: float = 0.0
@@ -112,6 +122,8 @@ class RunSettings:
             raise ValueError(f"estimator_learning_rate must be a positive number, got {lr}")
         if not (self.desired_kl > 0.0 and math.isfinite(self.desired_kl)):
             raise ValueError(f"desired_kl must be a positive number, got {self.desired_kl}")
+        if not (isinstance(self.learner_threads, int) and self.learner_threads >= 1):
+            raise ValueError(f"learner_threads must be an integer >= 1, got {self.learner_threads}")
 
 
 def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
@@ -149,6 +161,7 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
     )
     cfg["algorithm"]["estimator_learning_rate"] = settings.estimator_learning_rate
     cfg["algorithm"]["desired_kl"] = settings.desired_kl
+    cfg["algorithm"]["learner_threads"] = settings.learner_threads
     if settings.symmetry:
         cfg["algorithm"]["symmetry_cfg"] = {
             "data_augmentation_func": "atros_wbc.policy.symmetry:augment",
@@ -159,6 +172,23 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
     metadata = {"variant": settings.variant, "terrain": settings.terrain}
     log_dir = str(run_dir) if run_dir is not None else None
     return PRPNRunner(env, cfg, log_dir=log_dir, device=settings.device, metadata=metadata)
+
+
+LEARNER_THREADS_BEFORE = 1
+"""``learner_threads`` of a run whose ``run.json`` predates the setting (one torch thread)."""
+
+
+def saved_settings(record: dict[str, Any]) -> RunSettings:
+    """The settings of a ``run.json`` record's ``"settings"``: a field the record lacks takes
+    the value the run trained with (``learner_threads``: :data:`LEARNER_THREADS_BEFORE`; the
+    other fields' defaults are the values before they existed)."""
+    return RunSettings(**{"learner_threads": LEARNER_THREADS_BEFORE, **record})
+
+
+def openmp_spin_waits() -> bool:
+    """Whether torch's OpenMP threads may spin-wait between parallel regions in this process:
+    ``OMP_WAIT_POLICY`` is not ``PASSIVE`` (libgomp reads it once, when torch is imported)."""
+    return os.environ.get("OMP_WAIT_POLICY", "").strip().upper() != "PASSIVE"
 
 
 def native_settings(record: dict[str, Any], **fields: Any) -> RunSettings:
@@ -228,11 +258,20 @@ def train(
     if resume:
         if not settings_file.exists():
             raise FileNotFoundError(f"cannot resume: {settings_file} not found")
-        settings = RunSettings(**json.loads(settings_file.read_text())["settings"])
+        settings = saved_settings(json.loads(settings_file.read_text())["settings"])
     run_dir.mkdir(parents=True, exist_ok=True)
-    # one intra-op thread: the update then never competes with the rollout pool, and OpenMP's
-    # spin-waiting made updates 20x slower whenever another process held a core (measured)
+    # one intra-op thread for the rollout: the physics pool has the cores then; the update
+    # switches to ``learner_threads`` (PRPNPPO.update) and back
     torch.set_num_threads(1)
+    if settings.learner_threads > 1 and openmp_spin_waits():
+        warnings.warn(
+            f"learner_threads={settings.learner_threads} with OMP_WAIT_POLICY unset or not "
+            "PASSIVE: OpenMP's spin-waiting made the update 4-25x slower whenever another "
+            "process held a core; set OMP_WAIT_POLICY=PASSIVE before torch is imported "
+            "(experiments/train.py does)",
+            RuntimeWarning,
+            stacklevel=2,
+        )
     runner = build_runner(settings, run_dir)
     if resume:
         checkpoint = latest_checkpoint(run_dir)

@@ -28,26 +28,72 @@ own code path) and once with it on:
     eps into a step of the learning rate's order; the differences therefore reach 1e-6, not
     1e-9, while staying about 700x below the update's largest parameter change (3.1e-3) and
     100x below the median one (4.5e-4).
+
+``learner_threads`` (the update on 2 torch threads, the rollout on 1) changes no code path but
+the order of float32 additions that torch splits across threads: reductions over at least
+32,768 elements (its grain size) add each thread's partial sum, so results differ from one
+thread by rounding wherever such a reduction feeds a result. Measured on the stair recipe's
+own iteration (256 environments: mini-batches of 1,536 samples, whose Sinkhorn sums over
+32 x 1,536 scores, for one, are such reductions) at seeds 0-3: the actor's and critic's
+parameters and PPO's losses came out bit-identical (MKL's matrix products, threaded too,
+apparently split their output, not the sums inside), the estimator's parameters (encoder,
+target encoder, prototypes) differed by at most 3.7e-7 after its 20 Adam steps, its mean
+losses by at most 4.8e-8 absolute (the swap loss, about 5) and 6e-7 relative (the
+policy-drift KL, about 7e-4); at 16, 64 and 128 environments (seed 0) no reduction is large
+enough to be split and both counts agree bit for bit, so this test runs the recipe's 256. The
+test allows the tolerances above for the same reason (rounding carried through Adam's
+per-element normalization): parameters ``rtol 1e-5, atol 1e-5`` (27x the worst measured),
+losses ``1e-5`` relative or ``1e-6`` absolute (20x the worst measured). At a fixed count the
+split is fixed, so two updates from one state are bit-identical and a resumed run, which keeps
+its count (``run.json``), equals one that ran straight through. The two-thread tests run in a
+subprocess with ``OMP_WAIT_POLICY=PASSIVE``, as ``experiments/train.py`` trains: a test process
+may have imported torch with spinning OpenMP threads, which made two-thread updates 4-25x
+slower while another process held a core.
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
+import importlib
 import io
+import json
 import math
+import os
+import subprocess
+import sys
+import warnings
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 import torch
 
-from atros_wbc.policy.algorithm import PRPNPPO, MainPassSymmetry, MirroredBatch, _EncoderMemo
+from atros_wbc.policy.algorithm import (
+    PRPNPPO,
+    MainPassSymmetry,
+    MirroredBatch,
+    _EncoderMemo,
+    torch_threads,
+)
 from atros_wbc.policy.recipes import _STAIRS
-from atros_wbc.policy.train import RunSettings, build_runner, train
+from atros_wbc.policy.train import (
+    LEARNER_THREADS_BEFORE,
+    RunSettings,
+    build_runner,
+    openmp_spin_waits,
+    saved_settings,
+    train,
+)
 from tests.policy.test_policy import assert_resumed_identically
 
-SETTINGS = replace(_STAIRS, num_envs=16)
-"""The stair recipe's run settings at 16 environments (24 steps each: 384 samples)."""
+ROOT = Path(__file__).resolve().parents[2]
+
+SETTINGS = replace(_STAIRS, num_envs=16, learner_threads=1)
+"""The stair recipe's run settings at 16 environments (24 steps each: 384 samples), the update
+on one torch thread."""
+RECIPE_SIZE = replace(_STAIRS, num_envs=256, learner_threads=1)
+"""The stair recipe's run settings at its own 256 environments (6,144 samples per rollout)."""
 
 OLD = {
     "mirror_loss_from_main_pass": False,
@@ -64,12 +110,12 @@ def quiet(fn, *args, **kwargs):
         return fn(*args, **kwargs)
 
 
-@pytest.fixture(scope="module")
-def rollout():
-    """A runner after its first seeded rollout and the state to restore before each update."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # as experiments/train.py trains
-    runner = quiet(build_runner, SETTINGS, None)
+def first_update_state(settings: RunSettings) -> tuple[PRPNPPO, dict]:
+    """A runner's algorithm after the first seeded rollout of ``settings`` (torch on one
+    thread, as experiments/train.py runs the rollout) and the state to restore before each
+    update: networks, optimizers, estimator (``"alg"``) and the torch RNG (``"rng"``)."""
+    torch.set_num_threads(1)
+    runner = quiet(build_runner, settings, None)
     alg: PRPNPPO = runner.alg
     state = {}
     update = alg.update
@@ -82,7 +128,14 @@ def rollout():
     alg.update = capture
     quiet(runner.learn, 1)
     del alg.update
-    yield alg, state
+    return alg, state
+
+
+@pytest.fixture(scope="module")
+def rollout():
+    """A runner after its first seeded rollout and the state to restore before each update."""
+    threads = torch.get_num_threads()
+    yield first_update_state(SETTINGS)
     torch.set_num_threads(threads)
 
 
@@ -281,3 +334,193 @@ def test_resume_with_the_mirror_loss_is_bit_identical(tmp_path):
     assert resumed.current_learning_iteration == straight.current_learning_iteration == 4
     networks = ("actor", "critic")
     assert_resumed_identically(straight, resumed, tmp_path, networks, "estimator_velocity_loss")
+
+
+# --- learner threads ----------------------------------------------------------------------------
+def compare_learner_threads(out: str) -> None:
+    """One update of the stair recipe's first seeded iteration (:data:`RECIPE_SIZE`) from the
+    same state on 1, 2 and again 2 learner threads; saves (``torch.save`` to ``out``) per run
+    the mean losses, every network and estimator parameter, the learning rate, the torch
+    thread counts seen at each optimizer step (PPO's and the estimator's) and the count after
+    the update. Run by :func:`test_two_learner_threads_equal_one_to_float32_rounding` in a
+    subprocess whose OpenMP threads wait passively."""
+    alg, state = first_update_state(RECIPE_SIZE)
+    runs = {}
+    for name, threads in (("one", 1), ("two", 2), ("two_again", 2)):
+        alg.load(copy.deepcopy(state["alg"]), None, True)
+        torch.set_rng_state(state["rng"])
+        alg.learner_threads = threads
+        seen: set[int] = set()
+        optimizers = (alg.optimizer, alg.estimator_optimizer)
+        steps = [opt.step for opt in optimizers]
+
+        def recorder(step, seen=seen):
+            def record(*args, **kwargs):
+                seen.add(torch.get_num_threads())
+                return step(*args, **kwargs)
+
+            return record
+
+        for opt, step in zip(optimizers, steps, strict=True):
+            opt.step = recorder(step)
+        try:
+            losses = alg.update()
+        finally:
+            for opt in optimizers:
+                del opt.step
+        saved = alg.save()
+        params = {
+            **{f"actor.{k}": v for k, v in saved["actor_state_dict"].items()},
+            **{f"critic.{k}": v for k, v in saved["critic_state_dict"].items()},
+            **{
+                f"{part}.{k}": v
+                for part in ("target_encoder", "prototypes")
+                for k, v in saved["estimator_state_dict"][part].items()
+            },
+        }
+        runs[name] = {
+            "losses": losses,
+            "params": {k: v.detach().clone() for k, v in params.items()},
+            "learning_rate": alg.learning_rate,
+            "threads_in_update": seen,
+            "threads_after": torch.get_num_threads(),
+        }
+    torch.save(runs, out)
+
+
+def run_passively(call: str) -> None:
+    """Run ``call`` (a call of this module's functions, as Python source) in a fresh Python
+    whose OpenMP threads wait passively (``OMP_WAIT_POLICY=PASSIVE`` before torch loads, as
+    ``experiments/train.py`` trains); fails the test with its traceback if it raises."""
+    code = f"import tests.policy.test_update_equivalence as m; m.{call}"
+    env = {**os.environ, "OMP_WAIT_POLICY": "PASSIVE", "PYTHONPATH": str(ROOT)}
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr[-4000:]
+
+
+def test_two_learner_threads_equal_one_to_float32_rounding(tmp_path):
+    """The stair recipe's first update on 2 torch threads equals the 1-thread update within
+    the module docstring's tolerances, and repeats bit for bit on 2 threads; the update ran on
+    the count asked for and handed 1 back."""
+    out = tmp_path / "runs.pt"
+    run_passively(f"compare_learner_threads({str(out)!r})")
+    runs = torch.load(out, weights_only=False)
+    one, two, again = runs["one"], runs["two"], runs["two_again"]
+    assert one["threads_in_update"] == {1}
+    assert two["threads_in_update"] == again["threads_in_update"] == {2}
+    assert one["threads_after"] == two["threads_after"] == again["threads_after"] == 1
+    # a fixed count: the same split of every reduction, bit for bit
+    assert two["losses"] == again["losses"]
+    assert two["params"].keys() == again["params"].keys()
+    for key, value in two["params"].items():
+        assert torch.equal(value, again["params"][key]), key
+    # one thread against two: float32 rounding (module docstring)
+    assert one["losses"].keys() == two["losses"].keys()
+    for key, value in one["losses"].items():
+        assert math.isclose(two["losses"][key], value, rel_tol=1e-5, abs_tol=1e-6), key
+    assert one["params"].keys() == two["params"].keys()
+    for key, value in one["params"].items():
+        torch.testing.assert_close(two["params"][key], value, rtol=1e-5, atol=1e-5, msg=key)
+    assert two["learning_rate"] == one["learning_rate"]  # the same adaptive steps
+
+
+def resume_on_two_threads(folder: str) -> None:
+    """The body of :func:`test_learner_threads_switch_the_update_only_and_a_resume_keeps_them`
+    (run by it in a passive subprocess), training in ``folder``."""
+    folder_path = Path(folder)
+    seen: dict[str, set[int]] = {"act": set(), "update": set()}
+    act, update = PRPNPPO.act, PRPNPPO._update
+
+    def recording_act(self, *args, **kwargs):
+        seen["act"].add(torch.get_num_threads())
+        return act(self, *args, **kwargs)
+
+    def recording_update(self):
+        seen["update"].add(torch.get_num_threads())
+        return update(self)
+
+    PRPNPPO.act, PRPNPPO._update = recording_act, recording_update
+    settings = RunSettings(
+        num_envs=8, terrain="flat", seed=2, save_interval=1, num_steps_per_env=8, learner_threads=2
+    )
+    straight = quiet(train, settings, 4, folder_path / "a")
+    assert seen == {"act": {1}, "update": {2}}, seen
+    assert torch.get_num_threads() == 1
+    quiet(train, settings, 2, folder_path / "b")
+    record = json.loads((folder_path / "b" / "run.json").read_text())
+    assert record["settings"]["learner_threads"] == 2
+    resumed = quiet(train, RunSettings(), 4, folder_path / "b", resume=True)
+    assert resumed.alg.learner_threads == 2
+    assert resumed.current_learning_iteration == straight.current_learning_iteration == 4
+    networks = ("actor", "critic")
+    assert_resumed_identically(straight, resumed, folder_path, networks, "estimator_velocity_loss")
+    # a run.json written before the setting existed: its run trained on one thread
+    del record["settings"]["learner_threads"]
+    (folder_path / "b" / "run.json").write_text(json.dumps(record))
+    older = quiet(train, RunSettings(learner_threads=2), 5, folder_path / "b", resume=True)
+    assert older.alg.learner_threads == LEARNER_THREADS_BEFORE == 1
+
+
+def test_learner_threads_switch_the_update_only_and_a_resume_keeps_them(tmp_path):
+    """With ``learner_threads=2`` the rollout's inference runs on 1 torch thread and the
+    update (PPO and the estimator) on 2; ``run.json`` holds the count, a resume takes it from
+    there (whatever settings it is handed) and continues bit for bit (2 + 2 iterations equal
+    4); a ``run.json`` from before the setting resumes on 1 thread. At 8 environments (the
+    settings' path; that a split update repeats bit for bit is checked at 256 above). In a
+    passive subprocess: in a test process whose OpenMP threads spin, this test took 60 s
+    instead of 2 beside another job."""
+    run_passively(f"resume_on_two_threads({str(tmp_path)!r})")
+
+
+def test_saved_settings_fill_learner_threads_of_older_runs():
+    record = {"variant": "hybrid", "num_envs": 8}
+    assert saved_settings(record).learner_threads == 1
+    assert saved_settings({**record, "learner_threads": 2}).learner_threads == 2
+    with pytest.raises(ValueError, match="learner_threads"):
+        RunSettings(learner_threads=0)
+    with pytest.raises(ValueError, match="learner_threads"):
+        PRPNPPO.__init__(object.__new__(PRPNPPO), None, None, None, learner_threads=0)
+
+
+def test_torch_threads_restores_the_count_after_an_error():
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        with pytest.raises(KeyError), torch_threads(2):
+            assert torch.get_num_threads() == 2
+            raise KeyError("inside")
+        assert torch.get_num_threads() == 1
+        with torch_threads(None):
+            assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_more_learner_threads_warn_unless_openmp_waits_passively(tmp_path, monkeypatch):
+    settings = RunSettings(num_envs=4, terrain="flat", num_steps_per_env=4, learner_threads=2)
+    threads = torch.get_num_threads()
+    try:
+        monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+        assert openmp_spin_waits()
+        with pytest.warns(RuntimeWarning, match="OMP_WAIT_POLICY"):
+            quiet(train, settings, 0, tmp_path / "a")
+        monkeypatch.setenv("OMP_WAIT_POLICY", "passive")
+        assert not openmp_spin_waits()
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)
+            quiet(train, settings, 0, tmp_path / "b")
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_the_train_script_refuses_other_learner_threads_for_a_resume(tmp_path, monkeypatch):
+    """A resumed run keeps its run.json's count: ``--learner-threads`` with ``--resume`` (or
+    ``--recipe``, whose stages carry their own) is an error, before anything is read."""
+    monkeypatch.setenv("OMP_WAIT_POLICY", "PASSIVE")  # the script's own default, kept
+    monkeypatch.syspath_prepend(str(ROOT / "experiments"))
+    script = importlib.import_module("train")
+    for args in (["--resume", str(tmp_path)], ["--recipe", "tiny"]):
+        assert script.main([*args, "--learner-threads", "2"]) == 2
+    assert list(tmp_path.iterdir()) == []

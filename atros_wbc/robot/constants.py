@@ -129,7 +129,7 @@ torque; the safety layers bound commanded speeds by it."""
 # ---------------------------------------------------------------------------------------------
 BUS_VOLTAGE = 29.6
 """Nominal pack voltage [V]: 8 Li-ion cells in series (8 x 3.7 V; 28 V empty, 33.6 V full)."""
-GEAR_RATIO: np.ndarray = per_joint(hip=6.33, thigh=6.33, calf=6.33 * 45.43 / 23.7, wheel=6.33)
+GEAR_RATIO: np.ndarray = 6.33 * TORQUE_LIMIT / TORQUE_LIMIT[0]
 """Rotor-to-joint reduction [-]: the GO-M8010-6's 6.33; the calf adds the knee linkage's
 45.43 / 23.7 = 1.917 (the knee/hip torque-limit ratio); the wheel hub motors take the hip's."""
 MOTOR_PHASE_RESISTANCE = 0.17

@@ -4,7 +4,8 @@
         [--terrain flat|curriculum|grass|...] [--seed 0] [--run-dir runs/hybrid] \\
         [--resume RUN_DIR] [--init-from CHECKPOINT] [--action-std 0.8] [--heading-fraction 0.75]
         [--estimator-lr 1e-4] [--max-init-level 6] [--symmetry [--mirror-loss 1.0]]
-        [--rewards JSON] [--commands JSON] [--threads 2] [--learner-threads N]
+        [--rewards JSON] [--commands JSON] [--randomization JSON]
+        [--threads 2] [--learner-threads N]
 
     python experiments/train.py --recipe hybrid|no-energy|legged [--run-dir runs/<recipe>]
 
@@ -192,6 +193,13 @@ def main(argv: list[str] | None = None) -> int:
         metavar="JSON",
         help="command settings over the variant's, e.g. '{\"stair_speed\": [0.3, 0.8]}'",
     )
+    parser.add_argument(
+        "--randomization",
+        type=json.loads,
+        default={},
+        metavar="JSON",
+        help="randomization settings over the defaults, e.g. '{\"leg_damping\": [0.05, 0.3]}'",
+    )
     parser.add_argument("--run-dir", type=Path, default=None)
     parser.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR")
     parser.add_argument(
@@ -299,6 +307,7 @@ def main(argv: list[str] | None = None) -> int:
                 mirror_loss_coef=args.mirror_loss,
                 reward_overrides=args.rewards,
                 command_overrides=args.commands,
+                randomization_overrides=args.randomization,
                 backend=args.backend,
                 device=device,
                 **learner_threads,

@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 
 import torch
 
-from atros_wbc.policy.recipes import _STAIRS
+from atros_wbc.policy.recipes import HYBRID
 from atros_wbc.policy.runner import PRPNRunner
 from atros_wbc.policy.train import RunSettings, build_runner
 from atros_wbc.profiling import profiling, shares, wrap_method
@@ -61,18 +61,19 @@ def stair_recipe_settings(
     symmetry: bool,
     learner_threads: int | None = None,
 ) -> RunSettings:
-    """The stair recipe's run settings (:data:`atros_wbc.policy.recipes._STAIRS`: estimator
-    learning rate 1e-4, heading commands, curriculum start levels 0-6, mirrored batches with the
-    mirror loss) at ``num_envs`` environments on ``terrain``; without ``symmetry`` no mirroring
-    and no mirror loss; ``learner_threads`` None: the recipe's."""
+    """The hybrid recipe's main stage's settings (:data:`atros_wbc.policy.recipes.HYBRID`:
+    its commands, rewards and randomization, mirrored batches with the mirror loss) at
+    ``num_envs`` environments on ``terrain``; without ``symmetry`` no mirroring and no mirror
+    loss; ``learner_threads`` None: the recipe's."""
+    train = HYBRID.stages[0].settings
     return replace(
-        _STAIRS,
+        train,
         num_envs=num_envs,
         terrain=terrain,
         num_threads=num_threads,
         symmetry=symmetry,
-        mirror_loss_coef=_STAIRS.mirror_loss_coef if symmetry else 0.0,
-        learner_threads=_STAIRS.learner_threads if learner_threads is None else learner_threads,
+        mirror_loss_coef=train.mirror_loss_coef if symmetry else 0.0,
+        learner_threads=train.learner_threads if learner_threads is None else learner_threads,
     )
 
 

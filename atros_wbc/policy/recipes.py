@@ -8,10 +8,12 @@ writes ``stage.json``; running the recipe again skips it, resumes a stage that w
 (bit-identical, from its last checkpoint) and starts the ones not begun. Nothing outside ``DIR``
 is read or written, and a folder that holds another recipe's stage is refused.
 
-:data:`RECIPES` holds the shipped lineage's settings, transcribed from the ``run.json`` of each
-run in ``checkpoints/`` (iterations: the checkpoint the next stage started from). Those runs
-trained before the box stairs (``docs/training-log.md``), so the recipe rebuilt today trains the
-same stages on today's world; the last stages are the ones on box stairs.
+:data:`RECIPES` holds the ``hybrid`` recipe, trained from scratch in two stages on the stair
+grid, and its ablations as variants of it with exactly one difference each (:func:`variant_of`):
+``no-energy`` (the energy terms off) and ``legged`` (wheels braked, the stepping rewards), same
+stages, budget, randomization and seeds. The lineage of 16 patched stages that the policy shipped
+before it came from is told in ``docs/training-log.md`` (each run's ``run.json`` is in
+``checkpoints/``).
 """
 
 from __future__ import annotations
@@ -128,130 +130,91 @@ def run_recipe(recipe: Recipe, run_dir: Path, iterations_scale: float = 1.0) -> 
 # ---------------------------------------------------------------------------------------------
 # The recipes
 # ---------------------------------------------------------------------------------------------
-_STAIRS = RunSettings(
+HYBRID_COMMANDS: dict = {
+    "stair_speed": (0.3, 0.8),
+    "stair_heading_noise": 0.5,
+    "spin_fraction": 0.15,
+}
+"""The recipe's command sampling over :class:`~atros_wbc.sim.config.CommandConfig`: on stair and
+curb tiles |vx| 0.3-0.8 m/s forwards or backwards with a heading held square to the risers +-0.5
+rad (an approach at up to 29 deg); everywhere 15 % of the moving commands turn in place (on step
+tiles too: turning on a tread or a landing), the others as drawn from the ranges, 30 % of them
+holding a random heading."""
+
+HYBRID_REWARDS: dict = {
+    "weights": {
+        "tracking_lin_vel_fine": 0.5,
+        "tracking_ang_vel": 0.75,
+        "riser_lift": 1.0,
+        "riser_lift_trailing": 1.0,
+        "wheel_spread": -20.0,
+        "wheel_lateral_slip": -0.1,
+    }
+}
+"""The recipe's rewards over the variant's (``docs/policy.md``): the narrow speed kernel beside the
+wide one; yaw tracking at 0.75 (HIMLoco's Go2W weight; 0.5 before) and the wheels' sideways slip
+charged at a fifth of before, since skid steering slips by design (a turn in place at 1 rad/s
+drags each wheel 0.19 m/s along its axle); every wheel's lift at a riser paid, the trailing
+pair's twice, and legs stretched apart charged (the lineage's stall posture)."""
+
+HYBRID_RANDOMIZATION: dict = {
+    "leg_friction_nm": (0.05, 0.4),
+    "wheel_friction_nm": (0.0, 0.3),
+    "leg_damping": (0.05, 0.3),
+    "wheel_damping": (0.0, 0.01),
+    "armature_scale": (0.8, 1.2),
+    "wheel_radius_m": (-0.002, 0.002),
+}
+"""The model errors of a real Go2W over the default randomization: friction loss, damping and
+rotor armature per joint, the tyre radius per wheel (``RandomizationConfig``)."""
+
+_TRAIN = RunSettings(
     variant="hybrid",
     num_envs=256,
-    terrain="curriculum-stairs",
-    heading_fraction=0.75,
-    estimator_learning_rate=1e-4,
-    max_init_level=6,
+    terrain="curriculum-stairs-flat",
+    seed=0,
+    heading_fraction=0.3,
+    promote_distance=2.5,
+    riser_start_share=0.25,
     symmetry=True,
     mirror_loss_coef=1.0,
+    command_overrides=HYBRID_COMMANDS,
+    reward_overrides=HYBRID_REWARDS,
+    randomization_overrides=HYBRID_RANDOMIZATION,
 )
-
-_FINE = replace(
-    _STAIRS, promote_distance=2.5, reward_overrides={"weights": {"tracking_lin_vel_fine": 0.5}}
-)
-"""Stair stage I's settings: the narrow tracking kernel beside the wide one."""
-
-_BOX2 = replace(
-    _FINE,
-    max_init_level=3,
-    seed=6,
-    command_overrides={"stair_speed": (0.3, 0.8)},
-    reward_overrides={"weights": {"tracking_lin_vel_fine": 0.5, "riser_lift": 1.0}},
-)
-"""Box stair stage 2: on step tiles, commands square to the risers at 0.3-0.8 m/s forwards or
-backwards (the ranges elsewhere reach 2 m/s at any heading), and riser_lift doubled."""
-
-_BOX3 = replace(
-    _BOX2,
-    seed=7,
-    reward_overrides={
-        "weights": {
-            "tracking_lin_vel_fine": 0.5,
-            "riser_lift": 1.0,
-            "electrical_legs": -1e-3,
-            "electrical_wheels": -1e-3,
-        }
-    },
-)
-"""Box stair stage 3: stage 2's settings with the motors' electrical power charged (1e-3 per W,
-legs and wheels: about 4 % of the tracking reward for the 40 W by which stage 2's checkpoint 550
-still exceeded the drive-mode WBC's 55 W on flat ground at 1 m/s)."""
-
-_BOX4 = replace(
-    _BOX3,
-    seed=8,
-    reward_overrides={
-        "weights": {
-            "tracking_lin_vel_fine": 0.5,
-            "riser_lift": 1.0,
-            "riser_lift_trailing": 1.0,
-            "electrical_legs": -1e-3,
-            "electrical_wheels": -1e-3,
-        }
-    },
-)
-"""Box stair stage 4: stage 3's settings plus ``riser_lift_trailing`` 1.0 (the trailing pair's
-riser lift paid twice: stage 3 lifted the front pair forwards and left the rear pair against
-the risers), the curriculum levels handed over from stage 3."""
-
-_BOX11 = replace(
-    _BOX4,
-    riser_start_share=0.25,
-    reward_overrides={"weights": {**_BOX4.reward_overrides["weights"], "wheel_spread": -20.0}},
-)
-"""Box stair stage 11: stage 4's settings plus riser starts (a quarter of the stair-up resets
-start at rest against a riser, where stage 4's policy stalled) and ``wheel_spread`` -20 (the
-stretched stall posture charged), the curriculum levels handed over from stage 4."""
-
-_BOX13 = replace(
-    _BOX11,
-    terrain="curriculum-stairs-flat",
-    seed=9,
-    max_init_level=5,
-    desired_kl=0.005,
-)
-"""Box stair stage 13: stage 11's rewards on the grid with twice the flat columns (stage 11
-lost flat-ground tracking), with half the policy step (PPO's target KL 0.005) and the action
-noise restarted at std 0.3 (stage 11 ended near 0.65): a smaller exploration noise makes the
-trained noisy policy closer to the deterministic one that is deployed."""
+"""The recipe's main stage: from scratch on the stair grid (55 % stairs, flat, grass, slopes),
+curriculum levels promoted after 2.5 m, a quarter of the stair-up resets at rest against a
+riser, every PPO mini-batch mirrored left-right with the mirror loss."""
 
 HYBRID = Recipe(
     name="hybrid",
     description=(
-        "The shipped hybrid's lineage (checkpoints/hybrid-flat ... hybrid-stairs11), then the "
-        "stages on box stairs (hybrid-boxstairs1 ... -boxstairs4, -boxstairs11, -boxstairs13)."
+        "From scratch: 5,500 iterations on the stair grid, then 1,000 with a third less action "
+        "noise and half the policy step (39.9 M samples)."
     ),
     stages=(
-        Stage("flat", RunSettings(num_envs=512, terrain="flat"), 301),
-        Stage("grass", RunSettings(num_envs=256, terrain="grass", save_interval=10), 391),
-        Stage("curriculum", RunSettings(num_envs=256, terrain="curriculum", save_interval=10), 341),
-        Stage("curriculum2", RunSettings(num_envs=256, terrain="curriculum"), 1376),
-        Stage("stairs", RunSettings(num_envs=256, terrain="curriculum-stairs"), 601, 0.8),
-        Stage("stairs2", RunSettings(num_envs=256, terrain="curriculum-stairs"), 201, 0.8),
+        Stage("train", _TRAIN, 5500),
         Stage(
-            "stairs3",
-            RunSettings(num_envs=256, terrain="curriculum-stairs", heading_fraction=0.75),
-            1101,
+            "polish",
+            replace(_TRAIN, seed=1, desired_kl=0.005, estimator_learning_rate=1e-4),
+            1000,
+            action_std=0.3,
+            init_env=True,
         ),
-        Stage("stairs5", _STAIRS, 426),
-        Stage("stairs6", replace(_STAIRS, promote_distance=2.5), 701),
-        Stage("stairs11", replace(_FINE, seed=4, save_interval=5), 51, init_env=True),
-        Stage("boxstairs1", replace(_FINE, max_init_level=3, seed=5), 651),
-        Stage("boxstairs2", _BOX2, 676),
-        Stage("boxstairs3", _BOX3, 576),
-        Stage("boxstairs4", _BOX4, 401, init_env=True),
-        Stage("boxstairs11", _BOX11, 401, init_env=True),
-        Stage("boxstairs13", _BOX13, 226, action_std=0.3),
     ),
 )
 
-NO_ENERGY = Recipe(
-    name="no-energy",
-    description="hybrid without energy terms on flat ground (checkpoints/noenergy-flat).",
-    stages=(Stage("flat", RunSettings(variant="no-energy", num_envs=512, terrain="flat"), 300),),
-)
 
-LEGGED = Recipe(
-    name="legged",
-    description="wheels braked, stepping rewards (checkpoints/legged-flat, legged-grass).",
-    stages=(
-        Stage("flat", RunSettings(variant="legged", num_envs=256, terrain="flat"), 901),
-        Stage("grass", RunSettings(variant="legged", num_envs=256, terrain="grass"), 250),
-    ),
-)
+def variant_of(recipe: Recipe, variant: str) -> Recipe:
+    """``recipe`` with every stage trained as ``variant`` (``policy.config.VARIANTS``): the
+    one difference of an ablation; stages, budget, randomization and seeds unchanged."""
+    stages = tuple(replace(s, settings=replace(s.settings, variant=variant)) for s in recipe.stages)
+    description = f"{recipe.name} recipe as the {variant!r} variant: {recipe.description}"
+    return Recipe(name=variant, stages=stages, description=description)
+
+
+NO_ENERGY = variant_of(HYBRID, "no-energy")
+LEGGED = variant_of(HYBRID, "legged")
 
 TINY = Recipe(
     name="tiny",
@@ -272,4 +235,12 @@ TINY = Recipe(
 RECIPES: dict[str, Recipe] = {r.name: r for r in (HYBRID, NO_ENERGY, LEGGED, TINY)}
 """Every recipe by name."""
 
-__all__ = ["RECIPES", "Recipe", "RecipeError", "Stage", "run_recipe"]
+
+def samples(recipe: Recipe) -> int:
+    """Environment steps the recipe trains on in all (every stage's iterations x envs x steps)."""
+    return sum(
+        s.iterations * s.settings.num_envs * s.settings.num_steps_per_env for s in recipe.stages
+    )
+
+
+__all__ = ["RECIPES", "Recipe", "RecipeError", "Stage", "run_recipe", "samples", "variant_of"]

@@ -24,7 +24,18 @@ from atros_wbc.policy.action_noise import (
 from atros_wbc.policy.config import VARIANTS, env_overrides, train_config
 from atros_wbc.policy.runner import PRPNRunner, latest_checkpoint, load_env_state
 from atros_wbc.sim import make_env
-from atros_wbc.sim.config import PHYSICS_BACKENDS, CommandConfig, RewardConfig, with_overrides
+from atros_wbc.sim.config import (
+    PHYSICS_BACKENDS,
+    CommandConfig,
+    RandomizationConfig,
+    RewardConfig,
+    with_overrides,
+)
+
+
+def _tuples(value: Any) -> Any:
+    """``value`` with its lists, nested ones too, made tuples (the config's form of a range)."""
+    return tuple(_tuples(v) for v in value) if isinstance(value, (list, tuple)) else value
 
 
 @dataclass
@@ -95,12 +106,21 @@ class RunSettings:
     {"joint_torques": -1e-4}}``: a fine-tuning stage that charges what the last one did not.
     Empty (the variant's rewards) in every run before stair stage H."""
 
+    randomization_overrides: dict[str, Any] = field(default_factory=dict)
+    """Domain randomization settings over the defaults
+    (:class:`~atros_wbc.sim.config.RandomizationConfig` fields), e.g. ``{"leg_friction_nm":
+    (0.05, 0.4)}``; empty in every run before the from-scratch recipe."""
+
     def __post_init__(self) -> None:
         with_overrides(RewardConfig(), self.reward_overrides, path="reward_overrides.")
-        # JSON (run.json) gives lists where the config holds tuples: one form for comparisons
-        self.command_overrides = {
-            k: tuple(v) if isinstance(v, list) else v for k, v in self.command_overrides.items()
+        self.randomization_overrides = {
+            k: _tuples(v) for k, v in self.randomization_overrides.items()
         }
+        with_overrides(
+            RandomizationConfig(), self.randomization_overrides, path="randomization_overrides."
+        )
+        # JSON (run.json) gives lists where the config holds tuples: one form for comparisons
+        self.command_overrides = {k: _tuples(v) for k, v in self.command_overrides.items()}
         with_overrides(CommandConfig(), self.command_overrides, path="command_overrides.")
         if self.variant not in VARIANTS:
             raise ValueError(f"unknown variant {self.variant!r}; valid: {', '.join(VARIANTS)}")
@@ -139,6 +159,11 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
         # the variant's rewards, then the run's over them (with_overrides merges the weights)
         variant_rewards = with_overrides(RewardConfig(), overrides.get("rewards", {}))
         overrides["rewards"] = with_overrides(variant_rewards, settings.reward_overrides)
+    if settings.randomization_overrides:
+        overrides["randomization"] = {
+            **overrides.get("randomization", {}),
+            **settings.randomization_overrides,
+        }
     if settings.heading_fraction or settings.command_overrides:
         commands = {**overrides.get("commands", {}), **settings.command_overrides}
         if settings.heading_fraction:

@@ -67,6 +67,13 @@ class CommandConfig:
     # 2 m/s sideways on a pyramid, which no blind robot climbs
     stair_heading_noise: float = 0.3  # rad
     stair_forward_share: float = 0.5  # share of those stair commands that drive forwards
+    spin_fraction: float = 0.0  # share of the moving commands that turn in place: vx = vy = 0
+    # and |yaw rate| uniform in [spin_min_rate, the yaw range's bound] with a random sign, no
+    # heading (on step tiles too, with stair_speed: turning on a tread or a landing). A skid
+    # steered robot has a dead band of yaw near zero wheel-speed difference (docs/
+    # training-log.md), so a yaw command with no speed to trade is what teaches it to turn.
+    # 0: no such draw (every run before the field)
+    spin_min_rate: float = 0.3  # rad/s
     curriculum: bool = True
     curriculum_step: float = 0.1  # progress gained per promotion (0 -> initial, 1 -> final)
     curriculum_threshold: float = 0.8  # tracking reward share of its maximum that promotes
@@ -75,9 +82,15 @@ class CommandConfig:
         speed = self.stair_speed
         if speed is not None and not (0.0 <= speed[0] <= speed[1] and math.isfinite(speed[1])):
             raise ValueError(f"CommandConfig.stair_speed must be 0 <= low <= high m/s, got {speed}")
-        share = self.stair_forward_share
-        if not 0.0 <= share <= 1.0:
-            raise ValueError(f"CommandConfig.stair_forward_share must be in [0, 1], got {share}")
+        for name in ("stair_forward_share", "spin_fraction"):
+            share = getattr(self, name)
+            if not 0.0 <= share <= 1.0:
+                raise ValueError(f"CommandConfig.{name} must be in [0, 1], got {share}")
+        if not (0.0 <= self.spin_min_rate <= abs(self.final_ranges[2][1])):
+            raise ValueError(
+                f"CommandConfig.spin_min_rate must be in [0, the yaw range's bound], got "
+                f"{self.spin_min_rate}"
+            )
 
 
 @dataclass(frozen=True)
@@ -99,6 +112,20 @@ class RandomizationConfig:
     init_joint_offset: float = 0.1  # rad, uniform around the default pose
     init_base_velocity: float = 0.3  # m/s and rad/s, uniform per axis
     init_roll_pitch: float = 0.1  # rad
+    # model errors of a real Go2W's drive train, drawn per joint (None: the model's value, no
+    # draw; every run before these fields drew none of them, so their random streams hold)
+    leg_friction_nm: tuple[float, float] | None = None  # Coulomb friction loss per leg joint [N m]
+    # (the model: 0.2)
+    wheel_friction_nm: tuple[float, float] | None = None  # bearing and gear friction loss per
+    # wheel joint [N m], added to the tyre's rolling resistance (the model: 0; a geared hub motor
+    # up to about 0.3)
+    leg_damping: tuple[float, float] | None = None  # viscous damping per leg joint [N m s/rad]
+    # (the model: 0.1)
+    wheel_damping: tuple[float, float] | None = None  # per wheel joint [N m s/rad] (the model: 0)
+    armature_scale: tuple[float, float] | None = None  # reflected rotor inertia per joint, times
+    # the model's (0.01 kg m^2)
+    wheel_radius_m: tuple[float, float] | None = None  # tyre radius offset per wheel [m] (wear,
+    # pressure; the model: 0.086)
 
 
 @dataclass(frozen=True)

@@ -308,6 +308,11 @@ class Go2WEnv(VecEnv):
         "geom_friction",
         "geom_solref",
         "dof_frictionloss",
+        "dof_damping",
+        "dof_armature",
+        "geom_size",
+        "geom_rbound",
+        "geom_aabb",
         "actuator_gainprm",
         "actuator_biasprm",
         "body_pos",
@@ -541,8 +546,19 @@ class Go2WEnv(VecEnv):
             heading = (self.rng.random(env_ids.size) < c.heading_fraction) & ~standing
             self.heading_mode[env_ids] = heading
             self.heading_target[env_ids] = self.rng.uniform(-np.pi, np.pi, env_ids.size)
+        moving = env_ids[~standing]
+        spin = np.zeros(moving.size, dtype=bool)
+        if c.spin_fraction > 0.0:
+            spin = self.rng.random(moving.size) < c.spin_fraction
+            spinning = moving[spin]
+            bound = max(float(np.abs(ranges[2]).max()), c.spin_min_rate)
+            rate = self.rng.uniform(c.spin_min_rate, bound, spinning.size)
+            sign = np.where(self.rng.random(spinning.size) < 0.5, -1.0, 1.0)
+            self.commands[spinning] = 0.0
+            self.commands[spinning, 2] = sign * rate
+            self.heading_mode[spinning] = False
         if c.stair_speed is not None and self.grid is not None:
-            self._stair_commands(env_ids[~standing])
+            self._stair_commands(moving[~spin])
         period = round(c.resample_interval_s / self.dt)
         self._command_timer[env_ids] = period
 

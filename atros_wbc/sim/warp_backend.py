@@ -45,6 +45,8 @@ WORLD_FIELDS: tuple[str, ...] = (
     "body_subtreemass",
     "body_invweight0",
     "dof_frictionloss",
+    "dof_damping",
+    "dof_armature",
     "dof_invweight0",
     "geom_pos",
     "geom_size",

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import replace
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 
 import pytest
 import torch
 
-from atros_wbc.policy.recipes import RECIPES, TINY, RecipeError, run_recipe
+from atros_wbc.policy.recipes import RECIPES, TINY, RecipeError, run_recipe, samples
 from atros_wbc.policy.train import train
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -101,45 +101,42 @@ def test_a_used_run_folder_needs_resume(tmp_path, capsys):
     assert "--resume it, or give a new --run-dir" in capsys.readouterr().err
 
 
-def test_the_hybrid_recipe_is_the_committed_lineage():
-    """Each stage of the hybrid recipe has the settings of the committed run it transcribes
-    (checkpoints/<run>/run.json; threads aside: they do not change results) and hands on the
-    checkpoint the next run started from."""
+def test_the_hybrid_recipe_is_short_and_its_ablations_differ_in_one_thing():
+    """The issue's contract: at most 3 stages and 40 M samples; ``no-energy`` and ``legged``
+    are the same stages, budget, randomization and seeds, with the variant as the one
+    difference."""
+    hybrid = RECIPES["hybrid"]
+    assert 1 <= len(hybrid.stages) <= 3
+    assert 30_000_000 <= samples(hybrid) <= 40_000_000
+    assert samples(hybrid) == sum(s.iterations * 256 * 24 for s in hybrid.stages)
+    assert not hybrid.stages[0].init_env and hybrid.stages[0].action_std is None  # from scratch
+    for name in ("no-energy", "legged"):
+        ablation = RECIPES[name]
+        assert [s.name for s in ablation.stages] == [s.name for s in hybrid.stages]
+        assert samples(ablation) == samples(hybrid)
+        for a, h in zip(ablation.stages, hybrid.stages, strict=True):
+            assert (a.iterations, a.action_std, a.init_env) == (
+                h.iterations,
+                h.action_std,
+                h.init_env,
+            )
+            differs = {
+                f.name
+                for f in fields(h.settings)
+                if getattr(a.settings, f.name) != getattr(h.settings, f.name)
+            }
+            assert differs == {"variant"}, (name, differs)
+    # the recipe's settings survive run.json (JSON lists where the settings hold tuples)
     from atros_wbc.policy.train import RunSettings
 
-    runs = {
-        "flat": "hybrid-flat",
-        "grass": "hybrid-grass",
-        "curriculum": "hybrid-curriculum",
-        "curriculum2": "hybrid-curriculum2",
-        "stairs": "hybrid-stairs",
-        "stairs2": "hybrid-stairs2",
-        "stairs3": "hybrid-stairs3",
-        "stairs5": "hybrid-stairs5",
-        "stairs6": "hybrid-stairs6",
-        "stairs11": "hybrid-stairs11",
-        "boxstairs1": "hybrid-boxstairs1",
-        "boxstairs2": "hybrid-boxstairs2",
-        "boxstairs3": "hybrid-boxstairs3",
-        "boxstairs4": "hybrid-boxstairs4",
-        "boxstairs11": "hybrid-boxstairs11",
-        "boxstairs13": "hybrid-boxstairs13",
-    }
-    stages = {s.name: s for s in RECIPES["hybrid"].stages}
-    names = list(stages)
-    for name, run in runs.items():
-        record = json.loads((ROOT / "checkpoints" / run / "run.json").read_text())
-        saved = RunSettings(**{**record["settings"], "num_threads": 2})
-        assert saved == stages[name].settings, name
-        assert record.get("action_std") == stages[name].action_std, name
-        assert bool(record.get("init_env")) == stages[name].init_env, name
-        previous = names.index(name) - 1
-        if previous >= 0:  # started from the previous stage's last checkpoint
-            last = stages[names[previous]].iterations - 1
-            assert record["init_from"].endswith(f"model_{last}.pt"), (name, record["init_from"])
-            # `train.py --stage NAME` starts from that same committed checkpoint, even where
-            # the folder holds later ones (boxstairs4: 400 handed on, 425 and 500 kept)
-            stage, start = train_cli.stage_start(name)
-            assert stage is stages[name] and start is not None and start.is_file(), name
-            assert start == ROOT / "checkpoints" / runs[names[previous]] / f"model_{last}.pt"
-    assert train_cli.stage_start(names[0]) == (stages[names[0]], None)
+    for stage in hybrid.stages:
+        saved = json.loads(json.dumps(asdict(stage.settings)))
+        assert RunSettings(**saved) == stage.settings
+    # the randomization reaches the model errors the issue names
+    randomization = hybrid.stages[0].settings.randomization_overrides
+    assert randomization["wheel_friction_nm"][1] >= 0.3
+    assert randomization["wheel_radius_m"] == (-0.002, 0.002)
+    assert {"leg_friction_nm", "leg_damping", "armature_scale"} <= set(randomization)
+    # `train.py --stage NAME` takes a recipe stage; the first starts from scratch
+    first = hybrid.stages[0]
+    assert train_cli.stage_start(first.name) == (first, None)

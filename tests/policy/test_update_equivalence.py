@@ -76,7 +76,7 @@ from atros_wbc.policy.algorithm import (
     _EncoderMemo,
     torch_threads,
 )
-from atros_wbc.policy.recipes import _STAIRS
+from atros_wbc.policy.recipes import HYBRID
 from atros_wbc.policy.train import (
     LEARNER_THREADS_BEFORE,
     RunSettings,
@@ -89,10 +89,10 @@ from tests.policy.test_policy import assert_resumed_identically
 
 ROOT = Path(__file__).resolve().parents[2]
 
-SETTINGS = replace(_STAIRS, num_envs=16, learner_threads=1)
+SETTINGS = replace(HYBRID.stages[0].settings, num_envs=16, learner_threads=1)
 """The stair recipe's run settings at 16 environments (24 steps each: 384 samples), the update
 on one torch thread."""
-RECIPE_SIZE = replace(_STAIRS, num_envs=256, learner_threads=1)
+RECIPE_SIZE = replace(HYBRID.stages[0].settings, num_envs=256, learner_threads=1)
 """The stair recipe's run settings at its own 256 environments (6,144 samples per rollout)."""
 
 OLD = {

@@ -178,13 +178,15 @@ _TRAIN = RunSettings(
     riser_start_share=0.25,
     symmetry=True,
     mirror_loss_coef=1.0,
+    learner_threads=2,
     command_overrides=HYBRID_COMMANDS,
     reward_overrides=HYBRID_REWARDS,
     randomization_overrides=HYBRID_RANDOMIZATION,
 )
 """The recipe's main stage: from scratch on the stair grid (55 % stairs, flat, grass, slopes),
 curriculum levels promoted after 2.5 m, a quarter of the stair-up resets at rest against a
-riser, every PPO mini-batch mirrored left-right with the mirror loss."""
+riser, every PPO mini-batch mirrored left-right with the mirror loss; the update on two torch
+threads (the physics pool's cores are idle then: 0.83x the iteration, docs/benchmarks.md)."""
 
 HYBRID = Recipe(
     name="hybrid",

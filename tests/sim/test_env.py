@@ -13,7 +13,7 @@ from atros_wbc.robot import constants as C
 from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.state import yaw_of
 from atros_wbc.sim import make_env
-from atros_wbc.sim.config import TERRAIN_CHOICES, ObservationConfig
+from atros_wbc.sim.config import TERRAIN_CHOICES, ObservationConfig, RandomizationConfig
 from atros_wbc.sim.env import wheel_spread
 from atros_wbc.sim.observations import (
     POLICY_DIM,
@@ -22,6 +22,7 @@ from atros_wbc.sim.observations import (
     critic_terms,
     term_slices,
 )
+from atros_wbc.sim.randomization import randomize
 from atros_wbc.sim.scenarios import make_scenario
 from atros_wbc.sim.terrain_tiles import stair_riser
 from atros_wbc.sim.terrain_types import TERRAIN_TYPES
@@ -230,6 +231,109 @@ def test_domain_randomization_changes_models_within_ranges():
         load = m.body_mass[robot].sum() * C.GRAVITY / 4
         np.testing.assert_allclose(m.dof_frictionloss[6 + C.WHEEL_IDS], 0.08 * load * 0.086)
     env.close()
+
+
+DRIVE_TRAIN = {
+    "leg_friction_nm": (0.05, 0.4),
+    "wheel_friction_nm": (0.0, 0.3),
+    "leg_damping": (0.05, 0.3),
+    "wheel_damping": (0.0, 0.01),
+    "armature_scale": (0.8, 1.2),
+    "wheel_radius_m": (-0.002, 0.002),
+}
+
+
+def test_drive_train_randomization_draws_per_joint_and_wheel_and_leaves_the_rest_alone():
+    """Friction loss, damping and armature per joint and the tyre radius per wheel are drawn
+    within their ranges (wheel friction on top of the tyre's rolling loss, the broad phase's
+    bounds following the radius); off (the default), the models keep the MJCF's values and the
+    other draws are bit-identical, so runs made before the fields replay."""
+    legs, wheels = 6 + C.LEG_IDS, 6 + C.WHEEL_IDS
+    plain = make_env(16, terrain="flat", seed=7)
+    drawn = make_env(16, terrain="flat", seed=7, randomization=DRIVE_TRAIN)
+    nominal = plain._nominal
+    tyres = nominal.wheel_geoms
+    for m in plain.sim.models:
+        np.testing.assert_array_equal(m.dof_frictionloss[legs], nominal.dof_frictionloss[legs])
+        np.testing.assert_array_equal(m.dof_damping, nominal.dof_damping)
+        np.testing.assert_array_equal(m.dof_armature, nominal.dof_armature)
+        np.testing.assert_array_equal(m.geom_size[tyres, 0], 0.086)
+    rolling = np.array([m.dof_frictionloss[wheels] for m in plain.sim.models])
+    friction = np.array([m.dof_frictionloss for m in drawn.sim.models])
+    damping = np.array([m.dof_damping for m in drawn.sim.models])
+    armature = np.array([m.dof_armature[6:] for m in drawn.sim.models]) / nominal.dof_armature[6:]
+    radius = np.array([m.geom_size[tyres, 0] for m in drawn.sim.models])
+    assert friction[:, legs].min() >= 0.05 and friction[:, legs].max() <= 0.4
+    extra = friction[:, wheels] - rolling  # same masses drawn: same rolling loss
+    assert extra.min() >= 0.0 and extra.max() <= 0.3 and extra.std() > 0.05
+    assert damping[:, legs].min() >= 0.05 and damping[:, legs].max() <= 0.3
+    assert damping[:, wheels].max() <= 0.01
+    assert armature.min() >= 0.8 and armature.max() <= 1.2
+    assert np.abs(radius - 0.086).max() <= 0.002 and radius.std() > 5e-4
+    assert len(np.unique(np.round(friction[0, legs], 9))) == legs.size  # one draw per joint
+    for m in drawn.sim.models:
+        r, h = m.geom_size[tyres, 0], m.geom_size[tyres, 1]
+        np.testing.assert_allclose(m.geom_rbound[tyres], np.hypot(r, h))
+        np.testing.assert_allclose(m.geom_aabb[tyres, 3:], np.stack([r, r, h], axis=1))
+    # an environment's draws before its drive train's are the same numbers (the first one's:
+    # the later ones follow the earlier ones' drive-train draws in the stream)
+    a, b = plain.sim.models[0], drawn.sim.models[0]
+    np.testing.assert_array_equal(a.body_mass, b.body_mass)
+    np.testing.assert_array_equal(a.actuator_gainprm, b.actuator_gainprm)
+    plain.close()
+    drawn.close()
+
+
+def test_a_drawn_tyre_radius_is_what_the_contacts_see():
+    """The radius is physics, not a label: in the same state, each tyre's contact with the
+    ground is deeper by exactly the radius drawn over the nominal one."""
+    env = make_env(1, terrain="flat", seed=1, **QUIET)
+    for _ in range(50):
+        env.step(torch.zeros(1, 16))
+    model = env.sim.models[0]
+    data = mujoco.MjData(model)
+    mujoco.mj_setState(
+        model, data, np.asarray(env.sim.state[0]), mujoco.mjtState.mjSTATE_FULLPHYSICS
+    )
+    tyres = env._nominal.wheel_geoms
+
+    def depth(offset: float) -> np.ndarray:
+        """Deepest contact of each tyre [m] with the radius ``offset`` [m] drawn."""
+        cfg = RandomizationConfig(wheel_radius_m=(offset, offset))
+        randomize([model], np.array([0]), ["flat"], env.domain, env._nominal, cfg, env.rng)
+        mujoco.mj_forward(model, data)
+        contacts = data.contact[: data.ncon]
+        return np.array(
+            [-min(c.dist for c in contacts if tyre in (c.geom1, c.geom2)) for tyre in tyres]
+        )
+
+    np.testing.assert_allclose(depth(0.002) - depth(0.0), 0.002, atol=1e-6)
+    np.testing.assert_allclose(depth(0.0015) - depth(0.0005), 0.001, atol=1e-6)
+    env.close()
+
+
+def test_spin_commands_turn_in_place_with_no_heading():
+    """``spin_fraction`` of the moving commands hold vx = vy = 0 and a yaw rate of either sign
+    between ``spin_min_rate`` and the yaw range's bound, not steered by a heading."""
+    env = make_env(
+        400,
+        terrain="flat",
+        seed=2,
+        commands={"spin_fraction": 0.5, "heading_fraction": 0.5, "standing_fraction": 0.0},
+        **QUIET,
+    )
+    c = env.commands
+    spin = (c[:, 0] == 0.0) & (c[:, 1] == 0.0)
+    assert 0.4 < spin.mean() < 0.6
+    rate = np.abs(c[spin, 2])
+    bound = abs(env._command_ranges()[2]).max()
+    assert rate.min() >= 0.3 and rate.max() <= bound
+    assert 0.3 < (c[spin, 2] > 0).mean() < 0.7
+    assert not env.heading_mode[spin].any()
+    assert env.heading_mode[~spin].mean() > 0.3
+    env.close()
+    with pytest.raises(ValueError, match="spin_fraction"):
+        make_env(2, terrain="flat", commands={"spin_fraction": 1.5})
 
 
 def test_scenario_env_starts_at_the_scenario_and_follows_its_commands():

@@ -10,7 +10,7 @@
     python experiments/train.py --recipe hybrid|no-energy|legged [--run-dir runs/<recipe>]
 
     python experiments/train.py --backend warp --device cuda:0 --num-envs 4096 \
-        [--stage boxstairs2] [--time-budget-min 10] [--run-dir DIR]
+        [--stage train] [--time-budget-min 10] [--run-dir DIR]
 
 ``--recipe`` runs a named recipe's stages end to end (``atros_wbc.policy.recipes``: each stage
 in its own folder, resumable after a kill, skipped once done; run the same command again to

@@ -176,7 +176,10 @@ def recipe_line(record: dict) -> str:
                     f"- Recipe: `{recipe.name}`, stage `{stage.name}` "
                     f"(`atros_wbc/policy/recipes.py`); from scratch: `{recipe.command}`."
                 )
-    return "- Recipe: none of `atros_wbc/policy/recipes.py` holds this run's settings."
+    return (
+        "- Recipe: none of `atros_wbc/policy/recipes.py` holds this run's settings (a stage of "
+        "an earlier lineage: `docs/training-log.md`)."
+    )
 
 
 def write_card(

@@ -34,15 +34,21 @@ def test_stair_rows_report_the_ascent_and_other_rows_a_dash():
 
 def test_the_card_names_the_recipe_stage_and_its_command():
     import json
+    from dataclasses import asdict
 
     from atros_wbc.policy.card import CHECKPOINTS_DIR, recipe_line
+    from atros_wbc.policy.recipes import HYBRID
 
-    record = json.loads((CHECKPOINTS_DIR / "hybrid-boxstairs1" / "run.json").read_text())
+    polish = HYBRID.stages[1]
+    record = {"settings": json.loads(json.dumps(asdict(polish.settings)))}  # as run.json has it
     line = recipe_line(record)
-    assert "`hybrid`, stage `boxstairs1`" in line
+    assert f"`hybrid`, stage `{polish.name}`" in line
     assert "python experiments/train.py --recipe hybrid --run-dir runs/hybrid" in line
     record["settings"]["seed"] = 12345  # settings no recipe holds
     assert "none of" in recipe_line(record)
+    # a stage of the lineage the shipped policy came from points to the training log
+    lineage = json.loads((CHECKPOINTS_DIR / "hybrid-boxstairs13" / "run.json").read_text())
+    assert "docs/training-log.md" in recipe_line(lineage)
 
 
 def test_refreshing_the_evaluation_keeps_what_follows_its_table(tmp_path):

@@ -8,8 +8,10 @@ Exports each checkpoint, runs ``stairs`` (ascent), ``stairs_backward`` (ascent) 
 nominal) on seeds from 1000 (``atros_wbc.policy.selection``: report seeds lie below), and
 prints a Markdown table. ``--courses stairs,flat,yaw`` adds flat-ground tracking at 1.5 m/s
 (nominal model; its speed error in m/s) and the turning response to +-1 rad/s at 1.0 m/s (the
-weaker direction's yaw rate in rad/s). Choose a checkpoint here, then report it and its
-neighbours on report seeds (``compare.py``, ``evaluate.py --card``).
+weaker direction's yaw rate in rad/s); ``steer`` the weakest yaw ratio of +-1 rad/s turns in
+place and at 1.0 m/s and the weaker lateral ratio at +-0.3 m/s (randomized). Choose a
+checkpoint here, then report it and its neighbours on report seeds (``compare.py``,
+``evaluate.py --card``).
 """
 
 from __future__ import annotations
@@ -57,7 +59,8 @@ def main(argv: list[str] | None = None) -> int:
         help="comma-separated screened courses ("
         + ", ".join(course for course, _ in SCREEN_COURSES)
         + f"; default all; flat: speed error at {TRACKING_SPEED} m/s, nominal; yaw: the "
-        + f"weaker turning response to +-{TURN_RATE} rad/s at 1.0 m/s)",
+        + f"weaker turning response to +-{TURN_RATE} rad/s at 1.0 m/s; steer: the weakest "
+        + "yaw ratio of turns in place and at 1 m/s and the weaker lateral ratio at 0.3 m/s)",
     )
     args = parser.parse_args(argv)
     courses = SCREEN_COURSES
@@ -125,6 +128,8 @@ def _cell(key: str, value: float) -> str:
         return f"{value:.3f} m/s"
     if key.endswith("response"):
         return f"{value:.2f} rad/s"
+    if key.endswith("ratio"):
+        return f"{value:.2f}"
     return f"{value:.0%}"
 
 

@@ -18,6 +18,7 @@ from atros_wbc.policy.action_noise import ActionStd
 from atros_wbc.policy.evaluate import evaluate_policy, yaw_response
 from atros_wbc.policy.export import export_checkpoint
 from atros_wbc.policy.runner import checkpoint_iteration
+from atros_wbc.policy.tracking import command_tracking
 
 SCREEN_SEED = 1000
 """First seed of screening episodes; reported episodes use seeds below it."""
@@ -37,12 +38,30 @@ TURN_RATE = 1.0
 """Yaw-rate command [rad/s] of the screened turning response (at 1.0 m/s, as the yaw-response
 protocol), both ways."""
 
-TRACKING_COURSES: tuple[tuple[str, str], ...] = (("flat", "tracking"), ("yaw", "turning"))
+STEERING_COMMANDS: tuple[tuple[float, float, float], ...] = (
+    (0.0, 0.0, -1.0),
+    (0.0, 0.0, 1.0),
+    (1.0, 0.0, -1.0),
+    (1.0, 0.0, 1.0),
+    (0.0, -0.3, 0.0),
+    (0.0, 0.3, 0.0),
+)
+"""Held commands ``(vx [m/s], vy [m/s], wz [rad/s])`` of the screened steering response: a turn
+in place and a turn at 1 m/s both ways, and a lateral command both ways
+(:func:`~atros_wbc.policy.tracking.command_tracking` on flat ground, randomized)."""
+
+TRACKING_COURSES: tuple[tuple[str, str], ...] = (
+    ("flat", "tracking"),
+    ("yaw", "turning"),
+    ("steer", "steering"),
+)
 """Screened on request (``courses=``): flat ground at :data:`TRACKING_SPEED` on the nominal
 model, as the flat targets are reported, scored on its speed error [m/s]; and the held-command
 yaw response (:func:`~atros_wbc.policy.evaluate.yaw_response`, randomized, ``episodes`` per
 direction at +-:data:`TURN_RATE`), scored on the weaker direction's measured yaw rate in the
-commanded sense [rad/s] (negative: it turns the wrong way)."""
+commanded sense [rad/s] (negative: it turns the wrong way); and the steering response
+(:data:`STEERING_COMMANDS`), scored on the weakest yaw ratio (measured / commanded yaw rate) and
+the weaker lateral ratio."""
 
 
 def saved_iterations(run_dir: str | Path) -> list[int]:
@@ -72,7 +91,8 @@ def screen_run(
     ``seed`` on) that completed each course's scored segment, the whole course (goal reached in
     time: on ``stairs``, up and down) and the falls; for a course of
     :data:`TRACKING_COURSES`, its speed error [m/s] (``"<course> speed error"``) or turning
-    response [rad/s] (``"<course> response"``) instead.
+    response [rad/s] (``"<course> response"``) or steering ratios (``"<course> yaw ratio"``,
+    ``"<course> lateral ratio"``) instead.
     Ten episodes are too few to choose on: a checkpoint that climbs forwards in 31 of 40
     screening episodes read 10 of 10 on the first ten. ``action_noise``: see
     :func:`evaluate_policy` (a probe, not a selection condition)."""
@@ -90,6 +110,23 @@ def screen_run(
                     )
                     row[f"{course} response"] = min(-right["yaw_rate"], left["yaw_rate"])
                     row[f"{course} falls"] = (right["falls"] + left["falls"]) / (2 * episodes)
+                    continue
+                if segment == "steering":
+                    per_command = max(4, episodes // 5)
+                    table = command_tracking(
+                        tmp,
+                        randomized=randomized,
+                        episodes=per_command,
+                        seed=seed,
+                        commands=STEERING_COMMANDS,
+                    )
+                    yaw = [r["ratio_wz"] for r in table if r["command_wz"] != 0.0]
+                    lateral = [r["ratio_vy"] for r in table if r["command_vy"] != 0.0]
+                    row[f"{course} yaw ratio"] = min(yaw)
+                    row[f"{course} lateral ratio"] = min(lateral)
+                    row[f"{course} falls"] = sum(r["falls"] for r in table) / (
+                        per_command * len(table)
+                    )
                     continue
                 if segment == "tracking":  # flat targets are reported on the nominal model
                     conditions = {"speed": TRACKING_SPEED, "perturbation": {"enabled": False}}

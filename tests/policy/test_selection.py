@@ -93,3 +93,26 @@ def test_screening_scores_every_course_on_its_own_seeds(tiny_run, capsys):
     assert "| iteration | yaw response | yaw falls |" in capsys.readouterr().out
     assert screen_cli.main([str(tiny_run), "--courses", "stairs,slope"]) == 2
     assert "--courses 'stairs,slope': valid courses are stairs" in capsys.readouterr().err
+
+
+def test_steering_screen_scores_the_weakest_turn_and_lateral_response(tiny_run, capsys):
+    """``steer``: the smallest yaw ratio of the turns (in place and at 1 m/s, both ways) and
+    the smaller lateral ratio, from the tracking protocol on screening seeds."""
+    from atros_wbc.policy.selection import STEERING_COMMANDS
+    from atros_wbc.policy.tracking import command_tracking
+
+    rows = screen_run(tiny_run, [2], episodes=4, seed=SCREEN_SEED, courses=(("steer", "steering"),))
+    table = command_tracking(
+        export_dir(tiny_run, 2), randomized=True, episodes=4, seed=SCREEN_SEED,
+        commands=STEERING_COMMANDS,
+    )  # fmt: skip
+    yaw = min(r["ratio_wz"] for r in table if r["command_wz"] != 0.0)
+    lateral = min(r["ratio_vy"] for r in table if r["command_vy"] != 0.0)
+    assert rows[0]["steer yaw ratio"] == pytest.approx(yaw, abs=1e-9)
+    assert rows[0]["steer lateral ratio"] == pytest.approx(lateral, abs=1e-9)
+    assert 0.0 <= rows[0]["steer falls"] <= 1.0
+    assert {c[2] for c in STEERING_COMMANDS} >= {-1.0, 1.0}
+    assert screen_cli.main([str(tiny_run), "--iterations", "2", "--episodes", "4",
+                            "--courses", "steer"]) == 0  # fmt: skip
+    out = capsys.readouterr().out
+    assert "| iteration | steer yaw ratio | steer lateral ratio | steer falls |" in out

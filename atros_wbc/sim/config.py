@@ -77,6 +77,10 @@ class CommandConfig:
     curriculum: bool = True
     curriculum_step: float = 0.1  # progress gained per promotion (0 -> initial, 1 -> final)
     curriculum_threshold: float = 0.8  # tracking reward share of its maximum that promotes
+    curriculum_episodes: float = 0.25  # the decision pools the episodes that ended under a
+    # moving command (a linear part) until this share of the environments have ended one: an
+    # episode that stood still under a zero or turn-in-place command tracks its zero linear
+    # velocity perfectly, and a single short batch of resets is noise
 
     def __post_init__(self) -> None:
         speed = self.stair_speed

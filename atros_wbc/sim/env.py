@@ -140,6 +140,9 @@ class Go2WEnv(VecEnv):
         self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=self._array_device)
         self.commands = np.zeros((n, 3))
         self.command_progress = 0.0
+        # command curriculum: tracking reward per second summed over the pooled episodes, and
+        # their count (CommandConfig.curriculum_episodes)
+        self._command_tally = np.zeros(2)
         self.actions = zeros(n, NUM_JOINTS)
         self.last_actions = zeros(n, NUM_JOINTS)
         self.last_last_actions = zeros(n, NUM_JOINTS)
@@ -300,6 +303,7 @@ class Go2WEnv(VecEnv):
         "history",
         "_fresh",
         "_riser_start",
+        "_command_tally",
     )
     _MODEL_FIELDS = (
         "body_mass",
@@ -801,10 +805,14 @@ class Go2WEnv(VecEnv):
         c = self.cfg.commands
         weight = self.cfg.rewards.weights.get("tracking_lin_vel", 0.0)
         if c.curriculum and weight > 0 and "tracking_lin_vel" in self.episode_sums:
-            sums = to_host(self.episode_sums["tracking_lin_vel"][env_ids])
-            mean = sums.mean() / self.cfg.episode_length_s
-            if mean > c.curriculum_threshold * weight:
-                self.command_progress = min(1.0, self.command_progress + c.curriculum_step)
+            moving = np.linalg.norm(self.commands[env_ids, :2], axis=1) > 0.0
+            sums = to_host(self.episode_sums["tracking_lin_vel"][env_ids])[moving]
+            self._command_tally += (sums.sum() / self.cfg.episode_length_s, sums.size)
+            total, count = self._command_tally
+            if count >= max(1.0, c.curriculum_episodes * self.num_envs):
+                if total / count > c.curriculum_threshold * weight:
+                    self.command_progress = min(1.0, self.command_progress + c.curriculum_step)
+                self._command_tally[:] = 0.0
 
     def _log_episodes(self, env_ids: np.ndarray) -> None:
         for name, sums in self.episode_sums.items():

@@ -187,6 +187,36 @@ def test_terrain_curriculum_promotes_and_demotes():
         make_env(1, terrain="curriculum", curriculum={"promote_distance": -1.0})
 
 
+def test_command_curriculum_pools_moving_episodes_before_it_widens_the_ranges():
+    """The command ranges widen when the episodes that ended under a moving command tracked
+    well, pooled until a quarter of the environments have ended one: an episode that stood
+    still under a zero or turn-in-place command (perfect zero-velocity tracking) never counts,
+    and a single reset does not decide. The pool survives a checkpoint."""
+    env = make_env(8, terrain="curriculum", seed=4)
+    length = env.cfg.episode_length_s
+    sums = env.episode_sums["tracking_lin_vel"]
+
+    def end(ids: list[int], command: tuple[float, float, float], share: float) -> None:
+        env.commands[ids] = command
+        sums[ids] = share * length  # weight 1: the tracking reward's share of its maximum
+        env._update_curriculum(np.array(ids))
+
+    end([0, 1, 2, 3], (0.0, 0.0, 1.0), 1.0)  # turned in place: perfect linear tracking
+    end([4, 5, 6, 7], (0.0, 0.0, 0.0), 1.0)  # stood still
+    assert env.command_progress == 0.0 and env._command_tally[1] == 0.0
+    end([0], (1.0, 0.0, 0.0), 0.95)  # one moving episode: 1 of the 2 pooled
+    assert env.command_progress == 0.0 and env._command_tally[1] == 1.0
+    saved = env.state_dict()
+    end([1], (0.5, 0.3, 0.0), 0.85)  # the second: mean 0.9 > 0.8, widen once, empty the pool
+    assert env.command_progress == pytest.approx(0.1)
+    assert env._command_tally.tolist() == [0.0, 0.0]
+    end([2, 3], (1.0, 0.0, 0.0), 0.5)  # tracked badly: no widening
+    assert env.command_progress == pytest.approx(0.1)
+    env.load_state_dict(saved)
+    np.testing.assert_array_equal(env._command_tally, [0.95, 1.0])
+    env.close()
+
+
 def test_terrain_window_follows_the_robot_and_matches_the_height_map():
     env = make_env(2, terrain="rough", seed=6, **QUIET)
     model, data = env.sim.models[0], mujoco.MjData(env.sim.models[0])

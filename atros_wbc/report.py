@@ -19,6 +19,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from atros_wbc.compare import run_comparison
 from atros_wbc.evaluation import CONTROLLERS, POLICIES_DIR
 from atros_wbc.policy.tracking import (
@@ -198,6 +200,106 @@ def _yaw(episodes: int, only=None) -> dict:
     return {"hybrid": yaw_response(POLICIES_DIR / "hybrid", episodes=episodes, seed=0)}
 
 
+COT_SPEEDS: tuple[float, ...] = (0.3, 0.5, 0.8, 1.0, 1.5, 2.0)
+"""Commanded speeds [m/s] of the CoT-against-speed protocol."""
+COT_TERRAINS: tuple[str, ...] = ("flat", "grass")
+"""Its courses (each at every speed of :data:`COT_SPEEDS`)."""
+COT_CONTROLLERS: tuple[str, ...] = ("hybrid", "no-energy", "legged", "wbc-drive", "wbc-step")
+"""Its controllers: the learned variants and the model-based drive and trot."""
+COT_KEYS: tuple[str, ...] = ("cot_elec", "cot_mech", "mean_speed_mps")
+"""Per-episode metrics it averages (mean and standard deviation over the episodes)."""
+
+
+def cot_figure_name(terrain: str) -> str:
+    """File name of the CoT-against-speed figure of ``terrain``, beside the page."""
+    return f"cot_speed_{terrain}.png"
+
+
+def _cot_table(terrain: str, speed: float) -> str:
+    return f"{terrain}, {speed:g} m/s"
+
+
+def _cot_speed(episodes: int, only=None) -> dict:
+    """One table per course and speed, one row per controller: success, falls and the mean
+    and standard deviation over the episodes of each of :data:`COT_KEYS` (NaN values, e.g. of
+    an episode that fell before it moved, left out)."""
+    from atros_wbc.compare import episode_row
+    from atros_wbc.evaluation import evaluate
+    from atros_wbc.sim.scenarios import make_scenario
+
+    controllers = [c for c in COT_CONTROLLERS if only is None or c in only]
+    if not controllers:
+        return {}
+    tables: dict[str, list[dict]] = {}
+    for terrain in COT_TERRAINS:
+        for speed in COT_SPEEDS:
+            segments = make_scenario(terrain, seed=0, speed=speed).segments
+            results = evaluate(terrain, controllers, episodes, 0, speed=speed)
+            rows = []
+            for name in controllers:
+                mine = [episode_row(r, segments) for r in results if r.controller == name]
+                row = {
+                    "controller": name,
+                    "speed_mps": speed,
+                    "success_rate": float(np.mean([e["success"] for e in mine])),
+                    "falls": int(sum(e["fell"] for e in mine)),
+                }
+                for key in COT_KEYS:
+                    values = [float(e.get(key, math.nan)) for e in mine]
+                    finite = [v for v in values if math.isfinite(v)]
+                    row[key] = float(np.mean(finite)) if finite else math.nan
+                    row[f"{key}_std"] = float(np.std(finite)) if len(finite) > 1 else math.nan
+                rows.append(row)
+            tables[_cot_table(terrain, speed)] = rows
+    return tables
+
+
+def _cot_rows(tables: dict, terrain: str) -> list[dict]:
+    return [r for t, rows in tables.items() if t.startswith(f"{terrain}, ") for r in rows]
+
+
+def _cot_figure(tables: dict, folder: Path) -> Path:
+    from atros_wbc.energy.report import plot_cot_speed
+
+    paths = [
+        plot_cot_speed(_cot_rows(tables, t), Path(folder) / cot_figure_name(t), title=t)
+        for t in COT_TERRAINS
+        if _cot_rows(tables, t)
+    ]
+    return paths[0]
+
+
+def _cot_section(data: dict) -> list[str]:
+    """Per course: a figure link and a table, controllers x speeds, cells ``elec / mech``
+    (mean over the episodes), a controller's failed episodes named."""
+    lines: list[str] = []
+    for terrain in COT_TERRAINS:
+        rows = _cot_rows(data["tables"], terrain)
+        if not rows:
+            continue
+        speeds = sorted({r["speed_mps"] for r in rows})
+        names = list(dict.fromkeys(r["controller"] for r in rows))
+        lines += [
+            f"**{terrain}**: CoT elec / mech per commanded speed (success below 100 % in brackets)",
+            "",
+            f"![CoT against speed, {terrain}]({cot_figure_name(terrain)})",
+            "",
+            "| controller | " + " | ".join(f"{v:g} m/s" for v in speeds) + " |",
+            "|---" * (len(speeds) + 1) + "|",
+        ]
+        for name in names:
+            cells = []
+            for v in speeds:
+                r = next((r for r in rows if r["controller"] == name and r["speed_mps"] == v), {})
+                cell = f"{_fmt(r.get('cot_elec'), '3')} / {_fmt(r.get('cot_mech'), '3')}"
+                if r and r["success_rate"] < 1.0:
+                    cell += f" ({_fmt(r['success_rate'], '%')})"
+                cells.append(cell)
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
 TRACKING_TABLES: tuple[tuple[str, bool], ...] = (
     ("flat", False),
     ("flat", True),
@@ -337,6 +439,17 @@ PROTOCOLS: dict[str, Protocol] = {
             _yaw,
         ),
         Protocol(
+            "cot-speed",
+            "Cost of transport against speed: flat and grass",
+            "`evaluate` (single-robot courses, as `compare.py`) on `flat` and `grass` at "
+            f"{', '.join(f'{v:g}' for v in COT_SPEEDS)} m/s, nominal model, seeds 0 up; CoT "
+            "elec = bus energy / (m g distance), mech = positive mechanical work / (m g "
+            "distance); the figures' error bars are +-1 standard deviation over the episodes.",
+            3,
+            _cot_speed,
+            _cot_figure,
+        ),
+        Protocol(
             "tracking",
             "Command tracking of the hybrid: held commands on flat and grass",
             _TRACKING_DESCRIPTION,
@@ -349,7 +462,12 @@ PROTOCOLS: dict[str, Protocol] = {
 """Every protocol by name, in page order."""
 
 
-REPORT_OUTPUTS = ("results", "docs/results.md", f"docs/{TRACKING_FIGURE}")
+REPORT_OUTPUTS = (
+    "results",
+    "docs/results.md",
+    f"docs/{TRACKING_FIGURE}",
+    *(f"docs/{cot_figure_name(t)}" for t in COT_TERRAINS),
+)
 """What the report itself writes (its changes do not make the measured code dirty)."""
 
 
@@ -877,6 +995,9 @@ def render(results_dir: Path = RESULTS_DIR) -> str:
                 *_tracking_modes(data),
                 "",
             ]
+        if name == "cot-speed":
+            out += _cot_section(data)
+            continue
         for table, rows in data["tables"].items():
             if name.startswith("compare-stairs"):
                 cols, first = _STAIR_COLS[table], "controller"

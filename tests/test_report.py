@@ -4,6 +4,7 @@ what its evaluation.json renders to, and the report command runs a protocol end 
 from __future__ import annotations
 
 import json
+import math
 import re
 import sys
 from pathlib import Path
@@ -128,3 +129,36 @@ def test_results_name_their_stack_and_a_stale_one_is_flagged(tmp_path, capsys):
     code = report_cli.main(["--only", "yaw", "--episodes", "1", "--controllers", "hybrid", *args])
     assert code == 2
     assert "measured under another stack" in capsys.readouterr().err
+
+
+def test_cot_against_speed_runs_every_speed_and_renders_a_table_and_a_figure(tmp_path, monkeypatch):
+    """The CoT-against-speed protocol (two speeds, one episode, two controllers here): a table
+    per course and speed, a row per controller with the mean and spread of the CoT; the page
+    shows controllers x speeds and links one figure per course, drawn beside the results."""
+    monkeypatch.setattr(report, "COT_SPEEDS", (0.5, 1.0))
+    monkeypatch.setattr(report, "COT_TERRAINS", ("flat",))
+    results = tmp_path / "results"
+    path = report.run_protocol(
+        "cot-speed", episodes=1, results_dir=results, controllers=("hybrid", "wbc-drive")
+    )
+    data = json.loads(path.read_text())
+    assert list(data["tables"]) == ["flat, 0.5 m/s", "flat, 1 m/s"]
+    for table, rows in data["tables"].items():
+        assert [r["controller"] for r in rows] == ["hybrid", "wbc-drive"]
+        for r in rows:
+            assert r["speed_mps"] == float(table.split(", ")[1].split()[0])
+            assert r["success_rate"] == 1.0 and r["falls"] == 0
+            assert 0.0 < r["cot_mech"] < r["cot_elec"] < 5.0  # copper loss on top of the work
+            assert abs(r["mean_speed_mps"] - r["speed_mps"]) < 0.25
+            assert math.isnan(r["cot_elec_std"])  # one episode: no spread
+    # electrical CoT falls with speed for a rolling robot (the standing losses spread thinner)
+    slow, fast = (data["tables"][t][0]["cot_elec"] for t in data["tables"])
+    assert fast < slow
+    figure = results / report.cot_figure_name("flat")
+    assert figure.stat().st_size > 10_000
+    page = report.render(results)
+    assert "## Cost of transport against speed" in page
+    assert f"![CoT against speed, flat]({report.cot_figure_name('flat')})" in page
+    assert "| controller | 0.5 m/s | 1 m/s |" in page
+    hybrid = data["tables"]["flat, 0.5 m/s"][0]
+    assert f"| hybrid | {hybrid['cot_elec']:.3f} / {hybrid['cot_mech']:.3f} |" in page

@@ -313,3 +313,36 @@ def plot_base_height(
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper right", fontsize="small")
     return _save(fig, path)
+
+
+def plot_cot_speed(
+    rows: list[dict],
+    path: str | Path,
+    title: str = "",
+    keys: tuple[str, ...] = ("cot_elec", "cot_mech"),
+) -> Path:
+    """Cost of transport [-] against the commanded speed [m/s], one line per controller
+    (``rows``: ``controller``, ``speed_mps``, ``<key>`` and ``<key>_std`` per key): one panel
+    per key, error bars +-1 standard deviation over the episodes; a speed where a controller
+    failed every episode (NaN) is left out of its line."""
+    names = list(dict.fromkeys(r["controller"] for r in rows))
+    fig, axes = _new_figure(1, len(keys), (5.0 * len(keys), 4.2))
+    labels = {"cot_elec": "electrical CoT (bus energy)", "cot_mech": "mechanical CoT"}
+    for ax, key in zip(axes[0], keys, strict=True):
+        for name, color in zip(names, _colors(len(names)), strict=True):
+            mine = sorted(
+                (r for r in rows if r["controller"] == name), key=lambda r: r["speed_mps"]
+            )
+            speed = np.array([r["speed_mps"] for r in mine], dtype=float)
+            mean = np.array([r.get(key, np.nan) for r in mine], dtype=float)
+            std = np.array([r.get(f"{key}_std", np.nan) for r in mine], dtype=float)
+            ok = np.isfinite(mean)
+            ax.errorbar(speed[ok], mean[ok], yerr=np.nan_to_num(std[ok]), label=name,
+                        color=color, marker="o", capsize=3)  # fmt: skip
+        ax.set_xlabel("commanded speed [m/s]")
+        ax.set_ylabel("CoT [-]")
+        ax.set_yscale("log")
+        ax.set_title(f"{title}: {labels.get(key, key)}" if title else labels.get(key, key))
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    return _save(fig, path)

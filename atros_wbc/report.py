@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import tempfile
 from collections.abc import Callable
@@ -885,35 +886,137 @@ def _moved(results: dict[str, dict], previous_dir: Path = PREVIOUS_DIR) -> list[
     return lines if len(lines) > 2 else []
 
 
+ABLATION_SOURCES: tuple[tuple[str, str, str], ...] = (
+    ("flat 1.0 m/s", "compare-flat", "flat"),
+    ("grass 1.0 m/s", "compare-grass", "grass"),
+    (f"slope {SLOPE_DEG:.0f} deg", "compare-slope", "slope"),
+    ("stairs up forwards", "compare-stairs", "stairs"),
+    ("stairs up backwards", "compare-stairs", "stairs_backward"),
+    ("stairs down", "compare-stairs", "stairs_down"),
+)
+"""(label, protocol, table) of the ablation section's terrains: the compare protocols' rows."""
+ABLATION_CONTROLLERS: tuple[str, ...] = (*LEARNED, "wbc-drive", "wbc-step", "wbc-hybrid")
+"""Controllers of the ablation section, in order; a learned one's training seeds are the rows
+``<name>`` (the recipe's seed) and ``<name>-seed<k>``."""
+CLAIM_SUCCESS = 0.9
+"""Success rate [-] both sides of a claim must reach on a terrain for its ratio to count: an
+energy ratio between a controller that crosses and one that falls compares nothing."""
+_SEED_ROW = re.compile(r"^(?P<name>.+)-seed(?P<seed>\d+)$")
+
+
+def _success(row: dict, table: str) -> float:
+    """The scored success of a compare row: the segment's completion on a stair course
+    (ascent, or descent on the way down), the whole course elsewhere."""
+    score = STAIR_SCORE.get(table)
+    return float(row.get(f"{score}/completed", math.nan) if score else row["success_rate"])
+
+
+def _seed_groups(rows: list[dict]) -> dict[str, list[dict]]:
+    """Rows per controller of :data:`ABLATION_CONTROLLERS`, its training seeds together."""
+    groups: dict[str, list[dict]] = {name: [] for name in ABLATION_CONTROLLERS}
+    for row in rows:
+        found = _SEED_ROW.match(row["controller"])
+        name = found["name"] if found else row["controller"]
+        if name in groups:
+            groups[name].append(row)
+    return {k: v for k, v in groups.items() if v}
+
+
+def _mean(rows: list[dict], key: str, table: str) -> float:
+    values = [_success(r, table) if key == "success" else r.get(key, math.nan) for r in rows]
+    finite = [float(v) for v in values if isinstance(v, int | float) and math.isfinite(v)]
+    return float(np.mean(finite)) if finite else math.nan
+
+
+_ABLATION_COLS = (
+    ("success", "success", "%"),
+    ("falls", "falls", "0"),
+    ("mean_speed_mps", "speed m/s", "2"),
+    ("cot_mech", "CoT mech", "3"),
+    ("cot_elec", "CoT elec", "3"),
+    ("rolling_fraction", "rolling", "%"),
+    ("wheel_energy_share", "wheel energy", "%"),
+)
+
+
 def _ablation(results: dict[str, dict]) -> list[str]:
-    """hybrid vs no-energy: electrical and mechanical CoT on flat, grass and the descent."""
-    sources = [
-        ("flat 1.0 m/s", "compare-flat", "flat"),
-        ("grass 1.0 m/s", "compare-grass", "grass"),
-        ("stairs down 0.5 m/s", "compare-stairs", "stairs_down"),
-    ]
+    """Per terrain and controller (seeds: mean, then each seed's row): the ablation table."""
     lines = [
-        "| terrain | CoT elec hybrid | CoT elec no-energy | ratio | CoT mech hybrid | "
-        "CoT mech no-energy | ratio |",
-        "|---|---|---|---|---|---|---|",
+        "| terrain | controller | seeds | " + " | ".join(c[1] for c in _ABLATION_COLS) + " |",
+        "|---" * (len(_ABLATION_COLS) + 3) + "|",
     ]
-    if not any(protocol in results for _, protocol, _ in sources):
-        return []
-    for label, protocol, table in sources:
-        if protocol not in results:
+    found = False
+    for label, protocol, table in ABLATION_SOURCES:
+        rows = results.get(protocol, {}).get("tables", {}).get(table)
+        if not rows:
             continue
-        rows = results[protocol]["tables"][table]
-        by = {r["controller"]: r for r in rows}
-        h, n = by.get("hybrid", {}), by.get("no-energy", {})
-        cells = [label]
-        for key in ("cot_elec", "cot_mech"):
-            cells += [
-                _fmt(h.get(key), "3"),
-                _fmt(n.get(key), "3"),
-                _fmt(_ratio(rows, "hybrid", "no-energy", key), "2"),
-            ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return lines
+        for name, group in _seed_groups(rows).items():
+            found = True
+            members = [("mean" if len(group) > 1 else "1", group)]
+            if len(group) > 1:
+                members += [(r["controller"], [r]) for r in group]
+            for seeds, part in members:
+                cells = [_fmt(_mean(part, key, table), kind) for key, _, kind in _ABLATION_COLS]
+                lines.append(f"| {label} | {name} | {seeds} | " + " | ".join(cells) + " |")
+    return lines if found else []
+
+
+def _claim_row(claim: str, label: str, rows: list[dict], a: str, b: str, table: str) -> str:
+    """One claim on one terrain: ``a``'s electrical CoT against ``b``'s (seed means), counted
+    when both succeed in at least :data:`CLAIM_SUCCESS`; holds when the ratio is below 1."""
+    groups = _seed_groups(rows)
+    sa, sb = (_mean(groups.get(n, []), "success", table) for n in (a, b))
+    ca, cb = (_mean(groups.get(n, []), "cot_elec", table) for n in (a, b))
+    counted = min(sa, sb) >= CLAIM_SUCCESS
+    ratio = ca / cb if counted and cb > 0 else math.nan
+    if not counted:
+        verdict = f"not compared: success {_fmt(sa, '%')} / {_fmt(sb, '%')}"
+    else:
+        verdict = "holds" if ratio < 1.0 else "does not hold"
+    return (
+        f"| {claim} | {label} | {a} {_fmt(ca, '3')} ({_fmt(sa, '%')}) | "
+        f"{b} {_fmt(cb, '3')} ({_fmt(sb, '%')}) | {_fmt(ratio, '2')} | {verdict} |"
+    )
+
+
+def _claims(results: dict[str, dict]) -> list[str]:
+    """The paper's claims as rows (electrical CoT ratio per terrain): energy-aware against
+    no-energy, hybrid against legged, hybrid against the model-based controller that does
+    best there (the lowest CoT among those succeeding)."""
+    lines = [
+        "| claim | terrain | hybrid CoT elec (success) | other CoT elec (success) | ratio | "
+        "reading |",
+        "|---|---|---|---|---|---|",
+    ]
+    found = False
+    for label, protocol, table in ABLATION_SOURCES:
+        rows = results.get(protocol, {}).get("tables", {}).get(table)
+        if not rows:
+            continue
+        groups = _seed_groups(rows)
+        if "hybrid" not in groups:
+            continue
+        found = True
+        for claim, other in (
+            ("energy-aware vs no-energy", "no-energy"),
+            ("hybrid vs legged", "legged"),
+        ):
+            if other in groups:
+                lines.append(_claim_row(claim, label, rows, "hybrid", other, table))
+        wbc = [
+            n
+            for n in ("wbc-drive", "wbc-step", "wbc-hybrid")
+            if n in groups and _mean(groups[n], "success", table) >= CLAIM_SUCCESS
+        ]
+        best = min(wbc, key=lambda n: _mean(groups[n], "cot_elec", table), default=None)
+        if best is not None:
+            lines.append(_claim_row("hybrid vs the WBC", label, rows, "hybrid", best, table))
+        else:
+            lines.append(
+                f"| hybrid vs the WBC | {label} | - | no WBC mode succeeds in "
+                f"{CLAIM_SUCCESS:.0%} | n/a | not compared |"
+            )
+    return lines if found else []
 
 
 def _cards() -> list[str]:
@@ -952,15 +1055,25 @@ def render(results_dir: Path = RESULTS_DIR) -> str:
     if targets:
         out += ["## Targets", "", "Issue targets the protocols below can judge (hybrid).", ""]
         out += [*targets, ""]
-    ablation = _ablation(results)
+    ablation, claims = _ablation(results), _claims(results)
     if ablation:
         out += [
-            "## Energy ablation: hybrid vs no-energy",
+            "## Ablation and the paper's claims",
             "",
-            "Cost of transport of the energy-aware hybrid against the same network trained "
-            "without energy terms (from the compare protocols below, nominal model).",
+            "Per terrain and controller, from the compare protocols below (nominal model, "
+            "seeds 0 up; a learned controller's training seeds as their mean and one row each). "
+            "Success: the whole course, on the stair courses the scored segment (ascent, "
+            "descent); rolling: share of the time with every wheel on the ground; wheel "
+            "energy: the wheels' share of the positive mechanical work.",
             "",
             *ablation,
+            "",
+            "The paper's claims, electrical cost of transport (hybrid / other; below 1: the "
+            f"hybrid is cheaper), counted where both succeed in at least {CLAIM_SUCCESS:.0%}; "
+            "against the WBC, the model-based mode with the lowest CoT among those that "
+            "succeed there.",
+            "",
+            *claims,
             "",
         ]
     moved = _moved(results)

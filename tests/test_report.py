@@ -162,3 +162,39 @@ def test_cot_against_speed_runs_every_speed_and_renders_a_table_and_a_figure(tmp
     assert "| controller | 0.5 m/s | 1 m/s |" in page
     hybrid = data["tables"]["flat, 0.5 m/s"][0]
     assert f"| hybrid | {hybrid['cot_elec']:.3f} / {hybrid['cot_mech']:.3f} |" in page
+
+
+def test_ablation_groups_training_seeds_and_reads_each_claim(tmp_path):
+    """The ablation section from compare JSON: a learned controller's seeds as a mean row and
+    one row each; a claim is counted only where both sides succeed, and its reading follows
+    its ratio."""
+
+    def row(name: str, success: float, cot: float) -> dict:
+        return {"controller": name, "success_rate": success, "falls": 0, "mean_speed_mps": 1.0,
+                "cot_mech": cot / 4, "cot_elec": cot, "rolling_fraction": 1.0,
+                "wheel_energy_share": 0.3}  # fmt: skip
+
+    flat = [
+        row("hybrid", 1.0, 0.2),
+        row("hybrid-seed1", 1.0, 0.3),
+        row("no-energy", 1.0, 0.5),
+        row("legged", 0.5, 0.9),
+        row("wbc-drive", 1.0, 0.2),
+        row("wbc-step", 1.0, 3.0),
+    ]
+    results = tmp_path / "results"
+    results.mkdir()
+    payload = {"protocol": "compare-flat", "command": "c", "episodes": 2, "versions": {},
+               "tables": {"flat": flat}}  # fmt: skip
+    (results / "compare-flat.json").write_text(json.dumps(payload))
+    page = report.render(results)
+    assert "| flat 1.0 m/s | hybrid | mean | 100% | 0 | 1.00 | 0.062 | 0.250 | 100% | 30% |" in page
+    assert "| flat 1.0 m/s | hybrid | hybrid-seed1 | 100% |" in page
+    assert "| flat 1.0 m/s | no-energy | 1 | 100% |" in page
+    # hybrid's seed mean 0.25 against no-energy 0.5: holds; legged fails half: not compared;
+    # the WBC: its cheapest mode that succeeds (drive, 0.2), against which the hybrid is not
+    claim = "| energy-aware vs no-energy | flat 1.0 m/s | hybrid 0.250 (100%) | "
+    assert claim + "no-energy 0.500 (100%) | 0.50 | holds |" in page
+    assert "not compared: success 100% / 50%" in page
+    claim = "| hybrid vs the WBC | flat 1.0 m/s | hybrid 0.250 (100%) | "
+    assert claim + "wbc-drive 0.200 (100%) | 1.25 | does not hold |" in page

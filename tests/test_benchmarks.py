@@ -229,7 +229,12 @@ def test_train_profile_sections_and_a_profiled_iteration_computes_the_same():
 
 
 def test_train_benchmark_profile_keys_and_table():
-    from atros_wbc.policy.benchmark import PROFILE_SECTIONS, benchmark_train, profile_table
+    from atros_wbc.policy.benchmark import (
+        ENV_SECTIONS,
+        PROFILE_SECTIONS,
+        benchmark_train,
+        profile_table,
+    )
 
     r = benchmark_train(8, iterations=1, terrain="flat", num_threads=1, symmetry=True, profile=True)
     assert r["settings"] == "stair recipe" and r["torch_threads"] == 1
@@ -242,6 +247,9 @@ def test_train_benchmark_profile_keys_and_table():
     assert r["training_steps_per_s"] == pytest.approx(24 * 8 / r["profile/total_s"])
     table = profile_table(r)
     assert all(f"  {n} " in table for n in names)
+    env = sum(r[f"profile/{n}_share"] for n in ENV_SECTIONS)
+    assert f"physics / environment step {r['profile/physics_share'] / env:.2f}" in table
+    assert 0.0 < r["profile/physics_share"] / env <= 1.0
 
 
 # --- wbc and safety ----------------------------------------------------------------------------

@@ -158,9 +158,14 @@ def profile_table(result: dict) -> str:
         lines.append(f"  {name:20s} {s:11.3f} {100 * share:6.1f} %")
     env = sum(result[f"profile/{n}_share"] for n in ENV_SECTIONS)
     lines.append(f"  {'total':20s} {result['profile/total_s']:11.3f} {100.0:6.1f} %")
+    physics = result["profile/physics_share"]
     lines.append(
-        f"  environment step {100 * env:.1f} % (physics {100 * result['profile/physics_share']:.1f}"
+        f"  environment step {100 * env:.1f} % (physics {100 * physics:.1f}"
         f" %), learner and the rest {100 * (1 - env):.1f} %"
+    )
+    lines.append(
+        f"  physics / environment step {physics / env:.2f} (the environment alone at that "
+        "share of its physics' rate; same iterations)"
     )
     return "\n".join(lines)
 

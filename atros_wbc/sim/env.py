@@ -671,8 +671,8 @@ class Go2WEnv(VecEnv):
             with section("commands"):
                 self._resample_commands(env_ids)
         self._riser_start[env_ids] = False
-        if self.cfg.curriculum.riser_start_share > 0.0:
-            self._start_at_risers(env_ids, qpos)
+        if self.cfg.curriculum.riser_start_share > 0.0 and self.grid is not None:
+            self._start_at_risers(env_ids, qpos)  # (a plane has no risers)
         self._fresh[env_ids] = True
 
     def _start_at_risers(self, env_ids: np.ndarray, qpos: np.ndarray) -> None:

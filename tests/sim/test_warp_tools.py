@@ -78,8 +78,8 @@ def _script(name: str):
     ("args", "message"),
     [
         (["--device", "cuda:0"], "error: the native backend runs on the cpu, not 'cuda:0'"),
-        (["--stage", "nope"], "error: unknown stage 'nope'; valid: flat, grass,"),
-        (["--stage", "flat", "--resume", "x"], "error: --stage picks its own start"),
+        (["--stage", "nope"], "error: unknown stage 'nope'; valid: train, polish"),
+        (["--stage", "train", "--resume", "x"], "error: --stage picks its own start"),
     ],
 )
 def test_train_cli_rejects_bad_backend_and_stage_input(args, message, capsys, tmp_path):
@@ -110,11 +110,11 @@ def test_warp_benchmark_cli_rejects_bad_input(args, message):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["0", "--stage", "boxstairs2", "--out", "x"], "MINUTES must be a positive number"),
+        (["0", "--stage", "train", "--out", "x"], "MINUTES must be a positive number"),
         (["1", "--out", "x"], "give --stage NAME or --init-from CHECKPOINT"),
         (["1", "--stage", "a", "--init-from", "b", "--out", "x"], "not both"),
         (["1", "--init-from", "missing.pt", "--out", "x"], "checkpoint 'missing.pt' not found"),
-        (["1", "--stage", "boxstairs2", "--bogus", "2"], "unknown option '--bogus'"),
+        (["1", "--stage", "train", "--bogus", "2"], "unknown option '--bogus'"),
     ],
 )
 def test_gpu_burst_rejects_bad_input_before_installing(args, message):
@@ -149,7 +149,7 @@ def test_warp_benchmark_prints_a_rate_per_world_count():
 def test_gpu_burst_trains_for_its_budget_on_the_cpu_and_leaves_its_outputs(tmp_path):
     out = tmp_path / "burst"
     env = {**_env(), "BURST_PYTHON": sys.executable}
-    args = ["1", "--stage", "boxstairs2", "--out", str(out), "--device", "cpu"]
+    args = ["1", "--stage", "train", "--out", str(out), "--device", "cpu"]
     args += ["--num-envs", "4", "--bench-sizes", "2", "--bench-steps", "3"]
     start = time.monotonic()
     result = _run(["bash", "scripts/gpu_burst.sh", *args], env=env, timeout=900)

@@ -8,8 +8,9 @@ in real time, and the command stream as it arrives at the robot's side.
   the physics stepped in between (:func:`tick_work_ms`), so each sample is that tick's own work
   (watchdogs, policy + safety filter on every 10th tick, torque guard, write, log, the read
   itself) and the physics is reported beside it (``loop_physics_*``). The read that
-  ``DeployLoop._wait_first_state`` makes before the first tick is not a tick and is left out;
-  the loop itself is run unchanged.
+  ``DeployLoop._wait_first_state`` makes before the first tick is not a tick and is left out,
+  and so are the ticks of the controlled ending (stop and lie-down: the policy's and the
+  stand-up's work again); the loop itself is run unchanged.
 * ``sim`` and ``sim-dds`` (real time, :class:`~atros_wbc.deploy.loop.WallClock`): the shipped
   hybrid policy with its safety filter on flat ground, the physics stepped inside the loop's
   process (``sim``) or in the sim-to-sim bridge's own process with every state and command over
@@ -254,7 +255,12 @@ def lockstep_compute(
     ticks = len(result.tick_times)
     compute, physics = tick_work_ms(stamps.reads, stamps.steps, ticks)
     index = np.arange(ticks - 1)
-    policy = (result.phase[:-1] == "policy") & (index % loop.ticks_per_policy == 0)
+    phase = result.phase[:-1]
+    policy = (phase == "policy") & (index % loop.ticks_per_policy == 0)
+    # the controlled ending's ticks (stop: the policy again; lie-down: the stand-up's work)
+    # are left out, so that the figures are those of the phases the run was asked for
+    kept = ~np.isin(phase, ("stop", "liedown"))
+    compute, physics, policy = compute[kept], physics[kept], policy[kept]
     out: dict[str, float] = {"loop_ticks": float(compute.size)}
     for name, samples in (
         ("loop_compute", compute),

@@ -12,9 +12,27 @@ loop on a 2-core machine (``tests/deploy/test_dds.py``, docs/benchmarks.md). A
 controller built on :class:`~atros_wbc.deploy.unitree.Go2WRobot` therefore runs unchanged
 against the sim or the robot; only the network interface and the domain differ.
 
+**Conformance mode** (``--mode unitree-mujoco``): the bridge behaves on the wire as Unitree's
+own simulator (``unitree_mujoco``'s ``simulate_python`` with the ``go2w`` scene) does, so that
+the deployment's handling of that simulator is tested without its code: ``rt/lowstate`` at
+200 Hz from a 5 ms physics step, with ``crc = 0``, ``tick = 0`` and no header, level flag,
+motor modes or ``rpy`` (:class:`~atros_wbc.deploy.unitree.LowStateEncoder` unsealed); every
+``rt/lowcmd`` applied whatever its CRC; the motor law evaluated once per received command and
+its torque held, clipped at that simulator's limits (the wheels at 15 N m:
+:data:`~atros_wbc.deploy.profiles.UNITREE_MUJOCO_WHEEL_TORQUE_LIMIT`); the robot starting in
+the air with straight legs and the motors off, so that it falls to the ground
+(:class:`~atros_wbc.deploy.sim.SimRobotConfig` ``motor_law="per_command"``,
+``start="dropped"``). The physics is still the project's model (``assets/go2w/go2w.xml``), not
+Unitree's ``go2w.xml``.
+
 Run it as its own process (the usual way; its DDS participant is then separate)::
 
     python -m atros_wbc.deploy.bridge --scenario flat --interface lo --domain 1 --duration 30
+    python -m atros_wbc.deploy.bridge --mode unitree-mujoco --domain 7 --record truth.csv
+
+``--record`` writes the ground truth at every published state (wall and simulation time, base
+position and world velocity, orientation) as CSV when the bridge stops (its first columns those
+of :mod:`~atros_wbc.deploy.wiretap`'s ``sport.csv``, so ``wiretap report --truth`` reads it).
 
 In one process with a ``Go2WRobot`` both must use the same domain and interface (the SDK has
 one participant per process; :func:`~atros_wbc.deploy.unitree.initialize_channels` enforces
@@ -26,6 +44,7 @@ from __future__ import annotations
 import argparse
 import atexit
 import collections
+import csv
 import json
 import signal
 import sys
@@ -36,6 +55,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from atros_wbc.control import MotorCommand
+from atros_wbc.deploy.profiles import PROFILES, UNITREE_MUJOCO_STATE_RATE_HZ
 from atros_wbc.deploy.sim import START_POSES, SimRobot, SimRobotConfig
 from atros_wbc.deploy.unitree import (
     LOWCMD_TOPIC,
@@ -49,7 +69,7 @@ from atros_wbc.deploy.unitree import (
     open_endpoints,
 )
 from atros_wbc.robot.constants import LOWLEVEL_DT
-from atros_wbc.robot.views import base_xy
+from atros_wbc.robot.views import base_lin_vel, base_pos, base_quat, base_xy
 from atros_wbc.sim.scenarios import SCENARIO_NAMES
 
 DEFAULT_DOMAIN = 1  # not the robot's 0: a bridge on a shared network is not mistaken for it
@@ -60,14 +80,48 @@ COMMAND_PERIOD_S = LOWLEVEL_DT  # s: the loop wakes at least this often to apply
 ARRIVALS_KEPT = 32768
 """How many of the latest good ``rt/lowcmd`` arrival stamps the bridge keeps for its arrival
 period percentiles (65 s at 500 Hz; a bounded buffer, so an open-ended run stays small)."""
+MODES: tuple[str, ...] = ("robot", "unitree-mujoco")
+"""``robot``: the Go2W's wire (CRC, tick, 500 Hz, the drivers' law at 1 kHz, lying start);
+``unitree-mujoco``: Unitree's simulator's (module docstring)."""
+MODE_FOR_PROFILE: dict[str, str] = {"go2w": "robot", "unitree-mujoco": "unitree-mujoco"}
+"""The bridge mode that plays each robot profile (:mod:`atros_wbc.deploy.profiles`)."""
+UNITREE_MUJOCO_PHYSICS_DT = 0.005
+"""unitree_mujoco's ``SIMULATE_DT`` [s]: its physics step and its state period."""
+RECORD_COLUMNS = ("t_s", "x", "y", "z", "vx", "vy", "vz", "sim_s", "qw", "qx", "qy", "qz")
+"""``--record``'s CSV columns: ``time.perf_counter()`` [s] when the state was published, base
+position [m] and linear velocity [m/s] in the world frame, simulation time [s], base
+orientation (w, x, y, z). The first seven are those of the wire tap's ``sport.csv``
+(:func:`atros_wbc.deploy.wiretap.read_sport` reads both)."""
+
+
+def robot_config(
+    mode: str, scenario: str = "flat", start: str | None = None, seed: int = 0
+) -> SimRobotConfig:
+    """The simulated robot of bridge ``mode`` (:data:`MODES`); ``start`` overrides the mode's
+    start pose (``lying`` for ``robot``, ``dropped`` for ``unitree-mujoco``)."""
+    if mode not in MODES:
+        raise ValueError(f"unknown bridge mode {mode!r}; valid: {', '.join(MODES)}")
+    if mode == "robot":
+        return SimRobotConfig(scenario=scenario, start=start or "lying", seed=seed)
+    return SimRobotConfig(
+        scenario=scenario,
+        start=start or "dropped",
+        seed=seed,
+        physics_dt=UNITREE_MUJOCO_PHYSICS_DT,
+        motor_law="per_command",
+        motors_off_at_start=True,
+        noise=False,  # unitree_mujoco's sensors are MuJoCo's, without noise
+        latency_s=0.0,
+        torque_limit=PROFILES["unitree-mujoco"].torque_limit,
+    )
 
 
 @dataclass
 class BridgeStats:
     """Counters of a bridge run (wall-clock quantities in s)."""
 
-    commands_received: int = 0  # good rt/lowcmd messages
-    crc_errors: int = 0  # rt/lowcmd messages dropped for a wrong CRC
+    commands_received: int = 0  # good rt/lowcmd messages (unitree-mujoco: every decoded one)
+    crc_errors: int = 0  # rt/lowcmd messages with a wrong CRC (dropped; unitree-mujoco: applied)
     decode_errors: int = 0  # rt/lowcmd messages that passed the CRC but did not decode
     states_published: int = 0  # rt/lowstate messages
     sim_time: float = 0.0  # s, simulation time reached
@@ -92,7 +146,10 @@ class SimDDSBridge:
     (``time.perf_counter``). When the machine is too slow the simulation falls behind; it then
     catches up by up to ``MAX_CATCH_UP_S`` of physics per iteration, and ``stats.max_lag_s``
     records the worst lag. All :class:`SimRobot` calls happen on the bridge's thread; the DDS
-    handler only hands over the newest command.
+    handler only hands over the newest command. ``mode`` (:data:`MODES`): ``unitree-mujoco``
+    publishes unsealed states (no CRC, no tick) and applies commands whatever their CRC (module
+    docstring); the robot's own configuration is the caller's (:func:`robot_config`).
+    ``record``: keep the ground truth of every published state (:meth:`write_record`).
     """
 
     def __init__(
@@ -101,23 +158,31 @@ class SimDDSBridge:
         interface: str = "lo",
         domain: int = DEFAULT_DOMAIN,
         state_rate_hz: float = 1.0 / LOWLEVEL_DT,
+        mode: str = "robot",
+        record: bool = False,
     ) -> None:
         if not state_rate_hz > 0.0:
             raise ValueError(f"state_rate_hz must be > 0, got {state_rate_hz}")
+        if mode not in MODES:
+            raise ValueError(f"unknown bridge mode {mode!r}; valid: {', '.join(MODES)}")
         initialize_channels(domain, interface)
         sdk = load_sdk()
         self.robot = robot
         self.interface = interface
         self.domain = domain
         self.state_period = 1.0 / state_rate_hz  # s
+        self.mode = mode
+        self._check_crc = mode == "robot"  # unitree-mujoco: commands applied whatever the CRC
         self.stats = BridgeStats()
+        self.record: list[tuple[float, ...]] | None = [] if record else None
         self._lock = threading.Lock()
         self._pending: MotorCommand | None = None
         self._arrivals: collections.deque[float] = collections.deque(maxlen=ARRIVALS_KEPT)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._closed = False
-        self._encoder = LowStateEncoder()  # the preallocated rt/lowstate sample (bridge thread)
+        # the preallocated rt/lowstate sample (bridge thread); unsealed as unitree_mujoco's
+        self._encoder = LowStateEncoder(sealed=mode == "robot")
         self._publisher, self._subscriber = open_endpoints(
             (LOWSTATE_TOPIC, sdk.LowState_), (LOWCMD_TOPIC, sdk.LowCmd_), self._on_lowcmd
         )
@@ -193,6 +258,8 @@ class SimDDSBridge:
             if now >= next_publish:
                 self._publisher.write(self._encoder.encode(robot.read()))
                 publish_wall += time.perf_counter() - stepped
+                if self.record is not None:
+                    self._record_truth(now)
                 with self._lock:
                     self.stats.states_published += 1
                 next_publish += self.state_period
@@ -210,9 +277,23 @@ class SimDDSBridge:
             if wait > 0.0:
                 time.sleep(wait)
 
+    def _record_truth(self, wall: float) -> None:
+        """Append the ground truth now (bridge thread) to :attr:`record`."""
+        d = self.robot.data
+        self.record.append((wall, *base_pos(d.qpos), *base_lin_vel(d.qvel), float(d.time),
+                            *base_quat(d.qpos)))  # fmt: skip
+
+    def write_record(self, path: str) -> None:
+        """Write :attr:`record` as CSV (:data:`RECORD_COLUMNS`) to ``path``."""
+        with open(path, "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(RECORD_COLUMNS)
+            writer.writerows(self.record or [])
+
     def _on_lowcmd(self, data: bytes) -> None:
         """A ``rt/lowcmd`` sample's bytes (DDS thread): CRC-checked and decoded once; the
-        newest good command waits for the bridge thread."""
+        newest good command waits for the bridge thread (``unitree-mujoco`` mode: a command
+        with a bad CRC is counted and applied all the same, as that simulator does)."""
         arrival = time.perf_counter()
         if self._closed:
             return
@@ -221,7 +302,9 @@ class SimDDSBridge:
         except CrcMismatch:
             with self._lock:
                 self.stats.crc_errors += 1
-            return
+            if self._check_crc:
+                return
+            command = lowcmd_from_wire(data, check_crc=False)
         except Exception:  # never let a malformed sample kill the DDS listener thread
             with self._lock:
                 self.stats.decode_errors += 1
@@ -249,19 +332,39 @@ def main(argv: list[str] | None = None) -> int:
     """Command line: run a bridge until ``--duration`` or SIGINT / SIGTERM; print the counters
     as one JSON line on stdout at exit."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--mode",
+        default="robot",
+        choices=MODES,
+        help="robot: the Go2W's wire; unitree-mujoco: Unitree's simulator's",
+    )
     parser.add_argument("--scenario", default="flat", choices=SCENARIO_NAMES)
-    parser.add_argument("--start", default="lying", choices=START_POSES)
+    parser.add_argument(
+        "--start",
+        default=None,
+        choices=START_POSES,
+        help="start pose (default: lying; unitree-mujoco: dropped)",
+    )
     parser.add_argument("--interface", default="lo", help="network interface (default lo)")
     parser.add_argument("--domain", type=int, default=DEFAULT_DOMAIN, help="DDS domain id")
     parser.add_argument(
-        "--state-rate", type=float, default=1.0 / LOWLEVEL_DT, help="rt/lowstate rate [Hz]"
+        "--state-rate",
+        type=float,
+        default=None,
+        help="rt/lowstate rate [Hz] (default 500; unitree-mujoco 200)",
     )
     parser.add_argument("--duration", type=float, default=None, help="wall seconds (default: ∞)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--record", default=None, help="write the ground truth here (CSV)")
     args = parser.parse_args(argv)
 
-    robot = SimRobot(SimRobotConfig(scenario=args.scenario, start=args.start, seed=args.seed))
-    bridge = SimDDSBridge(robot, args.interface, args.domain, args.state_rate)
+    rate = args.state_rate
+    if rate is None:
+        rate = 1.0 / LOWLEVEL_DT if args.mode == "robot" else UNITREE_MUJOCO_STATE_RATE_HZ
+    robot = SimRobot(robot_config(args.mode, args.scenario, args.start, args.seed))
+    bridge = SimDDSBridge(
+        robot, args.interface, args.domain, rate, args.mode, record=args.record is not None
+    )
 
     def _stop(signum: int, frame: object) -> None:
         bridge.request_stop()
@@ -269,13 +372,16 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
     print(
-        f"bridge: scenario {args.scenario}, domain {args.domain}, interface {args.interface}, "
-        f"rt/lowstate at {args.state_rate:g} Hz",
+        f"bridge ({args.mode}): scenario {args.scenario}, domain {args.domain}, interface "
+        f"{args.interface}, rt/lowstate at {rate:g} Hz, physics {robot.config.physics_dt * 1e3:g} "
+        f"ms",
         file=sys.stderr,
         flush=True,
     )
     stats = bridge.run(args.duration)
     bridge.stop()
+    if args.record is not None:
+        bridge.write_record(args.record)
     print(json.dumps(asdict(stats)), flush=True)
     return 0
 

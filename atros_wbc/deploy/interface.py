@@ -19,6 +19,9 @@ from atros_wbc.robot.constants import NUM_JOINTS, per_joint
 DAMPING_KD: np.ndarray = per_joint(hip=2.0, thigh=2.0, calf=2.0, wheel=1.0)
 """Damping mode [N m s/rad]: kp = 0, targets 0, feed-forward 0 and this kd. The legs fold slowly
 to the ground (about 0.1 m/s) instead of dropping; the wheels brake."""
+LYING_JOINT_POS: np.ndarray = per_joint(hip=0.0, thigh=1.25, calf=-2.65, wheel=0.0)
+"""Joint positions [rad] of the robot lying on its belly, legs folded: the power-on pose (the
+``sim`` backend starts there) and the pose the loop's controlled ending lies down to."""
 
 
 def damping_command() -> MotorCommand:
@@ -30,9 +33,14 @@ def damping_command() -> MotorCommand:
 class LowState:
     """One state sample of the robot (model joint order, SI units).
 
-    ``stamp`` is the robot's own clock (simulation time, or the SDK's millisecond tick / 1000):
-    a sample whose stamp does not advance is stale. The ground-truth fields exist in simulation
-    only (``None`` on hardware) and are used for logging, never by a controller.
+    ``stamp`` is the robot's own clock (simulation time, or the SDK's millisecond tick / 1000;
+    0 from a sender that does not set the tick, such as Unitree's simulator). ``received`` is
+    the host's clock (``time.perf_counter`` [s], the clock of
+    :class:`~atros_wbc.deploy.loop.WallClock`) when the sample arrived, set by the DDS backend
+    (``None`` in-process, where ``stamp`` is the loop's clock): the loop's stale-state watchdog
+    measures a state's age with it where it is set, else by whether ``stamp`` advances. The
+    ground-truth fields exist in simulation only (``None`` on hardware) and are used for
+    logging, never by a controller.
     """
 
     stamp: float  # s, robot clock
@@ -47,6 +55,7 @@ class LowState:
     base_pos: np.ndarray | None = None  # (3,) m, world (ground truth, simulation)
     base_lin_vel: np.ndarray | None = None  # (3,) m/s, world (ground truth, simulation)
     wheel_contact: np.ndarray | None = None  # (4,) bool (ground truth, simulation)
+    received: float | None = None  # s, host clock (time.perf_counter) at arrival (DDS only)
 
     def robot_state(self) -> RobotState:
         """The controller's view (:class:`~atros_wbc.control.RobotState`)."""

@@ -9,15 +9,26 @@ Timeline (loop time ``t`` from the first tick; command stream at ``rate_hz``, 50
 3. policy phase (``duration_s``): every ``control_dt`` (50 Hz) the controller maps the state and
    the velocity command to a :class:`~atros_wbc.control.MotorCommand`; every tick the latest one
    is torque-guarded (:func:`limit_torque`) at the measured state and written;
-4. ``damping_s`` of damping (:func:`~atros_wbc.deploy.interface.damping_command`), then return.
+4. the controlled ending, as on a robot: **stop** (the policy goes on while its velocity
+   command ramps from its last value to zero at ``stop_decel`` [m/s^2, rad/s^2 for the yaw
+   rate], then holds zero until the wheels are still: every wheel's rim speed under
+   ``still_speed`` for ``still_for_s``, or ``still_timeout_s`` after the ramp), then **lie
+   down** (``liedown_s``: targets interpolate, half cosine, from the measured pose to the
+   lying pose :data:`~atros_wbc.deploy.interface.LYING_JOINT_POS` with the standing gains,
+   wheels damped);
+5. ``damping_s`` of damping (:func:`~atros_wbc.deploy.interface.damping_command`), then return.
    The motors are left damped.
 
-Watchdogs (checked every tick; any one ends in 4 with the fault named in the result): stale
-state (the state's stamp has not advanced for ``stale_after_s``, 50 ms = 2.5 policy periods, so
-the damping command goes out within 52 ms of the last state), non-finite state or command, a
-safety-solver failure, tilt past ``max_tilt_deg``, and Ctrl-C. (Three 500 Hz periods, 6 ms, was
-tripped by ordinary scheduling gaps of a Python process on a busy 2-core machine: 7.6 ms measured
-over DDS.) The run is logged in the shared trajectory schema at the command rate
+Watchdogs (checked every tick, in every phase; any one ends in 5 at once, skipping 4, with the
+fault named in the result): stale state (no new state for ``stale_after_s``, 50 ms = 2.5
+policy periods, so the damping command goes out within 52 ms of the last state; a state's age
+is measured on the host's receive clock, ``LowState.received``, where the backend sets it, as
+the DDS backend does, else by whether the state's ``stamp`` advances), non-finite state or
+command, a safety-solver failure, tilt past ``max_tilt_deg``, and Ctrl-C. (Three 500 Hz
+periods, 6 ms, was tripped by ordinary scheduling gaps of a Python process on a busy 2-core
+machine: 7.6 ms measured over DDS.) Every command written passes the torque guard
+(:func:`limit_torque`) with the drivers' current limits ``LoopConfig.torque_limit``. The run
+is logged in the shared trajectory schema at the command rate
 (:class:`~atros_wbc.recorder.TrajectoryRecorder`).
 """
 
@@ -33,16 +44,24 @@ from typing import Any, Protocol
 import numpy as np
 
 from atros_wbc.control import Controller, MotorCommand
-from atros_wbc.deploy.interface import LowState, RobotInterface, damping_command
+from atros_wbc.deploy.interface import (
+    LYING_JOINT_POS,
+    LowState,
+    RobotInterface,
+    damping_command,
+)
 from atros_wbc.recorder import TrajectoryRecorder
 from atros_wbc.robot.actuation import motor_law, torque_limits
 from atros_wbc.robot.constants import (
     DEFAULT_JOINT_POS,
     LEG_MASK,
     LOWLEVEL_DT,
+    NUM_JOINTS,
     STAND_KD,
     STAND_KP,
     TORQUE_LIMIT,
+    WHEEL_IDS,
+    WHEEL_RADIUS,
 )
 from atros_wbc.robot.state import quat_rotate
 from atros_wbc.trajectory import TrajectoryLog
@@ -58,6 +77,9 @@ FAULTS: tuple[str, ...] = (
 )
 """Reasons a run ends in damping before its time ("completed" otherwise): ``terminated`` is
 SIGTERM, ``exception`` any error raised inside the loop (controller, robot read or write)."""
+PHASES: tuple[str, ...] = ("standup", "policy", "stop", "liedown", "damping")
+"""The phase of each tick (``DeployResult.phase``): stand-up and settling, the policy, the
+controlled ending's stop and lie-down, damping."""
 
 
 class TerminatedError(Exception):
@@ -80,13 +102,33 @@ class LoopConfig:
     stale_after_s: float = 0.05  # s without a new state sample: stale (2.5 policy periods)
     max_tilt_deg: float = 50.0
     first_state_timeout_s: float = 2.0  # how long to wait for the robot's first state
+    # the controlled ending (module docstring, 4)
+    stop_decel: float = 1.0  # m/s^2 (vx, vy) and rad/s^2 (yaw rate): the command's ramp to 0
+    still_speed: float = 0.05  # m/s: every wheel's rim speed |dq| r under this is still
+    still_for_s: float = 0.3  # s the wheels must stay still before lying down
+    still_timeout_s: float = 3.0  # s after the ramp: lie down even if not still by then
+    liedown_s: float = 2.0  # s from the standing pose to the lying pose (0: damp standing)
+    torque_limit: tuple[float, ...] = tuple(TORQUE_LIMIT.tolist())
+    """The drivers' current limits [N m], model order, that the torque guard keeps every written
+    command inside (a robot profile's, :mod:`atros_wbc.deploy.profiles`; never above the
+    motors' :data:`~atros_wbc.robot.constants.TORQUE_LIMIT`)."""
 
     def __post_init__(self) -> None:
         if not 50.0 <= self.rate_hz <= 2000.0:
             raise ValueError(f"rate_hz must be in [50, 2000] Hz, got {self.rate_hz}")
-        for name in ("standup_s", "settle_s", "duration_s", "damping_s"):
+        for name in ("standup_s", "settle_s", "duration_s", "damping_s", "still_for_s",
+                     "still_timeout_s", "liedown_s"):  # fmt: skip
             if getattr(self, name) < 0.0:
                 raise ValueError(f"LoopConfig.{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("stop_decel", "still_speed"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"LoopConfig.{name} must be > 0, got {getattr(self, name)}")
+        limit = np.asarray(self.torque_limit, dtype=float)
+        if limit.shape != (NUM_JOINTS,) or not np.all((limit > 0.0) & (limit <= TORQUE_LIMIT)):
+            raise ValueError(
+                f"LoopConfig.torque_limit must be {NUM_JOINTS} values in (0, TORQUE_LIMIT] N m, "
+                f"got {self.torque_limit}"
+            )
         if not self.period < self.stale_after_s <= 0.055:
             raise ValueError(
                 f"stale_after_s must be in (one command period, 0.055 s] so that the motors are "
@@ -96,6 +138,11 @@ class LoopConfig:
     @property
     def period(self) -> float:
         return 1.0 / self.rate_hz
+
+    @property
+    def tau_limit(self) -> np.ndarray:
+        """:attr:`torque_limit` as a ``(16,)`` array [N m]."""
+        return np.array(self.torque_limit, dtype=float)
 
 
 class Clock(Protocol):
@@ -153,19 +200,27 @@ def limit_torque(
 
 
 class Watchdog:
-    """Stale, non-finite and tilted states. ``check`` returns ``(fault, detail)`` or ``None``."""
+    """Stale, non-finite and tilted states. ``check`` returns ``(fault, detail)`` or ``None``.
 
-    def __init__(self, stale_after_s: float, max_tilt_deg: float) -> None:
+    A state's freshness: where the backend stamps its arrival (``LowState.received``, the
+    host's clock), its age is ``now`` less that arrival, with ``origin`` [s] the clock time of
+    loop time 0; otherwise a state is new when its ``stamp`` changed since the last check, and
+    its age counts from that check. ``now`` [s] is loop time."""
+
+    def __init__(self, stale_after_s: float, max_tilt_deg: float, origin: float = 0.0) -> None:
         self.stale_after_s = stale_after_s
         self.min_up = float(np.cos(np.radians(max_tilt_deg)))
         self.max_tilt_deg = max_tilt_deg
+        self.origin = origin
         self.last_stamp: float | None = None
         self.last_fresh: float | None = None
 
     def check(self, state: LowState | None, now: float) -> tuple[str, str] | None:
         if self.last_fresh is None:
             self.last_fresh = now
-        if state is not None and state.stamp != self.last_stamp:
+        if state is not None and state.received is not None:
+            self.last_fresh = state.received - self.origin
+        elif state is not None and state.stamp != self.last_stamp:
             self.last_stamp, self.last_fresh = state.stamp, now
         age = now - self.last_fresh
         if age > self.stale_after_s:
@@ -198,15 +253,19 @@ class DeployResult:
     policy_start: float | None = None
     interventions: int = 0  # policy steps where the safety filter changed the action
     policy_steps: int = 0
+    stop_time: float | None = None  # the controlled ending's stop began (None: not reached)
+    still_time: float | None = None  # the wheels were judged still (None: not, or timed out)
+    liedown_time: float | None = None  # the lie-down began
 
     def policy_log(self) -> TrajectoryLog | None:
-        """The log of the policy phase alone, from :attr:`policy_start` to the first damping
-        write (the stand-up, the settling and the damping that ends every run left out: the
-        energy and the cost of transport of the controller, not of the shutdown). ``None``
-        when the policy never ran."""
+        """The log of the policy phase alone, from :attr:`policy_start` to the controlled
+        ending's stop or the first damping write (the stand-up, the settling and the ending
+        that follows every run left out: the energy and the cost of transport of the commanded
+        run, not of the shutdown). ``None`` when the policy never ran."""
         if self.log is None or self.policy_start is None:
             return None
-        end = self.log.time[-1] if self.damping_time is None else self.damping_time
+        ends = [t for t in (self.stop_time, self.damping_time) if t is not None]
+        end = self.log.time[-1] if not ends else min(ends)
         ran = (self.log.time >= self.policy_start) & (self.log.time < end)
         if ran.sum() < 2:
             return None
@@ -262,24 +321,33 @@ class DeployLoop:
         standup_end = cfg.standup_s
         policy_start = standup_end + cfg.settle_s
         policy_end = policy_start + cfg.duration_s
-        watchdog = Watchdog(cfg.stale_after_s, cfg.max_tilt_deg)
+        tau_limit = cfg.tau_limit
         rec = _Recorder()
         damping = damping_command()
         t0 = clock.now()
+        if self._wait_first_state(t0) is None:
+            self.robot.write(damping)
+            report = getattr(self.robot, "link_report", None)
+            why = f": {report()}" if callable(report) else ""
+            return DeployResult(
+                "stale_state",
+                f"no robot state within {cfg.first_state_timeout_s} s{why}",
+                None,
+                np.zeros(0),
+            )
+        t0 = clock.now()
+        watchdog = Watchdog(cfg.stale_after_s, cfg.max_tilt_deg, origin=t0)
+        self.meta["clock_origin_s"] = t0  # loop time 0 on the backend's clock
         start_q: np.ndarray | None = None
         current: MotorCommand = damping
         reason, detail = "completed", ""
         fault_time = damping_time = None
         interventions = policy_steps = 0
-        if self._wait_first_state(t0) is None:
-            self.robot.write(damping)
-            return DeployResult(
-                "stale_state",
-                f"no robot state within {cfg.first_state_timeout_s} s",
-                None,
-                np.zeros(0),
-            )
-        t0 = clock.now()
+        stage = "standup"  # standup, policy, stop, liedown (damping: ending_at is set)
+        stop_time = still_time = liedown_time = None
+        ramp_from, ramp_s = np.zeros(3), 0.0  # the stop's ramp: command [m/s, rad/s], length
+        still_since: float | None = None
+        liedown_q: np.ndarray | None = None
         k = 0
         ending_at: float | None = None  # loop time when damping ends
         main_thread = threading.current_thread() is threading.main_thread()
@@ -295,44 +363,68 @@ class DeployLoop:
                 phase = "damping"
                 if ending_at is None:
                     fault = watchdog.check(state, now)
-                    if fault is None and now >= policy_end:
-                        ending_at = now + cfg.damping_s
-                    elif fault is not None:
+                    if fault is not None:
                         (reason, detail), fault_time = fault, now
                         ending_at = now + cfg.damping_s
                 if ending_at is None:
                     assert state is not None
                     if start_q is None:
                         start_q = np.array(state.q, dtype=float)
-                    if now < policy_start:
-                        phase = "standup"
-                        current = _stand_command(start_q, min(now / max(standup_end, 1e-9), 1.0))
-                    else:
-                        phase = "policy"
-                        if k % self.ticks_per_policy == 0 or policy_steps == 0:
-                            robot_state = state.robot_state()
-                            if policy_steps == 0:
-                                self.controller.reset(robot_state)
+                    if stage == "standup" and now >= policy_start:
+                        stage = "policy"
+                    if stage == "policy" and now >= policy_end:
+                        stage, stop_time = "stop", now
+                        ramp_from = np.array(rec.command, dtype=float)
+                        ramp_s = float(np.max(np.abs(ramp_from))) / cfg.stop_decel
+                    if stage == "stop" and now >= stop_time + ramp_s:
+                        if not _wheels_still(state, cfg.still_speed):
+                            still_since = None
+                        elif still_since is None:
+                            still_since = now
+                        if still_since is not None and now - still_since >= cfg.still_for_s:
+                            stage, still_time = "liedown", now
+                        elif now - (stop_time + ramp_s) >= cfg.still_timeout_s:
+                            stage = "liedown"
+                        if stage == "liedown":
+                            liedown_time, liedown_q = now, np.array(state.q, dtype=float)
+                    if stage == "liedown" and now >= liedown_time + cfg.liedown_s:
+                        ending_at = now + cfg.damping_s  # lying: damp (reason "completed")
+                if ending_at is None:
+                    phase = stage
+                    if stage == "standup":
+                        current = _pose_command(start_q, DEFAULT_JOINT_POS,
+                                                min(now / max(standup_end, 1e-9), 1.0))  # fmt: skip
+                    elif stage == "liedown":
+                        progress = min((now - liedown_time) / max(cfg.liedown_s, 1e-9), 1.0)
+                        current = _pose_command(liedown_q, LYING_JOINT_POS, progress)
+                    elif k % self.ticks_per_policy == 0 or policy_steps == 0:  # policy, stop
+                        robot_state = state.robot_state()
+                        if policy_steps == 0:
+                            self.controller.reset(robot_state)
+                        if stage == "policy":
                             rec.command = self.commands(now - policy_start)  # held until next
-                            current = self.controller.act(robot_state, rec.command)
-                            policy_steps += 1
-                            report = getattr(self.controller, "last_report", None)
-                            if report is not None:
-                                interventions += int(report.intervened)
-                                if report.solver_failed:
-                                    reason, detail = "safety_failure", "the safety QP failed"
-                                elif report.fallback is not None:
-                                    reason, detail = "non_finite", f"safety: {report.fallback}"
-                            if reason == "completed" and not current.is_finite():
-                                reason, detail = "non_finite", "non-finite motor command"
-                            if reason != "completed":
-                                fault_time, ending_at = now, now + cfg.damping_s
-                                phase, current = "damping", damping
+                        else:  # stop: the last command ramped to zero
+                            left = 1.0 - (now - stop_time) / ramp_s if ramp_s > 0 else 0.0
+                            rec.command = ramp_from * max(left, 0.0)
+                        current = self.controller.act(robot_state, rec.command)
+                        policy_steps += 1
+                        report = getattr(self.controller, "last_report", None)
+                        if report is not None:
+                            interventions += int(report.intervened)
+                            if report.solver_failed:
+                                reason, detail = "safety_failure", "the safety QP failed"
+                            elif report.fallback is not None:
+                                reason, detail = "non_finite", f"safety: {report.fallback}"
+                        if reason == "completed" and not current.is_finite():
+                            reason, detail = "non_finite", "non-finite motor command"
+                        if reason != "completed":
+                            fault_time, ending_at = now, now + cfg.damping_s
+                            phase, current = "damping", damping
                     out = current if phase != "damping" else damping
                 else:
                     out = damping
                 if state is not None and state.is_finite():  # the drivers' limits, at 500 Hz
-                    out = limit_torque(out, np.asarray(state.q), np.asarray(state.dq))
+                    out = limit_torque(out, np.asarray(state.q), np.asarray(state.dq), tau_limit)
                 self.robot.write(out)
                 if phase == "damping" and damping_time is None:
                     damping_time = now
@@ -358,6 +450,14 @@ class DeployLoop:
             "reason": reason,
             "rate_hz": cfg.rate_hz,
             "policy_start_s": policy_start,
+            # loop times [s] of the run's events (None: not reached), for reading a log later
+            "events_s": {
+                "fault": fault_time,
+                "stop": stop_time,
+                "still": still_time,
+                "liedown": liedown_time,
+                "damping": damping_time,
+            },
         }
         return DeployResult(
             reason=reason,
@@ -372,6 +472,9 @@ class DeployLoop:
             policy_start=policy_start,
             interventions=interventions,
             policy_steps=policy_steps,
+            stop_time=stop_time,
+            still_time=still_time,
+            liedown_time=liedown_time,
         )
 
     def _write_damping(self, damping: MotorCommand) -> bool:
@@ -402,11 +505,18 @@ class DeployLoop:
         return None if v is None else np.asarray(v, dtype=float)
 
 
-def _stand_command(start_q: np.ndarray, progress: float) -> MotorCommand:
-    """Stand-up targets at ``progress`` in [0, 1] (half-cosine from ``start_q`` to default)."""
+def _pose_command(start_q: np.ndarray, target_q: np.ndarray, progress: float) -> MotorCommand:
+    """Leg targets at ``progress`` in [0, 1] of a half-cosine from ``start_q`` to ``target_q``
+    [rad] with the standing gains; the wheels damped at zero speed (stand-up, lie-down)."""
     alpha = 0.5 - 0.5 * np.cos(np.pi * progress)
-    q = np.where(LEG_MASK, (1.0 - alpha) * start_q + alpha * DEFAULT_JOINT_POS, 0.0)
+    q = np.where(LEG_MASK, (1.0 - alpha) * start_q + alpha * target_q, 0.0)
     return MotorCommand(q=q, kp=STAND_KP.copy(), kd=STAND_KD.copy())
+
+
+def _wheels_still(state: LowState, still_speed: float) -> bool:
+    """Every wheel's rim speed ``|dq| r`` [m/s] under ``still_speed``."""
+    rim = np.abs(np.asarray(state.dq)[WHEEL_IDS]) * WHEEL_RADIUS
+    return bool(np.all(rim < still_speed))
 
 
 class _Recorder:

@@ -9,6 +9,15 @@ drivers do: the single-robot simulator's
 through sensor noise and a latency. Agreement with the training simulator under these
 differences is the sim-to-sim check (``tests/deploy``, ``docs/deploy.md``).
 
+A second motor law, ``motor_law="per_command"``, is what Unitree's own simulator
+(``unitree_mujoco``'s ``simulate_python``) does, for the DDS bridge's conformance mode
+(:mod:`atros_wbc.deploy.bridge`, ``--mode unitree-mujoco``): the law is evaluated once, when a
+command is written, at the state of that moment, and its torque (clipped at
+``torque_limit``, as MuJoCo clips ``ctrl`` at an actuator's ``ctrlrange``) is held over every
+physics step until the next command. With ``start="dropped"`` and ``motors_off_at_start`` the
+robot starts as that simulator's does: legs straight (every joint 0), the base
+:data:`DROP_HEIGHT` over the ground, no torque until the first command.
+
 Time is the simulation's: :meth:`SimRobot.step` advances it, and :class:`SimClock` lets the
 deployment loop run in lockstep (deterministic, faster than real time). The sim-to-sim DDS
 bridge (:mod:`atros_wbc.deploy.bridge`) steps it against the wall clock instead.
@@ -23,8 +32,9 @@ import mujoco
 import numpy as np
 
 from atros_wbc.control import MotorCommand
-from atros_wbc.deploy.interface import LowState, damping_command
-from atros_wbc.robot.constants import LEG_IDS, LOWLEVEL_DT, NUM_JOINTS, per_joint
+from atros_wbc.deploy.interface import LYING_JOINT_POS, LowState, damping_command
+from atros_wbc.robot.actuation import motor_law
+from atros_wbc.robot.constants import LEG_IDS, LOWLEVEL_DT, NUM_JOINTS, TORQUE_LIMIT
 from atros_wbc.robot.model import load_mujoco_model
 from atros_wbc.robot.views import (
     base_ang_vel,
@@ -38,9 +48,17 @@ from atros_wbc.sim.scenarios import SCENARIO_NAMES, make_scenario
 from atros_wbc.sim.single import SingleRobotSim
 from atros_wbc.sim.world import ScenarioWorld
 
-START_POSES: tuple[str, ...] = ("standing", "lying")
-LYING_JOINT_POS: np.ndarray = per_joint(hip=0.0, thigh=1.25, calf=-2.65, wheel=0.0)
-"""Joint positions [rad] of the robot lying on its belly, legs folded (the power-on pose)."""
+START_POSES: tuple[str, ...] = ("standing", "lying", "dropped")
+"""``lying``: the power-on pose on the ground; ``standing``: the default pose on the ground;
+``dropped``: unitree_mujoco's start, every joint 0 and the base :data:`DROP_HEIGHT` up."""
+MOTOR_LAWS: tuple[str, ...] = ("every_step", "per_command")
+"""``every_step``: the drivers' law at every physics step; ``per_command``: Unitree's
+simulator's, evaluated once per written command and its torque held (module docstring)."""
+DROP_HEIGHT = 0.6
+"""Height [m] of the base over the ground at the ``dropped`` start (the ``base_link`` position
+of unitree_mujoco's ``go2w.xml``)."""
+PER_COMMAND_MAX_DT = 0.01
+"""Largest physics step [s] of the ``per_command`` law (unitree_mujoco steps at 5 ms)."""
 LYING_CLEARANCE = 0.002
 """Height [m] of the lowest wheel over the ground when the robot starts lying."""
 
@@ -51,8 +69,12 @@ class SimRobotConfig:
 
     scenario: str = "flat"  # an evaluation scenario (atros_wbc.sim.scenarios) as the world
     physics_dt: float = 0.001  # s: 1 kHz, the motor law at every step
-    start: str = "lying"  # "lying" (power-on pose) or "standing" (default pose)
+    start: str = "lying"  # "lying" (power-on pose), "standing" (default), "dropped" (above)
     latency_s: float = 0.002  # s: state-to-command delay (DDS hop and driver cycle)
+    motor_law: str = "every_step"  # or "per_command" (Unitree's simulator; module docstring)
+    motors_off_at_start: bool = False  # zero torque until the first command (else damped)
+    torque_limit: tuple[float, ...] | None = None  # N m, model order: per_command's clip
+    # (None: TORQUE_LIMIT); the every_step law saturates at the torque-speed envelope instead
     noise: bool = True
     gyro_noise: float = 0.01  # rad/s
     accel_noise: float = 0.05  # m/s^2
@@ -69,10 +91,25 @@ class SimRobotConfig:
             )
         if self.start not in START_POSES:
             raise ValueError(f"unknown start pose {self.start!r}; valid: {', '.join(START_POSES)}")
-        if not 0.0 < self.physics_dt <= LOWLEVEL_DT:
+        if self.motor_law not in MOTOR_LAWS:
             raise ValueError(
-                f"physics_dt must be in (0, 0.002] s (500 Hz or more), got {self.physics_dt}"
+                f"unknown motor law {self.motor_law!r}; valid: {', '.join(MOTOR_LAWS)}"
             )
+        max_dt = LOWLEVEL_DT if self.motor_law == "every_step" else PER_COMMAND_MAX_DT
+        if not 0.0 < self.physics_dt <= max_dt:
+            raise ValueError(
+                f"physics_dt must be in (0, {max_dt:g}] s for the {self.motor_law} motor law, "
+                f"got {self.physics_dt}"
+            )
+        if self.torque_limit is not None:
+            if self.motor_law != "per_command":
+                raise ValueError("torque_limit is the per_command law's clip only")
+            limit = np.asarray(self.torque_limit, dtype=float)
+            if limit.shape != (NUM_JOINTS,) or not np.all((limit > 0) & (limit <= TORQUE_LIMIT)):
+                raise ValueError(
+                    f"torque_limit must be {NUM_JOINTS} values in (0, TORQUE_LIMIT] N m, got "
+                    f"{self.torque_limit}"
+                )
         if self.latency_s < 0.0:
             raise ValueError(f"latency_s must be >= 0, got {self.latency_s}")
 
@@ -81,8 +118,9 @@ class SimRobot:
     """A simulated Go2W implementing :class:`~atros_wbc.deploy.interface.RobotInterface`.
 
     ``read()`` returns the (noisy) state sampled ``latency_s`` ago; ``write()`` replaces the
-    command the motor law applies from the next physics step on; ``step(duration)`` advances
-    the physics. ``applied_torque`` is the torque of the last physics step (model order).
+    command the motor law applies from the next physics step on (``per_command``: evaluates its
+    law now and holds that torque); ``step(duration)`` advances the physics.
+    ``applied_torque`` is the torque of the last physics step (model order).
     """
 
     def __init__(self, config: SimRobotConfig | None = None) -> None:
@@ -97,6 +135,9 @@ class SimRobot:
         self._imu_acc = self.model.sensor("imu_acc").adr[0]
         self.command: MotorCommand = damping_command()
         self.applied_torque = np.zeros(NUM_JOINTS)
+        limit = TORQUE_LIMIT if cfg.torque_limit is None else cfg.torque_limit
+        self.torque_limit = np.array(limit, dtype=float)  # N m (per_command's clip)
+        self.held_torque = np.zeros(NUM_JOINTS)  # N m, per_command: the torque being held
         self.steps = 0
         delay = round(cfg.latency_s / cfg.physics_dt)
         self._samples: collections.deque[tuple[np.ndarray, ...]] = collections.deque(
@@ -117,6 +158,8 @@ class SimRobot:
             kd=np.array(command.kd, dtype=float),
             tau=np.array(command.tau, dtype=float),
         )
+        if self.config.motor_law == "per_command":
+            self.held_torque = self._per_command_torque(self.command)
 
     def close(self) -> None:
         pass
@@ -137,8 +180,14 @@ class SimRobot:
         if self.config.start == "lying":
             joint_pos(qpos)[LEG_IDS] = LYING_JOINT_POS[LEG_IDS]
             qpos = self.world.rest_on_ground(qpos, LYING_CLEARANCE)
+        elif self.config.start == "dropped":
+            joint_pos(qpos)[:] = 0.0
+            ground = self.world.scenario.terrain.height_at(*base_pos(qpos)[:2])
+            base_pos(qpos)[2] = ground + DROP_HEIGHT
         self.physics.reset(qpos)
-        self.command = damping_command()
+        off = self.config.motors_off_at_start
+        self.command = MotorCommand() if off else damping_command()
+        self.held_torque = np.zeros(NUM_JOINTS) if off else self._per_command_torque(self.command)
         self.steps = 0
         self._samples.clear()
         record = self._record()
@@ -148,12 +197,25 @@ class SimRobot:
     def step(self, duration: float) -> None:
         """Advance the physics by ``duration`` s (rounded to whole physics steps)."""
         physics, cmd = self.physics, self.command
+        per_command = self.config.motor_law == "per_command"
         for _ in range(max(0, round(duration / self.config.physics_dt))):
-            self.applied_torque = physics.motor_step(cmd)
+            if per_command:  # torque mode: the held torque as it is
+                physics.step(self.held_torque)
+                self.applied_torque = self.data.actuator_force.copy()
+            else:
+                self.applied_torque = physics.motor_step(cmd)
             self.steps += 1
             self._samples.append(self._record())
 
     # --- internals ----------------------------------------------------------------------------
+    def _per_command_torque(self, cmd: MotorCommand) -> np.ndarray:
+        """The torque [N m] Unitree's simulator sets when ``cmd`` arrives: the law at the
+        current joint state, clipped at :attr:`torque_limit` (no torque-speed envelope)."""
+        d = self.data
+        tau = motor_law(joint_pos(d.qpos), joint_vel(d.qvel), cmd.q, cmd.dq, cmd.kp, cmd.kd,
+                        cmd.tau)  # fmt: skip
+        return np.clip(tau, -self.torque_limit, self.torque_limit)
+
     def _record(self) -> tuple[np.ndarray, ...]:
         """The raw state after a physics step (noise and the LowState are made on read)."""
         d = self.data

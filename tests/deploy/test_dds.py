@@ -364,12 +364,18 @@ def test_initialize_channels_is_once_per_process() -> None:
 
 
 @needs_sdk
-def test_release_motion_service_without_a_robot_gives_up() -> None:
+def test_release_motion_service_without_a_robot_gives_up(capsys) -> None:
     """The motion-switcher RPC runs against the real SDK client; with no robot on this domain
-    nothing answers, and the call returns False after its timeout instead of hanging."""
+    nothing answers, and the call gives up after its timeout (plus the SDK client's one-time
+    0.5 s set-up) with a result that says so, the SDK's own error prints silenced."""
     t0 = time.perf_counter()
-    assert U.release_motion_service(timeout_s=0.2, poll_s=0.05, rpc_timeout_s=0.2) is False
-    assert time.perf_counter() - t0 < 5.0
+    result = U.release_motion_service(timeout_s=1.0, poll_s=0.05, rpc_timeout_s=0.3)
+    elapsed = time.perf_counter() - t0
+    assert not result.released and not result.answered and result.mode == ""
+    assert 1.0 <= result.elapsed_s <= 1.4 and elapsed <= 2.5
+    assert result.calls >= 2 and result.sdk_errors == result.calls  # no request delivered
+    assert "no answer from the motion switcher within 1." in result.message()
+    assert "send request error" not in capsys.readouterr().out
 
 
 def _wheel_speeds(robot: U.Go2WRobot, duration_s: float) -> tuple[np.ndarray, np.ndarray]:

@@ -14,7 +14,7 @@ import pytest
 from atros_wbc.baseline.safety import SafeActionController, SafetyFilter
 from atros_wbc.control import MotorCommand
 from atros_wbc.deploy.commands import CommandFileError, CommandSchedule
-from atros_wbc.deploy.interface import DAMPING_KD
+from atros_wbc.deploy.interface import DAMPING_KD, LYING_JOINT_POS
 from atros_wbc.deploy.loop import DeployLoop, LoopConfig, limit_torque
 from atros_wbc.deploy.sim import SimClock, SimRobot, SimRobotConfig
 from atros_wbc.deploy.sim2sim import compare, training_rollout
@@ -376,3 +376,119 @@ def test_deploy_cli_writes_a_log_the_energy_report_reads(tmp_path, capsys):
     assert "run ended: completed" in capsys.readouterr().out
     bad = cli.main(["--commands", str(tmp_path / "nope.csv"), "--out", str(tmp_path)])
     assert bad == 2 and "command file not found" in capsys.readouterr().err
+
+
+def tilt_deg(quat: np.ndarray) -> np.ndarray:
+    """Base tilt [deg] of quaternions ``(N, 4)`` (w, x, y, z): the angle of the base z axis
+    from the world's."""
+    up = 1.0 - 2.0 * (quat[:, 1] ** 2 + quat[:, 2] ** 2)
+    return np.degrees(np.arccos(np.clip(up, -1.0, 1.0)))
+
+
+def test_a_completed_run_ramps_to_zero_stands_still_and_lies_down():
+    """A command file that ends at 0.5 m/s: the loop ramps the command to zero at 1 m/s^2
+    (0.5 s), the robot comes to a stop on its wheels, lies down with the standing gains and
+    only then is damped, level throughout (damping at speed used to sag it to 0.27 m and tilt
+    it 17-19 deg)."""
+    policy = SafeActionController(PolicyRuntime(POLICIES / "hybrid"), SafetyFilter())
+    config = LoopConfig(standup_s=1.0, settle_s=0.5, duration_s=3.0)
+    result, sim = run_loop(policy, config)
+    assert result.reason == "completed", result.detail
+    log, t = result.log, result.log.time
+    assert result.stop_time == pytest.approx(1.5 + 3.0, abs=0.003)
+    # the command ramps linearly from 0.5 m/s to 0 over 0.5 s, then stays 0
+    ramp = (t >= result.stop_time) & (t < result.stop_time + 0.5)
+    expected = 0.5 * (1.0 - (t[ramp] - result.stop_time) / 0.5)
+    np.testing.assert_allclose(log.command[ramp, 0], expected, atol=0.5 * C.CONTROL_DT / 0.5)
+    assert np.all(log.command[t >= result.stop_time + 0.5 + C.CONTROL_DT] == 0.0)
+    # still on its wheels (every rim under 0.05 m/s for 0.3 s) before lying down
+    assert result.still_time is not None and result.liedown_time == result.still_time
+    assert result.still_time - result.stop_time < 2.0  # measured: 0.9 s
+    at_liedown = np.searchsorted(t, result.liedown_time)
+    assert np.linalg.norm(log.base_lin_vel[at_liedown, :2]) < 0.05
+    assert log.base_pos[at_liedown, 2] > 0.38  # standing (0.43 m while driving)
+    # lie-down: 2 s to the lying pose, then damping; level and slow all along
+    assert result.damping_time - result.liedown_time == pytest.approx(2.0, abs=0.003)
+    ending = t >= result.stop_time
+    assert tilt_deg(log.base_quat[ending]).max() < 8.0  # measured: 5.2 deg
+    assert np.abs(log.base_lin_vel[ending, 2]).max() < 0.3  # m/s, no drop (measured 0.21)
+    lying = np.searchsorted(t, result.damping_time)
+    assert log.base_pos[lying, 2] < 0.2  # on its belly (0.17 m), before any damping
+    np.testing.assert_allclose(result.measured["q"][lying, C.LEG_IDS],
+                               LYING_JOINT_POS[C.LEG_IDS], atol=0.15)  # fmt: skip
+    phases = list(dict.fromkeys(result.phase))
+    assert phases == ["standup", "policy", "stop", "liedown", "damping"]
+    assert_damped_from(result, result.damping_time)
+
+
+def test_a_fault_in_the_ending_still_damps_at_once():
+    """A fault during the stop (the link lost) damps on the watchdog's tick, not after the
+    lie-down."""
+    sim = SimRobot(SimRobotConfig(seed=5))
+    policy = PolicyRuntime(POLICIES / "hybrid")
+    config = LoopConfig(standup_s=1.0, settle_s=0.5, duration_s=1.0)
+    lost_at = 2.7  # s: 0.2 s into the stop
+    result, _ = run_loop(policy, config, robot=LosesState(sim, lost_at), sim=sim)
+    assert result.reason == "stale_state" and result.stop_time == pytest.approx(2.5, abs=0.003)
+    assert result.liedown_time is None
+    assert 0.0 < result.damping_time - lost_at <= 0.060
+    assert_damped_from(result, result.damping_time)
+
+
+def test_the_torque_guard_keeps_a_profiles_wheel_cap():
+    """With the unitree-mujoco profile's limits (wheels 15 N m, unitree_mujoco's ctrlrange),
+    every written command's law at the measured state stays inside them, for random actions
+    that ask far more; the legs keep the motors' own limits."""
+    from atros_wbc.deploy.profiles import PROFILES, UNITREE_MUJOCO_WHEEL_TORQUE_LIMIT
+
+    profile = PROFILES["unitree-mujoco"]
+    sim = SimRobot(SimRobotConfig(seed=1, noise=False, latency_s=0.0, physics_dt=0.002))
+    config = LoopConfig(
+        standup_s=0.5,
+        settle_s=0.2,
+        duration_s=2.0,
+        max_tilt_deg=180.0,
+        liedown_s=0.0,
+        still_timeout_s=0.0,
+        torque_limit=profile.torque_limit,
+    )
+    result, _ = run_loop(RandomActions(seed=2), config, sim=sim)
+    assert result.reason == "completed"
+    m, w = result.measured, result.written
+    law = motor_law_at(w, m["q"], m["dq"])
+    wheels = np.abs(law[:, C.WHEEL_IDS])
+    assert wheels.max() <= UNITREE_MUJOCO_WHEEL_TORQUE_LIMIT + 1e-9
+    assert np.mean(np.isclose(wheels, 15.0, atol=1e-9)) > 0.1  # the cap did work (16 %)
+    legs = np.abs(law[:, C.LEG_IDS])
+    assert np.all(legs <= C.TORQUE_LIMIT[C.LEG_IDS] + 1e-9)
+    assert legs.max() > 15.0 + 5.0  # the legs are not capped at the wheels' number
+    with pytest.raises(ValueError, match="torque_limit"):
+        LoopConfig(torque_limit=tuple(C.TORQUE_LIMIT * 1.01))  # never above the motors'
+
+
+def test_watchdog_measures_age_on_the_receive_clock():
+    """States stamped with their arrival (``received``, the DDS backend) are fresh while they
+    keep arriving, whatever their ``stamp`` (0 from unitree_mujoco); the watchdog trips once the
+    newest arrival is more than 50 ms old, measured from that arrival, not from the loop's
+    ticks."""
+    from atros_wbc.deploy.interface import LowState
+    from atros_wbc.deploy.loop import Watchdog
+
+    def state(received):
+        return LowState(stamp=0.0, quat=np.array([1.0, 0, 0, 0]), gyro=np.zeros(3),
+                        accel=np.zeros(3), q=np.zeros(16), dq=np.zeros(16),
+                        tau_est=np.zeros(16), received=received)  # fmt: skip
+
+    origin = 1000.0  # the clock time of loop time 0
+    dog = Watchdog(0.05, 50.0, origin=origin)
+    for k in range(100):  # 200 Hz arrivals, the loop at 500 Hz: never stale
+        now = k * 0.002
+        assert dog.check(state(origin + 0.005 * int(now / 0.005)), now) is None
+    last = origin + 0.005 * int(0.198 / 0.005)  # arrived at loop time 0.195 s
+    assert dog.check(state(last), 0.245) is None  # 50.0 ms old: not yet
+    fault = dog.check(state(last), 0.2452)
+    assert fault is not None and fault[0] == "stale_state" and "50.2 ms" in fault[1]
+    # without arrival stamps a constant stamp is stale 50 ms after it was first seen
+    dog = Watchdog(0.05, 50.0)
+    assert dog.check(dataclasses.replace(state(None), stamp=3.0), 0.0) is None
+    assert dog.check(dataclasses.replace(state(None), stamp=3.0), 0.0502)[0] == "stale_state"

@@ -45,11 +45,14 @@ through.
 from atros_wbc.deploy.unitree.channels import (
     LOWCMD_TOPIC,
     LOWSTATE_TOPIC,
+    MAX_DOMAIN_ID,
+    ChannelError,
     SampleReader,
     SampleWriter,
     channels_config,
     close_channel,
     initialize_channels,
+    network_interfaces,
     open_endpoints,
 )
 from atros_wbc.deploy.unitree.codec import (
@@ -65,7 +68,11 @@ from atros_wbc.deploy.unitree.codec import (
     encode_lowstate,
     message_crc,
 )
-from atros_wbc.deploy.unitree.motion import release_motion_service
+from atros_wbc.deploy.unitree.motion import (
+    RELEASE_TIMEOUT_S,
+    MotionRelease,
+    release_motion_service,
+)
 from atros_wbc.deploy.unitree.robot import Go2WRobot
 from atros_wbc.deploy.unitree.sdk import SDK_VERSIONS, HardwareUnavailable, load_sdk
 from atros_wbc.deploy.unitree.wire import (
@@ -85,14 +92,18 @@ __all__ = [
     "LEVEL_FLAG_LOWLEVEL",
     "LOWCMD_TOPIC",
     "LOWSTATE_TOPIC",
+    "MAX_DOMAIN_ID",
     "MOTOR_MODE_SERVO",
     "NUM_MOTOR_SLOTS",
+    "RELEASE_TIMEOUT_S",
     "SDK_VERSIONS",
+    "ChannelError",
     "CrcMismatch",
     "Go2WRobot",
     "HardwareUnavailable",
     "LowCmdEncoder",
     "LowStateEncoder",
+    "MotionRelease",
     "SampleReader",
     "SampleWriter",
     "WireLayout",
@@ -109,6 +120,7 @@ __all__ = [
     "lowcmd_from_wire",
     "lowstate_from_wire",
     "message_crc",
+    "network_interfaces",
     "open_endpoints",
     "release_motion_service",
     "wire_layout",

@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import socket
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -14,8 +15,21 @@ from atros_wbc.deploy.unitree.sdk import load_sdk
 LOWCMD_TOPIC = "rt/lowcmd"
 LOWSTATE_TOPIC = "rt/lowstate"
 
+MAX_DOMAIN_ID = 232
+"""The largest DDS domain id (the RTPS port mapping's limit; cyclonedds refuses more)."""
+
 _channels_lock = threading.Lock()
 _channels_config: tuple[int, str | None] | None = None
+
+
+class ChannelError(RuntimeError):
+    """DDS could not start as asked: a network interface this machine does not have, a domain
+    id out of range, or cyclonedds refusing the configuration. The message is one line."""
+
+
+def network_interfaces() -> list[str]:
+    """The names of this machine's network interfaces (``socket.if_nameindex``)."""
+    return [name for _, name in socket.if_nameindex()]
 
 
 def initialize_channels(domain: int, interface: str | None) -> None:
@@ -27,9 +41,20 @@ def initialize_channels(domain: int, interface: str | None) -> None:
     The SDK keeps one participant per process and silently ignores later initializations, so a
     repeated call with the same arguments is a no-op and one with different arguments raises
     :class:`RuntimeError` (it would otherwise talk on the first call's domain).
+
+    A domain outside ``0..MAX_DOMAIN_ID``, an interface this machine does not have (checked
+    first: the SDK would only say "channel factory init error") and any failure of the SDK's
+    initialization raise :class:`ChannelError`, one line naming the problem.
     """
     global _channels_config
     requested = (int(domain), interface)
+    if not 0 <= requested[0] <= MAX_DOMAIN_ID:
+        raise ChannelError(f"DDS domain {domain} is out of range (0..{MAX_DOMAIN_ID})")
+    if interface is not None and interface not in (names := network_interfaces()):
+        raise ChannelError(
+            f"network interface {interface!r} does not exist on this machine (it has: "
+            f"{', '.join(names)})"
+        )
     with _channels_lock:
         if _channels_config is not None:
             if _channels_config != requested:
@@ -47,7 +72,13 @@ def initialize_channels(domain: int, interface: str | None) -> None:
                 "interface unknown); call atros_wbc.deploy.unitree.initialize_channels instead "
                 "of ChannelFactoryInitialize"
             )
-        channel.ChannelFactoryInitialize(requested[0], interface)  # raises on failure
+        try:
+            channel.ChannelFactoryInitialize(requested[0], interface)
+        except Exception as exc:  # the SDK raises a bare Exception("channel factory init error.")
+            raise ChannelError(
+                f"DDS did not start on interface {interface!r}, domain {requested[0]}: "
+                f"{str(exc).strip() or type(exc).__name__}"
+            ) from exc
         _channels_config = requested
 
 

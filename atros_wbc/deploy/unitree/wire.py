@@ -90,7 +90,14 @@ def _reverse32(x: int) -> int:
 
 
 class CrcMismatch(ValueError):  # noqa: N818 (what it is: not an error of this process)
-    """A received sample whose ``crc`` is not the CRC32 of its contents (the robot drops it)."""
+    """A received sample whose ``crc`` is not the CRC32 of its contents (the robot drops it).
+
+    ``stored`` is the sample's ``crc`` field: 0 from a sender that does not set it (Unitree's
+    simulator), else a CRC that does not match."""
+
+    def __init__(self, message: str, stored: int | None = None) -> None:
+        super().__init__(message)
+        self.stored = stored
 
 
 class WireLayout:
@@ -228,20 +235,23 @@ class _WireEncoder:
 
     kind = ""
 
-    def __init__(self, slots: str) -> None:
+    def __init__(self, slots: str, sealed: bool = True) -> None:
         self.layout = layout = wire_layout(self.kind)
+        self.sealed = sealed
         self._buffer = bytearray(layout.template)
-        head = layout.at("head")
-        self._buffer[head : head + 2] = bytes(HEAD)
-        self._buffer[layout.at("level_flag")] = LEVEL_FLAG_LOWLEVEL
-        for at in layout.bytes_at(f"{slots}.mode", NUM_JOINTS):  # the used slots: servo law
-            self._buffer[at] = MOTOR_MODE_SERVO
+        if sealed:
+            head = layout.at("head")
+            self._buffer[head : head + 2] = bytes(HEAD)
+            self._buffer[layout.at("level_flag")] = LEVEL_FLAG_LOWLEVEL
+            for at in layout.bytes_at(f"{slots}.mode", NUM_JOINTS):  # the used slots: servo
+                self._buffer[at] = MOTOR_MODE_SERVO
         self._crc_at = layout.at("crc")
 
     def _seal(self) -> bytes:
-        """Set the CRC; the sample's bytes."""
+        """Set the CRC (``sealed``; else it stays 0); the sample's bytes."""
         buf = self._buffer
-        struct.pack_into("<I", buf, self._crc_at, self.layout.crc(buf))
+        if self.sealed:
+            struct.pack_into("<I", buf, self._crc_at, self.layout.crc(buf))
         return bytes(buf)
 
 
@@ -270,14 +280,19 @@ class LowCmdEncoder(_WireEncoder):
 class LowStateEncoder(_WireEncoder):
     """Serialized ``LowState_`` samples, byte for byte what :func:`encode_lowstate` and the
     SDK's serializer give (tested), without an IDL object (about 10x faster: the sim-to-sim
-    bridge's 500 Hz stream)."""
+    bridge's 500 Hz stream).
+
+    ``sealed=False`` writes the sample as Unitree's simulator (unitree_mujoco's
+    ``simulate_python``) does: the IMU's quaternion, gyroscope and accelerometer and the
+    motors' ``q``, ``dq``, ``tau_est`` only; header, ``level_flag``, motor modes, ``rpy``,
+    ``tick``, battery and ``crc`` stay 0 (the bridge's conformance mode)."""
 
     kind = "LowState_"
     _SIZES: ClassVar[dict[str, int]] = {"quat": 4, "gyro": 3, "accel": 3, "q": NUM_JOINTS,
                                         "dq": NUM_JOINTS, "tau_est": NUM_JOINTS}  # fmt: skip
 
-    def __init__(self) -> None:
-        super().__init__("motor_state")
+    def __init__(self, sealed: bool = True) -> None:
+        super().__init__("motor_state", sealed)
         layout = self.layout
         self._imu = layout.view(self._buffer, "imu_state.quaternion", 1, 13)[0]
         imu_paths = ("quaternion", "gyroscope", "accelerometer", "rpy")  # 4 + 3 + 3 + 3 float32
@@ -307,31 +322,32 @@ class LowStateEncoder(_WireEncoder):
         )  # fmt: skip
         imu = self._imu
         imu[0:10] = flat[0:10]
-        imu[10:13] = _rpy(*flat[0:4].tolist())
         motors = flat[10:].reshape(3, NUM_JOINTS).T[MODEL_FROM_HARDWARE]
         self._motors[:, 0:2] = motors[:, 0:2]
         self._motors[:, 3] = motors[:, 2]
-        buf = self._buffer
-        struct.pack_into("<I", buf, self._tick_at, round(state.stamp * 1000.0) & 0xFFFFFFFF)
-        struct.pack_into("<2f", buf, self._power_at, *power.tolist())
+        if self.sealed:
+            imu[10:13] = _rpy(*flat[0:4].tolist())
+            buf = self._buffer
+            struct.pack_into("<I", buf, self._tick_at, round(state.stamp * 1000.0) & 0xFFFFFFFF)
+            struct.pack_into("<2f", buf, self._power_at, *power.tolist())
         return self._seal()
 
 
-def lowcmd_from_wire(data: bytes) -> MotorCommand:
+def lowcmd_from_wire(data: bytes, check_crc: bool = True) -> MotorCommand:
     """The :class:`MotorCommand` (model order) of a serialized ``LowCmd_`` (header included),
-    CRC checked (:class:`CrcMismatch`); equal to :func:`decode_lowcmd` of the deserialized
-    message (a slot not in servo mode: all zeros).
+    CRC checked (:class:`CrcMismatch`) unless ``check_crc`` is false; equal to
+    :func:`decode_lowcmd` of the deserialized message (a slot not in servo mode: all zeros).
 
     A sample in another encoding (not little-endian plain CDR) goes through the SDK's
     deserializer. Any other exception: a sample that does not decode."""
     layout = wire_layout("LowCmd_")
     if not layout.plain(data):
         msg = load_sdk().LowCmd_.deserialize(data)
-        if not crc_ok(msg):
-            raise CrcMismatch("LowCmd_ CRC mismatch")
+        if check_crc and not crc_ok(msg):
+            raise CrcMismatch("LowCmd_ CRC mismatch", int(msg.crc))
         return decode_lowcmd(msg)
-    if layout.crc(data) != layout.stored_crc(data):
-        raise CrcMismatch("LowCmd_ CRC mismatch")
+    if check_crc and layout.crc(data) != layout.stored_crc(data):
+        raise CrcMismatch("LowCmd_ CRC mismatch", layout.stored_crc(data))
     modes = np.frombuffer(data, dtype=np.uint8)[layout.bytes_at("motor_cmd.mode", NUM_JOINTS)]
     hw = layout.view(data, "motor_cmd.q", NUM_JOINTS, 5).astype(np.float64)  # q dq tau kp kd
     hw[modes != MOTOR_MODE_SERVO] = 0.0
@@ -339,21 +355,21 @@ def lowcmd_from_wire(data: bytes) -> MotorCommand:
     return MotorCommand(q=q, dq=dq, kp=kp, kd=kd, tau=tau)
 
 
-def lowstate_from_wire(data: bytes) -> LowState:
+def lowstate_from_wire(data: bytes, check_crc: bool = True) -> LowState:
     """The :class:`LowState` (model order, SI) of a serialized ``LowState_`` (header
-    included), CRC checked (:class:`CrcMismatch`); equal to :func:`decode_lowstate` of the
-    deserialized message.
+    included), CRC checked (:class:`CrcMismatch`) unless ``check_crc`` is false (a sender
+    that does not set it); equal to :func:`decode_lowstate` of the deserialized message.
 
     A sample in another encoding goes through the SDK's deserializer. Any other exception: a
     sample that does not decode."""
     layout = wire_layout("LowState_")
     if not layout.plain(data):
         msg = load_sdk().LowState_.deserialize(data)
-        if not crc_ok(msg):
-            raise CrcMismatch("LowState_ CRC mismatch")
+        if check_crc and not crc_ok(msg):
+            raise CrcMismatch("LowState_ CRC mismatch", int(msg.crc))
         return decode_lowstate(msg)
-    if layout.crc(data) != layout.stored_crc(data):
-        raise CrcMismatch("LowState_ CRC mismatch")
+    if check_crc and layout.crc(data) != layout.stored_crc(data):
+        raise CrcMismatch("LowState_ CRC mismatch", layout.stored_crc(data))
     imu = layout.view(data, "imu_state.quaternion", 1, 10)[0].astype(np.float64)
     motors = layout.view(data, "motor_state.q", NUM_JOINTS, 4).astype(np.float64)
     q, dq, _, tau = motors[HARDWARE_FROM_MODEL].T.copy()  # q dq ddq tau_est

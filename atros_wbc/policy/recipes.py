@@ -24,6 +24,7 @@ from pathlib import Path
 
 from atros_wbc.policy.runner import latest_checkpoint
 from atros_wbc.policy.train import RunSettings, train
+from atros_wbc.sim.config import CommandConfig
 
 STAGE_RECORD = "stage.json"
 """Written into a stage's folder when the stage is complete."""
@@ -141,6 +142,18 @@ rad (an approach at up to 29 deg); everywhere 15 % of the moving commands turn i
 tiles too: turning on a tread or a landing), the others as drawn from the ranges, 30 % of them
 holding a random heading."""
 
+POLISH_COMMANDS: dict = {
+    **HYBRID_COMMANDS,
+    "curriculum": False,
+    "initial_ranges": CommandConfig().final_ranges,
+}
+"""The polish stage's commands: the recipe's, over the final ranges (vx +-2 m/s, vy +-0.8 m/s,
+yaw rate +-1.5 rad/s) from its first iteration. The command curriculum widens the ranges when
+the episodes that ended under a moving command tracked at 0.8 of the tracking reward's maximum
+over the whole episode length; on the stair grid, where a share of the episodes end early, the
+train stage held below that (0.23 m/s velocity error, episodes 16 s of 20 on average), and the
+tracking targets reach 2 m/s and 1.5 rad/s."""
+
 HYBRID_REWARDS: dict = {
     "weights": {
         "tracking_lin_vel_fine": 0.5,
@@ -191,14 +204,20 @@ threads (the physics pool's cores are idle then: 0.83x the iteration, docs/bench
 HYBRID = Recipe(
     name="hybrid",
     description=(
-        "From scratch: 5,500 iterations on the stair grid, then 1,000 with a third less action "
-        "noise and half the policy step (39.9 M samples)."
+        "From scratch: 5,500 iterations on the stair grid, then 1,000 over the final command "
+        "ranges with a third less action noise and half the policy step (39.9 M samples)."
     ),
     stages=(
         Stage("train", _TRAIN, 5500),
         Stage(
             "polish",
-            replace(_TRAIN, seed=1, desired_kl=0.005, estimator_learning_rate=1e-4),
+            replace(
+                _TRAIN,
+                seed=1,
+                desired_kl=0.005,
+                estimator_learning_rate=1e-4,
+                command_overrides=POLISH_COMMANDS,
+            ),
             1000,
             action_std=0.3,
             init_env=True,

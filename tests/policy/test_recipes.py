@@ -13,6 +13,7 @@ import torch
 
 from atros_wbc.policy.recipes import RECIPES, TINY, RecipeError, run_recipe, samples
 from atros_wbc.policy.train import train
+from atros_wbc.sim.config import with_overrides
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "experiments"))
@@ -137,6 +138,11 @@ def test_the_hybrid_recipe_is_short_and_its_ablations_differ_in_one_thing():
     assert randomization["wheel_friction_nm"][1] >= 0.3
     assert randomization["wheel_radius_m"] == (-0.002, 0.002)
     assert {"leg_friction_nm", "leg_damping", "armature_scale"} <= set(randomization)
+    # the polish stage trains over the final command ranges (no curriculum left to widen them)
+    from atros_wbc.sim.config import CommandConfig
+
+    polish = with_overrides(CommandConfig(), hybrid.stages[1].settings.command_overrides)
+    assert not polish.curriculum and polish.initial_ranges == CommandConfig().final_ranges
     # `train.py --stage NAME` takes a recipe stage; the first starts from scratch
     first = hybrid.stages[0]
     assert train_cli.stage_start(first.name) == (first, None)

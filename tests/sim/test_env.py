@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from atros_wbc.policy.recipes import HYBRID_RANDOMIZATION
 from atros_wbc.robot import constants as C
 from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.state import yaw_of
@@ -263,14 +264,7 @@ def test_domain_randomization_changes_models_within_ranges():
     env.close()
 
 
-DRIVE_TRAIN = {
-    "leg_friction_nm": (0.05, 0.4),
-    "wheel_friction_nm": (0.0, 0.3),
-    "leg_damping": (0.05, 0.3),
-    "wheel_damping": (0.0, 0.01),
-    "armature_scale": (0.8, 1.2),
-    "wheel_radius_m": (-0.002, 0.002),
-}
+DRIVE_TRAIN = HYBRID_RANDOMIZATION  # the recipe's drive-train ranges
 
 
 def test_drive_train_randomization_draws_per_joint_and_wheel_and_leaves_the_rest_alone():

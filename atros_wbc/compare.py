@@ -19,6 +19,7 @@ from atros_wbc.energy.summary import summarize
 from atros_wbc.evaluation import (
     POLICIES_DIR,
     PRIVILEGED_TERRAIN,
+    TERRAIN_INPUT,
     EpisodeResult,
     evaluate,
     make_controller,
@@ -117,7 +118,8 @@ def summary_rows(episodes: list[dict], controllers: list[str]) -> list[dict]:
     for name in controllers:
         mine = [e for e in episodes if e["controller"] == name]
         row = {"controller": name, "episodes": len(mine)}
-        row["privileged_terrain"] = int(name in PRIVILEGED_TERRAIN)  # reads the terrain map
+        row["privileged_terrain"] = int(name in PRIVILEGED_TERRAIN)  # reads the exact map
+        row["terrain_input"] = TERRAIN_INPUT.get(name, "blind")  # what it knows of the ground
         row["success_rate"] = float(np.mean([e["success"] for e in mine]))
         row["falls"] = int(sum(e["fell"] for e in mine))
         completed = [k for k in mine[0] if k.endswith("/completed")] if mine else []

@@ -35,10 +35,21 @@ CONTROLLERS: tuple[str, ...] = (
     "wbc-drive",
     "wbc-step",
     "wbc-hybrid",
+    "wbc-hybrid-perceived",
 )
-PRIVILEGED_TERRAIN: tuple[str, ...] = ("wbc-hybrid",)
-"""Controllers given the scenario's terrain height query (``set_terrain``) before each episode:
-privileged knowledge of the ground that the others do not have."""
+PRIVILEGED_TERRAIN: tuple[str, ...] = ("wbc-drive", "wbc-hybrid")
+"""Controllers that read the scenario's exact terrain height query (``set_terrain``, before
+each episode): privileged knowledge of the ground that the others do not have (``wbc-drive``:
+the contact normals; ``wbc-hybrid``: the normals and the step planner)."""
+TERRAIN_INPUT: dict[str, str] = {
+    "wbc-drive": "exact map",
+    "wbc-hybrid": "exact map",
+    "wbc-hybrid-perceived": "perceived map",
+}
+"""What each controller knows of the ground: the exact map (privileged), a perceived map
+(:mod:`atros_wbc.baseline.perception`: an elevation map built from simulated range
+measurements of it) or nothing (``"blind"``, every controller not listed: the learned policies
+and ``wbc-step``)."""
 MAX_TILT_DEG = 60.0
 MIN_BASE_HEIGHT = 0.12  # m over the terrain
 
@@ -66,6 +77,10 @@ def make_controller(name: str, policies_dir: Path = POLICIES_DIR) -> Controller:
         return SafeActionController(runtime)
     from atros_wbc.baseline.wbc import WbcConfig, WholeBodyController
 
+    if name == "wbc-hybrid-perceived":
+        from atros_wbc.baseline.perception import PerceivedMapController
+
+        return PerceivedMapController(WholeBodyController(WbcConfig(mode="hybrid")))
     return WholeBodyController(WbcConfig(mode=name.split("-")[1]))
 
 

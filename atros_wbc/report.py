@@ -98,6 +98,8 @@ def _compare(
 
 
 _OTHERS = ("hybrid", "no-energy", "legged", "wbc-drive", "wbc-step", "wbc-hybrid")
+_WITH_PERCEIVED = (*_OTHERS, "wbc-hybrid-perceived")
+"""The slope and stair tables add the hybrid whole-body controller on a perceived map."""
 
 
 def _compare_flat(episodes: int, only=None) -> dict:
@@ -109,11 +111,11 @@ def _compare_grass(episodes: int, only=None) -> dict:
 
 
 def _compare_slope(episodes: int, only=None) -> dict:
-    return {"slope": _compare("slope", _OTHERS, episodes, only)}
+    return {"slope": _compare("slope", _WITH_PERCEIVED, episodes, only)}
 
 
 def _compare_stairs(episodes: int, only=None) -> dict:
-    return {course: _compare(course, _OTHERS, episodes, only) for course in STAIR_COURSES}
+    return {course: _compare(course, _WITH_PERCEIVED, episodes, only) for course in STAIR_COURSES}
 
 
 def _stairs_randomized(episodes: int, only=None) -> dict:

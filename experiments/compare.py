@@ -35,6 +35,7 @@ from atros_wbc.evaluation import (
     CONTROLLERS,
     POLICIES_DIR,
     PRIVILEGED_TERRAIN,
+    TERRAIN_INPUT,
     EvaluationError,
     ScenarioWorld,
 )
@@ -163,6 +164,12 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"note: {', '.join(privileged)} read(s) the scenario's terrain height map "
             "(privileged input; the learned policies are proprioceptive)"
+        )
+    perceived = [c for c in controllers if TERRAIN_INPUT.get(c) == "perceived map"]
+    if perceived:
+        print(
+            f"note: {', '.join(perceived)} read(s) a perceived map (simulated range sensor: "
+            "noise, offset, drift, lag, missing cells; atros_wbc/baseline/perception.py)"
         )
     print(f"wrote {out}/ (summary.csv, episodes.csv, trajectories/, *.png)")
     if videos:

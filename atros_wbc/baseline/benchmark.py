@@ -1,8 +1,10 @@
 """Timing of the whole-body QP tick and of the safety filter on states from simulated runs.
 
-``benchmark_wbc`` runs the controller in MuJoCo (flat ground, torque mode) and reads the time of
-each tick as the controller measures it (``act``: state conversion and Pinocchio update, QP
-assembly, proxsuite update and solve). ``benchmark_safety`` replays states of a driving run with
+``benchmark_wbc`` runs the controller in MuJoCo (flat ground, the stairs or the slope, torque
+mode) and reads the time of each tick as the controller measures it (``act``: state conversion
+and Pinocchio update with the map's normals, QP assembly, proxsuite update and solve); a run on
+a perceived map reports the simulated sensor and map fusion beside the tick (outside it, as a
+perception process beside the controller). ``benchmark_safety`` replays states of a driving run with
 policy-like actions (hold the current pose plus noise, a share of them out of bounds) through
 the filter. Both return plain dicts of numbers (milliseconds unless the key says otherwise), the
 worst case named and the targets (:data:`TARGETS_MS`) judged, for ``experiments/benchmark.py wbc
@@ -43,21 +45,40 @@ def _stats(samples_s: np.ndarray, prefix: str) -> dict[str, float]:
 CLIMB_START_X = 1.4
 """World x [m] where the climbing run starts: its front wheels reach the stop point in front of
 the first riser (x = 2 m) after about 1.5 s."""
+SLOPE_START_X = 1.6
+"""World x [m] where the slope run starts: its front wheels reach the 20 deg ramp (x = 2 m)
+after about 0.5 s."""
 
 
 def _run(
-    mode: str, command: np.ndarray, duration: float, warmup: float = 0.5, stairs: bool = False
+    mode: str,
+    command: np.ndarray,
+    duration: float,
+    warmup: float = 0.5,
+    stairs: bool = False,
+    course: str | None = None,
+    perceived: bool = False,
 ):
-    """Run the WBC for ``duration`` s; per-tick timings (after ``warmup`` s) and the states.
-    ``stairs``: on the ``stairs`` scenario's two-riser flight from x = :data:`CLIMB_START_X`,
-    the scenario's height query given to the controller (flat ground otherwise)."""
-    ctl = WholeBodyController(WbcConfig(mode=mode))
-    if stairs:
-        world = ScenarioWorld(make_scenario("stairs", stairs=StairGeometry(steps=2)))
+    """Run the WBC for ``duration`` s; per-tick timings (after ``warmup`` s), the states, the
+    controller and the perceived map's update times [s] (empty without one). ``course``:
+    ``"stairs"`` (``stairs=True``): the ``stairs`` scenario's two-riser flight from x =
+    :data:`CLIMB_START_X`; ``"slope"``: the ``slope`` course from x = :data:`SLOPE_START_X`;
+    the scenario's height query given to the controller, or with ``perceived`` a
+    :class:`~atros_wbc.baseline.perception.PerceivedMap` of it (flat ground otherwise)."""
+    course = "stairs" if stairs else course
+    wbc = WholeBodyController(WbcConfig(mode=mode))
+    ctl = wbc
+    if perceived:
+        from atros_wbc.baseline.perception import PerceivedMapController
+
+        ctl = PerceivedMapController(wbc)
+    if course is not None:
+        flight = StairGeometry(steps=2) if course == "stairs" else None
+        world = ScenarioWorld(make_scenario(course, stairs=flight))
         model = world.model
         data = mujoco.MjData(model)
         data.qpos[:] = world.initial_qpos(np.random.default_rng(0))
-        data.qpos[0] = CLIMB_START_X
+        data.qpos[0] = CLIMB_START_X if course == "stairs" else SLOPE_START_X
         ctl.set_terrain(world.scenario.terrain.height_at)
     else:
         model = flat_scene("torque")
@@ -65,40 +86,52 @@ def _run(
         data.qpos[:] = standing_qpos(model)
     mujoco.mj_forward(model, data)
     ctl.reset(robot_state(model, data))
-    timings, states = [], []
+    timings, states, perception = [], [], []  # perception: (update [s], took a frame)
     steps = round(duration / model.opt.timestep)
     gc_was_enabled = gc.isenabled()
     gc.disable()  # a control loop would not collect garbage mid-tick either
     try:
         for _ in range(steps):
             state = robot_state(model, data)
+            frames = ctl.map.stats.frames if perceived else 0
             cmd = ctl.act(state, command)
             if data.time >= warmup:
-                t = ctl.timing
+                t = wbc.timing
                 timings.append((t.model, t.assembly, t.solve))
                 states.append(state)
+                if perceived:
+                    perception.append((ctl.map.update_time, ctl.map.stats.frames > frames))
             data.ctrl[:] = cmd.torque(data.qpos[7:], data.qvel[6:])
             mujoco.mj_step(model, data)
     finally:
         if gc_was_enabled:
             gc.enable()
-    return np.asarray(timings), states, ctl
+    return np.asarray(timings), states, wbc, np.asarray(perception).reshape(-1, 2)
 
 
 WBC_RUNS: dict[str, tuple[str, tuple[float, float, float]]] = {
     "wbc_drive": ("drive", (1.0, 0.0, 0.0)),
     "wbc_turn": ("drive", (0.5, 0.0, 0.5)),
+    "wbc_drive_slope": ("drive", (0.7, 0.0, 0.0)),
     "wbc_step": ("step", (0.5, 0.0, 0.0)),
     "wbc_hybrid_flat": ("hybrid", (1.0, 0.0, 0.0)),
     "wbc_hybrid_climb": ("hybrid", (0.5, 0.0, 0.0)),
+    "wbc_hybrid_perceived_climb": ("hybrid", (0.5, 0.0, 0.0)),
 }
 """The runs of :func:`benchmark_wbc`: name -> (WBC mode, velocity command [m/s, m/s, rad/s]):
-drive straight at 1 m/s, drive turning (skid-steer) at 0.5 m/s and 0.5 rad/s, step (trot) at
-0.5 m/s, the hybrid mode driving at 1 m/s on flat ground and climbing the 13 cm risers of
-:data:`CLIMB_RUNS` at 0.5 m/s (terrain probe, support shifts and swings in the timed ticks).
-Every mode of :data:`~atros_wbc.baseline.wbc.MODES` has at least one run."""
-CLIMB_RUNS: tuple[str, ...] = ("wbc_hybrid_climb",)
-"""Runs on the stairs (the others on flat ground)."""
+drive straight at 1 m/s, drive turning (skid-steer) at 0.5 m/s and 0.5 rad/s, drive up the
+20 deg ramp at 0.7 m/s (the map's normals), step (trot) at 0.5 m/s, the hybrid mode driving at
+1 m/s on flat ground and climbing the 13 cm risers at 0.5 m/s (terrain probe, support shifts and
+swings in the timed ticks) on the exact and on a perceived map (:data:`RUN_COURSES`). Every
+mode of :data:`~atros_wbc.baseline.wbc.MODES` has at least one run."""
+RUN_COURSES: dict[str, tuple[str, bool]] = {
+    "wbc_drive_slope": ("slope", False),
+    "wbc_hybrid_climb": ("stairs", False),
+    "wbc_hybrid_perceived_climb": ("stairs", True),
+}
+"""Runs off flat ground: name -> (course, perceived map) (the others on flat ground)."""
+CLIMB_RUNS: tuple[str, ...] = tuple(n for n, (c, _) in RUN_COURSES.items() if c == "stairs")
+"""Runs on the stairs."""
 
 
 def benchmark_wbc(
@@ -127,12 +160,18 @@ def benchmark_wbc(
     result: dict[str, float | str | bool] = {}
     totals: dict[str, np.ndarray] = {}
     for name, (mode, command) in WBC_RUNS.items():
+        course, perceived = RUN_COURSES.get(name, (None, False))
         tries = [
-            _run(mode, np.asarray(command), duration, stairs=name in CLIMB_RUNS)
+            _run(mode, np.asarray(command), duration, course=course, perceived=perceived)
             for _ in range(repeats)
         ]
         medians = [float(np.median(t[0].sum(axis=1))) for t in tries]
-        timings, _, ctl = tries[int(np.argmin(medians))]
+        timings, _, ctl, perception = tries[int(np.argmin(medians))]
+        if perceived:  # the simulated sensor and fusion, beside the tick (not in it)
+            update, frame = perception[:, 0], perception[:, 1] > 0
+            result[f"{name}_map_update_mean_ms"] = float(1e3 * update.mean())
+            median = float(1e3 * np.median(update[frame])) if frame.any() else float("nan")
+            result[f"{name}_map_frame_median_ms"] = median  # a tick that took a frame
         result[f"{name}_median_spread_ms"] = 1e3 * (max(medians) - min(medians))
         totals[name] = timings.sum(axis=1)
         result.update(_stats(totals[name], name))
@@ -172,7 +211,7 @@ def benchmark_safety(
     :data:`TARGETS_MS`."""
     duration = duration_s if duration_s is not None else (2.0 if quick else 6.0)
     repeats = repeats if repeats is not None else (1 if quick else 5)
-    _, states, _ = _run("drive", np.array([1.0, 0.0, 0.0]), duration)
+    _, states, *_ = _run("drive", np.array([1.0, 0.0, 0.0]), duration)
     states = states[::4]  # the policy runs at 50 Hz: every 4th physics step
     rng = np.random.default_rng(0)
     actions = _policy_like_actions(states, rng)

@@ -9,9 +9,11 @@ base twist in the base frame) and fills, without Python loops over joints or row
   heading frame ``Rh = R_z(heading)`` and its x axis ``heading_x``, once per update for every
   task that needs them;
 * per wheel ``i`` (model order FR, FL, RR, RL) the **contact frame** ``E_i = [t l n]`` (rows in
-  ``frame[i]``): ``n`` the terrain normal, ``t = a x n / |a x n|`` the rolling direction (``a`` =
-  wheel axle), ``l = n x t``; the contact point ``p_c = p_hub - r n_perp`` (one radius below the
-  hub along the normal projected off the axle, not the hub itself);
+  ``frame[i]``): ``n = normals[i]`` the terrain normal under that wheel (world frame; +z on flat
+  ground, the local plane of the map on a slope, :mod:`~atros_wbc.baseline.terrain`),
+  ``t = a x n / |a x n|`` the rolling direction (``a`` = wheel axle), ``l = n x t``; the contact
+  point ``p_c = p_hub - r n_perp`` (one radius below the hub along the normal projected off the
+  axle, not the hub itself);
 * the **rolling-contact Jacobian** ``G_i = E_i^T J_P,i (3, 22)``, ``J_P`` the Jacobian of the
   wheel's material point in contact: ``J_P = J_hub - [d]x J_calf,ang - r t e_phi^T``. Its rows
   say: rolling speed equals spin times radius (``t``), no lateral slip (``l``), stays on the
@@ -19,18 +21,22 @@ base twist in the base frame) and fills, without Python loops over joints or row
   The same matrix maps contact forces ``f_i`` (in E_i coordinates) to generalized forces
   ``G_i^T f_i``, so wheel torque and traction are coupled (``tau_phi = ... + r f_t``);
 * the drift ``Gdot_i v`` of the constraint ``G(q) v = 0`` (its time derivative on the trajectory,
-  including the motion of the contact point, ``d = -r n_perp(q)``, and of the frame), and the
-  current residual ``G_i v`` (rolling slip, lateral slip, normal velocity) [m/s].
+  including the motion of the contact point, ``d = -r n_perp(q)``, and of the frame; the ground
+  normal itself is held constant over the tick), and the current residual ``G_i v`` (rolling
+  slip, lateral slip, normal velocity) [m/s].
 
 World frame: z up; "LWA" = Pinocchio's LOCAL_WORLD_ALIGNED (origin of the frame, world axes).
 """
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pinocchio as pin
 
 from atros_wbc.robot.constants import (
+    DEFAULT_JOINT_POS,
     FLOATING_BASE_NV,
     NUM_LEGS,
     WHEEL_BODY_NAMES,
@@ -62,7 +68,7 @@ def rot_z(yaw: float, out: np.ndarray | None = None) -> np.ndarray:
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product of ``(n, 3)`` arrays (cheaper than ``np.cross`` for tiny arrays):
     ``(a1 b2 - a2 b1, a2 b0 - a0 b2, a0 b1 - a1 b0)``, the columns gathered in cyclic order."""
-    return np.take(a, _YZX, 1) * np.take(b, _ZXY, 1) - np.take(a, _ZXY, 1) * np.take(b, _YZX, 1)
+    return a.take(_YZX, 1) * b.take(_ZXY, 1) - a.take(_ZXY, 1) * b.take(_YZX, 1)
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -79,13 +85,30 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return S
 
 
+@functools.lru_cache(maxsize=1)
+def default_pose_joint_inertia() -> np.ndarray:
+    """``(16,)`` [kg m^2] the diagonal of the fixed-base joint-space inertia at the default pose
+    (base at rest, armature included), model order: each joint's inertia with the rest of the
+    robot held, what a swing leg's joint accelerates. Computed once from the Pinocchio model of
+    the shared MJCF (the whole-body QP's own model); the safety filter's per-joint model reads
+    it (read-only)."""
+    robot = WheeledRobotModel()
+    q = pin.neutral(robot.model)
+    q[7:] = DEFAULT_JOINT_POS
+    robot.update(q, np.zeros(robot.nv))
+    inertia = np.diag(robot.M)[FLOATING_BASE_NV:].copy()
+    inertia.flags.writeable = False
+    return inertia
+
+
 class WheeledRobotModel:
     """Pinocchio model of the Go2W and the quantities the QP needs at the current state.
 
     Args:
         model: a Pinocchio model from :func:`load_pinocchio_model` (loaded when ``None``).
         wheel_radius: tyre radius [m].
-        ground_normal: terrain normal (3,), world frame (flat ground: +z).
+        ground_normal: initial terrain normal (3,) of every wheel, world frame (flat ground: +z);
+            ``update(q, v, normals)`` replaces them per wheel.
     """
 
     def __init__(
@@ -99,12 +122,11 @@ class WheeledRobotModel:
         self.nv = self.model.nv
         self.radius = float(wheel_radius)
         normal = np.asarray(ground_normal, dtype=float)
-        self.normal = normal / np.linalg.norm(normal)
+        self.normals = np.tile(normal / np.linalg.norm(normal), (NUM_LEGS, 1))  # (4, 3) world
         self.wheel_frames = [self.model.getFrameId(name) for name in WHEEL_BODY_NAMES]
         self.damping = np.array(self.model.damping)
         self._zero_a = np.zeros(self.nv)
         self._wheel_rows = np.arange(NUM_LEGS)
-        self._skew_n = _skew(self.normal[None, :])[0]
         self._skew_d = np.zeros((NUM_LEGS, 3, 3))
         self._skew_idx = np.array([1, 2, 3, 5, 6, 7])  # entries of a flattened 3x3 skew
         self._skew_src = np.array([2, 1, 2, 0, 1, 0])
@@ -140,9 +162,12 @@ class WheeledRobotModel:
         self.G_vel = np.zeros((n, 3))  # G v [m/s]
         self.wheel_rate = np.zeros(n)  # wheel spin rates [rad/s]
 
-    def update(self, q: np.ndarray, v: np.ndarray) -> None:
-        """Recompute every output for Pinocchio state ``q (23,)``, ``v (22,)``."""
+    def update(self, q: np.ndarray, v: np.ndarray, normals: np.ndarray | None = None) -> None:
+        """Recompute every output for Pinocchio state ``q (23,)``, ``v (22,)``; ``normals (4, 3)``
+        (unit, world frame): the ground normal under each wheel from now on (None: unchanged)."""
         model, data, r = self.model, self.data, self.radius
+        if normals is not None:
+            self.normals[:] = normals
         self.q[:] = q
         self.v[:] = v
         pin.crba(model, data, q)  # upper triangle, armature included
@@ -193,8 +218,7 @@ class WheeledRobotModel:
         ``J6 (4, 6, 22)``, ``acc0 (4, 6)`` (classical acceleration at ``vdot = 0``) and
         ``vel (4, 6)`` of the wheel frames (origin at the hub, on the spin axis).
         """
-        n = self.normal
-        Sn = self._skew_n  # row forms: a x n = a @ Sn, n x b = b @ Sn.T
+        n = self.normals  # (4, 3) per wheel
         phi_dot = self.v[WHEEL_V_IDS]
         self.wheel_rate[:] = phi_dot
         a = self.axle
@@ -209,21 +233,23 @@ class WheeledRobotModel:
         a_dot = _cross(w_c, a)
         alpha_c0 = acc0[:, 3:] - phi_dot[:, None] * a_dot
         # contact frame E = [t l n] and offset d = -r n_perp
-        c = a @ n
+        c = _dot(a, n)
         inv_s = (1.0 / np.sqrt(np.maximum(1.0 - c * c, 1e-12)))[:, None]
         n_perp = (n - c[:, None] * a) * inv_s
         d = -r * n_perp
-        t = (a @ Sn) * inv_s
+        nn = np.concatenate([n, n])
+        axn = _cross(np.concatenate([a, a_dot]), nn)  # a x n and its rate a_dot x n
+        t, axn_dot = axn[:NUM_LEGS] * inv_s, axn[NUM_LEGS:]
+        # rates of the offset and of the rolling direction (exact, also with camber; n fixed)
+        u_dot = -_dot(a_dot, n)[:, None] * a - c[:, None] * a_dot
+        n_perp_dot = (u_dot - n_perp * _dot(n_perp, u_dot)[:, None]) * inv_s
+        t_dot = (axn_dot - t * _dot(t, axn_dot)[:, None]) * inv_s
+        nxt = _cross(nn, np.concatenate([t, t_dot]))  # n x t (the lateral axis) and its rate
         frame = self.frame
         frame[:, 0] = t
-        frame[:, 1] = t @ Sn.T
+        frame[:, 1] = nxt[:NUM_LEGS]
         frame[:, 2] = n
         self.contact_pos[:] = self.hub_pos + d
-        # rates of the offset and of the rolling direction (exact, also with camber)
-        u_dot = -(a_dot @ n)[:, None] * a - c[:, None] * a_dot
-        n_perp_dot = (u_dot - n_perp * _dot(n_perp, u_dot)[:, None]) * inv_s
-        axn_dot = a_dot @ Sn
-        t_dot = (axn_dot - t * _dot(t, axn_dot)[:, None]) * inv_s
         # J_P = J_hub - [d]x J_ang - r t e_phi^T  (the wheel's material point in contact)
         S = self._skew_d
         S.reshape(NUM_LEGS, 9)[:, self._skew_idx] = d[:, self._skew_src] * self._skew_sign
@@ -238,7 +264,7 @@ class WheeledRobotModel:
         # d/dt (E^T w_P) = E^T (J_P vdot + drift) + Edot^T w_P, Edot rows (t_dot, n x t_dot, 0)
         e_dot = self._e_dot
         e_dot[:, 0] = t_dot
-        e_dot[:, 1] = t_dot @ Sn.T
+        e_dot[:, 1] = nxt[NUM_LEGS:]
         np.matmul(frame, jp_drift[:, :, None], out=self.G_drift[:, :, None])
         self.G_drift += np.matmul(e_dot, w_P[:, :, None])[:, :, 0]
         np.matmul(frame, w_P[:, :, None], out=self.G_vel[:, :, None])
@@ -248,8 +274,16 @@ class WheeledRobotModel:
         """Heading of the base x axis about world z [rad]."""
         return float(np.arctan2(self.R[1, 0], self.R[0, 0]))
 
+    def mean_normal(self, stance: np.ndarray) -> np.ndarray:
+        """Unit mean ``(3,)`` of the stance wheels' ground normals (all four when none is in
+        stance), world frame; the normal itself when they agree (flat ground: +z)."""
+        count = np.count_nonzero(stance)
+        n = self.normals[stance].sum(0) if count else self.normals.sum(0)
+        return n / np.sqrt(n @ n)
+
     def height_above_contacts(self, stance: np.ndarray) -> float:
-        """Base height above the mean stance contact point along the normal [m]."""
-        heights = (self.base_pos - self.contact_pos) @ self.normal
+        """Base height above the stance contact points, each along its wheel's normal, mean
+        over the stance wheels (all four when none is in stance) [m]."""
+        heights = _dot(self.base_pos - self.contact_pos, self.normals)
         count = np.count_nonzero(stance)
         return float(heights @ stance / count) if count else float(heights.mean())

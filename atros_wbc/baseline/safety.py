@@ -110,6 +110,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import proxsuite
 
+from atros_wbc.baseline.dynamics import default_pose_joint_inertia
 from atros_wbc.control import MotorCommand, RobotState
 from atros_wbc.robot.actuation import NO_LOAD_SPEED, action_to_targets, torque_limits
 from atros_wbc.robot.constants import (
@@ -126,13 +127,14 @@ from atros_wbc.robot.constants import (
     VELOCITY_LIMIT,
     VOLTAGE_STALL_TORQUE,
     WHEEL_MASK,
-    per_joint,
 )
 from atros_wbc.robot.state import quat_to_rpy
 
-JOINT_INERTIA: np.ndarray = per_joint(hip=0.17, thigh=0.15, calf=0.076, wheel=0.011)
+JOINT_INERTIA: np.ndarray = default_pose_joint_inertia()
 """Effective joint inertia of the per-joint model [kg m^2]: the diagonal of the fixed-base
-joint-space inertia at the default pose (swing leg, armature included)."""
+joint-space inertia at the default pose (swing leg, armature included), from the whole-body
+controller's Pinocchio model (:func:`~atros_wbc.baseline.dynamics.default_pose_joint_inertia`;
+hip 0.173, thigh 0.151, calf 0.076, wheel 0.011)."""
 
 FAMILIES: tuple[str, ...] = ("position", "barrier", "torque", "rate")
 """Per-joint constraint families in priority order (``wheel_speed`` is ``position`` for wheels)."""

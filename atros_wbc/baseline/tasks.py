@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from atros_wbc.baseline.dynamics import WHEEL_V_IDS, WheeledRobotModel
+from atros_wbc.robot.actuation import torque_limits
 from atros_wbc.robot.constants import (
     DEFAULT_JOINT_POS,
     FLOATING_BASE_NV,
@@ -78,13 +79,16 @@ class Reference:
 # ---------------------------------------------------------------------------------------------
 @dataclass
 class BaseLinearTask:
-    """Base velocity (x, y in the heading frame) and height (z): 3 rows on ``vdot[0:3]``.
+    """Base velocity (x, y in the heading frame) and height (along the ground normal): 3 rows on
+    ``vdot[0:3]``.
 
     World acceleration of the base origin ``a = R vdot_lin + R (w_b x v_b)``; the heading frame
-    is ``R_z(yaw)``. References: ``a_xy = kv (v_ref - v_h) + a_ff + yaw_rate e_z x v_h``,
-    ``a_z = kp_z (h_ref - h) - kd_z v_z``. While the hybrid mode shifts support
-    (``ref.kp_com > 0``) the x-y rows track the CoM path instead: ``a_xy = kd_com (v_ref - v_h)
-    + a_ff + kp_com e_com`` (``e_com`` = CoM target - CoM, heading frame).
+    is ``R_z(yaw)``, ``n`` the mean ground normal under the stance wheels (+z on flat ground).
+    References: ``a_xy = kv (v_ref - v_h) + a_ff + yaw_rate e_z x v_h``, ``n . a = kp_z (h_ref -
+    h) - kd_z n . v`` (``h`` along the normals: the height row does not brake a climb). While
+    the hybrid mode shifts support (``ref.kp_com > 0``) the x-y rows track the CoM path
+    instead: ``a_xy = kd_com (v_ref - v_h) + a_ff + kp_com e_com`` (``e_com`` = CoM target -
+    CoM, heading frame).
     """
 
     weight_xy: float
@@ -105,11 +109,12 @@ class BaseLinearTask:
         a_xy += ref.yaw_rate * np.array([-v_h[1], v_h[0]])
         if ref.kp_com:
             a_xy += ref.kp_com * ref.com_error
-        a_z = self.kp_z * (ref.height - robot.height_above_contacts(ref.stance))
-        a_z -= self.kd_z * v_h[2]
-        b[:2] = a_xy
-        b[2] = a_z
-        b -= Rh.T @ robot.base_drift
+        n = robot.mean_normal(ref.stance)
+        A[2, 0:3] = n @ robot.R
+        a_n = self.kp_z * (ref.height - robot.height_above_contacts(ref.stance))
+        a_n -= self.kd_z * (n @ robot.base_vel)
+        b[:2] = a_xy - (Rh.T @ robot.base_drift)[:2]
+        b[2] = a_n - n @ robot.base_drift
         w[:2] = self.weight_xy * ref.planar_weight
         w[2] = self.weight_z
 
@@ -335,25 +340,38 @@ class RollingContact:
 # ---------------------------------------------------------------------------------------------
 @dataclass
 class TorqueLimits:
-    """``-tau_max <= tau <= tau_max`` with ``tau = M_a vdot + h_a - G_a^T f`` (16 rows)."""
+    """``tau_lo(dq) <= tau <= tau_hi(dq)`` with ``tau = M_a vdot + h_a - G_a^T f`` (16 rows):
+    the motors' torque-speed envelope at the measured joint speeds
+    (:func:`~atros_wbc.robot.actuation.torque_limits`, current limit ``limit`` [N m]), the
+    bound the plant saturates at; flat at ``limit`` up to the knee speed, motoring torque
+    falling to 0 at the no-load speed."""
 
     limit: np.ndarray = field(default_factory=lambda: TORQUE_LIMIT.copy())
     name: str = "torque_limits"
     dim: int = NUM_JOINTS
 
+    def __post_init__(self) -> None:
+        self.tau_lo = -np.asarray(self.limit, dtype=float)  # this tick's envelope [N m]
+        self.tau_hi = np.asarray(self.limit, dtype=float).copy()
+
     def rows(self, robot: WheeledRobotModel, ref: Reference, C, lo, up) -> None:
         C[:, DV] = robot.M[FLOATING_BASE_NV:]
         C[:, F] = -robot.G.reshape(NF, NV)[:, FLOATING_BASE_NV:].T
         h_a = robot.h[FLOATING_BASE_NV:]
-        lo[:] = -self.limit - h_a
-        up[:] = self.limit - h_a
+        self.tau_lo, self.tau_hi = torque_limits(robot.v[FLOATING_BASE_NV:], self.limit)
+        lo[:] = self.tau_lo - h_a
+        up[:] = self.tau_hi - h_a
 
 
 @dataclass
 class FrictionPyramid:
-    """Per wheel ``|f_t| <= mu f_n``, ``|f_l| <= mu f_n`` (4 rows) and ``f_min <= f_n <= f_max``
-    (``0 <= f_n`` for wheels in swing): 5 rows per wheel, contact-frame forces. While skidding
-    the tangential rows are inactive (the sliding-friction equalities fix those forces)."""
+    """Per wheel ``|f_t| <= mu_p f_n``, ``|f_l| <= mu_p f_n`` (4 rows) and ``f_min <= f_n <=
+    f_max`` (``0 <= f_n`` for wheels in swing): 5 rows per wheel, contact-frame forces.
+    ``mu_p = mu / sqrt(2)``: the pyramid inscribed in the friction cone of coefficient ``mu``,
+    so that no force it admits leaves the cone (the pyramid ``|f_t|, |f_l| <= mu f_n`` admits
+    ``sqrt(2) mu f_n`` of tangential force at its corners, more than the ground gives). While
+    skidding the tangential rows are inactive (the sliding-friction equalities fix those
+    forces)."""
 
     mu: float
     f_min: float
@@ -362,7 +380,7 @@ class FrictionPyramid:
     dim: int = 5 * NUM_LEGS
 
     def __post_init__(self) -> None:
-        mu = self.mu
+        mu = self.mu / np.sqrt(2.0)
         block = np.array([[1, 0, -mu], [1, 0, mu], [0, 1, -mu], [0, 1, mu], [0, 0, 1]], dtype=float)
         self._C = np.zeros((self.dim, NF))
         for i in range(NUM_LEGS):  # constant rows, built once

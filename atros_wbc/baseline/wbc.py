@@ -7,9 +7,14 @@ Formulation (``x = [vdot (22); f (12)]``, contact forces in each wheel's (t, l, 
            G_i vdot = -Gdot_i v - kd G_i v            rolling wheel i: t, l, n rows
            f_tl,i + mu_s s_hat_i f_n,i = 0, n row     skidding wheel i (drive-mode turns)
            f_i = 0                                    swing wheel i (step mode)
-           -tau_max <= M_a vdot + h_a - G_a^T f <= tau_max                   (16 joints)
-           |f_t|, |f_l| <= mu f_n,  f_min <= f_n <= f_max                    (pyramids)
+           tau_lo(dq) <= M_a vdot + h_a - G_a^T f <= tau_hi(dq)   (16 joints, motor envelope)
+           |f_t|, |f_l| <= mu f_n / sqrt(2),  f_min <= f_n <= f_max   (pyramids in the cones)
     tau = M_a vdot + h_a - G_a^T f                                            (sent to motors)
+
+The contact frames' normals are the ground's under each wheel (:mod:`~atros_wbc.baseline.terrain`:
+the local plane of the height map the controller is given, ``set_terrain``; +z without one), in
+``drive`` and ``hybrid`` mode; the base height row acts along their mean, and in ``drive`` mode
+the base pitch follows the slope along the heading. ``step`` mode keeps +z.
 
 Modes (chosen at construction, :class:`WbcConfig`):
 
@@ -64,6 +69,7 @@ from atros_wbc.baseline.tasks import (
     TorqueLimits,
     WheelSpinTask,
 )
+from atros_wbc.baseline.terrain import GroundConfig, GroundEstimate
 from atros_wbc.control import MotorCommand, RobotState
 from atros_wbc.robot.constants import (
     DEFAULT_JOINT_POS,
@@ -131,6 +137,11 @@ class WbcConfig:
     kp_skid_speed: float = 0.5  # m/s of common overspin per m/s of forward-speed error
     kd_skid: float = 50.0  # 1/s, wheel-spin servo while skidding
     torque_limit: np.ndarray = field(default_factory=lambda: TORQUE_LIMIT.copy())
+    # the QP's torque rows and the command are bounded by the motors' torque-speed envelope
+    # (robot.actuation.torque_limits at the measured joint speeds, current limit torque_limit)
+    # ground under the wheels (drive and hybrid modes, from the map given to set_terrain)
+    terrain_normals: bool = True  # contact normals from the map's local plane (False: +z)
+    ground: GroundConfig = field(default_factory=GroundConfig)
     # references
     base_height: float | None = None  # m above the contacts; None: the default pose's height
     max_lin_acc: float = 1.0  # m/s^2
@@ -146,6 +157,17 @@ class WbcConfig:
     kd_recentre: float = 8.0  # 1/s
     eps_abs: float = 1e-6
     max_iter: int = 200
+    # actuation latency the controller plans for: it acts on the state predicted this far ahead
+    # (the measured state integrated with the last QP accelerations); None: 10 ms in drive and
+    # hybrid mode (the middle of the 0-20 ms a robot's drivers add), 0 in step mode
+    latency: float | None = None  # s
+
+    @property
+    def prediction(self) -> float:
+        """The latency [s] the controller predicts the state over (``latency`` resolved)."""
+        if self.latency is not None:
+            return self.latency
+        return 0.0 if self.mode == "step" else 0.01
 
     @property
     def posture_weight(self) -> float:
@@ -160,6 +182,8 @@ class WbcConfig:
             raise ValueError(f"WbcConfig.control_dt must be > 0, got {self.control_dt}")
         if not 0.0 < self.friction:
             raise ValueError(f"WbcConfig.friction must be > 0, got {self.friction}")
+        if self.latency is not None and not 0.0 <= self.latency <= 0.1:
+            raise ValueError(f"WbcConfig.latency must be in [0, 0.1] s, got {self.latency}")
 
 
 def build_formulation(cfg: WbcConfig, total_weight: float) -> tuple[list, list, list]:
@@ -294,9 +318,11 @@ class WholeBodyController:
         self.robot = WheeledRobotModel() if robot is None else robot
         weight = pin.computeTotalMass(self.robot.model) * GRAVITY
         tasks, eqs, ineqs = build_formulation(cfg, weight)
+        self._prediction = cfg.prediction
         self.cost = _Stack(tasks, 2)  # A, b, w
         self.eq = _Stack(eqs, 1)  # A, b
         self.ineq = _Stack(ineqs, 2)  # C, l, u
+        self._torque_rows = next(t for t in ineqs if isinstance(t, TorqueLimits))
         self._reg = cfg.regularization * np.eye(NX)
         self.qp = proxsuite.proxqp.dense.QP(NX, self.eq.dim, self.ineq.dim)
         self.qp.settings.eps_abs = cfg.eps_abs
@@ -320,6 +346,9 @@ class WholeBodyController:
         self.reference.height = cfg.base_height if cfg.base_height else self._nominal[0]
         self.swing = SwingPlanner(cfg.gait, self._nominal[1])
         self.planner = StepPlanner(cfg.planner)  # hybrid mode; flat ground until set_terrain
+        self.terrain: HeightQuery | None = None  # the map the controller reads (set_terrain)
+        self.ground = GroundEstimate(cfg.ground, cfg.control_dt)
+        self._uses_ground = False  # contact normals from the map this episode
         self.reference.hub_offset[:] = self._nominal[1]
         self.com = np.zeros(3)
         self.vdot = np.zeros(NV)
@@ -341,13 +370,21 @@ class WholeBodyController:
         return self.robot.height_above_contacts(np.ones(NUM_LEGS, dtype=bool)), offsets
 
     # ------------------------------------------------------------------------------------------
-    def set_terrain(self, height: HeightQuery | None) -> None:
-        """The ground height query ``height(x, y) -> z`` [m] (world frame) the ``hybrid`` mode's
-        step planner probes; privileged knowledge of the terrain (in simulation the scenario's
-        ``Terrain.height_at``, called by the evaluation before ``reset``). ``None``: flat ground
-        at z = 0. The other modes ignore it. The planner reads it through a
-        :class:`~atros_wbc.baseline.stairs.HeightCache` (1 cm samples)."""
-        self.planner.height = HeightCache(height) if height is not None else StepPlanner().height
+    def set_terrain(self, height: HeightQuery | None, cache: bool = True) -> None:
+        """The ground height query ``height(x, y) -> z`` [m] (world frame) the controller reads:
+        the ``hybrid`` mode's step planner probes it, the ``drive`` and ``hybrid`` modes take
+        the contact normals from its local plane (``WbcConfig.terrain_normals``). In simulation
+        the scenario's ``Terrain.height_at`` (privileged, exact; called by the evaluation before
+        ``reset``) or a perceived map (:mod:`~atros_wbc.baseline.perception`). ``None``: flat
+        ground at z = 0. ``step`` mode ignores it. With ``cache`` the controller reads it
+        through a :class:`~atros_wbc.baseline.stairs.HeightCache` (1 cm samples, taken once:
+        for a map that does not change); without, directly (a map that is updated as the robot
+        moves)."""
+        if height is None:
+            self.terrain = None
+        else:
+            self.terrain = HeightCache(height) if cache else height
+        self.planner.height = self.terrain if self.terrain is not None else StepPlanner().height
 
     def reset(self, state: RobotState) -> None:
         """Start a run from ``state``: clears the command ramp, the gait clock and warm start."""
@@ -361,17 +398,26 @@ class WholeBodyController:
         cfg = self.config
         self.reference.height = cfg.base_height if cfg.base_height else self._nominal[0]
         self.reference.pitch = 0.0
-        if self.mode == "hybrid" and isinstance(self.planner.height, HeightCache):
-            self.planner.height.prefill(*self.robot.base_pos[:2], radius=1.5)  # not mid-run
+        if self.mode != "step" and isinstance(self.terrain, HeightCache):
+            self.terrain.prefill(*self.robot.base_pos[:2], radius=1.5)  # not mid-run
+        self.ground.reset()
+        self._uses_ground = cfg.terrain_normals and self.mode != "step" and self.terrain is not None
+        if self._uses_ground:  # the normals under the contact points of the flat-ground model
+            self.robot.update(q, v, self._ground_normals())
+        self.reference.pitch = self.ground.pitch if self.mode == "drive" else 0.0
         self._initialized = False
         self.tau[:] = 0.0
+        self.vdot[:] = 0.0  # (the latency prediction starts from the state itself)
         self.status = "reset"
 
     def act(self, state: RobotState, command: np.ndarray) -> MotorCommand:
         """Torque command for ``state`` and ``command = (vx, vy, yaw rate)`` (heading frame)."""
         t0 = time.perf_counter()
         q, v = self._pinocchio_state(state)
-        self.robot.update(q, v)
+        if self._prediction > 0.0 and self.status != "reset":
+            q, v = self._predict(q, v, self._prediction)
+        # the ground under last tick's contact points (5 ms: a few mm at the robot's speeds)
+        self.robot.update(q, v, self._ground_normals() if self._uses_ground else None)
         t1 = time.perf_counter()
         self._update_reference(state.time - self._t0, np.asarray(command, dtype=float))
         H, g = self._assemble()
@@ -385,8 +431,22 @@ class WholeBodyController:
             self.tau[:] = self.torques(x)
         if self.log is not None:
             self.log.append(state.time, self)
-        limit = np.asarray(self.config.torque_limit)
-        return MotorCommand(tau=np.clip(self.tau, -limit, limit))
+        limits = self._torque_rows  # the envelope the QP's rows used this tick
+        return MotorCommand(tau=np.minimum(np.maximum(self.tau, limits.tau_lo), limits.tau_hi))
+
+    def _predict(self, q: np.ndarray, v: np.ndarray, d: float) -> tuple[np.ndarray, np.ndarray]:
+        """The state ``d`` [s] ahead: ``(q, v)`` integrated with the last tick's QP
+        accelerations ``vdot`` (constant over ``d``; Pinocchio's integration on the free
+        flyer and the wheels' unit circles)."""
+        a = self.vdot
+        return pin.integrate(self.robot.model, q, d * v + 0.5 * d * d * a), v + d * a
+
+    def _ground_normals(self) -> np.ndarray:
+        """The filtered map normals ``(4, 3)`` under the current contact points (and the
+        drive mode's slope pitch, :class:`~atros_wbc.baseline.terrain.GroundEstimate`)."""
+        r = self.robot
+        heading = r.heading_x[:2] if self.mode == "drive" else None  # hybrid: the planner's
+        return self.ground.update(self.terrain, r.contact_pos[:, :2], heading)
 
     # ------------------------------------------------------------------------------------------
     def torques(self, x: np.ndarray) -> np.ndarray:
@@ -417,6 +477,7 @@ class WholeBodyController:
         yaw, Rh = r.heading, r.Rh
         v_ref_world = Rh @ np.array([ref.lin_vel[0], ref.lin_vel[1], 0.0])
         if self.mode == "drive":
+            ref.pitch = self.ground.pitch if self._uses_ground else 0.0  # along the slope
             self._skid_steering(Rh)
             return
         stance, progress = cfg.gait.phase(t)

@@ -304,7 +304,7 @@ def test_qp_stays_feasible_and_within_limits_through_the_climb(climb):
     assert set(log["status"]) <= {"PROXQP_SOLVED"}
     assert np.all(np.abs(log["tau"]) <= C.TORQUE_LIMIT + 1e-4)  # before the motor's clip
     f, stance = log["forces"], log["stance"]
-    mu, tol = ctl.config.friction, 1e-4
+    mu, tol = ctl.config.friction / np.sqrt(2.0), 1e-4  # the pyramid inscribed in the cone
     ft, fl, fn = f[..., 0][stance], f[..., 1][stance], f[..., 2][stance]
     assert np.all(np.abs(ft) <= mu * fn + tol) and np.all(np.abs(fl) <= mu * fn + tol)
     assert np.all(fn >= ctl.config.f_min - tol) and np.all(fn <= ctl.config.f_max + tol)

@@ -155,7 +155,7 @@ def test_qp_torques_match_mujoco_inverse_dynamics(scene, mode, command):
     data, inv = mujoco.MjData(scene), mujoco.MjData(scene)
     data.qpos[:] = standing_qpos(scene)
     mujoco.mj_forward(scene, data)
-    ctl = WholeBodyController(WbcConfig(mode=mode))
+    ctl = WholeBodyController(WbcConfig(mode=mode, latency=0.0))  # the QP on the state measured
     ctl.reset(robot_state(scene, data))
     flags = scene.opt.disableflags
     checked = 0

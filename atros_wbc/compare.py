@@ -27,7 +27,12 @@ from atros_wbc.evaluation import (
 from atros_wbc.robot.model import wheel_positions_base
 from atros_wbc.robot.state import quat_rotate
 from atros_wbc.robot.views import set_pose
-from atros_wbc.sim.scenarios import StairGeometry, make_scenario, segments_reached
+from atros_wbc.sim.scenarios import (
+    STAIR_SCENARIOS,
+    StairGeometry,
+    make_scenario,
+    segments_reached,
+)
 
 OUTPUT_MARKER = ".compare-output"
 """File that marks a folder written by :func:`run_comparison` (which alone may replace it)."""
@@ -55,7 +60,13 @@ SUMMARY_KEYS = (
 )
 
 
-SEGMENT_KEYS = ("completed", "time_to_end_s", "legs_lifted_fraction", "step_events")
+SEGMENT_KEYS = (
+    "completed",
+    "time_to_end_s",
+    "riser_time_s",
+    "legs_lifted_fraction",
+    "step_events",
+)
 """Per-segment keys averaged into the summary (``"<segment>/<key>"``)."""
 
 COURSE_SEGMENTS = ("ascent", "descent")
@@ -96,9 +107,14 @@ def segments_completed(
     return out
 
 
-def episode_row(result: EpisodeResult, segments: dict) -> dict:
+def episode_row(result: EpisodeResult, segments: dict, risers: int | None = None) -> dict:
+    """One episode's row: outcome, segments (:func:`segments_completed`) and energy metrics.
+    With the flight's ``risers`` (a course with ``approach`` and ``ascent`` segments), also
+    ``ascent/riser_time_s``: the time per riser of the climb [s], from the trailing wheel
+    passing the first riser to its passing the last, over the ``risers - 1`` treads between
+    (NaN when the ascent was not completed)."""
     metrics = summarize(result.log, segments=segments)
-    return {
+    row = {
         "controller": result.controller,
         "scenario": result.scenario,
         "seed": result.seed,
@@ -109,6 +125,10 @@ def episode_row(result: EpisodeResult, segments: dict) -> dict:
         **segments_completed(result.log, segments, result.success),
         **metrics,
     }
+    if risers is not None and risers > 1 and {"approach", "ascent"} <= segments.keys():
+        flight = row["ascent/time_to_end_s"] - row["approach/time_to_end_s"]
+        row["ascent/riser_time_s"] = flight / (risers - 1)
+    return row
 
 
 def summary_rows(episodes: list[dict], controllers: list[str]) -> list[dict]:
@@ -197,7 +217,8 @@ def run_comparison(
         stairs=stairs,
     )
     scenario = make_scenario(terrain, seed=seed, speed=speed, stairs=stairs)
-    episode_rows = [episode_row(r, scenario.segments) for r in results]
+    risers = (stairs or StairGeometry()).steps if terrain in STAIR_SCENARIOS else None
+    episode_rows = [episode_row(r, scenario.segments, risers) for r in results]
     rows = summary_rows(episode_rows, controllers)
     for r in results:
         r.log.to_csv(partial / "trajectories" / f"{r.controller}_seed{r.seed}.csv")
@@ -265,6 +286,7 @@ def format_segment_table(rows: list[dict]) -> str:
     cols.append(("success_rate", "course", "{:.0%}"))
     if "ascent" in present:
         cols.append(("ascent/time_to_end_s", "landing s", "{:.1f}"))
+        cols.append(("ascent/riser_time_s", "s/riser", "{:.2f}"))
     for seg in present:
         cols.append((f"{seg}/legs_lifted_fraction", f"lift {seg[:3]}", "{:.0%}"))
     for seg in present:

@@ -220,3 +220,23 @@ def test_compare_on_a_stair_course_prints_its_segments(tmp_path, capsys):
     lifted = float(row["descent/legs_lifted_fraction"])
     assert table[2].split()[3:5] == [f"{lifted:.0%}", f"{float(row['descent/step_events']):.1f}"]
     assert (out / "base_height.png").read_bytes().startswith(PNG_SIGNATURE)
+
+
+@pytest.mark.slow
+def test_a_climb_reports_its_time_per_riser(tmp_path, capsys):
+    """The hybrid whole-body controller climbs a two-riser flight (seed 0): the summary holds the
+    climb's time per riser, the trailing wheel's time from the first riser to the last over the
+    one tread between, and the stair table prints it."""
+    out = tmp_path / "up"
+    args = ["--terrain", "stairs", "--steps", "2", "--controllers", "wbc-hybrid", "--episodes", "1"]
+    assert compare.main([*args, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    table = printed[printed.index("stair course (stairs):") :].splitlines()
+    assert "s/riser" in table[1].split()
+    row = read_csv(out / "summary.csv")[0]
+    assert float(row["ascent/completed"]) == 1.0
+    per_riser = float(row["ascent/riser_time_s"])
+    flight = float(row["ascent/time_to_end_s"]) - float(row["approach/time_to_end_s"])
+    assert per_riser == pytest.approx(flight)  # one tread between the two risers
+    assert 0.5 < per_riser < 8.0  # s: four wheel steps and a tread of driving
+    assert f"{per_riser:.2f}" in table[2].split()

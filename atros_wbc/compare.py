@@ -261,14 +261,15 @@ def format_table(rows: list[dict], cols: list[tuple[str, str, str]] | None = Non
         ("falls", "falls", "{:.0f}"),
         ("safety_interventions", "safety", "{:.0f}"),
     ]
-    lines = ["controller".ljust(14) + " ".join(title.rjust(9) for _, title, _ in cols)]
+    width = max([14, *(len(str(r["controller"])) + 1 for r in rows)])  # the longest name
+    lines = ["controller".ljust(width) + " ".join(title.rjust(9) for _, title, _ in cols)]
     for row in rows:
         cells = []
         for key, _, fmt in cols:
             value = row.get(key, math.nan)
             finite = isinstance(value, int | float) and math.isfinite(value)
             cells.append((fmt.format(value) if finite else "n/a").rjust(9))
-        lines.append(str(row["controller"]).ljust(14) + " ".join(cells))
+        lines.append(str(row["controller"]).ljust(width) + " ".join(cells))
     return "\n".join(lines)
 
 

@@ -572,6 +572,9 @@ def _fmt(value, kind: str) -> str:
 
 
 def _table(rows: list[dict], cols: list[tuple[str, str, str]], first: str) -> list[str]:
+    """A Markdown table of ``rows`` under ``cols`` (key, title, format); a column that no row
+    holds (measured before it existed) is left out."""
+    cols = [c for c in cols if any(c[0] in row for row in rows)] if rows else cols
     head = "| " + " | ".join([first, *(title for _, title, _ in cols)]) + " |"
     lines = [head, "|---" * (len(cols) + 1) + "|"]
     for row in rows:
@@ -775,6 +778,7 @@ def _targets(results: dict[str, dict]) -> list[str]:
         lifted = down.get("hybrid", {}).get("descent/legs_lifted_fraction", math.nan)
         rows.append(("legs lifted in the descent, nominal", "<= 5 %", lifted,
                      lambda v: v <= 0.05, "%"))  # fmt: skip
+    rows += _wbc_targets(results)
     if "compare-flat" in results:
         flat = results["compare-flat"]["tables"]["flat"]
         rows += [
@@ -798,6 +802,39 @@ def _targets(results: dict[str, dict]) -> list[str]:
         verdict = "met" if math.isfinite(value) and ok(value) else "**missed**"
         lines.append(f"| {name} | {wanted} | {_fmt(value, kind)} | {verdict} |")
     return lines
+
+
+WBC_TARGETS: tuple[tuple[str, str, str, str, float], ...] = (
+    ("compare-slope", "slope", "wbc-drive", "success_rate", 0.9),
+    ("compare-slope", "slope", "wbc-hybrid", "success_rate", 0.9),
+    ("compare-stairs", "stairs", "wbc-hybrid", "ascent/completed", 0.8),
+    ("compare-stairs", "stairs", "wbc-hybrid", "success_rate", 0.8),
+    ("compare-stairs", "stairs_backward", "wbc-hybrid", "ascent/completed", 0.8),
+    ("compare-stairs", "stairs_down", "wbc-hybrid", "success_rate", 0.95),
+)
+"""Issue 40's targets for the model-based controllers, nominal model: (protocol, course,
+controller, key, least value); each course's falls are judged beside its success on the slope."""
+
+
+def _wbc_targets(results: dict[str, dict]) -> list[tuple]:
+    """The whole-body controllers' success targets (:data:`WBC_TARGETS`) and the slope's
+    no-fall target, from the stored compare tables."""
+    out: list[tuple] = []
+    for protocol, course, name, key, least in WBC_TARGETS:
+        if protocol not in results:
+            continue
+        row = {r["controller"]: r for r in results[protocol]["tables"].get(course, [])}.get(name)
+        if row is None:
+            continue
+        what = {"success_rate": "success", "ascent/completed": "ascent"}[key]
+        if course == "stairs" and key == "success_rate":
+            what = "whole course"
+        out.append((f"{name} {course} {what}, nominal", f">= {least * 100:.0f} %",
+                    row.get(key, math.nan), lambda v, least=least: v >= least, "%"))  # fmt: skip
+        if course == "slope":
+            out.append((f"{name} slope falls, nominal", "0", float(row.get("falls", math.nan)),
+                        lambda v: v == 0, "0"))  # fmt: skip
+    return out
 
 
 def _worst(rows: list[dict], key: str, chosen: Callable[[dict], bool], ratio: bool):

@@ -198,3 +198,34 @@ def test_ablation_groups_training_seeds_and_reads_each_claim(tmp_path):
     assert "not compared: success 100% / 50%" in page
     claim = "| hybrid vs the WBC | flat 1.0 m/s | hybrid 0.250 (100%) | "
     assert claim + "wbc-drive 0.200 (100%) | 1.25 | does not hold |" in page
+
+
+def test_the_whole_body_controllers_targets_render_from_the_compare_json(tmp_path):
+    """Issue 40's rows in the targets table: the slope's success and falls of wbc-drive and
+    wbc-hybrid, and wbc-hybrid's stair courses, each judged against its bound."""
+
+    def row(name: str, success: float, falls: int = 0, **more) -> dict:
+        return {"controller": name, "success_rate": success, "falls": falls, **more}
+
+    results = tmp_path / "results"
+    results.mkdir()
+    tables = {
+        "compare-slope": {"slope": [row("wbc-drive", 1.0), row("wbc-hybrid", 0.9, falls=1)]},
+        "compare-stairs": {
+            "stairs": [row("wbc-hybrid", 0.0, **{"ascent/completed": 1.0})],
+            "stairs_backward": [row("wbc-hybrid", 0.0, **{"ascent/completed": 0.75})],
+            "stairs_down": [row("wbc-hybrid", 0.95)],
+        },
+    }
+    for name, table in tables.items():
+        payload = {"protocol": name, "command": "c", "episodes": 20, "versions": {},
+                   "tables": table}  # fmt: skip
+        (results / f"{name}.json").write_text(json.dumps(payload))
+    page = report.render(results)
+    assert "| wbc-drive slope success, nominal | >= 90 % | 100% | met |" in page
+    assert "| wbc-hybrid slope success, nominal | >= 90 % | 90% | met |" in page
+    assert "| wbc-hybrid slope falls, nominal | 0 | 1 | **missed** |" in page
+    assert "| wbc-hybrid stairs ascent, nominal | >= 80 % | 100% | met |" in page
+    assert "| wbc-hybrid stairs whole course, nominal | >= 80 % | 0% | **missed** |" in page
+    assert "| wbc-hybrid stairs_backward ascent, nominal | >= 80 % | 75% | **missed** |" in page
+    assert "| wbc-hybrid stairs_down success, nominal | >= 95 % | 95% | met |" in page

@@ -11,11 +11,14 @@ prints a Markdown table. ``--courses stairs,flat,yaw`` adds flat-ground tracking
 weaker direction's yaw rate in rad/s); ``steer`` the weakest yaw ratio of +-1 rad/s turns in
 place and at 1.0 m/s and the weaker lateral ratio at +-0.3 m/s (randomized). Choose a
 checkpoint here, then report it and its neighbours on report seeds (``compare.py``,
-``evaluate.py --card``).
+``evaluate.py --card``). ``--levels`` runs no episode: it prints the terrain curriculum's mean
+level per terrain type at each checkpoint (the stair types with their riser height), which the
+training's one mean level hides.
 """
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -26,6 +29,7 @@ from atros_wbc.policy.selection import (
     TRACKING_COURSES,
     TRACKING_SPEED,
     TURN_RATE,
+    curriculum_levels,
     saved_iterations,
     screen_run,
 )
@@ -62,6 +66,12 @@ def main(argv: list[str] | None = None) -> int:
         + f"weaker turning response to +-{TURN_RATE} rad/s at 1.0 m/s; steer: the weakest "
         + "yaw ratio of turns in place and at 1 m/s and the weaker lateral ratio at 0.3 m/s)",
     )
+    parser.add_argument(
+        "--levels",
+        action="store_true",
+        help="no episodes: the terrain curriculum's mean level per terrain type at each "
+        "checkpoint (and the stair types' riser height there)",
+    )
     args = parser.parse_args(argv)
     courses = SCREEN_COURSES
     if args.courses is not None:
@@ -96,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     if missing or not iterations:
         print(f"error: no checkpoint for iterations {missing} in {args.run_dir}", file=sys.stderr)
         return 2
+    if args.levels:
+        return _print_levels(args.run_dir, iterations)
     try:
         rows = screen_run(
             args.run_dir,
@@ -119,6 +131,27 @@ def main(argv: list[str] | None = None) -> int:
     for row in rows:
         cells = [_cell(k, row[k]) for k in keys]
         print(f"| {row['iteration']} | " + " | ".join(cells) + " |")
+    return 0
+
+
+def _print_levels(run_dir: Path, iterations: list[int]) -> int:
+    """The ``--levels`` table: mean curriculum level per terrain type per checkpoint."""
+    try:
+        terrain = json.loads((run_dir / "run.json").read_text())["settings"]["terrain"]
+        rows = {i: curriculum_levels(run_dir / f"model_{i}.pt", terrain) for i in iterations}
+    except (OSError, KeyError, ValueError) as exc:
+        print(f"error: {run_dir}: {exc}", file=sys.stderr)
+        return 2
+    types = list(next(iter(rows.values())))
+    print(f"{run_dir}: mean terrain level per type ({terrain}; riser height of the stair types)\n")
+    print("| iteration | " + " | ".join(types) + " |")
+    print("|---" * (len(types) + 1) + "|")
+    for i, levels in rows.items():
+        cells = [
+            f"{mean:.1f}" + (f" ({100 * riser:.0f} cm)" if riser == riser else "")
+            for mean, riser in (levels[t] for t in types)
+        ]
+        print(f"| {i} | " + " | ".join(cells) + " |")
     return 0
 
 

@@ -78,6 +78,40 @@ def neighbours(run_dir: str | Path, iteration: int) -> tuple[int | None, int | N
     return (before[-1] if before else None, after[0] if after else None)
 
 
+def curriculum_levels(checkpoint: str | Path, terrain: str) -> dict[str, tuple[float, float]]:
+    """Where a run's terrain curriculum stands at a full checkpoint (its saved environment
+    state) on the grid ``terrain`` (a name of ``sim.terrain_tiles.grid_config``): per terrain
+    type present, the mean level of its environments (0 to ``num_levels - 1``) and, for the
+    stair types, the riser height at that mean level [m] (NaN for the others). The mean level
+    over all environments, which training prints, mixes the flat columns (at the top within a
+    few hundred iterations) with the stair columns; this splits it."""
+    import math
+
+    import numpy as np
+    import torch
+
+    from atros_wbc.sim.terrain_grid import column_types
+    from atros_wbc.sim.terrain_tiles import grid_config, stair_riser
+    from atros_wbc.sim.terrain_types import TERRAIN_TYPES
+
+    state = torch.load(checkpoint, map_location="cpu", weights_only=False).get("env_state")
+    if not state:
+        raise ValueError(f"{checkpoint} holds no environment state (a policy-only checkpoint)")
+    config = grid_config(terrain)
+    level = np.asarray(state["buffers"]["terrain_level"], dtype=float)
+    column = np.asarray(state["buffers"]["terrain_col"], dtype=int)
+    types = column_types(config.proportions, config.num_cols)[column]
+    out: dict[str, tuple[float, float]] = {}
+    for k in np.unique(types):
+        name = TERRAIN_TYPES[k]
+        mean = float(level[types == k].mean())
+        riser = math.nan
+        if name in ("stairs_up", "stairs_down"):
+            riser = stair_riser(mean / max(config.num_levels - 1, 1), config)
+        out[name] = (mean, riser)
+    return out
+
+
 def screen_run(
     run_dir: str | Path,
     iterations: list[int],

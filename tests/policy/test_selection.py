@@ -14,6 +14,7 @@ from atros_wbc.policy.selection import (
     SCREEN_SEED,
     TRACKING_COURSES,
     TRACKING_SPEED,
+    curriculum_levels,
     neighbours,
     saved_iterations,
     screen_run,
@@ -116,3 +117,28 @@ def test_steering_screen_scores_the_weakest_turn_and_lateral_response(tiny_run, 
                             "--courses", "steer"]) == 0  # fmt: skip
     out = capsys.readouterr().out
     assert "| iteration | steer yaw ratio | steer lateral ratio | steer falls |" in out
+
+
+def test_curriculum_levels_split_the_mean_by_terrain_type(tiny_run, capsys, tmp_path):
+    """The levels of a full checkpoint's saved environments per terrain type (a flat run: one
+    type, the environments' own mean level, no riser); ``--levels`` prints one row per
+    checkpoint without running an episode; a policy-only checkpoint is refused in one line."""
+    import numpy as np
+    import torch
+
+    levels = curriculum_levels(tiny_run / "model_2.pt", "flat")
+    state = torch.load(tiny_run / "model_2.pt", map_location="cpu", weights_only=False)
+    expected = float(np.mean(state["env_state"]["buffers"]["terrain_level"]))
+    assert list(levels) == ["flat"] and levels["flat"][0] == pytest.approx(expected)
+    assert np.isnan(levels["flat"][1])
+    saved = [str(i) for i in saved_iterations(tiny_run)]
+    assert screen_cli.main([str(tiny_run), "--iterations", ",".join(saved), "--levels"]) == 0
+    table = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ")]
+    assert table[0] == "| iteration | flat |" and [r.split()[1] for r in table[1:]] == saved
+    policy_only = tmp_path / "policy_only"
+    policy_only.mkdir()
+    (policy_only / "run.json").write_text((tiny_run / "run.json").read_text())
+    torch.save({"actor_state_dict": {}, "iter": 2}, policy_only / "model_2.pt")
+    assert screen_cli.main([str(policy_only), "--levels"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds no environment state" in err[0]

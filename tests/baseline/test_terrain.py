@@ -19,6 +19,7 @@ from atros_wbc.robot import constants as C
 from atros_wbc.robot.actuation import torque_limits
 from atros_wbc.robot.state import quat_to_rpy
 from atros_wbc.sim.scenarios import SLOPE_DEG, make_scenario
+from tests.baseline.test_wbc import random_state
 
 CFG = GroundConfig()
 
@@ -124,15 +125,6 @@ def test_slope_pitch_follows_the_ramp_less_the_deadband():
 # ---------------------------------------------------------------------------------------------
 # contact frames and rolling Jacobians on tilted ground
 # ---------------------------------------------------------------------------------------------
-def random_state(model, rng) -> tuple[np.ndarray, np.ndarray]:
-    q = pin.neutral(model)
-    q[:3] = rng.normal(size=3)
-    quat = rng.normal(size=4)
-    q[3:7] = quat / np.linalg.norm(quat)
-    q[7:] = rng.uniform(-1.0, 1.0, C.NUM_JOINTS)
-    return q, rng.normal(size=22)
-
-
 def random_normals(rng, max_tilt_deg: float = 30.0) -> np.ndarray:
     tilt = np.radians(rng.uniform(0.0, max_tilt_deg, 4))
     az = rng.uniform(-np.pi, np.pi, 4)

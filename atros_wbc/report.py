@@ -1094,7 +1094,13 @@ def render(results_dir: Path = RESULTS_DIR) -> str:
     ]
     targets = _targets(results)
     if targets:
-        out += ["## Targets", "", "Issue targets the protocols below can judge (hybrid).", ""]
+        out += [
+            "## Targets",
+            "",
+            "Issue targets the protocols below can judge: the hybrid policy's, and the "
+            "whole-body controllers' where a row names one.",
+            "",
+        ]
         out += [*targets, ""]
     ablation, claims = _ablation(results), _claims(results)
     if ablation:

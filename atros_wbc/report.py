@@ -191,11 +191,28 @@ def _neighbours(episodes: int, only=None) -> dict:
     return {"hybrid": rows}
 
 
+ROBUSTNESS_WBC: tuple[str, ...] = ("wbc-drive", "wbc-hybrid")
+"""The whole-body controllers the robustness protocol measures beside the hybrid policy."""
+
+
 def _robustness(episodes: int, only=None) -> dict:
+    from atros_wbc.baseline.robustness import FLAT_CASES, evaluate_case
     from atros_wbc.policy.evaluate import evaluate_robustness
 
-    cases = evaluate_robustness(POLICIES_DIR / "hybrid", episodes, seed=0)
-    return {"hybrid": [{"case": name, **values} for name, values in cases.items()]}
+    out: dict[str, list[dict]] = {}
+    if only is None or "hybrid" in only:
+        cases = evaluate_robustness(POLICIES_DIR / "hybrid", episodes, seed=0)
+        out["hybrid"] = [{"case": name, **values} for name, values in cases.items()]
+    n = max(1, episodes // 4)  # single-robot episodes of a 200 Hz QP
+    for name in (c for c in ROBUSTNESS_WBC if only is None or c in only):
+        rows = []
+        for case, change in FLAT_CASES.items():
+            r = evaluate_case("flat", change, n, seed=0, controller=name)
+            rows.append({"case": case, "episodes": n, "success_rate": r["success"],
+                         "fall_rate": r["fell"], "mean_speed_mps": r["mean_speed_mps"],
+                         "cot_mech": r["cot_mech"], "cot_elec": r["cot_elec"]})  # fmt: skip
+        out[name] = rows
+    return out
 
 
 def _yaw(episodes: int, only=None) -> dict:
@@ -428,9 +445,12 @@ PROTOCOLS: dict[str, Protocol] = {
         ),
         Protocol(
             "robustness",
-            "Robustness of the hybrid on flat ground at 1.0 m/s",
-            "`evaluate_robustness`: flat at 1.0 m/s, randomization on, one quantity fixed per "
-            "case, seeds 0 up.",
+            "Robustness on flat ground at 1.0 m/s: the hybrid and the whole-body controllers",
+            "The hybrid: `evaluate_robustness`, flat at 1.0 m/s, randomization on, one quantity "
+            "fixed per case, seeds 0 up. `wbc-drive` and `wbc-hybrid`: "
+            "`atros_wbc.baseline.robustness.evaluate_case` on `flat` at 1.0 m/s, the nominal "
+            "model with the same one change per case, seeds 0 up, a quarter of the episodes "
+            "(single-robot MuJoCo with the QP at 200 Hz).",
             20,
             _robustness,
         ),
@@ -526,8 +546,8 @@ def run_protocol(
                 " measure every row again (leave out --controllers)"
             )
         for table, rows in old["tables"].items():
-            fresh = {r.get("controller"): r for r in tables.get(table, [])}
-            tables[table] = [fresh.pop(r.get("controller"), r) for r in rows] + list(fresh.values())
+            fresh = {_row_key(r): r for r in tables.get(table, [])}
+            tables[table] = [fresh.pop(_row_key(r), r) for r in rows] + list(fresh.values())
     command = f"python experiments/report.py --only {name}"
     if n != protocol.episodes:
         command += f" --episodes {n}"
@@ -545,6 +565,11 @@ def run_protocol(
     if protocol.figure is not None and tables:
         protocol.figure(tables, figure_dir(results_dir))
     return path
+
+
+def _row_key(row: dict):
+    """What names a row within its table: its controller, else its case (robustness)."""
+    return row.get("controller", row.get("case"))
 
 
 def figure_dir(results_dir: Path = RESULTS_DIR) -> Path:
@@ -638,10 +663,14 @@ _GEOMETRY_COLS = [
     ("stairs_backward falls", "falls", "%"),
 ]
 _ROBUST_COLS = [
+    ("episodes", "episodes", "0"),
     ("success_rate", "success", "%"),
     ("fall_rate", "falls", "%"),
     ("speed_error_mps", "speed error m/s", "3"),
     ("yaw_rate_error_radps", "yaw-rate error rad/s", "3"),
+    ("mean_speed_mps", "speed m/s", "2"),
+    ("cot_mech", "CoT mech", "3"),
+    ("cot_elec", "CoT elec", "3"),
 ]
 _YAW_COLS = [
     ("command_yaw_rate", "commanded rad/s", "2"),

@@ -3,6 +3,7 @@ what its evaluation.json renders to, and the report command runs a protocol end 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -229,3 +230,37 @@ def test_the_whole_body_controllers_targets_render_from_the_compare_json(tmp_pat
     assert "| wbc-hybrid stairs whole course, nominal | >= 80 % | 0% | **missed** |" in page
     assert "| wbc-hybrid stairs_backward ascent, nominal | >= 80 % | 75% | **missed** |" in page
     assert "| wbc-hybrid stairs_down success, nominal | >= 95 % | 95% | met |" in page
+
+
+def test_robustness_rows_of_a_controller_replace_theirs_by_case(tmp_path, monkeypatch):
+    """Measuring the robustness protocol again for some controllers replaces those tables' rows
+    case by case and keeps the other tables; each table renders with its own columns (the
+    whole-body controllers' CoT, the policy's speed error)."""
+    results = tmp_path / "results"
+    results.mkdir()
+    old = {"hybrid": [{"case": "nominal", "episodes": 20, "success_rate": 1.0,
+                       "fall_rate": 0.0, "speed_error_mps": 0.04}],
+           "wbc-drive": [{"case": "nominal", "episodes": 5, "success_rate": 0.2,
+                          "fall_rate": 0.0, "cot_elec": 9.0},
+                         {"case": "latency 20 ms", "episodes": 5, "success_rate": 0.4,
+                          "fall_rate": 0.2, "cot_elec": 9.0}]}  # fmt: skip
+    payload = {"protocol": "robustness", "command": "c", "episodes": 20,
+               "versions": report.stack_versions(), "tables": old}  # fmt: skip
+    (results / "robustness.json").write_text(json.dumps(payload))
+
+    def measured(episodes, only=None):
+        assert only == ("wbc-drive",)
+        return {"wbc-drive": [{"case": "latency 20 ms", "episodes": 5, "success_rate": 1.0,
+                               "fall_rate": 0.0, "cot_elec": 0.25}]}  # fmt: skip
+
+    protocol = report.PROTOCOLS["robustness"]
+    monkeypatch.setitem(report.PROTOCOLS, "robustness", dataclasses.replace(protocol, run=measured))
+    report.run_protocol("robustness", results_dir=results, controllers=("wbc-drive",))
+    tables = json.loads((results / "robustness.json").read_text())["tables"]
+    assert tables["hybrid"][0]["speed_error_mps"] == 0.04
+    assert [r["case"] for r in tables["wbc-drive"]] == ["nominal", "latency 20 ms"]
+    assert tables["wbc-drive"][0]["success_rate"] == 0.2  # not measured again: kept
+    assert tables["wbc-drive"][1]["cot_elec"] == 0.25  # measured again: replaced
+    page = report.render(results)
+    assert "| case | episodes | success | falls | speed error m/s |" in page
+    assert "| latency 20 ms | 5 | 100% | 0% | 0.250 |" in page

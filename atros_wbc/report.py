@@ -548,6 +548,8 @@ def run_protocol(
         for table, rows in old["tables"].items():
             fresh = {_row_key(r): r for r in tables.get(table, [])}
             tables[table] = [fresh.pop(_row_key(r), r) for r in rows] + list(fresh.values())
+        order = [*old["tables"], *(t for t in tables if t not in old["tables"])]
+        tables = {t: tables[t] for t in order}  # the page keeps its order of tables
     command = f"python experiments/report.py --only {name}"
     if n != protocol.episodes:
         command += f" --episodes {n}"

@@ -258,6 +258,7 @@ def test_robustness_rows_of_a_controller_replace_theirs_by_case(tmp_path, monkey
     report.run_protocol("robustness", results_dir=results, controllers=("wbc-drive",))
     tables = json.loads((results / "robustness.json").read_text())["tables"]
     assert tables["hybrid"][0]["speed_error_mps"] == 0.04
+    assert list(tables) == ["hybrid", "wbc-drive"]  # the order of the page kept
     assert [r["case"] for r in tables["wbc-drive"]] == ["nominal", "latency 20 ms"]
     assert tables["wbc-drive"][0]["success_rate"] == 0.2  # not measured again: kept
     assert tables["wbc-drive"][1]["cot_elec"] == 0.25  # measured again: replaced

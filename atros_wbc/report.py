@@ -468,7 +468,9 @@ PROTOCOLS: dict[str, Protocol] = {
             "`evaluate` (single-robot courses, as `compare.py`) on `flat` and `grass` at "
             f"{', '.join(f'{v:g}' for v in COT_SPEEDS)} m/s, nominal model, seeds 0 up; CoT "
             "elec = bus energy / (m g distance), mech = positive mechanical work / (m g "
-            "distance); the figures' error bars are +-1 standard deviation over the episodes.",
+            "distance); the figures' error bars are +-1 standard deviation over the episodes. "
+            "The learned controllers are the shipped policies of `assets/policies` (their cards "
+            "say how each was trained).",
             3,
             _cot_speed,
             _cot_figure,

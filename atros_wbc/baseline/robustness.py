@@ -36,6 +36,7 @@ from atros_wbc.compare import segments_completed
 from atros_wbc.control import MotorCommand, RobotState
 from atros_wbc.energy.summary import summarize
 from atros_wbc.evaluation import ScenarioWorld, make_controller, run_episode
+from atros_wbc.policy.evaluate import ROBUSTNESS_CASES
 from atros_wbc.sim.scenarios import StairGeometry, make_scenario
 
 CASES: dict[str, dict] = {
@@ -49,27 +50,33 @@ CASES: dict[str, dict] = {
 """Stair cases: name -> the one change (keys ``payload_kg``, ``friction``, ``delay_steps``,
 ``riser``, ``motor_strength``, ``push_velocity`` with ``push_interval_s``)."""
 
-FLAT_CASES: dict[str, dict] = {
-    "nominal": {},
-    "pushes 0.5 m/s every 4 s": {"push_velocity": 0.5, "push_interval_s": 4.0},
-    "payload +3 kg": {"payload_kg": 3.0},
-    "friction 0.4": {"friction": 0.4},
-    "latency 20 ms": {"delay_steps": 4},
-    "motor strength 0.8": {"motor_strength": 0.8},
-}
-"""The policy's robustness cases (its protocol's names and values) for the single-robot
-evaluation of a controller on ``flat`` at 1.0 m/s."""
+
+def _held(case: dict) -> dict:
+    """A policy robustness case (``RandomizationConfig`` ranges held at one value) as this
+    module's case: each ``(v, v)`` range its value ``v``, other fields as they are."""
+    out = {}
+    for key, value in case.items():
+        if isinstance(value, tuple):
+            lo, hi = value
+            if lo != hi:
+                raise ValueError(f"robustness case field {key!r} is a range {value}, not a value")
+            value = lo
+        out[key] = value
+    return out
 
 
-class DelayedController:
-    """Wraps a controller so that its command reaches the motors ``steps`` calls late (the
-    first command is repeated until the pipeline is full)."""
+FLAT_CASES: dict[str, dict] = {name: _held(case) for name, case in ROBUSTNESS_CASES.items()}
+"""The policy's robustness cases (:data:`~atros_wbc.policy.evaluate.ROBUSTNESS_CASES`, the one
+source of their names and values) for the single-robot evaluation of a controller on ``flat``
+at 1.0 m/s."""
 
-    def __init__(self, inner, steps: int) -> None:
+
+class _Wrapped:
+    """A controller around ``inner`` (its control period, terrain and reset passed through)."""
+
+    def __init__(self, inner) -> None:
         self.inner = inner
-        self.steps = int(steps)
         self.control_dt = inner.control_dt
-        self._queue: deque[MotorCommand] = deque()
 
     def set_terrain(self, height) -> None:
         if hasattr(self.inner, "set_terrain"):
@@ -77,6 +84,19 @@ class DelayedController:
 
     def reset(self, state: RobotState) -> None:
         self.inner.reset(state)
+
+
+class DelayedController(_Wrapped):
+    """Wraps a controller so that its command reaches the motors ``steps`` calls late (the
+    first command is repeated until the pipeline is full)."""
+
+    def __init__(self, inner, steps: int) -> None:
+        super().__init__(inner)
+        self.steps = int(steps)
+        self._queue: deque[MotorCommand] = deque()
+
+    def reset(self, state: RobotState) -> None:
+        super().reset(state)
         self._queue.clear()
 
     def act(self, state: RobotState, command: np.ndarray) -> MotorCommand:
@@ -86,21 +106,13 @@ class DelayedController:
         return self._queue[0]
 
 
-class WeakMotors:
+class WeakMotors(_Wrapped):
     """Wraps a torque controller so that the motors give ``strength`` of what it commands (the
     feed-forward torque scaled; the whole-body controller sends only that)."""
 
     def __init__(self, inner, strength: float) -> None:
-        self.inner = inner
+        super().__init__(inner)
         self.strength = float(strength)
-        self.control_dt = inner.control_dt
-
-    def set_terrain(self, height) -> None:
-        if hasattr(self.inner, "set_terrain"):
-            self.inner.set_terrain(height)
-
-    def reset(self, state: RobotState) -> None:
-        self.inner.reset(state)
 
     def act(self, state: RobotState, command: np.ndarray) -> MotorCommand:
         cmd = self.inner.act(state, command)

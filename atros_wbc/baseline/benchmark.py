@@ -55,17 +55,15 @@ def _run(
     command: np.ndarray,
     duration: float,
     warmup: float = 0.5,
-    stairs: bool = False,
     course: str | None = None,
     perceived: bool = False,
 ):
     """Run the WBC for ``duration`` s; per-tick timings (after ``warmup`` s), the states, the
     controller and the perceived map's update times [s] (empty without one). ``course``:
-    ``"stairs"`` (``stairs=True``): the ``stairs`` scenario's two-riser flight from x =
+    ``"stairs"``: the ``stairs`` scenario's two-riser flight from x =
     :data:`CLIMB_START_X`; ``"slope"``: the ``slope`` course from x = :data:`SLOPE_START_X`;
     the scenario's height query given to the controller, or with ``perceived`` a
     :class:`~atros_wbc.baseline.perception.PerceivedMap` of it (flat ground otherwise)."""
-    course = "stairs" if stairs else course
     wbc = WholeBodyController(WbcConfig(mode=mode))
     ctl = wbc
     if perceived:

@@ -397,7 +397,6 @@ class WholeBodyController:
         self.planner.reset()
         cfg = self.config
         self.reference.height = cfg.base_height if cfg.base_height else self._nominal[0]
-        self.reference.pitch = 0.0
         if self.mode != "step" and isinstance(self.terrain, HeightCache):
             self.terrain.prefill(*self.robot.base_pos[:2], radius=1.5)  # not mid-run
         self.ground.reset()

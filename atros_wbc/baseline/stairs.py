@@ -527,8 +527,8 @@ class StepPlanner:
         cfg = self.config
         ground = [e.ground for e in self.edges]
         x = (contact_pos[:, :2] @ heading).tolist()
-        front, rear = _pair_means(ground)
-        x_front, x_rear = _pair_means(x)
+        front, rear = pair_means(ground)
+        x_front, x_rear = pair_means(x)
         dx = x_front - x_rear
         target = 0.0
         if self.plan.near_edge or abs(front - rear) > cfg.max_roll_rise:
@@ -545,7 +545,7 @@ _OTHER_LEGS = tuple(np.array([j for j in range(NUM_LEGS) if j != i]) for i in ra
 """Per leg, the indices of the other legs in order (the support polygon while it swings)."""
 
 
-def _pair_means(values: list[float]) -> tuple[float, float]:
+def pair_means(values: list[float]) -> tuple[float, float]:
     """Means of a per-leg list over the front and the rear legs (Python floats; the same
     sums, from -0.0, and division as ``np.mean`` of the masked arrays)."""
     front = sum((values[i] for i in _FRONT), -0.0) / len(_FRONT)

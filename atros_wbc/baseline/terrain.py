@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from atros_wbc.baseline.stairs import HeightQuery
-from atros_wbc.robot.constants import FRONT_LEGS, NUM_LEGS
+from atros_wbc.baseline.stairs import HeightQuery, pair_means
+from atros_wbc.robot.constants import NUM_LEGS
 
 
 @dataclass(frozen=True)
@@ -162,10 +162,6 @@ def _plane_fit(w: np.ndarray, z: np.ndarray, design: np.ndarray) -> np.ndarray:
     return np.linalg.solve(normal, rhs)[:, :, 0]
 
 
-_FRONT_LIST = np.flatnonzero(FRONT_LEGS).tolist()
-_REAR_LIST = np.flatnonzero(~FRONT_LEGS).tolist()
-
-
 def slope_pitch(
     ground: np.ndarray, contacts_xy: np.ndarray, heading_xy: np.ndarray, cfg: GroundConfig
 ) -> float:
@@ -174,11 +170,9 @@ def slope_pitch(
     from the rear pair's mean ground height to the front pair's (``ground (4,)`` [m] at the
     contact points ``contacts_xy (4, 2)``, ``heading_xy (2,)`` the unit heading), less a
     deadband of ``pitch_deadband_deg`` (soft: the angle shrunk by it toward 0)."""
-    x = (contacts_xy @ heading_xy).tolist()
-    g = np.asarray(ground, dtype=float).tolist()
-    f, r = _FRONT_LIST, _REAR_LIST
-    dx = (x[f[0]] + x[f[1]] - x[r[0]] - x[r[1]]) / 2.0
-    dz = (g[f[0]] + g[f[1]] - g[r[0]] - g[r[1]]) / 2.0
+    x_front, x_rear = pair_means((contacts_xy @ heading_xy).tolist())
+    z_front, z_rear = pair_means(np.asarray(ground, dtype=float).tolist())
+    dx, dz = x_front - x_rear, z_front - z_rear
     if not (math.isfinite(dz) and dx > 1e-3):
         return 0.0
     angle = math.atan2(dz, dx)

@@ -11,14 +11,21 @@ reported the same way.
 
 from __future__ import annotations
 
+import math
 import tempfile
 from pathlib import Path
+
+import numpy as np
+import torch
 
 from atros_wbc.policy.action_noise import ActionStd
 from atros_wbc.policy.evaluate import evaluate_policy, yaw_response
 from atros_wbc.policy.export import export_checkpoint
 from atros_wbc.policy.runner import checkpoint_iteration
 from atros_wbc.policy.tracking import command_tracking
+from atros_wbc.sim.terrain_grid import column_types
+from atros_wbc.sim.terrain_tiles import grid_config, stair_riser
+from atros_wbc.sim.terrain_types import TERRAIN_TYPES
 
 SCREEN_SEED = 1000
 """First seed of screening episodes; reported episodes use seeds below it."""
@@ -85,15 +92,6 @@ def curriculum_levels(checkpoint: str | Path, terrain: str) -> dict[str, tuple[f
     stair types, the riser height at that mean level [m] (NaN for the others). The mean level
     over all environments, which training prints, mixes the flat columns (at the top within a
     few hundred iterations) with the stair columns; this splits it."""
-    import math
-
-    import numpy as np
-    import torch
-
-    from atros_wbc.sim.terrain_grid import column_types
-    from atros_wbc.sim.terrain_tiles import grid_config, stair_riser
-    from atros_wbc.sim.terrain_types import TERRAIN_TYPES
-
     state = torch.load(checkpoint, map_location="cpu", weights_only=False).get("env_state")
     if not state:
         raise ValueError(f"{checkpoint} holds no environment state (a policy-only checkpoint)")

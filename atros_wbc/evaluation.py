@@ -37,10 +37,6 @@ CONTROLLERS: tuple[str, ...] = (
     "wbc-hybrid",
     "wbc-hybrid-perceived",
 )
-PRIVILEGED_TERRAIN: tuple[str, ...] = ("wbc-drive", "wbc-hybrid")
-"""Controllers that read the scenario's exact terrain height query (``set_terrain``, before
-each episode): privileged knowledge of the ground that the others do not have (``wbc-drive``:
-the contact normals; ``wbc-hybrid``: the normals and the step planner)."""
 TERRAIN_INPUT: dict[str, str] = {
     "wbc-drive": "exact map",
     "wbc-hybrid": "exact map",
@@ -50,6 +46,12 @@ TERRAIN_INPUT: dict[str, str] = {
 (:mod:`atros_wbc.baseline.perception`: an elevation map built from simulated range
 measurements of it) or nothing (``"blind"``, every controller not listed: the learned policies
 and ``wbc-step``)."""
+PRIVILEGED_TERRAIN: tuple[str, ...] = tuple(
+    name for name, seen in TERRAIN_INPUT.items() if seen == "exact map"
+)
+"""Controllers that read the scenario's exact terrain height query (``set_terrain``, before
+each episode): privileged knowledge of the ground that the others do not have (``wbc-drive``:
+the contact normals; ``wbc-hybrid``: the normals and the step planner)."""
 MAX_TILT_DEG = 60.0
 MIN_BASE_HEIGHT = 0.12  # m over the terrain
 

@@ -184,6 +184,9 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     # be paid for steps, and its touching wheels move by design
     "feet_air_time": 0.0,
     "trot_contact": 0.0,
+    # a trot's contact pattern under lateral and turn-in-place commands: off by default, the
+    # hybrid recipe turns it on (its prior for what rolling cannot do)
+    "steering_trot": 0.0,
     "stance_slip": 0.0,
     "joint_limits": -5.0,
     # a wheel rammed against a riser (fires on stairs and blocks only): lift it instead
@@ -222,6 +225,9 @@ class RewardConfig:
     foot_clearance_target: float = 0.08  # m, wheel bottom above the terrain while swinging
     air_time_target: float = 0.25  # s, feet_air_time pays each swing's air time up to this
     # (a Go2 trot at about 2 Hz swings each leg about 0.25 s)
+    steer_lateral_min: float = 0.15  # m/s, steering_trot: a sideways command at least this
+    steer_spin_min_rate: float = 0.3  # rad/s, or a turn at least this fast
+    steer_spin_max_speed: float = 0.3  # m/s, at a forward speed below this (a turn in place)
     riser_min_height: float = 0.06  # m, riser_lift: lower steps are rolled over
     # (the stair policy rolled up 5 cm risers always, 8 cm in 62 %, 10 cm never)
     stumble_ratio: float = 2.0  # wheel_stumble: horizontal / vertical contact force ratio

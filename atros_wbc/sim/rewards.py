@@ -164,9 +164,38 @@ def trot_contact(s: RewardInputs, c: RewardConfig) -> Array:
     """1 while exactly one diagonal pair (FR+RL or FL+RR) touches the ground and a horizontal
     command is given: a trot's contact pattern, without a gait clock."""
     xp = namespace(s.q)
+    return xp.astype(_trot_phase(s) & _commanded_to_move(s), xp.float64)
+
+
+def _trot_phase(s: RewardInputs) -> Array:
+    """``(N,)`` exactly one diagonal pair (FR+RL or FL+RR) touches the ground."""
     fr, fl, rr, rl = (s.wheel_contact[:, i] for i in range(4))
-    trot = (fr == rl) & (fl == rr) & (fr != fl)
-    return xp.astype(trot & _commanded_to_move(s), xp.float64)
+    return (fr == rl) & (fl == rr) & (fr != fl)
+
+
+def _steering_command(s: RewardInputs, c: RewardConfig) -> Array:
+    """``(N,)`` the command asks for what rolling wheels cannot do: a sideways speed of at
+    least ``steer_lateral_min`` [m/s], or a turn of at least ``steer_spin_min_rate`` [rad/s]
+    at a forward speed below ``steer_spin_max_speed`` [m/s] (a turn in place, where skid
+    steering sits in its dead band)."""
+    xp = namespace(s.q)
+    cmd = s.command
+    lateral = xp.abs(cmd[:, 1]) >= c.steer_lateral_min
+    spin = (xp.abs(cmd[:, 0]) < c.steer_spin_max_speed) & (
+        xp.abs(cmd[:, 2]) >= c.steer_spin_min_rate
+    )
+    return lateral | spin
+
+
+def steering_trot(s: RewardInputs, c: RewardConfig) -> Array:
+    """:func:`trot_contact` under a steering command only (:func:`_steering_command`): the
+    hybrid's prior for the motions its wheels cannot make. A Go2W's wheels roll along the
+    body x axis, so a sideways command is tracked by stepping and a turn in place by lifting
+    wheels out of the skid; exploring with Gaussian noise from a rolling policy rarely finds
+    a stepping gait (the recipe's first run tracked 0-1 % of a lateral command after 23 M
+    samples). 0 under forward commands, however fast the turn, where rolling does the job."""
+    xp = namespace(s.q)
+    return xp.astype(_trot_phase(s) & _steering_command(s, c), xp.float64)
 
 
 def stance_slip(s: RewardInputs, c: RewardConfig) -> Array:
@@ -303,6 +332,7 @@ REWARD_TERMS: dict[str, RewardFn] = {
         foot_clearance,
         feet_air_time,
         trot_contact,
+        steering_trot,
         stance_slip,
         wheel_stumble,
         riser_lift,

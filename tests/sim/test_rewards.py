@@ -99,6 +99,7 @@ REWARDS = {"tracking_lin_vel", "tracking_ang_vel", "feet_air_time", "trot_contac
 FINE_TUNING = {"tracking_lin_vel_fine": 0.5}  # off by default, a reward where a stage turns it on
 ELECTRICAL = {"electrical_legs": -2e-5, "electrical_wheels": -2e-5}  # off by default, penalties
 SPREAD = {"wheel_spread": -10.0}  # off by default, a penalty where a stage turns it on
+STEERING = {"steering_trot"}  # off by default, a reward the recipe turns on; tested below
 
 
 def test_weights_name_existing_terms_and_penalties_are_negative():
@@ -109,14 +110,14 @@ def test_weights_name_existing_terms_and_penalties_are_negative():
     assert all(weight > 0 for weight in FINE_TUNING.values())
     assert all(
         DEFAULT_REWARD_WEIGHTS[name] == 0.0
-        for name in STEPPING | set(FINE_TUNING) | set(ELECTRICAL) | set(SPREAD)
+        for name in STEPPING | STEERING | set(FINE_TUNING) | set(ELECTRICAL) | set(SPREAD)
     )
 
 
 RISER = {"riser_lift", "riser_lift_trailing"}  # zero without a riser: tested on their own below
 
 
-@pytest.mark.parametrize("term", sorted(set(R.REWARD_TERMS) - STEPPING - RISER))
+@pytest.mark.parametrize("term", sorted(set(R.REWARD_TERMS) - STEPPING - STEERING - RISER))
 def test_term_sign_on_constructed_case(term):
     s = ideal()
     violate(term, s)
@@ -241,6 +242,24 @@ def test_trot_contact_pays_one_diagonal_pair_on_the_ground():
     np.testing.assert_allclose(R.trot_contact(s, CFG), [1.0, 1.0])
     s.wheel_contact[:] = True  # all four down (standing) is not a trot
     np.testing.assert_allclose(R.trot_contact(s, CFG), [0.0, 0.0])
+
+
+def test_steering_trot_pays_a_trot_under_lateral_and_turn_in_place_commands_only():
+    s = ideal()
+    s.wheel_contact[0] = (True, False, False, True)  # FR + RL down: a trot phase
+    s.wheel_contact[1] = (False, True, True, False)  # FL + RR down: the other phase
+    s.command[:] = (1.0, 0.0, 1.0)  # driving forwards and turning: rolling's job
+    np.testing.assert_allclose(R.steering_trot(s, CFG), [0.0, 0.0])
+    s.command[0] = (0.5, -0.3, 0.0)  # a sideways component
+    s.command[1] = (0.2, 0.0, -0.8)  # a turn almost in place
+    np.testing.assert_allclose(R.steering_trot(s, CFG), [1.0, 1.0])
+    s.command[0] = (0.0, CFG.steer_lateral_min * 0.9, 0.0)  # below the lateral threshold
+    s.command[1] = (0.0, 0.0, CFG.steer_spin_min_rate * 0.9)  # a turn too slow to need steps
+    np.testing.assert_allclose(R.steering_trot(s, CFG), [0.0, 0.0])
+    s.command[:] = (0.0, 0.5, 0.0)
+    s.wheel_contact[0] = True  # rolling on all four: no steps
+    s.wheel_contact[1] = (True, True, False, False)  # a bound, not a trot
+    np.testing.assert_allclose(R.steering_trot(s, CFG), [0.0, 0.0])
 
 
 def test_stance_slip_is_the_squared_speed_of_touching_wheels():

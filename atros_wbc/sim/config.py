@@ -236,6 +236,8 @@ class RewardConfig:
     max_wheel_spread: float = 0.5  # m, wheel_spread: front-to-rear wheel distance it allows
     # (0.39 m standing at the default pose; the top-riser stalls measured 0.64 m)
     soft_joint_limit: float = 0.9  # fraction of the joint range before joint_limits penalizes
+    step_posture_scale: float = 1.0  # the posture penalties (rewards.POSTURE_TERMS) times
+    # this on stair and curb tiles (1: the same everywhere)
     only_positive: bool = True  # total clipped at 0 per step (legged_gym): no reward for dying
     scale_by_dt: bool = True  # rewards x control period, as legged_gym / HIMLoco
 
@@ -244,6 +246,10 @@ class RewardConfig:
             sigma = getattr(self, name)
             if not (isinstance(sigma, (int, float)) and sigma > 0.0 and math.isfinite(sigma)):
                 raise ValueError(f"RewardConfig.{name} must be > 0 (m/s)^2, got {sigma!r}")
+        if not 0.0 <= self.step_posture_scale <= 1.0:
+            raise ValueError(
+                f"RewardConfig.step_posture_scale must be in [0, 1], got {self.step_posture_scale}"
+            )
 
 
 @dataclass(frozen=True)

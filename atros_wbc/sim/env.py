@@ -176,6 +176,8 @@ class Go2WEnv(VecEnv):
         # backend, refreshed by _mirror; the arrays themselves on the native one)
         self._commands = self._dev(self.commands)
         self._push = self._dev(self.push_velocity)
+        self.on_steps = np.zeros(n, dtype=bool)  # the env's tile is a step tile (STEP_TERRAINS)
+        self._on_steps = self._dev(self.on_steps)
         self._domain, self._domain_changed = self.domain, True
         self._base_pos = self._base_quat = np.zeros((n, 0))  # host pose, from _read_state
 
@@ -231,6 +233,7 @@ class Go2WEnv(VecEnv):
                 touchdown_air_time,
                 fallen,
                 self.dt,
+                self._on_steps,
             )
             reward, terms = compute_rewards(inputs, self.cfg.rewards)
             reward = xp.where(diverged, 0.0, reward)
@@ -389,6 +392,7 @@ class Go2WEnv(VecEnv):
             self.ground.recenter(ids, self.ground.window_center(state["window_index"]))
             if self.ground.num_slots:
                 self.ground.recenter_boxes(ids, state["box_center"])
+        self._find_steps(np.arange(self.num_envs))
         self._read_state()
         self._mirror()
         self._obs = TensorDict(
@@ -444,6 +448,7 @@ class Go2WEnv(VecEnv):
             return
         self._commands.copy_(torch.from_numpy(self.commands))
         self._push.copy_(torch.from_numpy(self.push_velocity))
+        self._on_steps.copy_(torch.from_numpy(self.on_steps))
         if self._domain_changed:
             self._domain = Domain(**{k: self._dev(v) for k, v in vars(self.domain).items()})
             self._domain_changed = False
@@ -622,6 +627,7 @@ class Go2WEnv(VecEnv):
         if not first:
             self._log_episodes(env_ids)
             self._update_curriculum(env_ids)
+        self._find_steps(env_ids)
         k = env_ids.size
         r = self.cfg.randomization
         with section("randomization"):
@@ -835,6 +841,10 @@ class Go2WEnv(VecEnv):
             kd=self._kd_nominal,
         )
 
+    def _find_steps(self, env_ids: np.ndarray) -> None:
+        """``on_steps`` of ``env_ids`` from their tiles (after a curriculum move or a restore)."""
+        self.on_steps[env_ids] = [name in STEP_TERRAINS for name in self._terrain_types(env_ids)]
+
     def _terrain_types(self, env_ids: np.ndarray) -> list[str]:
         if self.scenario is not None:
             return [self.scenario.terrain_type] * env_ids.size
@@ -865,8 +875,10 @@ def reward_inputs(
     touchdown_air_time: np.ndarray,
     terminated: np.ndarray,
     dt: float,
+    on_steps: np.ndarray | None = None,
 ) -> RewardInputs:
-    """Assemble the reward terms' inputs from the state and the env's buffers."""
+    """Assemble the reward terms' inputs from the state and the env's buffers (``on_steps``:
+    ``(N,)`` the envs on step tiles, None: none)."""
     return RewardInputs(
         command=commands,
         base_lin_vel_b=state.base_lin_vel_b,
@@ -893,6 +905,7 @@ def reward_inputs(
         collisions=state.collisions[:, 1:],
         terminated=terminated,
         dt=dt,
+        on_steps=on_steps,
     )
 
 

@@ -60,6 +60,8 @@ class RewardInputs:
     collisions: np.ndarray  # (N, C) bool, non-wheel bodies touching the ground
     terminated: np.ndarray  # (N,) bool, fell this step
     dt: float  # policy period [s]
+    on_steps: np.ndarray | None = None  # (N,) bool, the env's tile is a stair or curb tile
+    # (STEP_TERRAINS: privileged, the reward may read it); None: none is
 
 
 _c = constant
@@ -350,9 +352,18 @@ REWARD_TERMS: dict[str, RewardFn] = {
 }
 
 
+POSTURE_TERMS: tuple[str, ...] = ("lin_vel_z", "ang_vel_xy", "orientation", "base_height")
+"""The posture penalties that ``RewardConfig.step_posture_scale`` scales on step tiles: a climb
+pitches the trunk, lifts it riser by riser (0.2 m/s upwards at 0.5 m/s on 13 cm / 0.30 m
+stairs) and rocks it, and at full weight these terms charge the climbing posture itself
+(../shared/reference/stairs_learning.md section 9, item 4; peers scale them by 0.1 above 6 cm
+risers)."""
+
+
 def compute_rewards(s: RewardInputs, config: RewardConfig) -> tuple[Array, dict[str, Array]]:
     """Total reward ``(N,)`` and each weighted term ``{name: (N,)}`` (terms with weight 0 are
-    skipped). Weighted terms are scaled by the policy period when ``config.scale_by_dt``. With
+    skipped). Weighted terms are scaled by the policy period when ``config.scale_by_dt``, the
+    :data:`POSTURE_TERMS` by ``config.step_posture_scale`` on step tiles (``s.on_steps``). With
     ``config.only_positive`` the sum of every term but ``termination`` is clipped at 0 and the
     termination term added after the clip, so a fall is never erased by the clip."""
     xp = namespace(s.q)
@@ -362,6 +373,12 @@ def compute_rewards(s: RewardInputs, config: RewardConfig) -> tuple[Array, dict[
         for name, weight in config.weights.items()
         if weight != 0.0
     }
+    if config.step_posture_scale != 1.0 and s.on_steps is not None:
+        steps = xp.astype(s.on_steps, xp.float64)
+        posture = 1.0 - (1.0 - config.step_posture_scale) * steps
+        for name in POSTURE_TERMS:
+            if name in terms:
+                terms[name] = terms[name] * posture
     shaped = [value for name, value in terms.items() if name != "termination"]
     if not shaped:
         total = xp.zeros_like(s.q[:, 0])

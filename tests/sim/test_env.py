@@ -188,6 +188,28 @@ def test_terrain_curriculum_promotes_and_demotes():
         make_env(1, terrain="curriculum", curriculum={"promote_distance": -1.0})
 
 
+def test_on_steps_follows_each_environments_tile_through_resets():
+    """The reward's step-tile flag is the tile type of each environment's curriculum cell,
+    after construction and after a reset moved it to another column."""
+    from atros_wbc.sim.terrain_types import STEP_TERRAINS
+
+    env = make_env(16, terrain="curriculum-stairs-flat", seed=5, **QUIET)
+
+    def types() -> list[str]:
+        idx = env.grid.tile_types[env.terrain_level, env.terrain_col]
+        return [TERRAIN_TYPES[i] for i in idx]
+
+    assert env.on_steps.tolist() == [name in STEP_TERRAINS for name in types()]
+    assert 0 < env.on_steps.sum() < 16  # both kinds in the batch
+    column = [TERRAIN_TYPES[i] for i in env.grid.tile_types[0]]  # one type per column
+    stairs = column.index("stairs_up")
+    flat = column.index("flat")
+    env.terrain_col[:2] = (flat, stairs)
+    env._reset_envs(np.arange(2), first=True)
+    assert env.on_steps[:2].tolist() == [False, True]
+    env.close()
+
+
 def test_command_curriculum_pools_moving_episodes_before_it_widens_the_ranges():
     """The command ranges widen when the episodes that ended under a moving command tracked
     well, pooled until a quarter of the environments have ended one: an episode that stood

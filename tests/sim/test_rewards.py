@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -260,6 +262,27 @@ def test_steering_trot_pays_a_trot_under_lateral_and_turn_in_place_commands_only
     s.wheel_contact[0] = True  # rolling on all four: no steps
     s.wheel_contact[1] = (True, True, False, False)  # a bound, not a trot
     np.testing.assert_allclose(R.steering_trot(s, CFG), [0.0, 0.0])
+
+
+def test_step_posture_scale_scales_the_posture_penalties_on_step_tiles_only():
+    s = ideal()
+    for term in R.POSTURE_TERMS:  # both envs break every posture term alike
+        violate(term, s)
+        s.base_lin_vel_b[0], s.base_ang_vel_b[0] = s.base_lin_vel_b[1], s.base_ang_vel_b[1]
+        s.projected_gravity[0], s.base_height[0] = s.projected_gravity[1], s.base_height[1]
+    weights = dict.fromkeys((*R.POSTURE_TERMS, "joint_torques"), -1.0)
+    s.tau[:] = 3.0  # a term outside the posture set, the same in both envs
+    s.on_steps = np.array([False, True])  # env 1 on a stair tile
+    config = RewardConfig(weights=weights, step_posture_scale=0.1, only_positive=False)
+    _, terms = R.compute_rewards(s, config)
+    for term in R.POSTURE_TERMS:
+        assert terms[term][0] < 0.0, term
+        assert terms[term][1] == pytest.approx(0.1 * terms[term][0], rel=1e-12), term
+    assert terms["joint_torques"][1] == terms["joint_torques"][0]
+    _, unscaled = R.compute_rewards(s, replace(config, step_posture_scale=1.0))
+    assert all(unscaled[term][1] == unscaled[term][0] for term in R.POSTURE_TERMS)
+    with pytest.raises(ValueError, match="step_posture_scale"):
+        RewardConfig(step_posture_scale=1.5)
 
 
 def test_stance_slip_is_the_squared_speed_of_touching_wheels():

@@ -82,13 +82,17 @@ def test_rewards_on_tensors_equal_the_numpy_rewards(stepped_env):
     touchdown = np.random.default_rng(2).uniform(0.0, 0.4, (N, 4))
     fallen = np.arange(N) % 5 == 0
     buffers = (env.commands, env.actions, env.last_actions, env.last_last_actions, env.dq_prev)
-    args = (touchdown, fallen, env.dt)
+    on_steps = np.arange(N) % 3 == 0
+    args = (touchdown, fallen, env.dt, on_steps)
     weights = {name: env.cfg.rewards.weights.get(name) or 0.1 for name in REWARD_TERMS}
-    config = dataclasses.replace(env.cfg.rewards, weights=weights)  # every term weighted
+    # every term weighted, the posture terms scaled on the step tiles
+    config = dataclasses.replace(env.cfg.rewards, weights=weights, step_posture_scale=0.1)
     host = compute_rewards(reward_inputs(env.state, *buffers, *args), config)
     tensors = [_t(b) for b in buffers]
     device = compute_rewards(
-        reward_inputs(_tensor_state(env), *tensors, _t(touchdown), _t(fallen), env.dt),
+        reward_inputs(
+            _tensor_state(env), *tensors, _t(touchdown), _t(fallen), env.dt, _t(on_steps)
+        ),
         config,
     )
     assert len(host[1]) == len(REWARD_TERMS)  # every term compared

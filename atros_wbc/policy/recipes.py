@@ -135,24 +135,18 @@ HYBRID_COMMANDS: dict = {
     "stair_speed": (0.3, 0.8),
     "stair_heading_noise": 0.5,
     "spin_fraction": 0.15,
-}
-"""The recipe's command sampling over :class:`~atros_wbc.sim.config.CommandConfig`: on stair and
-curb tiles |vx| 0.3-0.8 m/s forwards or backwards with a heading held square to the risers +-0.5
-rad (an approach at up to 29 deg); everywhere 15 % of the moving commands turn in place (on step
-tiles too: turning on a tread or a landing), the others as drawn from the ranges, 30 % of them
-holding a random heading."""
-
-POLISH_COMMANDS: dict = {
-    **HYBRID_COMMANDS,
     "curriculum": False,
     "initial_ranges": CommandConfig().final_ranges,
 }
-"""The polish stage's commands: the recipe's, over the final ranges (vx +-2 m/s, vy +-0.8 m/s,
-yaw rate +-1.5 rad/s) from its first iteration. The command curriculum widens the ranges when
-the episodes that ended under a moving command tracked at 0.8 of the tracking reward's maximum
-over the whole episode length; on the stair grid, where a share of the episodes end early, the
-train stage held below that (0.23 m/s velocity error, episodes 16 s of 20 on average), and the
-tracking targets reach 2 m/s and 1.5 rad/s."""
+"""The recipe's command sampling over :class:`~atros_wbc.sim.config.CommandConfig`: the final
+ranges (vx +-2 m/s, vy +-0.8 m/s, yaw rate +-1.5 rad/s) from the first iteration; on stair and
+curb tiles |vx| 0.3-0.8 m/s forwards or backwards with a heading held square to the risers
++-0.5 rad (an approach at up to 29 deg); everywhere 15 % of the moving commands turn in place
+(on step tiles too: turning on a tread or a landing), the others as drawn from the ranges, 30 %
+of them holding a random heading. No command curriculum: in the recipe's first run it never
+widened the initial ranges (vx +-1.5, vy +-0.5, yaw rate +-1.0) in 5,500 iterations, since on
+the stair grid a share of the episodes end early and the pooled tracking stayed below its
+threshold, so the tracking targets' 2 m/s and 1.5 rad/s were met only by the last stage."""
 
 HYBRID_REWARDS: dict = {
     "weights": {
@@ -162,13 +156,20 @@ HYBRID_REWARDS: dict = {
         "riser_lift_trailing": 1.0,
         "wheel_spread": -20.0,
         "wheel_lateral_slip": -0.1,
-    }
+        "steering_trot": 0.5,
+    },
+    "step_posture_scale": 0.1,
 }
 """The recipe's rewards over the variant's (``docs/policy.md``): the narrow speed kernel beside the
 wide one; yaw tracking at 0.75 (HIMLoco's Go2W weight; 0.5 before) and the wheels' sideways slip
 charged at a fifth of before, since skid steering slips by design (a turn in place at 1 rad/s
 drags each wheel 0.19 m/s along its axle); every wheel's lift at a riser paid, the trailing
-pair's twice, and legs stretched apart charged (the lineage's stall posture)."""
+pair's twice, and legs stretched apart charged (the lineage's stall posture); a trot's contact
+pattern paid under lateral and turn-in-place commands (``steering_trot``: the recipe's first
+run tracked 0-1 % of a lateral command after 23 M samples, its rolling policy never found the
+steps a sideways motion needs); the posture penalties at a tenth on stair and curb tiles
+(``step_posture_scale``: a climb pitches, lifts and rocks the trunk by design; the first run's
+stair-up columns stalled at 10 cm risers from iteration 3,000 to the end of its first stage)."""
 
 HYBRID_RANDOMIZATION: dict = {
     "leg_friction_nm": (0.05, 0.4),
@@ -204,8 +205,8 @@ threads (the physics pool's cores are idle then: 0.83x the iteration, docs/bench
 HYBRID = Recipe(
     name="hybrid",
     description=(
-        "From scratch: 5,500 iterations on the stair grid, then 1,000 over the final command "
-        "ranges with a third less action noise and half the policy step (39.9 M samples)."
+        "From scratch: 5,500 iterations on the stair grid, then 1,000 more with a third less "
+        "action noise and half the policy step (39.9 M samples)."
     ),
     stages=(
         Stage("train", _TRAIN, 5500),
@@ -216,7 +217,6 @@ HYBRID = Recipe(
                 seed=1,
                 desired_kl=0.005,
                 estimator_learning_rate=1e-4,
-                command_overrides=POLISH_COMMANDS,
             ),
             1000,
             action_std=0.3,

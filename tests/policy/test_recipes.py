@@ -138,11 +138,16 @@ def test_the_hybrid_recipe_is_short_and_its_ablations_differ_in_one_thing():
     assert randomization["wheel_friction_nm"][1] >= 0.3
     assert randomization["wheel_radius_m"] == (-0.002, 0.002)
     assert {"leg_friction_nm", "leg_damping", "armature_scale"} <= set(randomization)
-    # the polish stage trains over the final command ranges (no curriculum left to widen them)
-    from atros_wbc.sim.config import CommandConfig
+    # every stage trains over the final command ranges (no curriculum left to widen them), on
+    # the same rewards: the recipe's, not a patch per stage
+    from atros_wbc.sim.config import CommandConfig, RewardConfig
 
-    polish = with_overrides(CommandConfig(), hybrid.stages[1].settings.command_overrides)
-    assert not polish.curriculum and polish.initial_ranges == CommandConfig().final_ranges
+    for stage in hybrid.stages:
+        commands = with_overrides(CommandConfig(), stage.settings.command_overrides)
+        assert not commands.curriculum and commands.initial_ranges == CommandConfig().final_ranges
+        rewards = with_overrides(RewardConfig(), stage.settings.reward_overrides)
+        assert rewards.weights["steering_trot"] > 0.0 and rewards.step_posture_scale == 0.1
+    assert len({json.dumps(s.settings.reward_overrides) for s in hybrid.stages}) == 1
     # `train.py --stage NAME` takes a recipe stage; the first starts from scratch
     first = hybrid.stages[0]
     assert train_cli.stage_start(first.name) == (first, None)

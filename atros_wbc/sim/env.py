@@ -551,6 +551,7 @@ class Go2WEnv(VecEnv):
         standing = self.rng.random(env_ids.size) < c.standing_fraction
         cmd[standing] = 0.0
         self.commands[env_ids] = cmd
+        self.heading_mode[env_ids] = False  # a stair command before held one (heading_fraction 0)
         if c.heading_fraction > 0.0:
             heading = (self.rng.random(env_ids.size) < c.heading_fraction) & ~standing
             self.heading_mode[env_ids] = heading

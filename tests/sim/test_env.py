@@ -382,6 +382,31 @@ def test_spin_commands_turn_in_place_with_no_heading():
         make_env(2, terrain="flat", commands={"spin_fraction": 1.5})
 
 
+def test_a_new_command_drops_the_heading_a_stair_command_held():
+    """With no heading commands of its own (``heading_fraction`` 0), a robot given a stair
+    command (heading held square to the risers) and then another command on another tile
+    follows that command's yaw rate, not the old heading."""
+    env = make_env(
+        8,
+        terrain="curriculum-stairs-flat",
+        seed=6,
+        commands={"stair_speed": (0.3, 0.8), "standing_fraction": 0.0},
+        **QUIET,
+    )
+    column = [TERRAIN_TYPES[i] for i in env.grid.tile_types[0]]
+    ids = np.arange(8)
+    env.terrain_col[:] = column.index("stairs_up")
+    env._resample_commands(ids)
+    assert env.heading_mode.all()  # every robot holds its flight's heading
+    env.terrain_col[:] = column.index("flat")
+    env._resample_commands(ids)
+    assert not env.heading_mode.any()
+    drawn = env.commands[:, 2].copy()
+    env._steer_headings()
+    np.testing.assert_array_equal(env.commands[:, 2], drawn)
+    env.close()
+
+
 def test_scenario_env_starts_at_the_scenario_and_follows_its_commands():
     env = make_env(2, scenario="stairs_backward", seed=0)
     scenario = make_scenario("stairs_backward")

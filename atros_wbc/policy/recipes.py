@@ -134,13 +134,16 @@ def run_recipe(recipe: Recipe, run_dir: Path, iterations_scale: float = 1.0) -> 
 HYBRID_COMMANDS: dict = {
     "stair_speed": (0.3, 0.8),
     "stair_heading_noise": 0.5,
+    "stair_forward_share": 0.7,
     "spin_fraction": 0.15,
     "curriculum": False,
     "initial_ranges": CommandConfig().final_ranges,
 }
 """The recipe's command sampling over :class:`~atros_wbc.sim.config.CommandConfig`: the final
 ranges (vx +-2 m/s, vy +-0.8 m/s, yaw rate +-1.5 rad/s) from the first iteration; on stair and
-curb tiles |vx| 0.3-0.8 m/s forwards or backwards with a heading held square to the risers
+curb tiles |vx| 0.3-0.8 m/s, 70 % of them forwards (the harder way up: the first run climbed
+13 cm flights backwards in 80-100 % of the screening episodes from iteration 2,500 on and
+forwards in 0-80 %, swinging between checkpoints), with a heading held square to the risers
 +-0.5 rad (an approach at up to 29 deg); everywhere 15 % of the moving commands turn in place
 (on step tiles too: turning on a tread or a landing), the others as drawn from the ranges, 30 %
 of them holding a random heading. No command curriculum: in the recipe's first run it never

@@ -147,9 +147,9 @@ forwards in 0-80 %, swinging between checkpoints), with a heading held square to
 +-0.5 rad (an approach at up to 29 deg); everywhere 15 % of the moving commands turn in place
 (on step tiles too: turning on a tread or a landing), the others as drawn from the ranges, 30 %
 of them holding a random heading. No command curriculum: in the recipe's first run it never
-widened the initial ranges (vx +-1.5, vy +-0.5, yaw rate +-1.0) in 5,500 iterations, since on
+widened the initial ranges (vx +-1.5, vy +-0.5, yaw rate +-1.0) in 4,300 iterations, since on
 the stair grid a share of the episodes end early and the pooled tracking stayed below its
-threshold, so the tracking targets' 2 m/s and 1.5 rad/s were met only by the last stage."""
+threshold, so only the last stage would have seen the tracking targets' 2 m/s and 1.5 rad/s."""
 
 HYBRID_REWARDS: dict = {
     "weights": {
@@ -172,7 +172,7 @@ pattern paid under lateral and turn-in-place commands (``steering_trot``: the re
 run tracked 0-1 % of a lateral command after 23 M samples, its rolling policy never found the
 steps a sideways motion needs); the posture penalties at a tenth on stair and curb tiles
 (``step_posture_scale``: a climb pitches, lifts and rocks the trunk by design; the first run's
-stair-up columns stalled at 10 cm risers from iteration 3,000 to the end of its first stage)."""
+stair-up columns stalled at 10 cm risers from iteration 3,000 to 4,300, where it was stopped)."""
 
 HYBRID_RANDOMIZATION: dict = {
     "leg_friction_nm": (0.05, 0.4),

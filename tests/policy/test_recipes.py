@@ -65,6 +65,37 @@ def test_a_killed_stage_resumes_bit_identical(tmp_path):
     assert a["iter"] == b["iter"]
 
 
+@pytest.mark.slow
+def test_the_hybrid_recipes_train_stage_resumes_bit_identical(tmp_path):
+    """The recipe's own settings (stair grid, mirrored batches and mirror loss, riser starts,
+    heading and turn-in-place commands, the drive-train randomization, two learner threads)
+    on 16 environments: six iterations straight equal four, a kill and a resume."""
+    settings = replace(RECIPES["hybrid"].stages[0].settings, num_envs=16, save_interval=2)
+    train(settings, 6, tmp_path / "whole")
+    train(settings, 4, tmp_path / "part")
+    train(settings, 6, tmp_path / "part", resume=True)
+    a, b = (torch.load(tmp_path / p / "model_5.pt", weights_only=False) for p in ("whole", "part"))
+    for part in ("actor_state_dict", "critic_state_dict", "estimator_state_dict"):
+        flat_a, flat_b = _tensors(a[part]), _tensors(b[part])
+        assert flat_a.keys() == flat_b.keys() and flat_a, part
+        assert all(torch.equal(flat_a[k], flat_b[k]) for k in flat_a), part
+    assert a["env_state"]["terrain_seed"] == b["env_state"]["terrain_seed"]
+    assert (
+        a["env_state"]["buffers"]["terrain_level"] == b["env_state"]["buffers"]["terrain_level"]
+    ).all()
+
+
+def _tensors(state, prefix: str = "") -> dict:
+    """Every tensor of a nested state dict by its dotted path."""
+    out = {}
+    for key, value in state.items():
+        if isinstance(value, dict):
+            out.update(_tensors(value, f"{prefix}{key}."))
+        elif isinstance(value, torch.Tensor):
+            out[f"{prefix}{key}"] = value
+    return out
+
+
 def test_a_folder_of_another_run_is_refused(tmp_path):
     run_dir = tmp_path / "run"
     first_dir = TINY.stage_dirs(run_dir)[0]

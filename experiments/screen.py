@@ -13,7 +13,8 @@ place and at 1.0 m/s and the weaker lateral ratio at +-0.3 m/s (randomized). Cho
 checkpoint here, then report it and its neighbours on report seeds (``compare.py``,
 ``evaluate.py --card``). ``--levels`` runs no episode: it prints the terrain curriculum's mean
 level per terrain type at each checkpoint (the stair types with their riser height), which the
-training's one mean level hides.
+training's one mean level hides; ``--rewards`` what each reward term paid around each
+checkpoint (from the run's TensorBoard events).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from atros_wbc.policy.selection import (
     TRACKING_SPEED,
     TURN_RATE,
     curriculum_levels,
+    reward_rates,
     saved_iterations,
     screen_run,
 )
@@ -72,6 +74,12 @@ def main(argv: list[str] | None = None) -> int:
         help="no episodes: the terrain curriculum's mean level per terrain type at each "
         "checkpoint (and the stair types' riser height there)",
     )
+    parser.add_argument(
+        "--rewards",
+        action="store_true",
+        help="no episodes: each reward term's rate per second of episode around each "
+        "checkpoint (the run's TensorBoard events, mean of 25 iterations)",
+    )
     args = parser.parse_args(argv)
     courses = SCREEN_COURSES
     if args.courses is not None:
@@ -108,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.levels:
         return _print_levels(args.run_dir, iterations)
+    if args.rewards:
+        return _print_rewards(args.run_dir, iterations)
     try:
         rows = screen_run(
             args.run_dir,
@@ -152,6 +162,22 @@ def _print_levels(run_dir: Path, iterations: list[int]) -> int:
             for mean, riser in (levels[t] for t in types)
         ]
         print(f"| {i} | " + " | ".join(cells) + " |")
+    return 0
+
+
+def _print_rewards(run_dir: Path, iterations: list[int]) -> int:
+    """The ``--rewards`` table: each reward term's rate per checkpoint, one row per term."""
+    try:
+        rows = reward_rates(run_dir, iterations)
+    except (OSError, ValueError) as exc:
+        print(f"error: {run_dir}: {exc}", file=sys.stderr)
+        return 2
+    terms = list(next(iter(rows.values())))
+    print(f"{run_dir}: reward per second of episode by term, mean of the 25 iterations to each\n")
+    print("| term | " + " | ".join(str(i) for i in iterations) + " |")
+    print("|---" * (len(iterations) + 1) + "|")
+    for term in terms:
+        print(f"| {term} | " + " | ".join(f"{rows[i][term]:+.4f}" for i in iterations) + " |")
     return 0
 
 

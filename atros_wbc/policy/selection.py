@@ -110,6 +110,50 @@ def curriculum_levels(checkpoint: str | Path, terrain: str) -> dict[str, tuple[f
     return out
 
 
+REWARD_TAG = "/episode_reward/"
+"""Prefix of the per-term reward scalars the environment logs (``Go2WEnv._log_episodes``)."""
+
+
+def reward_rates(
+    run_dir: str | Path, iterations: list[int], window: int = 25
+) -> dict[int, dict[str, float]]:
+    """What each reward term paid around checkpoints ``iterations`` of a run: per iteration,
+    per term, the mean over the ``window`` logged iterations up to it of the term's rate
+    [reward per second of episode] (the ``/episode_reward/<term>`` scalars of the run's
+    TensorBoard events: the weighted term summed over the episodes that ended in an iteration,
+    divided by the episode length). Every events file of the run (each resume writes one) is
+    read, in the order they were written, a later file's iteration replacing an earlier's (a
+    resume repeats the iterations after its checkpoint). No episode is run."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    files = sorted(Path(run_dir).glob("events.out.tfevents.*"), key=_events_time)
+    values: dict[str, dict[int, float]] = {}
+    for path in files:
+        events = EventAccumulator(str(path), size_guidance={"scalars": 0})  # every event
+        events.Reload()
+        for tag in events.Tags()["scalars"]:
+            if tag.startswith(REWARD_TAG):
+                logged = values.setdefault(tag[len(REWARD_TAG) :], {})
+                logged.update({e.step: e.value for e in events.Scalars(tag)})
+    if not values:
+        raise ValueError(f"{run_dir} holds no reward logs (TensorBoard events)")
+    out: dict[int, dict[str, float]] = {}
+    for it in iterations:
+        rates = {}
+        for term, logged in values.items():
+            near = [v for step, v in logged.items() if it - window < step <= it]
+            rates[term] = float(np.mean(near)) if near else math.nan
+        out[it] = rates
+    return out
+
+
+def _events_time(path: Path) -> tuple[int, str]:
+    """Sort key of a TensorBoard events file: the creation time in its name
+    (``events.out.tfevents.<unix s>.<host>...``), then the name."""
+    stamp = path.name.split(".")[3] if path.name.count(".") >= 3 else ""
+    return (int(stamp) if stamp.isdigit() else -1, path.name)
+
+
 def screen_run(
     run_dir: str | Path,
     iterations: list[int],

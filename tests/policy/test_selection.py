@@ -16,6 +16,7 @@ from atros_wbc.policy.selection import (
     TRACKING_SPEED,
     curriculum_levels,
     neighbours,
+    reward_rates,
     saved_iterations,
     screen_run,
 )
@@ -142,3 +143,43 @@ def test_curriculum_levels_split_the_mean_by_terrain_type(tiny_run, capsys, tmp_
     assert screen_cli.main([str(policy_only), "--levels"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "holds no environment state" in err[0]
+
+
+def test_reward_rates_merge_the_runs_events_files_and_average_a_window(tmp_path, capsys):
+    """Rates from a run's TensorBoard events (as training writes them): a resumed run's later
+    file replaces the iterations it repeats, each checkpoint's rate is the mean of the window
+    of iterations up to it; ``--rewards`` prints one row per term; a run without events is
+    refused in one line."""
+    import math
+
+    import torch
+    from torch.utils.tensorboard import SummaryWriter
+
+    run = tmp_path / "run"
+    for stamp, steps, value in ((100, range(0, 60), 1.0), (200, range(50, 80), 3.0)):
+        writer = SummaryWriter(str(tmp_path / str(stamp)))
+        for step in steps:
+            writer.add_scalar("/episode_reward/tracking_lin_vel", value, step)
+            writer.add_scalar("/episode_reward/energy_legs", -0.1 * value, step)
+            writer.add_scalar("Loss/value", 5.0, step)  # not a reward term
+        writer.close()
+        (written,) = (tmp_path / str(stamp)).glob("events.out.tfevents.*")
+        run.mkdir(exist_ok=True)
+        written.rename(run / f"events.out.tfevents.{stamp}.host.1.0")
+    rates = reward_rates(run, [40, 60, 79, 200], window=20)
+    assert set(rates[40]) == {"tracking_lin_vel", "energy_legs"}
+    assert rates[40]["tracking_lin_vel"] == pytest.approx(1.0)  # steps 21-40: the first file
+    assert rates[60]["tracking_lin_vel"] == pytest.approx((9 * 1.0 + 11 * 3.0) / 20)
+    assert rates[79]["energy_legs"] == pytest.approx(-0.3)  # 60-79: the resume's
+    assert math.isnan(rates[200]["tracking_lin_vel"])  # nothing logged near it
+    for i in (20, 79):
+        torch.save({"iter": i}, run / f"model_{i}.pt")
+    assert screen_cli.main([str(run), "--rewards", "--iterations", "20,79"]) == 0
+    table = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ")]
+    assert table[0] == "| term | 20 | 79 |" and len(table) == 3  # the header, two terms
+    empty = tmp_path / "no_events"
+    empty.mkdir()
+    torch.save({"iter": 5}, empty / "model_5.pt")
+    assert screen_cli.main([str(empty), "--rewards"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds no reward logs" in err[0]

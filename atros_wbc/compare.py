@@ -57,6 +57,8 @@ SUMMARY_KEYS = (
     "step_events",
     "drop_events",
     "safety_interventions",
+    "shift_s",
+    "swing_s",
 )
 
 
@@ -112,7 +114,9 @@ def episode_row(result: EpisodeResult, segments: dict, risers: int | None = None
     With the flight's ``risers`` (a course with ``approach`` and ``ascent`` segments), also
     ``ascent/riser_time_s``: the time per riser of the climb [s], from the trailing wheel
     passing the first riser to its passing the last, over the ``risers - 1`` treads between
-    (NaN when the ascent was not completed)."""
+    (NaN when the ascent was not completed). A controller with a step planner (the whole-body
+    controller's hybrid mode) adds ``shift_s`` and ``swing_s``: its time in support shifts and
+    in swings over the episode [s] (the rest it drove)."""
     metrics = summarize(result.log, segments=segments)
     row = {
         "controller": result.controller,
@@ -125,6 +129,9 @@ def episode_row(result: EpisodeResult, segments: dict, risers: int | None = None
         **segments_completed(result.log, segments, result.success),
         **metrics,
     }
+    if result.phase_time is not None:  # the step planner's time shifting and swinging [s]
+        row["shift_s"] = result.phase_time["shift"]
+        row["swing_s"] = result.phase_time["swing"]
     if risers is not None and risers > 1 and {"approach", "ascent"} <= segments.keys():
         flight = row["ascent/time_to_end_s"] - row["approach/time_to_end_s"]
         row["ascent/riser_time_s"] = flight / (risers - 1)
@@ -288,6 +295,9 @@ def format_segment_table(rows: list[dict]) -> str:
     if "ascent" in present:
         cols.append(("ascent/time_to_end_s", "landing s", "{:.1f}"))
         cols.append(("ascent/riser_time_s", "s/riser", "{:.2f}"))
+    if any(math.isfinite(r.get("shift_s", math.nan)) for r in rows):  # a step planner's
+        cols.append(("shift_s", "shift s", "{:.1f}"))
+        cols.append(("swing_s", "swing s", "{:.1f}"))
     for seg in present:
         cols.append((f"{seg}/legs_lifted_fraction", f"lift {seg[:3]}", "{:.0%}"))
     for seg in present:

@@ -96,6 +96,7 @@ class EpisodeResult:
     duration_s: float
     log: TrajectoryLog
     interventions: int = 0  # safety-filter interventions (policy + safety only)
+    phase_time: dict[str, float] | None = None  # s per step-planner phase (wbc hybrid modes)
 
 
 def run_episode(
@@ -160,6 +161,7 @@ def run_episode(
         duration_s=float(data.time),
         log=recorder.log(meta),
         interventions=interventions,
+        phase_time=dict(phases) if (phases := getattr(controller, "phase_time", None)) else None,
     )
 
 

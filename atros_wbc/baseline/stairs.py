@@ -331,6 +331,10 @@ class EdgeSwing:
         return pos, vel, acc
 
 
+PLANNER_PHASES: tuple[str, ...] = ("drive", "shift", "swing")
+"""The step planner's phases (module docstring), in :attr:`StepPlan.phase`."""
+
+
 @dataclass
 class StepPlan:
     """What the QP tracks this tick (world frame unless stated)."""
@@ -345,7 +349,7 @@ class StepPlan:
     swing_acc: np.ndarray = field(default_factory=lambda: np.zeros((NUM_LEGS, 3)))
     pitch: float = 0.0  # base pitch reference about the heading-frame y axis [rad]
     near_edge: bool = False  # an edge is within the probe (no skid steering then)
-    phase: str = "drive"  # drive, shift or swing
+    phase: str = "drive"  # one of PLANNER_PHASES
     leg: int = -1  # the wheel that shifts or swings
 
 

@@ -51,7 +51,13 @@ import proxsuite
 
 from atros_wbc.baseline.dynamics import WheeledRobotModel
 from atros_wbc.baseline.gait import CommandShaper, GaitConfig, SwingPlanner
-from atros_wbc.baseline.stairs import HeightCache, HeightQuery, StepPlanner, StepPlannerConfig
+from atros_wbc.baseline.stairs import (
+    PLANNER_PHASES,
+    HeightCache,
+    HeightQuery,
+    StepPlanner,
+    StepPlannerConfig,
+)
 from atros_wbc.baseline.tasks import (
     NF,
     NV,
@@ -346,6 +352,7 @@ class WholeBodyController:
         self.reference.height = cfg.base_height if cfg.base_height else self._nominal[0]
         self.swing = SwingPlanner(cfg.gait, self._nominal[1])
         self.planner = StepPlanner(cfg.planner)  # hybrid mode; flat ground until set_terrain
+        self.phase_time = self._no_phase_time()  # hybrid mode: s per planner phase, else None
         self.terrain: HeightQuery | None = None  # the map the controller reads (set_terrain)
         self.ground = GroundEstimate(cfg.ground, cfg.control_dt)
         self._uses_ground = False  # contact normals from the map this episode
@@ -386,9 +393,14 @@ class WholeBodyController:
             self.terrain = HeightCache(height) if cache else height
         self.planner.height = self.terrain if self.terrain is not None else StepPlanner().height
 
+    def _no_phase_time(self) -> dict[str, float] | None:
+        """Zero seconds in each step-planner phase (hybrid mode; the other modes plan none)."""
+        return dict.fromkeys(PLANNER_PHASES, 0.0) if self.mode == "hybrid" else None
+
     def reset(self, state: RobotState) -> None:
         """Start a run from ``state``: clears the command ramp, the gait clock and warm start."""
         self._t0 = state.time
+        self.phase_time = self._no_phase_time()
         self.shaper.reset()
         self._yaw_integral = 0.0
         q, v = self._pinocchio_state(state)
@@ -468,6 +480,7 @@ class WholeBodyController:
         ref, r, cfg = self.reference, self.robot, self.config
         if self.mode == "hybrid":
             self._hybrid_reference(t, command)
+            self.phase_time[self.planner.plan.phase] += self.control_dt
             return
         self.shaper.update(command, self.control_dt)
         ref.lin_vel[:] = self.shaper.lin_vel

@@ -295,6 +295,17 @@ def test_seeded_climb_of_two_risers_succeeds(climb):
     assert ctl.planner.steps == 8  # two risers, four wheels each
     stance = np.asarray(ctl.log.stance)
     assert (~stance).any(axis=0).all()  # every wheel swung
+    # the time per planner phase: every tick counted once; eight swings, each ended by its
+    # touchdown after 85 % of the swing time at the earliest
+    phases = result.phase_time
+    assert sum(phases.values()) == pytest.approx(result.duration_s, abs=2 * ctl.control_dt)
+    swing = ctl.config.planner.swing_time
+    assert 8 * 0.85 * swing - ctl.control_dt <= phases["swing"] <= 8 * swing + ctl.control_dt
+    assert phases["shift"] >= 8 * ctl.config.planner.shift_time - ctl.control_dt
+    from atros_wbc.compare import episode_row
+
+    row = episode_row(result, make_scenario("stairs", stairs=StairGeometry(steps=2)).segments)
+    assert (row["shift_s"], row["swing_s"]) == (phases["shift"], phases["swing"])
 
 
 @pytest.mark.slow

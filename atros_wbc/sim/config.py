@@ -187,6 +187,7 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     # a trot's contact pattern under lateral and turn-in-place commands: off by default, the
     # hybrid recipe turns it on (its prior for what rolling cannot do)
     "steering_trot": 0.0,
+    "steering_steps": 0.0,  # feet_air_time under the same commands: off by default
     "stance_slip": 0.0,
     "joint_limits": -5.0,
     # a wheel rammed against a riser (fires on stairs and blocks only): lift it instead

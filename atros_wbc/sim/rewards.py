@@ -200,6 +200,17 @@ def steering_trot(s: RewardInputs, c: RewardConfig) -> Array:
     return xp.astype(_trot_phase(s) & _steering_command(s, c), xp.float64)
 
 
+def steering_steps(s: RewardInputs, c: RewardConfig) -> Array:
+    """:func:`feet_air_time` under a steering command only (:func:`_steering_command`): at each
+    touchdown the swing's air time [s] up to ``air_time_target``. A single lifted wheel earns
+    it, which Gaussian exploration finds far sooner than :func:`steering_trot`'s coordinated
+    diagonal pair; once a wheel lifts, a hip swinging it sideways moves the base and the
+    tracking reward takes over."""
+    xp = namespace(s.q)
+    steps = xp.minimum(s.touchdown_air_time, c.air_time_target)
+    return xp.sum(steps, axis=1) * _steering_command(s, c)
+
+
 def stance_slip(s: RewardInputs, c: RewardConfig) -> Array:
     """Squared horizontal speed of touching wheels [m^2/s^2]: sliding, when they are braked."""
     xp = namespace(s.q)
@@ -335,6 +346,7 @@ REWARD_TERMS: dict[str, RewardFn] = {
         feet_air_time,
         trot_contact,
         steering_trot,
+        steering_steps,
         stance_slip,
         wheel_stumble,
         riser_lift,

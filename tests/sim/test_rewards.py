@@ -101,7 +101,10 @@ REWARDS = {"tracking_lin_vel", "tracking_ang_vel", "feet_air_time", "trot_contac
 FINE_TUNING = {"tracking_lin_vel_fine": 0.5}  # off by default, a reward where a stage turns it on
 ELECTRICAL = {"electrical_legs": -2e-5, "electrical_wheels": -2e-5}  # off by default, penalties
 SPREAD = {"wheel_spread": -10.0}  # off by default, a penalty where a stage turns it on
-STEERING = {"steering_trot"}  # off by default, a reward the recipe turns on; tested below
+STEERING = {
+    "steering_trot",
+    "steering_steps",
+}  # off by default, a reward the recipe turns on; tested below
 
 
 def test_weights_name_existing_terms_and_penalties_are_negative():
@@ -262,6 +265,17 @@ def test_steering_trot_pays_a_trot_under_lateral_and_turn_in_place_commands_only
     s.wheel_contact[0] = True  # rolling on all four: no steps
     s.wheel_contact[1] = (True, True, False, False)  # a bound, not a trot
     np.testing.assert_allclose(R.steering_trot(s, CFG), [0.0, 0.0])
+
+
+def test_steering_steps_pay_touchdowns_under_steering_commands_only():
+    s = ideal()
+    s.touchdown_air_time[:, 0] = CFG.air_time_target + 0.2  # a long step: capped
+    s.touchdown_air_time[:, 2] = 0.1
+    s.command[0] = (0.0, 0.4, 0.0)  # sideways
+    s.command[1] = (1.0, 0.0, 0.5)  # forwards, turning: rolling's job
+    np.testing.assert_allclose(R.steering_steps(s, CFG), [CFG.air_time_target + 0.1, 0.0])
+    s.command[1] = (0.0, 0.0, -1.0)  # a turn in place
+    np.testing.assert_allclose(R.steering_steps(s, CFG), [CFG.air_time_target + 0.1] * 2)
 
 
 def test_step_posture_scale_scales_the_posture_penalties_on_step_tiles_only():

@@ -160,6 +160,7 @@ HYBRID_REWARDS: dict = {
         "wheel_spread": -20.0,
         "wheel_lateral_slip": -0.1,
         "steering_trot": 0.5,
+        "steering_steps": 5.0,
     },
     "step_posture_scale": 0.1,
 }
@@ -170,7 +171,10 @@ drags each wheel 0.19 m/s along its axle); every wheel's lift at a riser paid, t
 pair's twice, and legs stretched apart charged (the lineage's stall posture); a trot's contact
 pattern paid under lateral and turn-in-place commands (``steering_trot``: the recipe's first
 run tracked 0-1 % of a lateral command after 23 M samples, its rolling policy never found the
-steps a sideways motion needs); the posture penalties at a tenth on stair and curb tiles
+steps a sideways motion needs) and, under the same commands, each step's air time at
+touchdown (``steering_steps`` 5: a trot at 2 Hz earns about 0.2 per second, a first 0.1 s lift
+0.01; the second run, with the trot pattern alone, earned 0.005 per second of it after 750
+iterations and tracked no lateral command); the posture penalties at a tenth on stair and curb tiles
 (``step_posture_scale``: a climb pitches, lifts and rocks the trunk by design; the first run's
 stair-up columns stalled at 10 cm risers from iteration 3,000 to 4,300, where it was stopped)."""
 

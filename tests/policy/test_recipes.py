@@ -177,7 +177,8 @@ def test_the_hybrid_recipe_is_short_and_its_ablations_differ_in_one_thing():
         commands = with_overrides(CommandConfig(), stage.settings.command_overrides)
         assert not commands.curriculum and commands.initial_ranges == CommandConfig().final_ranges
         rewards = with_overrides(RewardConfig(), stage.settings.reward_overrides)
-        assert rewards.weights["steering_trot"] > 0.0 and rewards.step_posture_scale == 0.1
+        assert rewards.weights["steering_trot"] > 0.0 and rewards.weights["steering_steps"] > 0.0
+        assert rewards.step_posture_scale == 0.1
     assert len({json.dumps(s.settings.reward_overrides) for s in hybrid.stages}) == 1
     # `train.py --stage NAME` takes a recipe stage; the first starts from scratch
     first = hybrid.stages[0]

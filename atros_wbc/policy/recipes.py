@@ -172,9 +172,10 @@ pair's twice, and legs stretched apart charged (the lineage's stall posture); a 
 pattern paid under lateral and turn-in-place commands (``steering_trot``: the recipe's first
 run tracked 0-1 % of a lateral command after 23 M samples, its rolling policy never found the
 steps a sideways motion needs) and, under the same commands, each step's air time at
-touchdown (``steering_steps`` 5: a trot at 2 Hz earns about 0.2 per second, a first 0.1 s lift
-0.01; the second run, with the trot pattern alone, earned 0.005 per second of it after 750
-iterations and tracked no lateral command); the posture penalties at a tenth on stair and curb tiles
+touchdown (``steering_steps`` 5, times the 0.02 s step and the air time: a trot at 2 Hz,
+eight touchdowns of 0.25 s a second, earns 0.2 per second, a first 0.1 s lift 0.01; the
+second run, with the trot pattern alone, earned 0.005 per second from it after 750 iterations
+and tracked no lateral command); the posture penalties at a tenth on stair and curb tiles
 (``step_posture_scale``: a climb pitches, lifts and rocks the trunk by design; the first run's
 stair-up columns stalled at 10 cm risers from iteration 3,000 to 4,300, where it was stopped)."""
 

@@ -576,8 +576,7 @@ class Go2WEnv(VecEnv):
         """Commands of the moving environments ``env_ids`` on step tiles (``STEP_TERRAINS``):
         ``|vx|`` in ``CommandConfig.stair_speed`` forwards or backwards, no ``vy``, a heading
         square to the risers (the tiles' flights run along the world axes)."""
-        types = self.grid.tile_types[self.terrain_level[env_ids], self.terrain_col[env_ids]]
-        ids = env_ids[np.isin(types, self._step_type_ids)]
+        ids = env_ids[self._step_tiles(env_ids)]
         if ids.size == 0:
             return
         c = self.cfg.commands
@@ -844,7 +843,16 @@ class Go2WEnv(VecEnv):
 
     def _find_steps(self, env_ids: np.ndarray) -> None:
         """``on_steps`` of ``env_ids`` from their tiles (after a curriculum move or a restore)."""
-        self.on_steps[env_ids] = [name in STEP_TERRAINS for name in self._terrain_types(env_ids)]
+        self.on_steps[env_ids] = self._step_tiles(env_ids)
+
+    def _step_tiles(self, env_ids: np.ndarray) -> np.ndarray:
+        """``(k,)`` whether each of ``env_ids`` stands on a step tile (``STEP_TERRAINS``): its
+        grid cell's type, the scenario's terrain type, or none on a plane."""
+        if self.scenario is not None or self.grid is None:
+            kind = self.scenario.terrain_type if self.scenario is not None else "flat"
+            return np.full(env_ids.size, kind in STEP_TERRAINS)
+        types = self.grid.tile_types[self.terrain_level[env_ids], self.terrain_col[env_ids]]
+        return np.isin(types, self._step_type_ids)
 
     def _terrain_types(self, env_ids: np.ndarray) -> list[str]:
         if self.scenario is not None:

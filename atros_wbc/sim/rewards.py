@@ -157,9 +157,14 @@ def feet_air_time(s: RewardInputs, c: RewardConfig) -> Array:
     """Steps: at each touchdown, the swing's air time [s] up to ``air_time_target``, while a
     horizontal command is given. (legged_gym pays ``t_air - target``, which charges the short
     first steps that exploration produces; a braked-wheel Go2W trained with it stood still.)"""
+    return _touchdown_air_time(s, c) * _commanded_to_move(s)
+
+
+def _touchdown_air_time(s: RewardInputs, c: RewardConfig) -> Array:
+    """``(N,)`` the air time [s] of the wheels that touched down this step, each capped at
+    ``air_time_target``, summed."""
     xp = namespace(s.q)
-    steps = xp.minimum(s.touchdown_air_time, c.air_time_target)
-    return xp.sum(steps, axis=1) * _commanded_to_move(s)
+    return xp.sum(xp.minimum(s.touchdown_air_time, c.air_time_target), axis=1)
 
 
 def trot_contact(s: RewardInputs, c: RewardConfig) -> Array:
@@ -206,9 +211,7 @@ def steering_steps(s: RewardInputs, c: RewardConfig) -> Array:
     it, which Gaussian exploration finds far sooner than :func:`steering_trot`'s coordinated
     diagonal pair; once a wheel lifts, a hip swinging it sideways moves the base and the
     tracking reward takes over."""
-    xp = namespace(s.q)
-    steps = xp.minimum(s.touchdown_air_time, c.air_time_target)
-    return xp.sum(steps, axis=1) * _steering_command(s, c)
+    return _touchdown_air_time(s, c) * _steering_command(s, c)
 
 
 def stance_slip(s: RewardInputs, c: RewardConfig) -> Array:

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from atros_wbc.cli import ArgumentParser, action_std_type, nonnegative_int, positive_int
 from atros_wbc.policy.selection import (
+    REWARD_WINDOW,
     SCREEN_COURSES,
     SCREEN_SEED,
     TRACKING_COURSES,
@@ -78,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         "--rewards",
         action="store_true",
         help="no episodes: each reward term's rate per second of episode around each "
-        "checkpoint (the run's TensorBoard events, mean of 25 iterations)",
+        f"checkpoint (the run's TensorBoard events, mean of {REWARD_WINDOW} iterations)",
     )
     args = parser.parse_args(argv)
     courses = SCREEN_COURSES
@@ -173,7 +174,10 @@ def _print_rewards(run_dir: Path, iterations: list[int]) -> int:
         print(f"error: {run_dir}: {exc}", file=sys.stderr)
         return 2
     terms = list(next(iter(rows.values())))
-    print(f"{run_dir}: reward per second of episode by term, mean of the 25 iterations to each\n")
+    print(
+        f"{run_dir}: reward per second of episode by term, mean of the {REWARD_WINDOW} "
+        "iterations to each\n"
+    )
     print("| term | " + " | ".join(str(i) for i in iterations) + " |")
     print("|---" * (len(iterations) + 1) + "|")
     for term in terms:

@@ -112,10 +112,12 @@ def curriculum_levels(checkpoint: str | Path, terrain: str) -> dict[str, tuple[f
 
 REWARD_TAG = "/episode_reward/"
 """Prefix of the per-term reward scalars the environment logs (``Go2WEnv._log_episodes``)."""
+REWARD_WINDOW = 25
+"""Logged iterations up to a checkpoint that :func:`reward_rates` averages."""
 
 
 def reward_rates(
-    run_dir: str | Path, iterations: list[int], window: int = 25
+    run_dir: str | Path, iterations: list[int], window: int = REWARD_WINDOW
 ) -> dict[int, dict[str, float]]:
     """What each reward term paid around checkpoints ``iterations`` of a run: per iteration,
     per term, the mean over the ``window`` logged iterations up to it of the term's rate

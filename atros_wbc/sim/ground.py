@@ -9,7 +9,8 @@ Each environment's MuJoCo model holds
 * a *pool* of box geoms on a second static body, posed as the world's boxes (stairs, curbs)
   that overlap a smaller square (``box_window_m``) around the robot, clipped to it, and
   re-posed when the robot moves ``box_recenter_m`` from its centre. Unused geoms are parked
-  below the window with collisions off. After a re-pose the body's bounding-volume hierarchy
+  below the window with collisions off (the body's own collision flags follow: MuJoCo's broad
+  phase reads them). After a re-pose the body's bounding-volume hierarchy
   (MuJoCo's mid-phase) is refitted, so collision pruning stays exact. Where the height-field
   window is hidden under boxes around the robot it is lowered out of reach of the robot
   (nothing to collide with), which keeps stair tiles as fast as boxes alone.
@@ -255,6 +256,11 @@ class Ground:
             model.geom_rbound[ids] = rbound[i]
             model.geom_contype[ids] = on[i]
             model.geom_conaffinity[ids] = on[i]
+            # MuJoCo's broad phase skips a body whose own flags (the OR of its geoms', which
+            # mj_setConst recomputes, e.g. in a randomization before this re-pose) are 0
+            model.body_contype[self._pool_body] = model.body_conaffinity[self._pool_body] = int(
+                on[i].any()
+            )
             model.bvh_aabb[self._bvh] = aabb[i]
             model.body_pos[body, 2] = ground_z[i]
         self.box_center[env_ids] = xy

@@ -157,13 +157,20 @@ def test_robots_stand_on_every_terrain_type_without_penetration():
     env.close()
 
 
-def test_reposed_pool_steps_like_a_compiled_model_of_the_same_boxes():
+@pytest.mark.parametrize("after_empty_window", [False, True])
+def test_reposed_pool_steps_like_a_compiled_model_of_the_same_boxes(after_empty_window):
     """The pool's geoms and refitted mid-phase tree collide exactly as MuJoCo's own compile of
-    the same boxes: 1 s of a robot dropped onto a riser, both ways."""
+    the same boxes: 1 s of a robot dropped onto a riser, both ways. Also when the pool was
+    empty (a window without boxes) at the last ``mj_setConst``, as a reset's randomization
+    runs it before the new window is posed: the broad phase then read the body's flags as 0."""
     grid, ground, model = build_world()  # its own: the fixture's windows move between tests
     col = list(grid.tile_types[0]).index(TERRAIN_TYPES.index("stairs_up"))
     cx, cy = grid.tile_origins[2, col, :2]
     start = np.array([cx + ALL_TYPES.platform_size / 2 + 0.1, cy + 0.2])
+    if after_empty_window:
+        ground.recenter(np.array([0]), FAR[None])
+        assert not (model.geom_contype[ground.geom_ids(model)[1:]] > 0).any()
+        mujoco.mj_setConst(model, mujoco.MjData(model))
     ground.recenter(np.array([0]), start[None])
     ids = ground.geom_ids(model)[1:]
     on = model.geom_contype[ids] > 0

@@ -136,6 +136,7 @@ HYBRID_COMMANDS: dict = {
     "stair_heading_noise": 0.5,
     "stair_forward_share": 0.7,
     "spin_fraction": 0.15,
+    "lateral_fraction": 0.15,
     "curriculum": False,
     "initial_ranges": CommandConfig().final_ranges,
 }
@@ -145,8 +146,11 @@ curb tiles |vx| 0.3-0.8 m/s, 70 % of them forwards (the harder way up: the first
 13 cm flights backwards in 80-100 % of the screening episodes from iteration 2,500 on and
 forwards in 0-80 %, swinging between checkpoints), with a heading held square to the risers
 +-0.5 rad (an approach at up to 29 deg); everywhere 15 % of the moving commands turn in place
-(on step tiles too: turning on a tread or a landing), the others as drawn from the ranges, 30 %
-of them holding a random heading. No command curriculum: in the recipe's first run it never
+(on step tiles too: turning on a tread or a landing) and 15 % move sideways only (vx = 0, no
+yaw rate, |vy| 0.2-0.8 m/s; not on step tiles), the others as drawn from the ranges, 30 % of
+them holding a random heading. Sideways draws of their own, since with vy drawn beside vx and
+a turn the recipe's third run tracked 0.00-0.02 of a lateral command up to iteration 1,925
+while its turns in place reached 0.69. No command curriculum: in the recipe's first run it never
 widened the initial ranges (vx +-1.5, vy +-0.5, yaw rate +-1.0) in 4,300 iterations, since on
 the stair grid a share of the episodes end early and the pooled tracking stayed below its
 threshold, so only the last stage would have seen the tracking targets' 2 m/s and 1.5 rad/s."""
@@ -155,6 +159,7 @@ HYBRID_REWARDS: dict = {
     "weights": {
         "tracking_lin_vel_fine": 0.5,
         "tracking_ang_vel": 0.75,
+        "tracking_lat_vel": 1.0,
         "riser_lift": 1.0,
         "riser_lift_trailing": 1.0,
         "wheel_spread": -20.0,
@@ -165,7 +170,9 @@ HYBRID_REWARDS: dict = {
     "step_posture_scale": 0.1,
 }
 """The recipe's rewards over the variant's (``docs/policy.md``): the narrow speed kernel beside the
-wide one; yaw tracking at 0.75 (HIMLoco's Go2W weight; 0.5 before) and the wheels' sideways slip
+wide one and the lateral speed's own kernel (``tracking_lat_vel`` 1.0: in the joint kernel a
+robot that never moves sideways keeps 37 % under a pure 0.5 m/s sideways command); yaw
+tracking at 0.75 (HIMLoco's Go2W weight; 0.5 before) and the wheels' sideways slip
 charged at a fifth of before, since skid steering slips by design (a turn in place at 1 rad/s
 drags each wheel 0.19 m/s along its axle); every wheel's lift at a riser paid, the trailing
 pair's twice, and legs stretched apart charged (the lineage's stall posture); a trot's contact

@@ -74,6 +74,12 @@ class CommandConfig:
     # training-log.md), so a yaw command with no speed to trade is what teaches it to turn.
     # 0: no such draw (every run before the field)
     spin_min_rate: float = 0.3  # rad/s
+    lateral_fraction: float = 0.0  # share of the moving commands that move sideways only:
+    # vx = 0, no yaw rate, |vy| uniform in [lateral_min_speed, the vy range's bound] with a
+    # random sign, no heading (not on step tiles with stair_speed: their commands have no vy).
+    # Drawn independently, vy rides on a forward speed and a turn: a robot whose wheels roll
+    # only along their axle direction can ignore it and lose little. 0: no such draw
+    lateral_min_speed: float = 0.2  # m/s
     curriculum: bool = True
     curriculum_step: float = 0.1  # progress gained per promotion (0 -> initial, 1 -> final)
     curriculum_threshold: float = 0.8  # tracking reward share of its maximum that promotes
@@ -86,10 +92,20 @@ class CommandConfig:
         speed = self.stair_speed
         if speed is not None and not (0.0 <= speed[0] <= speed[1] and math.isfinite(speed[1])):
             raise ValueError(f"CommandConfig.stair_speed must be 0 <= low <= high m/s, got {speed}")
-        for name in ("stair_forward_share", "spin_fraction"):
+        for name in ("stair_forward_share", "spin_fraction", "lateral_fraction"):
             share = getattr(self, name)
             if not 0.0 <= share <= 1.0:
                 raise ValueError(f"CommandConfig.{name} must be in [0, 1], got {share}")
+        if self.spin_fraction + self.lateral_fraction > 1.0:
+            raise ValueError(
+                "CommandConfig.spin_fraction + lateral_fraction must be <= 1, got "
+                f"{self.spin_fraction} + {self.lateral_fraction}"
+            )
+        if not (0.0 <= self.lateral_min_speed <= abs(self.final_ranges[1][1])):
+            raise ValueError(
+                "CommandConfig.lateral_min_speed must be in [0, the vy range's bound], got "
+                f"{self.lateral_min_speed}"
+            )
         if not (0.0 <= self.spin_min_rate <= abs(self.final_ranges[2][1])):
             raise ValueError(
                 f"CommandConfig.spin_min_rate must be in [0, the yaw range's bound], got "
@@ -169,6 +185,7 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     # HIMLoco structure (Go1 config), Go2W base height from HIMLoco-for-Go2W
     "tracking_lin_vel": 1.0,
     "tracking_lin_vel_fine": 0.0,  # off by default; stair stage I turns it on
+    "tracking_lat_vel": 0.0,  # the lateral speed's own kernel: off by default
     "tracking_ang_vel": 0.5,
     "lin_vel_z": -2.0,
     "ang_vel_xy": -0.05,

@@ -557,9 +557,13 @@ class Go2WEnv(VecEnv):
             self.heading_mode[env_ids] = heading
             self.heading_target[env_ids] = self.rng.uniform(-np.pi, np.pi, env_ids.size)
         moving = env_ids[~standing]
-        spin = np.zeros(moving.size, dtype=bool)
+        spin = sideways = np.zeros(moving.size, dtype=bool)
+        if c.spin_fraction > 0.0 or c.lateral_fraction > 0.0:
+            # one draw splits the moving commands: [0, spin) turn in place, then sideways
+            draw = self.rng.random(moving.size)
+            spin = draw < c.spin_fraction
+            sideways = ~spin & (draw < c.spin_fraction + c.lateral_fraction)
         if c.spin_fraction > 0.0:
-            spin = self.rng.random(moving.size) < c.spin_fraction
             spinning = moving[spin]
             bound = max(float(np.abs(ranges[2]).max()), c.spin_min_rate)
             rate = self.rng.uniform(c.spin_min_rate, bound, spinning.size)
@@ -567,6 +571,14 @@ class Go2WEnv(VecEnv):
             self.commands[spinning] = 0.0
             self.commands[spinning, 2] = sign * rate
             self.heading_mode[spinning] = False
+        if c.lateral_fraction > 0.0:
+            lateral = moving[sideways]
+            bound = max(float(np.abs(ranges[1]).max()), c.lateral_min_speed)
+            speed = self.rng.uniform(c.lateral_min_speed, bound, lateral.size)
+            sign = np.where(self.rng.random(lateral.size) < 0.5, -1.0, 1.0)
+            self.commands[lateral] = 0.0
+            self.commands[lateral, 1] = sign * speed
+            self.heading_mode[lateral] = False
         if c.stair_speed is not None and self.grid is not None:
             self._stair_commands(moving[~spin])
         period = round(c.resample_interval_s / self.dt)

@@ -90,6 +90,15 @@ def tracking_lin_vel_fine(s: RewardInputs, c: RewardConfig) -> Array:
     return xp.exp(-_lin_vel_error_sq(s) / c.tracking_fine_sigma)
 
 
+def tracking_lat_vel(s: RewardInputs, c: RewardConfig) -> Array:
+    """The lateral speed's own kernel (``tracking_sigma``), body frame: in the joint kernel of
+    ``tracking_lin_vel`` a sideways error shares one exponent with the forward error, so a
+    robot that rolls well and never moves sideways keeps most of it (37 % under a pure 0.5 m/s
+    sideways command, as much as at 0.5 m/s too slow forwards)."""
+    xp = namespace(s.q)
+    return xp.exp(-((s.command[:, 1] - s.base_lin_vel_b[:, 1]) ** 2) / c.tracking_sigma)
+
+
 def tracking_ang_vel(s: RewardInputs, c: RewardConfig) -> Array:
     xp = namespace(s.q)
     return xp.exp(-((s.command[:, 2] - s.base_ang_vel_b[:, 2]) ** 2) / c.tracking_sigma)
@@ -335,6 +344,7 @@ REWARD_TERMS: dict[str, RewardFn] = {
     for fn in (
         tracking_lin_vel,
         tracking_lin_vel_fine,
+        tracking_lat_vel,
         tracking_ang_vel,
         lin_vel_z,
         ang_vel_xy,

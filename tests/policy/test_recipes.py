@@ -178,6 +178,10 @@ def test_the_hybrid_recipe_is_short_and_its_ablations_differ_in_one_thing():
         assert not commands.curriculum and commands.initial_ranges == CommandConfig().final_ranges
         rewards = with_overrides(RewardConfig(), stage.settings.reward_overrides)
         assert rewards.weights["steering_trot"] > 0.0 and rewards.weights["steering_steps"] > 0.0
+        # sideways commands of their own and a lateral kernel of its own (the third run's
+        # lateral ratio stayed at 0.00-0.02 without them)
+        assert rewards.weights["tracking_lat_vel"] > 0.0
+        assert commands.lateral_fraction > 0.0 and commands.spin_fraction > 0.0
         assert rewards.step_posture_scale == 0.1
     assert len({json.dumps(s.settings.reward_overrides) for s in hybrid.stages}) == 1
     # `train.py --stage NAME` takes a recipe stage; the first starts from scratch

@@ -382,6 +382,40 @@ def test_spin_commands_turn_in_place_with_no_heading():
         make_env(2, terrain="flat", commands={"spin_fraction": 1.5})
 
 
+def test_lateral_commands_move_sideways_with_no_heading_beside_the_spins():
+    """``lateral_fraction`` of the moving commands hold vx = 0, no yaw rate and |vy| between
+    ``lateral_min_speed`` and the vy range's bound, either sign, not steered by a heading; the
+    turns in place keep their share of the same draw."""
+    env = make_env(
+        600,
+        terrain="flat",
+        seed=2,
+        commands={
+            "spin_fraction": 0.2,
+            "lateral_fraction": 0.3,
+            "heading_fraction": 0.5,
+            "standing_fraction": 0.0,
+        },
+        **QUIET,
+    )
+    c = env.commands
+    sideways = (c[:, 0] == 0.0) & (c[:, 2] == 0.0)
+    spin = (c[:, 0] == 0.0) & (c[:, 1] == 0.0)
+    assert 0.24 < sideways.mean() < 0.36 and 0.15 < spin.mean() < 0.25
+    speed = np.abs(c[sideways, 1])
+    assert speed.min() >= 0.2 and speed.max() <= abs(env._command_ranges()[1]).max()
+    assert 0.3 < (c[sideways, 1] > 0).mean() < 0.7
+    assert not env.heading_mode[sideways].any()
+    env.close()
+    for bad, match in (
+        ({"lateral_fraction": -0.1}, "lateral_fraction"),
+        ({"spin_fraction": 0.6, "lateral_fraction": 0.5}, "spin_fraction \\+ lateral_fraction"),
+        ({"lateral_min_speed": 2.0}, "lateral_min_speed"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            make_env(2, terrain="flat", commands=bad)
+
+
 def test_a_new_command_drops_the_heading_a_stair_command_held():
     """With no heading commands of its own (``heading_fraction`` 0), a robot given a stair
     command (heading held square to the risers) and then another command on another tile

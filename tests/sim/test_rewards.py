@@ -52,6 +52,8 @@ def violate(term: str, s: R.RewardInputs) -> None:
     """Make env 1 violate (or, for rewards, miss) ``term``."""
     if term in ("tracking_lin_vel", "tracking_lin_vel_fine"):
         s.base_lin_vel_b[1, 0] = 0.2
+    elif term == "tracking_lat_vel":
+        s.base_lin_vel_b[1, 1] = 0.2
     elif term == "tracking_ang_vel":
         s.base_ang_vel_b[1, 2] = -0.5
     elif term == "lin_vel_z":
@@ -98,7 +100,10 @@ def violate(term: str, s: R.RewardInputs) -> None:
 
 STEPPING = set(LEGGED_STEPPING_WEIGHTS)  # off by default; tested on their own below
 REWARDS = {"tracking_lin_vel", "tracking_ang_vel", "feet_air_time", "trot_contact", "riser_lift"}
-FINE_TUNING = {"tracking_lin_vel_fine": 0.5}  # off by default, a reward where a stage turns it on
+FINE_TUNING = {  # off by default, rewards a stage or the recipe turns on
+    "tracking_lin_vel_fine": 0.5,
+    "tracking_lat_vel": 1.0,
+}
 ELECTRICAL = {"electrical_legs": -2e-5, "electrical_wheels": -2e-5}  # off by default, penalties
 SPREAD = {"wheel_spread": -10.0}  # off by default, a penalty where a stage turns it on
 STEERING = {
@@ -152,6 +157,17 @@ def test_fine_tracking_kernel_is_steep_where_the_wide_one_is_flat():
     assert fine[1] < 1e-5 < wide[1]
     with pytest.raises(ValueError, match="tracking_fine_sigma must be > 0"):
         RewardConfig(tracking_fine_sigma=0.0)
+
+
+def test_the_lateral_kernel_charges_an_ignored_sideways_command_alone():
+    """Under a pure 0.5 m/s sideways command a robot that does not move sideways keeps 37 % of
+    the joint kernel (the forward error is 0) and of the lateral one; the lateral kernel reads
+    no forward error: 0.5 m/s too slow forwards costs it nothing."""
+    s = ideal()
+    s.command[:] = (0.0, 0.5, 0.0)
+    s.base_lin_vel_b[:, :2] = ((0.0, 0.0), (0.5, 0.5))
+    np.testing.assert_allclose(R.tracking_lin_vel(s, CFG), np.exp(-np.array([0.25, 0.25]) / 0.25))
+    np.testing.assert_allclose(R.tracking_lat_vel(s, CFG), [np.exp(-1.0), 1.0])
 
 
 def test_energy_terms_are_the_mechanical_power_of_each_group():

@@ -564,25 +564,25 @@ class Go2WEnv(VecEnv):
             spin = draw < c.spin_fraction
             sideways = ~spin & (draw < c.spin_fraction + c.lateral_fraction)
         if c.spin_fraction > 0.0:
-            spinning = moving[spin]
-            bound = max(float(np.abs(ranges[2]).max()), c.spin_min_rate)
-            rate = self.rng.uniform(c.spin_min_rate, bound, spinning.size)
-            sign = np.where(self.rng.random(spinning.size) < 0.5, -1.0, 1.0)
-            self.commands[spinning] = 0.0
-            self.commands[spinning, 2] = sign * rate
-            self.heading_mode[spinning] = False
+            self._single_axis_commands(moving[spin], 2, c.spin_min_rate, ranges[2])
         if c.lateral_fraction > 0.0:
-            lateral = moving[sideways]
-            bound = max(float(np.abs(ranges[1]).max()), c.lateral_min_speed)
-            speed = self.rng.uniform(c.lateral_min_speed, bound, lateral.size)
-            sign = np.where(self.rng.random(lateral.size) < 0.5, -1.0, 1.0)
-            self.commands[lateral] = 0.0
-            self.commands[lateral, 1] = sign * speed
-            self.heading_mode[lateral] = False
+            self._single_axis_commands(moving[sideways], 1, c.lateral_min_speed, ranges[1])
         if c.stair_speed is not None and self.grid is not None:
             self._stair_commands(moving[~spin])
         period = round(c.resample_interval_s / self.dt)
         self._command_timer[env_ids] = period
+
+    def _single_axis_commands(
+        self, env_ids: np.ndarray, axis: int, low: float, axis_range: np.ndarray
+    ) -> None:
+        """Commands of ``env_ids`` along one axis only (1: vy [m/s], 2: yaw rate [rad/s]): its
+        magnitude uniform in [``low``, the range's bound], a random sign, no heading."""
+        bound = max(float(np.abs(axis_range).max()), low)
+        value = self.rng.uniform(low, bound, env_ids.size)
+        sign = np.where(self.rng.random(env_ids.size) < 0.5, -1.0, 1.0)
+        self.commands[env_ids] = 0.0
+        self.commands[env_ids, axis] = sign * value
+        self.heading_mode[env_ids] = False
 
     def _stair_commands(self, env_ids: np.ndarray) -> None:
         """Commands of the moving environments ``env_ids`` on step tiles (``STEP_TERRAINS``):

@@ -78,7 +78,7 @@ class CommandConfig:
     # vx = 0, no yaw rate, |vy| uniform in [lateral_min_speed, the vy range's bound] with a
     # random sign, no heading (not on step tiles with stair_speed: their commands have no vy).
     # Drawn independently, vy rides on a forward speed and a turn: a robot whose wheels roll
-    # only along their axle direction can ignore it and lose little. 0: no such draw
+    # only along the body x axis can ignore it and lose little. 0: no such draw
     lateral_min_speed: float = 0.2  # m/s
     curriculum: bool = True
     curriculum_step: float = 0.1  # progress gained per promotion (0 -> initial, 1 -> final)
@@ -101,16 +101,12 @@ class CommandConfig:
                 "CommandConfig.spin_fraction + lateral_fraction must be <= 1, got "
                 f"{self.spin_fraction} + {self.lateral_fraction}"
             )
-        if not (0.0 <= self.lateral_min_speed <= abs(self.final_ranges[1][1])):
-            raise ValueError(
-                "CommandConfig.lateral_min_speed must be in [0, the vy range's bound], got "
-                f"{self.lateral_min_speed}"
-            )
-        if not (0.0 <= self.spin_min_rate <= abs(self.final_ranges[2][1])):
-            raise ValueError(
-                f"CommandConfig.spin_min_rate must be in [0, the yaw range's bound], got "
-                f"{self.spin_min_rate}"
-            )
+        for name, axis, label in (("lateral_min_speed", 1, "vy"), ("spin_min_rate", 2, "yaw")):
+            low = getattr(self, name)
+            if not (0.0 <= low <= abs(self.final_ranges[axis][1])):
+                raise ValueError(
+                    f"CommandConfig.{name} must be in [0, the {label} range's bound], got {low}"
+                )
 
 
 @dataclass(frozen=True)

@@ -136,7 +136,7 @@ HYBRID_COMMANDS: dict = {
     "stair_heading_noise": 0.5,
     "stair_forward_share": 0.7,
     "spin_fraction": 0.15,
-    "lateral_fraction": 0.15,
+    "lateral_fraction": 0.35,
     "curriculum": False,
     "initial_ranges": CommandConfig().final_ranges,
 }
@@ -146,14 +146,16 @@ curb tiles |vx| 0.3-0.8 m/s, 70 % of them forwards (the harder way up: the first
 13 cm flights backwards in 80-100 % of the screening episodes from iteration 2,500 on and
 forwards in 0-80 %, swinging between checkpoints), with a heading held square to the risers
 +-0.5 rad (an approach at up to 29 deg); everywhere 15 % of the moving commands turn in place
-(on step tiles too: turning on a tread or a landing) and 15 % move sideways only (vx = 0, no
-yaw rate, |vy| 0.2-0.8 m/s; not on step tiles), the others as drawn from the ranges, 30 % of
-them holding a random heading. Sideways draws of their own, since with vy drawn beside vx and
-a turn the recipe's third run tracked 0.00-0.02 of a lateral command up to iteration 1,925
-while its turns in place reached 0.69. No command curriculum: in the recipe's first run it never
-widened the initial ranges (vx +-1.5, vy +-0.5, yaw rate +-1.0) in 4,300 iterations, since on
-the stair grid a share of the episodes end early and the pooled tracking stayed below its
-threshold, so only the last stage would have seen the tracking targets' 2 m/s and 1.5 rad/s."""
+(on step tiles too: turning on a tread or a landing) and 35 % move sideways only (vx = 0, no
+yaw rate, |vy| 0.2-0.8 m/s; not on step tiles, where stair commands replace them), the others
+as drawn from the ranges, 30 % of them holding a random heading. Sideways draws of their
+own, since with vy drawn beside vx and a turn the recipe's third run tracked 0.00-0.02 of a
+lateral command up to iteration 1,925 while its turns in place reached 0.69; 35 % of them,
+since at 15 % (about 6 % of the environment-steps on the stair grid) the fourth run tracked
+0.00-0.02 up to 2,075 too. No command curriculum: in the recipe's first run it never widened
+the initial ranges (vx +-1.5, vy +-0.5, yaw rate +-1.0) in 4,300 iterations, since on the stair
+grid a share of the episodes end early and the pooled tracking stayed below its threshold, so
+only the last stage would have seen the tracking targets' 2 m/s and 1.5 rad/s."""
 
 HYBRID_REWARDS: dict = {
     "weights": {
@@ -166,12 +168,17 @@ HYBRID_REWARDS: dict = {
         "wheel_lateral_slip": -0.1,
         "steering_trot": 0.5,
         "steering_steps": 5.0,
+        "steering_stride": 20.0,
     },
     "step_posture_scale": 0.1,
 }
 """The recipe's rewards over the variant's (``docs/policy.md``): the narrow speed kernel beside the
-wide one and the lateral speed's own kernel (``tracking_lat_vel`` 1.0: in the joint kernel a
-robot that never moves sideways keeps 37 % under a pure 0.5 m/s sideways command); yaw
+wide one and, under sideways commands, the lateral speed's own kernel (``tracking_lat_vel``
+1.0: in the joint kernel a robot that never moves sideways keeps 37 % under a pure 0.5 m/s
+sideways command) and each step's stride to the commanded side (``steering_stride`` 20: a
+2 Hz trot's eight touchdowns a second at 0.1 m earn 0.32 per second, a quarter of what
+tracking a 0.5 m/s sideways command adds to both kernels; the recipe's third and fourth runs
+stepped in place under sideways commands, 0.01 m/s, with the air time paid alone); yaw
 tracking at 0.75 (HIMLoco's Go2W weight; 0.5 before) and the wheels' sideways slip
 charged at a fifth of before, since skid steering slips by design (a turn in place at 1 rad/s
 drags each wheel 0.19 m/s along its axle); every wheel's lift at a riser paid, the trailing

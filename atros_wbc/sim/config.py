@@ -201,6 +201,7 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     # hybrid recipe turns it on (its prior for what rolling cannot do)
     "steering_trot": 0.0,
     "steering_steps": 0.0,  # feet_air_time under the same commands: off by default
+    "steering_stride": 0.0,  # each step's stride to the side of a sideways command: off
     "stance_slip": 0.0,
     "joint_limits": -5.0,
     # a wheel rammed against a riser (fires on stairs and blocks only): lift it instead
@@ -242,6 +243,8 @@ class RewardConfig:
     steer_lateral_min: float = 0.15  # m/s, steering_trot: a sideways command at least this
     steer_spin_min_rate: float = 0.3  # rad/s, or a turn at least this fast
     steer_spin_max_speed: float = 0.3  # m/s, at a forward speed below this (a turn in place)
+    stride_max: float = 0.15  # m, steering_stride pays each step's sideways stride up to this
+    # (a trot at 2 Hz moving 0.3 m/s sideways swings each wheel 0.15 m)
     riser_min_height: float = 0.06  # m, riser_lift: lower steps are rolled over
     # (the stair policy rolled up 5 cm risers always, 8 cm in 62 %, 10 cm never)
     stumble_ratio: float = 2.0  # wheel_stumble: horizontal / vertical contact force ratio
@@ -264,6 +267,8 @@ class RewardConfig:
             raise ValueError(
                 f"RewardConfig.step_posture_scale must be in [0, 1], got {self.step_posture_scale}"
             )
+        if not (self.stride_max > 0.0 and math.isfinite(self.stride_max)):
+            raise ValueError(f"RewardConfig.stride_max must be > 0 m, got {self.stride_max!r}")
 
 
 @dataclass(frozen=True)

@@ -54,7 +54,12 @@ from atros_wbc.sim.observations import (
     term_slices,
 )
 from atros_wbc.sim.randomization import Domain, NominalModel, randomize
-from atros_wbc.sim.rewards import RewardInputs, advance_air_time, compute_rewards
+from atros_wbc.sim.rewards import (
+    RewardInputs,
+    advance_air_time,
+    advance_liftoff,
+    compute_rewards,
+)
 from atros_wbc.sim.scenarios import (
     START_OFFSET_RAD,
     Scenario,
@@ -148,6 +153,7 @@ class Go2WEnv(VecEnv):
         self.last_last_actions = zeros(n, NUM_JOINTS)
         self.dq_prev = zeros(n, NUM_JOINTS)
         self.air_time = zeros(n, NUM_LEGS)  # s each wheel has been off the ground
+        self.liftoff_xy = zeros(n, NUM_LEGS, 2)  # m, world: each wheel last on the ground
         self.spawn_xy = np.zeros((n, 2))
         self.push_velocity = np.zeros((n, 3))
         self._push_timer = np.zeros(n, dtype=np.int64)
@@ -183,6 +189,7 @@ class Go2WEnv(VecEnv):
 
         self._reset_envs(np.arange(n), first=True)
         self._read_state()
+        self._start_strides(np.arange(n))
         self._compute_observations()
 
     # =========================================================================================
@@ -223,6 +230,13 @@ class Go2WEnv(VecEnv):
             fallen = fell(st, self.cfg.termination) & ~diverged
         with section("rewards"):
             touchdown_air_time = advance_air_time(self.air_time, st.wheel_contact, self.dt)
+            touchdown_stride = advance_liftoff(
+                self.liftoff_xy,
+                st.wheel_pos[..., :2],
+                st.wheel_contact,
+                touchdown_air_time > 0.0,
+                yaw_of(st.base_quat),
+            )
             inputs = reward_inputs(
                 st,
                 self._commands,
@@ -231,6 +245,7 @@ class Go2WEnv(VecEnv):
                 self.last_last_actions,
                 self.dq_prev,
                 touchdown_air_time,
+                touchdown_stride,
                 fallen,
                 self.dt,
                 self._on_steps,
@@ -262,6 +277,7 @@ class Go2WEnv(VecEnv):
                 self._reset_envs(done_ids)
             with section("state"):
                 self._read_state()
+                self._start_strides(done_ids)
         with section("commands"):
             self._advance_timers()
         with section("observations"):
@@ -295,6 +311,7 @@ class Go2WEnv(VecEnv):
         "last_last_actions",
         "dq_prev",
         "air_time",
+        "liftoff_xy",
         "spawn_xy",
         "push_velocity",
         "_push_timer",
@@ -425,6 +442,7 @@ class Go2WEnv(VecEnv):
         self.command_progress = state["command_progress"]
         self._reset_envs(np.arange(self.num_envs), first=True)
         self._read_state()
+        self._start_strides(np.arange(self.num_envs))
         self._compute_observations()
 
     # =========================================================================================
@@ -471,6 +489,12 @@ class Go2WEnv(VecEnv):
         )
         self._base_pos = to_host(self.state.base_pos)
         self._base_quat = to_host(self.state.base_quat)
+
+    def _start_strides(self, env_ids: np.ndarray) -> None:
+        """The restarted robots' wheels count their next strides from where they stand now
+        (after the reset's state read)."""
+        ids = torch.from_numpy(env_ids).to(self._array_device) if self._on_device else env_ids
+        self.liftoff_xy[ids] = self.state.wheel_pos[ids, :, :2]
 
     def _follow_ground(self) -> None:
         """Move the ground windows after the robots; tell the batch whose models changed."""
@@ -894,6 +918,7 @@ def reward_inputs(
     last_last_actions: np.ndarray,
     dq_prev: np.ndarray,
     touchdown_air_time: np.ndarray,
+    touchdown_stride: np.ndarray,
     terminated: np.ndarray,
     dt: float,
     on_steps: np.ndarray | None = None,
@@ -923,6 +948,7 @@ def reward_inputs(
         wheel_riser=state.wheel_riser,
         wheel_spread=wheel_spread(state),
         touchdown_air_time=touchdown_air_time,
+        touchdown_stride=touchdown_stride,
         collisions=state.collisions[:, 1:],
         terminated=terminated,
         dt=dt,

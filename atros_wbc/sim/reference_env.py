@@ -14,6 +14,7 @@ import numpy as np
 
 from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.constants import NUM_JOINTS, NUM_LEGS
+from atros_wbc.robot.state import yaw_of
 from atros_wbc.robot.views import joint_vel
 from atros_wbc.sim.config import EnvConfig
 from atros_wbc.sim.env import Go2WEnv, fell, reward_inputs
@@ -28,7 +29,7 @@ from atros_wbc.sim.observations import (
     term_slices,
 )
 from atros_wbc.sim.randomization import Domain
-from atros_wbc.sim.rewards import advance_air_time, compute_rewards
+from atros_wbc.sim.rewards import advance_air_time, advance_liftoff, compute_rewards
 from atros_wbc.sim.sensors import SensorLayout
 from atros_wbc.sim.sim_state import SimState
 from atros_wbc.sim.single import SingleRobotSim
@@ -65,7 +66,9 @@ class SingleGo2WEnv:
         self.steps = 0
         self.air_time = np.zeros((1, NUM_LEGS))  # s each wheel has been off the ground
         self.history[:] = np.nan
-        return self._observe(self._state(self.data.sensordata[None, None], self.data.qvel))
+        state = self._state(self.data.sensordata[None, None], self.data.qvel)
+        self.liftoff_xy = state.wheel_pos[..., :2].copy()  # m, world: each wheel last down
+        return self._observe(state)
 
     def _state(self, substep_sensors: np.ndarray, substep_qvel: np.ndarray) -> SimState:
         d = self.data
@@ -94,6 +97,13 @@ class SingleGo2WEnv:
         state = self._state(sensors, qvel)
         terminated = fell(state, cfg.termination)
         touchdown = advance_air_time(self.air_time, state.wheel_contact, cfg.control_dt)
+        stride = advance_liftoff(
+            self.liftoff_xy,
+            state.wheel_pos[..., :2],
+            state.wheel_contact,
+            touchdown > 0.0,
+            yaw_of(state.base_quat),
+        )
         inputs = reward_inputs(
             state,
             self.command,
@@ -102,6 +112,7 @@ class SingleGo2WEnv:
             self.actions[2:3],
             dq_prev,
             touchdown,
+            stride,
             terminated,
             cfg.control_dt,
         )

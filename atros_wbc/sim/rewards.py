@@ -57,6 +57,9 @@ class RewardInputs:
     wheel_spread: np.ndarray  # (N,) m, front pair's wheel centres ahead of the rear pair's,
     # along the trunk's heading in the horizontal plane (0.39 m standing at the default pose)
     touchdown_air_time: np.ndarray  # (N, 4) s, air time of wheels that touched down this step
+    touchdown_stride: np.ndarray  # (N, 4, 2) m, horizontal displacement of the wheels that
+    # touched down this step since they left the ground, heading frame (x along the trunk's
+    # yaw, y to its left); 0 for the others (advance_liftoff)
     collisions: np.ndarray  # (N, C) bool, non-wheel bodies touching the ground
     terminated: np.ndarray  # (N,) bool, fell this step
     dt: float  # policy period [s]
@@ -91,12 +94,16 @@ def tracking_lin_vel_fine(s: RewardInputs, c: RewardConfig) -> Array:
 
 
 def tracking_lat_vel(s: RewardInputs, c: RewardConfig) -> Array:
-    """The lateral speed's own kernel (``tracking_sigma``), body frame: in the joint kernel of
-    ``tracking_lin_vel`` a sideways error shares one exponent with the forward error, so a
-    robot that rolls well and never moves sideways keeps most of it (37 % under a pure 0.5 m/s
-    sideways command, as much as at 0.5 m/s too slow forwards)."""
+    """The lateral speed's own kernel (``tracking_sigma``), body frame, under a sideways command
+    (``|vy| >= steer_lateral_min``) only: in the joint kernel of ``tracking_lin_vel`` a sideways
+    error shares one exponent with the forward error, so a robot that rolls well and never moves
+    sideways keeps most of it (37 % under a pure 0.5 m/s sideways command, as much as at 0.5 m/s
+    too slow forwards). Paid under every command, it paid about 0.7 per second for standing
+    still under the many with little ``vy`` (the recipe's fourth run), whatever the legs did."""
     xp = namespace(s.q)
-    return xp.exp(-((s.command[:, 1] - s.base_lin_vel_b[:, 1]) ** 2) / c.tracking_sigma)
+    vy = s.command[:, 1]
+    kernel = xp.exp(-((vy - s.base_lin_vel_b[:, 1]) ** 2) / c.tracking_sigma)
+    return kernel * (xp.abs(vy) >= c.steer_lateral_min)
 
 
 def tracking_ang_vel(s: RewardInputs, c: RewardConfig) -> Array:
@@ -221,6 +228,23 @@ def steering_steps(s: RewardInputs, c: RewardConfig) -> Array:
     diagonal pair; once a wheel lifts, a hip swinging it sideways moves the base and the
     tracking reward takes over."""
     return _touchdown_air_time(s, c) * _steering_command(s, c)
+
+
+def steering_stride(s: RewardInputs, c: RewardConfig) -> Array:
+    """Steps to the commanded side: at each touchdown, the wheel's stride since it left the
+    ground (``touchdown_stride``) along the side of a sideways command (heading-frame y times
+    the sign of ``vy``) [m], within +-``stride_max``, summed over the wheels, while ``|vy| >=
+    steer_lateral_min``. A Go2W moves sideways by stepping (its wheels roll along the body x
+    axis), and a step that lands to the side pays here whether or not the trunk has followed
+    yet, where the tracking kernels pay only once it does (the recipe's third and fourth runs
+    stepped in place under a sideways command and moved 0.01 m/s). A stride back is charged
+    as much, so a leg swung out and back earns nothing; a stance wheel that skids sideways
+    earns nothing either (it is not in the air)."""
+    xp = namespace(s.q)
+    vy = s.command[:, 1]
+    along = s.touchdown_stride[:, :, 1] * xp.sign(vy)[:, None]
+    stride = xp.sum(xp.clip(along, -c.stride_max, c.stride_max), axis=1)
+    return stride * (xp.abs(vy) >= c.steer_lateral_min)
 
 
 def stance_slip(s: RewardInputs, c: RewardConfig) -> Array:
@@ -360,6 +384,7 @@ REWARD_TERMS: dict[str, RewardFn] = {
         trot_contact,
         steering_trot,
         steering_steps,
+        steering_stride,
         stance_slip,
         wheel_stumble,
         riser_lift,
@@ -426,6 +451,24 @@ def advance_air_time(air_time: Array, contact: Array, dt: float) -> Array:
     touchdown = xp.where(contact & (air_time > dt), air_time, 0.0)
     air_time[contact] = 0.0
     return touchdown
+
+
+def advance_liftoff(
+    liftoff_xy: Array, wheel_xy: Array, contact: Array, touchdown: Array, yaw: Array
+) -> Array:
+    """Advance the wheels' last ground positions ``liftoff_xy`` ``(N, 4, 2)`` [m, world] in
+    place to the touching wheels' centres ``wheel_xy`` (``contact``: ``(N, 4)`` bool); returns
+    the stride of the wheels that touched down this step (``touchdown``, ``(N, 4)`` bool): their
+    horizontal displacement since they were last on the ground, in the heading frame of the
+    trunk's yaw ``yaw`` ``(N,)`` [rad] (x forwards, y to the left), 0 for the others."""
+    xp = namespace(wheel_xy)
+    d = wheel_xy - liftoff_xy
+    cos, sin = xp.cos(yaw)[:, None], xp.sin(yaw)[:, None]
+    stride = xp.stack(
+        [cos * d[..., 0] + sin * d[..., 1], cos * d[..., 1] - sin * d[..., 0]], axis=-1
+    )
+    liftoff_xy[contact] = wheel_xy[contact]
+    return xp.where(touchdown[..., None], stride, 0.0)
 
 
 def wheel_clearance(wheel_z: Array, ground_z: Array) -> Array:

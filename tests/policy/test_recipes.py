@@ -181,6 +181,8 @@ def test_the_hybrid_recipe_is_short_and_its_ablations_differ_in_one_thing():
         # sideways commands of their own and a lateral kernel of its own (the third run's
         # lateral ratio stayed at 0.00-0.02 without them)
         assert rewards.weights["tracking_lat_vel"] > 0.0
+        # and each step's sideways stride (the fourth run stepped in place without it)
+        assert rewards.weights["steering_stride"] > 0.0
         assert commands.lateral_fraction > 0.0 and commands.spin_fraction > 0.0
         assert rewards.step_posture_scale == 0.1
     assert len({json.dumps(s.settings.reward_overrides) for s in hybrid.stages}) == 1

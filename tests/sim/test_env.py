@@ -132,6 +132,23 @@ def test_nan_in_one_environment_resets_only_that_one():
     env.close()
 
 
+def test_touching_wheels_mark_where_the_next_stride_starts_and_a_reset_restarts_it():
+    """``liftoff_xy`` (steering_stride's origin) holds each touching wheel's centre, and a
+    reset restarts all four of its robot's wheels where they now stand (an episode's first
+    stride is not measured from where the last one ended)."""
+    env = make_env(4, terrain="flat", seed=2, **QUIET)
+    rng = np.random.default_rng(0)
+    for _ in range(15):
+        env.step(torch.from_numpy(rng.uniform(-1.5, 1.5, (4, 16)).astype(np.float32)))
+        touching = env.state.wheel_contact
+        np.testing.assert_array_equal(env.liftoff_xy[touching], env.state.wheel_pos[touching, :2])
+    env.sim.qvel[2, 7] = np.nan  # a fault resets robot 2
+    env.step(torch.zeros(4, 16))
+    np.testing.assert_array_equal(env.liftoff_xy[2], env.state.wheel_pos[2, :, :2])
+    assert "liftoff_xy" in env.state_dict()["buffers"]  # resumed with the rest
+    env.close()
+
+
 def test_a_nan_action_resets_its_environment_that_step_even_with_a_whole_step_of_delay():
     env = make_env(4, terrain="flat", seed=1)
     env.domain.delay[:] = env.cfg.decimation  # the new targets reach the motors next step only

@@ -42,6 +42,7 @@ def ideal() -> R.RewardInputs:
         wheel_riser=np.zeros((N, 4)),
         wheel_spread=np.full(N, 0.39),  # m, the default pose's
         touchdown_air_time=np.zeros((N, 4)),
+        touchdown_stride=np.zeros((N, 4, 2)),
         collisions=np.zeros((N, 12), dtype=bool),
         terminated=np.zeros(N, dtype=bool),
         dt=0.02,
@@ -52,8 +53,9 @@ def violate(term: str, s: R.RewardInputs) -> None:
     """Make env 1 violate (or, for rewards, miss) ``term``."""
     if term in ("tracking_lin_vel", "tracking_lin_vel_fine"):
         s.base_lin_vel_b[1, 0] = 0.2
-    elif term == "tracking_lat_vel":
-        s.base_lin_vel_b[1, 1] = 0.2
+    elif term == "tracking_lat_vel":  # paid under a sideways command only
+        s.command[:, 1] = s.base_lin_vel_b[:, 1] = 0.3
+        s.base_lin_vel_b[1, 1] = 0.1
     elif term == "tracking_ang_vel":
         s.base_ang_vel_b[1, 2] = -0.5
     elif term == "lin_vel_z":
@@ -109,6 +111,7 @@ SPREAD = {"wheel_spread": -10.0}  # off by default, a penalty where a stage turn
 STEERING = {
     "steering_trot",
     "steering_steps",
+    "steering_stride",
 }  # off by default, a reward the recipe turns on; tested below
 
 
@@ -168,6 +171,11 @@ def test_the_lateral_kernel_charges_an_ignored_sideways_command_alone():
     s.base_lin_vel_b[:, :2] = ((0.0, 0.0), (0.5, 0.5))
     np.testing.assert_allclose(R.tracking_lin_vel(s, CFG), np.exp(-np.array([0.25, 0.25]) / 0.25))
     np.testing.assert_allclose(R.tracking_lat_vel(s, CFG), [np.exp(-1.0), 1.0])
+    # below steer_lateral_min the kernel pays nothing, so standing still under a forward or
+    # standing command earns nothing from it (the joint kernel tracks the small vy there)
+    s.command[:] = (0.0, 0.9 * CFG.steer_lateral_min, 0.0)
+    s.base_lin_vel_b[:, :2] = ((0.0, 0.0), (0.0, 0.9 * CFG.steer_lateral_min))
+    np.testing.assert_allclose(R.tracking_lat_vel(s, CFG), [0.0, 0.0])
 
 
 def test_energy_terms_are_the_mechanical_power_of_each_group():
@@ -292,6 +300,49 @@ def test_steering_steps_pay_touchdowns_under_steering_commands_only():
     np.testing.assert_allclose(R.steering_steps(s, CFG), [CFG.air_time_target + 0.1, 0.0])
     s.command[1] = (0.0, 0.0, -1.0)  # a turn in place
     np.testing.assert_allclose(R.steering_steps(s, CFG), [CFG.air_time_target + 0.1] * 2)
+
+
+def test_strides_are_each_swings_displacement_in_the_heading_frame_at_touchdown():
+    """Wheel 1 of a robot heading along world +y (yaw 90 deg) lifts at (1, 2), swings 0.1 m to
+    world -x (the robot's left) and lands: its stride is (0, +0.1) in the heading frame, once;
+    a rolling wheel's travel on the ground is never a stride."""
+    liftoff = np.zeros((1, 4, 2))
+    wheels = np.tile([1.0, 2.0], (1, 4, 1))
+    contact = np.ones((1, 4), dtype=bool)
+    yaw = np.array([np.pi / 2])
+    none = np.zeros((1, 4), dtype=bool)
+    assert np.all(R.advance_liftoff(liftoff, wheels, contact, none, yaw) == 0.0)
+    np.testing.assert_allclose(liftoff, wheels)  # the touching wheels' last ground positions
+    contact[0, 1] = False
+    for _ in range(5):  # wheel 1 in the air, moving; the others roll 1 cm a step along +y
+        wheels[0, 1, 0] -= 0.02
+        wheels[0, [0, 2, 3], 1] += 0.01
+        assert np.all(R.advance_liftoff(liftoff, wheels, contact, none, yaw) == 0.0)
+    np.testing.assert_allclose(liftoff[0, 1], (1.0, 2.0))
+    contact[0, 1] = True
+    landed = np.zeros((1, 4), dtype=bool)
+    landed[0, 1] = True
+    stride = R.advance_liftoff(liftoff, wheels, contact, landed, yaw)
+    np.testing.assert_allclose(stride[0, 1], (0.0, 0.1), atol=1e-12)
+    assert np.all(stride[0, [0, 2, 3]] == 0.0)
+    np.testing.assert_allclose(liftoff[0, 1], (0.9, 2.0))  # its next stride starts here
+
+
+def test_steering_stride_pays_steps_to_the_commanded_side_and_charges_steps_back():
+    s = ideal()
+    s.command[:] = (0.0, 0.4, 0.0)  # sideways, to the left
+    s.touchdown_stride[0, 0] = (0.05, 0.08)  # a step to the left (its forward part is not paid)
+    s.touchdown_stride[0, 3] = (0.0, 0.5)  # a long one: capped
+    s.touchdown_stride[1, 2] = (0.0, -0.06)  # a step to the right: charged
+    np.testing.assert_allclose(R.steering_stride(s, CFG), [0.08 + CFG.stride_max, -0.06])
+    s.command[:, 1] = -0.4  # to the right: the same strides the other way round
+    np.testing.assert_allclose(R.steering_stride(s, CFG), [-0.08 - CFG.stride_max, 0.06])
+    s.command[:] = (1.0, 0.9 * CFG.steer_lateral_min, 0.0)  # no sideways command: nothing
+    np.testing.assert_allclose(R.steering_stride(s, CFG), [0.0, 0.0])
+    s.command[:] = (0.0, 0.0, 1.0)  # a turn in place is not a sideways command either
+    np.testing.assert_allclose(R.steering_stride(s, CFG), [0.0, 0.0])
+    with pytest.raises(ValueError, match="stride_max"):
+        RewardConfig(stride_max=0.0)
 
 
 def test_step_posture_scale_scales_the_posture_penalties_on_step_tiles_only():

@@ -17,6 +17,7 @@ import torch
 
 pytest.importorskip("array_api_compat")  # the warp extra; CI installs it
 
+from atros_wbc.robot.state import yaw_of
 from atros_wbc.sim import make_env
 from atros_wbc.sim.env import fell, reward_inputs, wheel_spread
 from atros_wbc.sim.observations import (
@@ -25,7 +26,7 @@ from atros_wbc.sim.observations import (
     policy_frame,
 )
 from atros_wbc.sim.randomization import Domain
-from atros_wbc.sim.rewards import REWARD_TERMS, compute_rewards
+from atros_wbc.sim.rewards import REWARD_TERMS, advance_liftoff, compute_rewards
 from atros_wbc.sim.scenarios import make_scenario
 from atros_wbc.sim.sim_state import SimState
 from atros_wbc.sim.terrain_grid import generate_terrain
@@ -75,15 +76,32 @@ def test_sim_state_on_tensors_equals_the_numpy_state(stepped_env):
         fell(tensor, env.cfg.termination).numpy(), fell(env.state, env.cfg.termination)
     )
     np.testing.assert_allclose(wheel_spread(tensor).numpy(), wheel_spread(env.state), atol=1e-12)
+    # the strides' bookkeeping: the same update and the same strides on both
+    rng = np.random.default_rng(3)
+    liftoff = env.state.wheel_pos[..., :2] + rng.uniform(-0.1, 0.1, (N, 4, 2))
+    landed = rng.random((N, 4)) < 0.5
+    yaw = yaw_of(env.state.base_quat)
+    host_liftoff, device_liftoff = liftoff.copy(), _t(liftoff)
+    host = advance_liftoff(
+        host_liftoff, env.state.wheel_pos[..., :2], env.state.wheel_contact, landed, yaw
+    )
+    device = advance_liftoff(
+        device_liftoff, tensor.wheel_pos[..., :2], tensor.wheel_contact, _t(landed), _t(yaw)
+    )
+    np.testing.assert_allclose(device.numpy(), host, atol=1e-12)
+    np.testing.assert_allclose(device_liftoff.numpy(), host_liftoff, atol=1e-12)
+    assert np.abs(host).max() > 0.0 and env.state.wheel_contact.any()
 
 
 def test_rewards_on_tensors_equal_the_numpy_rewards(stepped_env):
     env = stepped_env
-    touchdown = np.random.default_rng(2).uniform(0.0, 0.4, (N, 4))
+    rng = np.random.default_rng(2)
+    touchdown = rng.uniform(0.0, 0.4, (N, 4))
+    stride = rng.uniform(-0.2, 0.2, (N, 4, 2))
     fallen = np.arange(N) % 5 == 0
     buffers = (env.commands, env.actions, env.last_actions, env.last_last_actions, env.dq_prev)
     on_steps = np.arange(N) % 3 == 0
-    args = (touchdown, fallen, env.dt, on_steps)
+    args = (touchdown, stride, fallen, env.dt, on_steps)
     weights = {name: env.cfg.rewards.weights.get(name) or 0.1 for name in REWARD_TERMS}
     # every term weighted, the posture terms scaled on the step tiles
     config = dataclasses.replace(env.cfg.rewards, weights=weights, step_posture_scale=0.1)
@@ -91,7 +109,13 @@ def test_rewards_on_tensors_equal_the_numpy_rewards(stepped_env):
     tensors = [_t(b) for b in buffers]
     device = compute_rewards(
         reward_inputs(
-            _tensor_state(env), *tensors, _t(touchdown), _t(fallen), env.dt, _t(on_steps)
+            _tensor_state(env),
+            *tensors,
+            _t(touchdown),
+            _t(stride),
+            _t(fallen),
+            env.dt,
+            _t(on_steps),
         ),
         config,
     )

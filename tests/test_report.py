@@ -132,6 +132,7 @@ def test_results_name_their_stack_and_a_stale_one_is_flagged(tmp_path, capsys):
     assert "measured under another stack" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_cot_against_speed_runs_every_speed_and_renders_a_table_and_a_figure(tmp_path, monkeypatch):
     """The CoT-against-speed protocol (two speeds, one episode, two controllers here): a table
     per course and speed, a row per controller with the mean and spread of the CoT; the page

@@ -36,6 +36,7 @@ def test_yaw_response_holds_each_command_and_measures_the_steady_motion():
         yaw_response(HYBRID, duration_s=1.0, settle_s=2.0)
 
 
+@pytest.mark.slow
 def test_action_noise_probe_is_seeded_and_perturbs_only_when_asked():
     """The deadlock probe adds seeded Gaussian noise to the actions: same seed, same result;
     it perturbs the tracking (noise-free run differs); a negative std is refused."""

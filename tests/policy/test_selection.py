@@ -52,6 +52,7 @@ def test_saved_iterations_and_neighbours(tiny_run):
     assert neighbours(tiny_run, saved[-1])[1] is None
 
 
+@pytest.mark.slow
 def test_screening_scores_every_course_on_its_own_seeds(tiny_run, capsys):
     with pytest.raises(ValueError, match="screening seeds start at 1000"):
         screen_run(tiny_run, [2], episodes=1, seed=0)

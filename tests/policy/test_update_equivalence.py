@@ -400,6 +400,7 @@ def run_passively(call: str) -> None:
     assert done.returncode == 0, done.stderr[-4000:]
 
 
+@pytest.mark.slow
 def test_two_learner_threads_equal_one_to_float32_rounding(tmp_path):
     """The stair recipe's first update on 2 torch threads equals the 1-thread update within
     the module docstring's tolerances, and repeats bit for bit on 2 threads; the update ran on

@@ -420,6 +420,7 @@ def test_deploy_benchmark_sim_structure():
 
 @pytest.mark.hardware
 @pytest.mark.skipif(not HAVE_SDK, reason='needs pip install -e ".[hardware]"')
+@pytest.mark.slow
 def test_deploy_benchmark_sim_dds_measures_arrival_at_the_bridge():
     import json
     import subprocess

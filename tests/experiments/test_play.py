@@ -301,6 +301,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys, args, m
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_compare_video_records_each_controllers_first_episode(recorded, tmp_path):
     gl, _, _ = recorded
     args = ["--terrain", "flat", "--controllers", "hybrid,hybrid+safety", "--episodes", "1"]

@@ -151,11 +151,12 @@ yaw rate, |vy| 0.2-0.8 m/s; not on step tiles, where stair commands replace them
 as drawn from the ranges, 30 % of them holding a random heading. Sideways draws of their
 own, since with vy drawn beside vx and a turn the recipe's third run tracked 0.00-0.02 of a
 lateral command up to iteration 1,925 while its turns in place reached 0.69; 35 % of them,
-since at 15 % (about 6 % of the environment-steps on the stair grid) the fourth run tracked
-0.00-0.02 up to 2,075 too. No command curriculum: in the recipe's first run it never widened
-the initial ranges (vx +-1.5, vy +-0.5, yaw rate +-1.0) in 4,300 iterations, since on the stair
-grid a share of the episodes end early and the pooled tracking stayed below its threshold, so
-only the last stage would have seen the tracking targets' 2 m/s and 1.5 rad/s."""
+since at 15 % (of the moving commands on the grid's 45 % of tiles without steps) the fourth
+run tracked 0.00-0.02 up to 2,075 too. No command curriculum: in the recipe's first run it
+never widened the initial ranges (vx +-1.5, vy +-0.5, yaw rate +-1.0) in 4,300 iterations,
+since on the stair grid a share of the episodes end early and the pooled tracking stayed
+below its threshold, so only the last stage would have seen the tracking targets' 2 m/s and
+1.5 rad/s."""
 
 HYBRID_REWARDS: dict = {
     "weights": {
@@ -177,8 +178,8 @@ wide one and, under sideways commands, the lateral speed's own kernel (``trackin
 1.0: in the joint kernel a robot that never moves sideways keeps 37 % under a pure 0.5 m/s
 sideways command) and each step's stride to the commanded side (``steering_stride`` 20: a
 2 Hz trot's eight touchdowns a second at 0.1 m earn 0.32 per second, a quarter of what
-tracking a 0.5 m/s sideways command adds to both kernels; the recipe's third and fourth runs
-stepped in place under sideways commands, 0.01 m/s, with the air time paid alone); yaw
+tracking a 0.5 m/s sideways command adds to both kernels; the recipe's third and fourth runs,
+with the air time paid alone, tracked 0.00-0.02 of a sideways command); yaw
 tracking at 0.75 (HIMLoco's Go2W weight; 0.5 before) and the wheels' sideways slip
 charged at a fifth of before, since skid steering slips by design (a turn in place at 1 rad/s
 drags each wheel 0.19 m/s along its axle); every wheel's lift at a riser paid, the trailing

@@ -229,13 +229,8 @@ class Go2WEnv(VecEnv):
         with section("terminations"):
             fallen = fell(st, self.cfg.termination) & ~diverged
         with section("rewards"):
-            touchdown_air_time = advance_air_time(self.air_time, st.wheel_contact, self.dt)
-            touchdown_stride = advance_liftoff(
-                self.liftoff_xy,
-                st.wheel_pos[..., :2],
-                st.wheel_contact,
-                touchdown_air_time > 0.0,
-                yaw_of(st.base_quat),
+            touchdown_air_time, touchdown_stride = advance_touchdowns(
+                self.air_time, self.liftoff_xy, st, self.dt
             )
             inputs = reward_inputs(
                 st,
@@ -908,6 +903,25 @@ def fell(state: SimState, t: TerminationConfig) -> np.ndarray:
     trunk = state.collisions[:, 0] if t.base_contact else xp.zeros_like(low)
     spinning = xp.max(xp.abs(state.dq), axis=1) > t.max_joint_velocity
     return tilted | low | trunk | spinning
+
+
+def advance_touchdowns(
+    air_time: np.ndarray, liftoff_xy: np.ndarray, state: SimState, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Advance the wheels' air timers ``(N, 4)`` and last ground positions ``(N, 4, 2)`` in
+    place by one policy period ``dt`` [s] to ``state``; returns the reward inputs
+    ``touchdown_air_time`` and ``touchdown_stride`` of the wheels that touched down
+    (:func:`~atros_wbc.sim.rewards.advance_air_time`,
+    :func:`~atros_wbc.sim.rewards.advance_liftoff`)."""
+    air = advance_air_time(air_time, state.wheel_contact, dt)
+    stride = advance_liftoff(
+        liftoff_xy,
+        state.wheel_pos[..., :2],
+        state.wheel_contact,
+        air > 0.0,
+        yaw_of(state.base_quat),
+    )
+    return air, stride
 
 
 def reward_inputs(

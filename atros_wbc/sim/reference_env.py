@@ -14,10 +14,9 @@ import numpy as np
 
 from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.constants import NUM_JOINTS, NUM_LEGS
-from atros_wbc.robot.state import yaw_of
 from atros_wbc.robot.views import joint_vel
 from atros_wbc.sim.config import EnvConfig
-from atros_wbc.sim.env import Go2WEnv, fell, reward_inputs
+from atros_wbc.sim.env import Go2WEnv, advance_touchdowns, fell, reward_inputs
 from atros_wbc.sim.ground import Ground
 from atros_wbc.sim.observations import (
     POLICY_DIM,
@@ -29,7 +28,7 @@ from atros_wbc.sim.observations import (
     term_slices,
 )
 from atros_wbc.sim.randomization import Domain
-from atros_wbc.sim.rewards import advance_air_time, advance_liftoff, compute_rewards
+from atros_wbc.sim.rewards import compute_rewards
 from atros_wbc.sim.sensors import SensorLayout
 from atros_wbc.sim.sim_state import SimState
 from atros_wbc.sim.single import SingleRobotSim
@@ -96,13 +95,8 @@ class SingleGo2WEnv:
         self.steps += 1
         state = self._state(sensors, qvel)
         terminated = fell(state, cfg.termination)
-        touchdown = advance_air_time(self.air_time, state.wheel_contact, cfg.control_dt)
-        stride = advance_liftoff(
-            self.liftoff_xy,
-            state.wheel_pos[..., :2],
-            state.wheel_contact,
-            touchdown > 0.0,
-            yaw_of(state.base_quat),
+        touchdown, stride = advance_touchdowns(
+            self.air_time, self.liftoff_xy, state, cfg.control_dt
         )
         inputs = reward_inputs(
             state,

@@ -101,9 +101,8 @@ def tracking_lat_vel(s: RewardInputs, c: RewardConfig) -> Array:
     too slow forwards). Paid under every command, it paid about 0.7 per second for standing
     still under the many with little ``vy`` (the recipe's fourth run), whatever the legs did."""
     xp = namespace(s.q)
-    vy = s.command[:, 1]
-    kernel = xp.exp(-((vy - s.base_lin_vel_b[:, 1]) ** 2) / c.tracking_sigma)
-    return kernel * (xp.abs(vy) >= c.steer_lateral_min)
+    kernel = xp.exp(-((s.command[:, 1] - s.base_lin_vel_b[:, 1]) ** 2) / c.tracking_sigma)
+    return kernel * _sideways_command(s, c)
 
 
 def tracking_ang_vel(s: RewardInputs, c: RewardConfig) -> Array:
@@ -196,6 +195,12 @@ def _trot_phase(s: RewardInputs) -> Array:
     return (fr == rl) & (fl == rr) & (fr != fl)
 
 
+def _sideways_command(s: RewardInputs, c: RewardConfig) -> Array:
+    """``(N,)`` the command asks for a sideways speed of at least ``steer_lateral_min`` [m/s]."""
+    xp = namespace(s.q)
+    return xp.abs(s.command[:, 1]) >= c.steer_lateral_min
+
+
 def _steering_command(s: RewardInputs, c: RewardConfig) -> Array:
     """``(N,)`` the command asks for what rolling wheels cannot do: a sideways speed of at
     least ``steer_lateral_min`` [m/s], or a turn of at least ``steer_spin_min_rate`` [rad/s]
@@ -203,11 +208,10 @@ def _steering_command(s: RewardInputs, c: RewardConfig) -> Array:
     steering sits in its dead band)."""
     xp = namespace(s.q)
     cmd = s.command
-    lateral = xp.abs(cmd[:, 1]) >= c.steer_lateral_min
     spin = (xp.abs(cmd[:, 0]) < c.steer_spin_max_speed) & (
         xp.abs(cmd[:, 2]) >= c.steer_spin_min_rate
     )
-    return lateral | spin
+    return _sideways_command(s, c) | spin
 
 
 def steering_trot(s: RewardInputs, c: RewardConfig) -> Array:
@@ -236,15 +240,14 @@ def steering_stride(s: RewardInputs, c: RewardConfig) -> Array:
     the sign of ``vy``) [m], within +-``stride_max``, summed over the wheels, while ``|vy| >=
     steer_lateral_min``. A Go2W moves sideways by stepping (its wheels roll along the body x
     axis), and a step that lands to the side pays here whether or not the trunk has followed
-    yet, where the tracking kernels pay only once it does (the recipe's third and fourth runs
-    stepped in place under a sideways command and moved 0.01 m/s). A stride back is charged
+    yet, where the tracking kernels pay only once it does (the recipe's third and fourth runs,
+    paid for steps under sideways commands, tracked 0.00-0.02 of them). A stride back is charged
     as much, so a leg swung out and back earns nothing; a stance wheel that skids sideways
     earns nothing either (it is not in the air)."""
     xp = namespace(s.q)
-    vy = s.command[:, 1]
-    along = s.touchdown_stride[:, :, 1] * xp.sign(vy)[:, None]
+    along = s.touchdown_stride[:, :, 1] * xp.sign(s.command[:, 1])[:, None]
     stride = xp.sum(xp.clip(along, -c.stride_max, c.stride_max), axis=1)
-    return stride * (xp.abs(vy) >= c.steer_lateral_min)
+    return stride * _sideways_command(s, c)
 
 
 def stance_slip(s: RewardInputs, c: RewardConfig) -> Array:

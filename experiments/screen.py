@@ -1,7 +1,7 @@
 """Screen a training run's checkpoints on the box stair courses, on screening seeds only.
 
     python experiments/screen.py RUN_DIR [--iterations 100,150 | --every 50] [--episodes 40]
-        [--seed 1000] [--nominal]
+        [--seed 1000] [--nominal] [--out screen.json]
 
 Exports each checkpoint, runs ``stairs`` (ascent), ``stairs_backward`` (ascent) and
 ``stairs_down`` (descent) in the batched environment with the training randomization (or
@@ -14,12 +14,16 @@ checkpoint here, then report it and its neighbours on report seeds (``compare.py
 ``evaluate.py --card``). ``--levels`` runs no episode: it prints the terrain curriculum's mean
 level per terrain type at each checkpoint (the stair types with their riser height), which the
 training's one mean level hides; ``--rewards`` what each reward term paid around each
-checkpoint (from the run's TensorBoard events).
+checkpoint (from the run's TensorBoard events). ``--out FILE`` writes the rows to a JSON file as
+each checkpoint finishes; the same command again continues a screen that was stopped (the
+checkpoints already in the file are read, not run again), and a file that holds a screen of
+other settings, or no screen, is refused.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -81,6 +85,13 @@ def main(argv: list[str] | None = None) -> int:
         help="no episodes: each reward term's rate per second of episode around each "
         f"checkpoint (the run's TensorBoard events, mean of {REWARD_WINDOW} iterations)",
     )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="JSON file of the rows, written as each checkpoint finishes; the same command "
+        "again continues the screen (checkpoints in the file are not run again)",
+    )
     args = parser.parse_args(argv)
     courses = SCREEN_COURSES
     if args.courses is not None:
@@ -119,19 +130,40 @@ def main(argv: list[str] | None = None) -> int:
         return _print_levels(args.run_dir, iterations)
     if args.rewards:
         return _print_rewards(args.run_dir, iterations)
-    try:
-        rows = screen_run(
-            args.run_dir,
-            iterations,
-            args.episodes,
-            args.seed,
-            randomized=not args.nominal,
-            courses=courses,
-            action_noise=args.action_noise,
-        )
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    screen = {
+        "run_dir": str(args.run_dir.resolve()),
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "randomized": not args.nominal,
+        "courses": [course for course, _ in courses],
+        "action_noise": args.action_noise,
+    }
+    done: dict[int, dict] = {}
+    if args.out is not None and args.out.exists():
+        try:
+            done = _read_screen(args.out, screen)
+        except ValueError as exc:
+            print(f"error: --out {args.out}: {exc}; use another --out", file=sys.stderr)
+            return 2
+    rows = []
+    for iteration in iterations:
+        if iteration not in done:
+            try:
+                (done[iteration],) = screen_run(
+                    args.run_dir,
+                    [iteration],
+                    args.episodes,
+                    args.seed,
+                    randomized=not args.nominal,
+                    courses=courses,
+                    action_noise=args.action_noise,
+                )
+            except ValueError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 2
+            if args.out is not None:
+                _write_screen(args.out, screen, done)
+        rows.append(done[iteration])
     keys = [k for k in rows[0] if k != "iteration"]
     condition = "nominal" if args.nominal else "randomized"
     if args.action_noise:
@@ -143,6 +175,31 @@ def main(argv: list[str] | None = None) -> int:
         cells = [_cell(k, row[k]) for k in keys]
         print(f"| {row['iteration']} | " + " | ".join(cells) + " |")
     return 0
+
+
+def _read_screen(path: Path, screen: dict) -> dict[int, dict]:
+    """The rows of the screen file ``path`` by iteration; ValueError unless it holds a screen
+    with exactly the settings ``screen`` (run folder, episodes, seed, randomization, courses,
+    action noise)."""
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"not a screen file ({exc})") from None
+    if not isinstance(saved, dict) or "rows" not in saved or "screen" not in saved:
+        raise ValueError("not a screen file (no 'screen' and 'rows')")
+    if saved["screen"] != screen:
+        differ = sorted(k for k in screen if saved["screen"].get(k) != screen[k])
+        raise ValueError(f"holds a screen of other settings ({', '.join(differ) or 'keys'})")
+    return {int(row["iteration"]): row for row in saved["rows"]}
+
+
+def _write_screen(path: Path, screen: dict, rows: dict[int, dict]) -> None:
+    """Write the screen file atomically (a temporary file beside it, then renamed)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    record = {"screen": screen, "rows": [rows[i] for i in sorted(rows)]}
+    tmp.write_text(json.dumps(record, indent=1) + "\n")
+    os.replace(tmp, path)
 
 
 def _print_levels(run_dir: Path, iterations: list[int]) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -119,6 +120,46 @@ def test_steering_screen_scores_the_weakest_turn_and_lateral_response(tiny_run, 
                             "--courses", "steer"]) == 0  # fmt: skip
     out = capsys.readouterr().out
     assert "| iteration | steer yaw ratio | steer lateral ratio | steer falls |" in out
+
+
+def test_a_screen_written_to_a_file_continues_where_it_stopped(
+    tiny_run, capsys, tmp_path, monkeypatch
+):
+    """``--out``: the rows in a JSON file as each checkpoint finishes; the same command again
+    runs only the checkpoints not in it and prints the same cells; a file of other settings,
+    or no screen, is refused with exit code 2 and left as it was."""
+    calls = []
+
+    def counted(run_dir, iterations, *args, **kwargs):
+        calls.append(list(iterations))
+        return screen_run(run_dir, iterations, *args, **kwargs)
+
+    monkeypatch.setattr(screen_cli, "screen_run", counted)
+    out = tmp_path / "screens" / "flat.json"
+    base = [str(tiny_run), "--episodes", "1", "--courses", "flat", "--out", str(out)]
+    assert screen_cli.main([*base, "--iterations", "2"]) == 0
+    first = capsys.readouterr().out
+    saved = json.loads(out.read_text())
+    assert calls == [[2]] and [r["iteration"] for r in saved["rows"]] == [2]
+    assert saved["screen"]["courses"] == ["flat"] and saved["screen"]["episodes"] == 1
+    last = saved_iterations(tiny_run)[-1]
+    assert screen_cli.main([*base, "--iterations", f"2,{last}"]) == 0
+    second = capsys.readouterr().out
+    assert calls == [[2], [last]]  # checkpoint 2 read from the file, not run again
+    assert [r["iteration"] for r in json.loads(out.read_text())["rows"]] == [2, last]
+    row_2 = next(line for line in first.splitlines() if line.startswith("| 2 |"))
+    assert row_2 in second.splitlines()
+    # another episode count: refused, the file unchanged
+    before = out.read_text()
+    other = [str(tiny_run), "--episodes", "2", "--courses", "flat", "--out", str(out)]
+    assert screen_cli.main([*other, "--iterations", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "holds a screen of other settings (episodes)" in err and out.read_text() == before
+    not_screen = tmp_path / "notes.json"
+    not_screen.write_text('{"mine": 1}')
+    assert screen_cli.main([*base[:-1], str(not_screen), "--iterations", "2"]) == 2
+    assert "not a screen file" in capsys.readouterr().err
+    assert not_screen.read_text() == '{"mine": 1}' and calls == [[2], [last]]
 
 
 def test_curriculum_levels_split_the_mean_by_terrain_type(tiny_run, capsys, tmp_path):

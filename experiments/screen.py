@@ -9,7 +9,9 @@ nominal) on seeds from 1000 (``atros_wbc.policy.selection``: report seeds lie be
 prints a Markdown table. ``--courses stairs,flat,yaw`` adds flat-ground tracking at 1.5 m/s
 (nominal model; its speed error in m/s) and the turning response to +-1 rad/s at 1.0 m/s (the
 weaker direction's yaw rate in rad/s); ``steer`` the weakest yaw ratio of +-1 rad/s turns in
-place and at 1.0 m/s and the weaker lateral ratio at +-0.3 m/s (randomized). Choose a
+place and at 1.0 m/s and the weaker lateral ratio at +-0.3 m/s (randomized); ``roll`` the
+largest share of time with a wheel off the ground driving straight at 0.5, 1.0 and 1.5 m/s and
+the electrical cost of transport at 1.0 m/s (randomized; a hybrid should roll there). Choose a
 checkpoint here, then report it and its neighbours on report seeds (``compare.py``,
 ``evaluate.py --card``). ``--levels`` runs no episode: it prints the terrain curriculum's mean
 level per terrain type at each checkpoint (the stair types with their riser height), which the
@@ -71,7 +73,9 @@ def main(argv: list[str] | None = None) -> int:
         + ", ".join(course for course, _ in SCREEN_COURSES)
         + f"; default all; flat: speed error at {TRACKING_SPEED} m/s, nominal; yaw: the "
         + f"weaker turning response to +-{TURN_RATE} rad/s at 1.0 m/s; steer: the weakest "
-        + "yaw ratio of turns in place and at 1 m/s and the weaker lateral ratio at 0.3 m/s)",
+        + "yaw ratio of turns in place and at 1 m/s and the weaker lateral ratio at 0.3 m/s; "
+        + "roll: the largest share of time with a wheel lifted driving straight at 0.5-1.5 m/s "
+        + "and the electrical CoT at 1 m/s)",
     )
     parser.add_argument(
         "--levels",
@@ -248,7 +252,7 @@ def _cell(key: str, value: float) -> str:
         return f"{value:.3f} m/s"
     if key.endswith("response"):
         return f"{value:.2f} rad/s"
-    if key.endswith("ratio"):
+    if key.endswith(("ratio", "cot elec")):
         return f"{value:.2f}"
     return f"{value:.0%}"
 

@@ -57,18 +57,29 @@ STEERING_COMMANDS: tuple[tuple[float, float, float], ...] = (
 in place and a turn at 1 m/s both ways, and a lateral command both ways
 (:func:`~atros_wbc.policy.tracking.command_tracking` on flat ground, randomized)."""
 
+ROLLING_COMMANDS: tuple[tuple[float, float, float], ...] = (
+    (0.5, 0.0, 0.0),
+    (1.0, 0.0, 0.0),
+    (1.5, 0.0, 0.0),
+)
+"""Held straight commands ``(vx [m/s], vy [m/s], wz [rad/s])`` of the screened rolling gait: where
+a hybrid should roll, how often a wheel is off the ground and what driving costs
+(:func:`~atros_wbc.policy.tracking.command_tracking` on flat ground, randomized)."""
+
 TRACKING_COURSES: tuple[tuple[str, str], ...] = (
     ("flat", "tracking"),
     ("yaw", "turning"),
     ("steer", "steering"),
+    ("roll", "rolling"),
 )
 """Screened on request (``courses=``): flat ground at :data:`TRACKING_SPEED` on the nominal
 model, as the flat targets are reported, scored on its speed error [m/s]; and the held-command
 yaw response (:func:`~atros_wbc.policy.evaluate.yaw_response`, randomized, ``episodes`` per
 direction at +-:data:`TURN_RATE`), scored on the weaker direction's measured yaw rate in the
-commanded sense [rad/s] (negative: it turns the wrong way); and the steering response
+commanded sense [rad/s] (negative: it turns the wrong way); the steering response
 (:data:`STEERING_COMMANDS`), scored on the weakest yaw ratio (measured / commanded yaw rate) and
-the weaker lateral ratio."""
+the weaker lateral ratio; and the rolling gait (:data:`ROLLING_COMMANDS`), scored on the largest
+share of time with a wheel off the ground and the electrical cost of transport at 1 m/s."""
 
 
 def saved_iterations(run_dir: str | Path) -> list[int]:
@@ -170,7 +181,8 @@ def screen_run(
     time: on ``stairs``, up and down) and the falls; for a course of
     :data:`TRACKING_COURSES`, its speed error [m/s] (``"<course> speed error"``) or turning
     response [rad/s] (``"<course> response"``) or steering ratios (``"<course> yaw ratio"``,
-    ``"<course> lateral ratio"``) instead.
+    ``"<course> lateral ratio"``) or the rolling gait (``"<course> lifted share"``,
+    ``"<course> cot elec"``) instead.
     Ten episodes are too few to choose on: a checkpoint that climbs forwards in 31 of 40
     screening episodes read 10 of 10 on the first ten. ``action_noise``: see
     :func:`evaluate_policy` (a probe, not a selection condition)."""
@@ -204,6 +216,21 @@ def screen_run(
                     row[f"{course} lateral ratio"] = min(lateral)
                     row[f"{course} falls"] = sum(r["falls"] for r in table) / (
                         per_command * len(table)
+                    )
+                    continue
+                if segment == "rolling":
+                    table = command_tracking(
+                        tmp,
+                        randomized=randomized,
+                        episodes=max(4, episodes // 5),
+                        seed=seed,
+                        commands=ROLLING_COMMANDS,
+                    )
+                    row[f"{course} lifted share"] = max(r["lifted_share"] for r in table)
+                    at_1 = next(r for r in table if r["command_vx"] == 1.0)
+                    row[f"{course} cot elec"] = at_1["cot_elec"]
+                    row[f"{course} falls"] = sum(r["falls"] for r in table) / (
+                        max(4, episodes // 5) * len(table)
                     )
                     continue
                 if segment == "tracking":  # flat targets are reported on the nominal model

@@ -202,6 +202,7 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     "steering_trot": 0.0,
     "steering_steps": 0.0,  # feet_air_time under the same commands: off by default
     "steering_stride": 0.0,  # each step's stride to the side of a sideways command: off
+    "needless_lift": 0.0,  # wheels lifted under a straight command off step tiles: off
     "stance_slip": 0.0,
     "joint_limits": -5.0,
     # a wheel rammed against a riser (fires on stairs and blocks only): lift it instead

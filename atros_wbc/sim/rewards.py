@@ -250,6 +250,28 @@ def steering_stride(s: RewardInputs, c: RewardConfig) -> Array:
     return stride * _sideways_command(s, c)
 
 
+def needless_lift(s: RewardInputs, c: RewardConfig) -> Array:
+    """Wheels in the air where rolling does the job: the count of wheels off the ground under a
+    straight command (a sideways speed below ``steer_lateral_min`` [m/s] and a yaw rate below
+    ``steer_spin_min_rate`` [rad/s]; standing still included), off step tiles (``s.on_steps``:
+    stairs and curbs are climbed with lifted wheels by design). The steering terms pay for
+    steps where the wheels cannot make the motion; this charges the steps where they can. A
+    policy that has learnt to step sideways keeps stepping on the straight too (the recipe's
+    fifth run, ``screen.py --courses roll``: a wheel off the ground in up to 7 % of the time
+    driving straight at iterations 1,000-1,500, 51-85 % at 2,000-2,500 once it stepped
+    sideways, the electrical cost of transport at 1 m/s 0.15 then 0.34), which the energy
+    terms, charging a few hundredths per second for it, do not undo."""
+    xp = namespace(s.q)
+    cmd = s.command
+    straight = (xp.abs(cmd[:, 1]) < c.steer_lateral_min) & (
+        xp.abs(cmd[:, 2]) < c.steer_spin_min_rate
+    )
+    if s.on_steps is not None:
+        straight = straight & ~s.on_steps
+    lifted = xp.sum(xp.astype(~s.wheel_contact, xp.float64), axis=1)
+    return lifted * straight
+
+
 def stance_slip(s: RewardInputs, c: RewardConfig) -> Array:
     """Squared horizontal speed of touching wheels [m^2/s^2]: sliding, when they are braked."""
     xp = namespace(s.q)
@@ -388,6 +410,7 @@ REWARD_TERMS: dict[str, RewardFn] = {
         steering_trot,
         steering_steps,
         steering_stride,
+        needless_lift,
         stance_slip,
         wheel_stumble,
         riser_lift,

@@ -122,6 +122,28 @@ def test_steering_screen_scores_the_weakest_turn_and_lateral_response(tiny_run, 
     assert "| iteration | steer yaw ratio | steer lateral ratio | steer falls |" in out
 
 
+def test_rolling_screen_scores_the_largest_lifted_share_and_the_cot_at_1_mps(tiny_run, capsys):
+    """``roll``: straight commands at 0.5-1.5 m/s, the largest share of time with a wheel off
+    the ground and the electrical cost of transport at 1 m/s, from the tracking protocol."""
+    from atros_wbc.policy.selection import ROLLING_COMMANDS
+    from atros_wbc.policy.tracking import command_tracking
+
+    rows = screen_run(tiny_run, [2], episodes=4, seed=SCREEN_SEED, courses=(("roll", "rolling"),))
+    table = command_tracking(
+        export_dir(tiny_run, 2), randomized=True, episodes=4, seed=SCREEN_SEED,
+        commands=ROLLING_COMMANDS,
+    )  # fmt: skip
+    assert all(vy == 0.0 and wz == 0.0 for _, vy, wz in ROLLING_COMMANDS)
+    assert rows[0]["roll lifted share"] == pytest.approx(max(r["lifted_share"] for r in table))
+    at_1 = next(r for r in table if r["command_vx"] == 1.0)
+    assert rows[0]["roll cot elec"] == pytest.approx(at_1["cot_elec"], nan_ok=True)
+    assert screen_cli.main([str(tiny_run), "--iterations", "2", "--episodes", "4",
+                            "--courses", "roll"]) == 0  # fmt: skip
+    assert (
+        "| iteration | roll lifted share | roll cot elec | roll falls |" in capsys.readouterr().out
+    )
+
+
 def test_a_screen_written_to_a_file_continues_where_it_stopped(
     tiny_run, capsys, tmp_path, monkeypatch
 ):

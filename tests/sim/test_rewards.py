@@ -94,6 +94,9 @@ def violate(term: str, s: R.RewardInputs) -> None:
         s.elec_power[1, C.WHEEL_IDS] = 4.0
     elif term == "wheel_spread":
         s.wheel_spread[1] = 0.64  # the top-riser stalls' stretched legs
+    elif term == "needless_lift":  # a wheel in the air driving straight on flat ground
+        s.command[1, 2] = 0.0
+        s.wheel_contact[1, 0] = False
     elif term == "termination":
         s.terminated[1] = True
     else:
@@ -108,6 +111,7 @@ FINE_TUNING = {  # off by default, rewards a stage or the recipe turns on
 }
 ELECTRICAL = {"electrical_legs": -2e-5, "electrical_wheels": -2e-5}  # off by default, penalties
 SPREAD = {"wheel_spread": -10.0}  # off by default, a penalty where a stage turns it on
+LIFT = {"needless_lift": -0.5}  # off by default, a penalty a recipe may turn on
 STEERING = {
     "steering_trot",
     "steering_steps",
@@ -123,7 +127,12 @@ def test_weights_name_existing_terms_and_penalties_are_negative():
     assert all(weight > 0 for weight in FINE_TUNING.values())
     assert all(
         DEFAULT_REWARD_WEIGHTS[name] == 0.0
-        for name in STEPPING | STEERING | set(FINE_TUNING) | set(ELECTRICAL) | set(SPREAD)
+        for name in STEPPING
+        | STEERING
+        | set(FINE_TUNING)
+        | set(ELECTRICAL)
+        | set(SPREAD)
+        | set(LIFT)
     )
 
 
@@ -143,7 +152,7 @@ def test_term_sign_on_constructed_case(term):
         assert values[0] == pytest.approx(0.0, abs=1e-12)
         assert values[1] > 0.0
     weighted = (
-        DEFAULT_REWARD_WEIGHTS[term] or {**FINE_TUNING, **ELECTRICAL, **SPREAD}[term]
+        DEFAULT_REWARD_WEIGHTS[term] or {**FINE_TUNING, **ELECTRICAL, **SPREAD, **LIFT}[term]
     ) * values
     assert weighted[1] < weighted[0]  # violating is always worse
 
@@ -326,6 +335,24 @@ def test_strides_are_each_swings_displacement_in_the_heading_frame_at_touchdown(
     np.testing.assert_allclose(stride[0, 1], (0.0, 0.1), atol=1e-12)
     assert np.all(stride[0, [0, 2, 3]] == 0.0)
     np.testing.assert_allclose(liftoff[0, 1], (0.9, 2.0))  # its next stride starts here
+
+
+def test_needless_lift_counts_lifted_wheels_under_straight_commands_off_step_tiles():
+    """Env 0 drives straight with two wheels in the air, env 1 stands with one: 2 and 1. A
+    sideways command or a turn (where stepping is the steering terms' job) or a step tile (where
+    climbing lifts wheels) charges nothing."""
+    s = ideal()
+    s.command[:] = ((1.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    s.wheel_contact[0, [0, 3]] = False
+    s.wheel_contact[1, 2] = False
+    np.testing.assert_allclose(R.needless_lift(s, CFG), [2.0, 1.0])
+    s.command[0, 1] = CFG.steer_lateral_min  # sideways
+    s.command[1, 2] = -CFG.steer_spin_min_rate  # a turn in place
+    np.testing.assert_allclose(R.needless_lift(s, CFG), [0.0, 0.0])
+    s.command[:] = ((1.0, 0.9 * CFG.steer_lateral_min, 0.9 * CFG.steer_spin_min_rate),) * 2
+    np.testing.assert_allclose(R.needless_lift(s, CFG), [2.0, 1.0])
+    s.on_steps = np.array([True, False])
+    np.testing.assert_allclose(R.needless_lift(s, CFG), [0.0, 1.0])
 
 
 def test_steering_stride_pays_steps_to_the_commanded_side_and_charges_steps_back():

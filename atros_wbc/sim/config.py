@@ -80,6 +80,11 @@ class CommandConfig:
     # Drawn independently, vy rides on a forward speed and a turn: a robot whose wheels roll
     # only along the body x axis can ignore it and lose little. 0: no such draw
     lateral_min_speed: float = 0.2  # m/s
+    drive_fraction: float = 0.0  # share of the moving commands that drive with no sideways part:
+    # vy = 0, vx and the yaw rate as drawn (a heading too), a joystick's usual command and the
+    # tracking targets' grid. With vy drawn over +-0.8 m/s, 81 % of the other draws carry a
+    # sideways part of 0.15 m/s or more (a steering command to the stepping terms). 0: no such
+    # draw
     curriculum: bool = True
     curriculum_step: float = 0.1  # progress gained per promotion (0 -> initial, 1 -> final)
     curriculum_threshold: float = 0.8  # tracking reward share of its maximum that promotes
@@ -92,14 +97,14 @@ class CommandConfig:
         speed = self.stair_speed
         if speed is not None and not (0.0 <= speed[0] <= speed[1] and math.isfinite(speed[1])):
             raise ValueError(f"CommandConfig.stair_speed must be 0 <= low <= high m/s, got {speed}")
-        for name in ("stair_forward_share", "spin_fraction", "lateral_fraction"):
+        for name in ("stair_forward_share", "spin_fraction", "lateral_fraction", "drive_fraction"):
             share = getattr(self, name)
             if not 0.0 <= share <= 1.0:
                 raise ValueError(f"CommandConfig.{name} must be in [0, 1], got {share}")
-        if self.spin_fraction + self.lateral_fraction > 1.0:
+        if self.spin_fraction + self.lateral_fraction + self.drive_fraction > 1.0:
             raise ValueError(
-                "CommandConfig.spin_fraction + lateral_fraction must be <= 1, got "
-                f"{self.spin_fraction} + {self.lateral_fraction}"
+                "CommandConfig.spin_fraction + lateral_fraction + drive_fraction must be <= 1, "
+                f"got {self.spin_fraction} + {self.lateral_fraction} + {self.drive_fraction}"
             )
         for name, axis, label in (("lateral_min_speed", 1, "vy"), ("spin_min_rate", 2, "yaw")):
             low = getattr(self, name)
@@ -183,6 +188,7 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     "tracking_lin_vel_fine": 0.0,  # off by default; stair stage I turns it on
     "tracking_lat_vel": 0.0,  # the lateral speed's own kernel: off by default
     "tracking_ang_vel": 0.5,
+    "tracking_ang_vel_fine": 0.0,  # the yaw rate's narrow kernel: off by default
     "lin_vel_z": -2.0,
     "ang_vel_xy": -0.05,
     "orientation": -0.2,
@@ -236,7 +242,7 @@ class RewardConfig:
 
     weights: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_REWARD_WEIGHTS))
     tracking_sigma: float = 0.25  # (m/s)^2 and (rad/s)^2
-    tracking_fine_sigma: float = 0.05  # (m/s)^2, tracking_lin_vel_fine's kernel
+    tracking_fine_sigma: float = 0.05  # (m/s)^2 and (rad/s)^2, the fine kernels
     base_height_target: float = 0.40  # m above the terrain
     foot_clearance_target: float = 0.08  # m, wheel bottom above the terrain while swinging
     air_time_target: float = 0.25  # s, feet_air_time pays each swing's air time up to this

@@ -577,11 +577,16 @@ class Go2WEnv(VecEnv):
             self.heading_target[env_ids] = self.rng.uniform(-np.pi, np.pi, env_ids.size)
         moving = env_ids[~standing]
         spin = sideways = np.zeros(moving.size, dtype=bool)
-        if c.spin_fraction > 0.0 or c.lateral_fraction > 0.0:
-            # one draw splits the moving commands: [0, spin) turn in place, then sideways
+        if c.spin_fraction > 0.0 or c.lateral_fraction > 0.0 or c.drive_fraction > 0.0:
+            # one draw splits the moving commands: [0, spin) turn in place, then sideways, then
+            # driving with no sideways part
             draw = self.rng.random(moving.size)
             spin = draw < c.spin_fraction
             sideways = ~spin & (draw < c.spin_fraction + c.lateral_fraction)
+            if c.drive_fraction > 0.0:
+                drive = ~spin & ~sideways
+                drive &= draw < c.spin_fraction + c.lateral_fraction + c.drive_fraction
+                self.commands[moving[drive], 1] = 0.0
         if c.spin_fraction > 0.0:
             self._single_axis_commands(moving[spin], 2, c.spin_min_rate, ranges[2])
         if c.lateral_fraction > 0.0:

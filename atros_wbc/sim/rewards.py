@@ -110,6 +110,16 @@ def tracking_ang_vel(s: RewardInputs, c: RewardConfig) -> Array:
     return xp.exp(-((s.command[:, 2] - s.base_ang_vel_b[:, 2]) ** 2) / c.tracking_sigma)
 
 
+def tracking_ang_vel_fine(s: RewardInputs, c: RewardConfig) -> Array:
+    """``tracking_ang_vel`` with the narrower ``tracking_fine_sigma`` [(rad/s)^2]: the yaw kernel
+    as steep near zero error as ``tracking_lin_vel_fine`` is for the speed. With the fine speed
+    kernel alone a turn while driving (skid steering, which drags the wheels sideways and slows
+    the trunk a little) costs more in the speed kernels than it earns in the wide yaw kernel
+    (0.3 rad/s short of a 0.5 rad/s turn costs that kernel 30 %)."""
+    xp = namespace(s.q)
+    return xp.exp(-((s.command[:, 2] - s.base_ang_vel_b[:, 2]) ** 2) / c.tracking_fine_sigma)
+
+
 def lin_vel_z(s: RewardInputs, c: RewardConfig) -> Array:
     return s.base_lin_vel_b[:, 2] ** 2
 
@@ -256,11 +266,14 @@ def needless_lift(s: RewardInputs, c: RewardConfig) -> Array:
     ``steer_spin_min_rate`` [rad/s]; standing still included), off step tiles (``s.on_steps``:
     stairs and curbs are climbed with lifted wheels by design). The steering terms pay for
     steps where the wheels cannot make the motion; this charges the steps where they can. A
-    policy that has learnt to step sideways keeps stepping on the straight too (the recipe's
+    turn is left free, in place or while driving: on the square wheelbase a skid-steered turn
+    drags every wheel sideways, and a lifted wheel takes its friction out of the yaw moment
+    (``docs/training-log.md``, "Why turning is hard"). A policy that has learnt to step
+    sideways or to lift wheels in its turns carries the steps onto the straight (the recipe's
     fifth run, ``screen.py --courses roll``: a wheel off the ground in up to 7 % of the time
     driving straight at iterations 1,000-1,500, 51-85 % at 2,000-2,500 once it stepped
-    sideways, the electrical cost of transport at 1 m/s 0.15 then 0.34), which the energy
-    terms, charging a few hundredths per second for it, do not undo."""
+    sideways, the electrical cost of transport at 1 m/s 0.15 then 0.34; 5-8 % and 0.19 again
+    at 2,900-3,000), where the energy terms charge a few hundredths per second for it."""
     xp = namespace(s.q)
     cmd = s.command
     straight = (xp.abs(cmd[:, 1]) < c.steer_lateral_min) & (
@@ -395,6 +408,7 @@ REWARD_TERMS: dict[str, RewardFn] = {
         tracking_lin_vel_fine,
         tracking_lat_vel,
         tracking_ang_vel,
+        tracking_ang_vel_fine,
         lin_vel_z,
         ang_vel_xy,
         orientation,

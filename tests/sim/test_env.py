@@ -399,6 +399,31 @@ def test_spin_commands_turn_in_place_with_no_heading():
         make_env(2, terrain="flat", commands={"spin_fraction": 1.5})
 
 
+def test_drive_commands_have_no_sideways_part_and_keep_their_speed_turn_and_heading():
+    """``drive_fraction`` of the moving commands: vy = 0, vx and the yaw rate as drawn (some
+    steered by a heading), beside the spins and the sideways commands of the same draw; with
+    the share 0 the draw and every command are as before."""
+    shares = {"spin_fraction": 0.2, "lateral_fraction": 0.3, "heading_fraction": 0.5,
+              "standing_fraction": 0.0}  # fmt: skip
+    env = make_env(600, terrain="flat", seed=2, commands={**shares, "drive_fraction": 0.3}, **QUIET)
+    c = env.commands
+    spin = (c[:, 0] == 0.0) & (c[:, 1] == 0.0)
+    sideways = (c[:, 0] == 0.0) & (c[:, 2] == 0.0)
+    drive = (c[:, 1] == 0.0) & ~spin
+    assert 0.24 < drive.mean() < 0.36 and 0.24 < sideways.mean() < 0.36
+    assert 0.15 < spin.mean() < 0.25
+    assert np.abs(c[drive, 0]).max() > 1.2 and np.abs(c[drive, 2]).max() > 0.8
+    assert 0.3 < env.heading_mode[drive].mean() < 0.7
+    rest = ~spin & ~sideways & ~drive
+    assert (np.abs(c[rest, 1]) > 0.0).all()  # the others as drawn, a sideways part included
+    env.close()
+    before = make_env(600, terrain="flat", seed=2, commands=shares, **QUIET)
+    off = make_env(600, terrain="flat", seed=2, commands={**shares, "drive_fraction": 0.0}, **QUIET)
+    np.testing.assert_array_equal(before.commands, off.commands)
+    before.close()
+    off.close()
+
+
 def test_lateral_commands_move_sideways_with_no_heading_beside_the_spins():
     """``lateral_fraction`` of the moving commands hold vx = 0, no yaw rate and |vy| between
     ``lateral_min_speed`` and the vy range's bound, either sign, not steered by a heading; the
@@ -427,6 +452,7 @@ def test_lateral_commands_move_sideways_with_no_heading_beside_the_spins():
     for bad, match in (
         ({"lateral_fraction": -0.1}, "lateral_fraction"),
         ({"spin_fraction": 0.6, "lateral_fraction": 0.5}, "spin_fraction \\+ lateral_fraction"),
+        ({"lateral_fraction": 0.6, "drive_fraction": 0.5}, "\\+ drive_fraction must be <= 1"),
         ({"lateral_min_speed": 2.0}, "lateral_min_speed"),
     ):
         with pytest.raises(ValueError, match=match):

@@ -56,7 +56,7 @@ def violate(term: str, s: R.RewardInputs) -> None:
     elif term == "tracking_lat_vel":  # paid under a sideways command only
         s.command[:, 1] = s.base_lin_vel_b[:, 1] = 0.3
         s.base_lin_vel_b[1, 1] = 0.1
-    elif term == "tracking_ang_vel":
+    elif term in ("tracking_ang_vel", "tracking_ang_vel_fine"):
         s.base_ang_vel_b[1, 2] = -0.5
     elif term == "lin_vel_z":
         s.base_lin_vel_b[1, 2] = 0.3
@@ -108,6 +108,7 @@ REWARDS = {"tracking_lin_vel", "tracking_ang_vel", "feet_air_time", "trot_contac
 FINE_TUNING = {  # off by default, rewards a stage or the recipe turns on
     "tracking_lin_vel_fine": 0.5,
     "tracking_lat_vel": 1.0,
+    "tracking_ang_vel_fine": 0.5,
 }
 ELECTRICAL = {"electrical_legs": -2e-5, "electrical_wheels": -2e-5}  # off by default, penalties
 SPREAD = {"wheel_spread": -10.0}  # off by default, a penalty where a stage turns it on
@@ -155,6 +156,18 @@ def test_term_sign_on_constructed_case(term):
         DEFAULT_REWARD_WEIGHTS[term] or {**FINE_TUNING, **ELECTRICAL, **SPREAD, **LIFT}[term]
     ) * values
     assert weighted[1] < weighted[0]  # violating is always worse
+
+
+def test_fine_yaw_kernel_pays_a_turn_while_driving_as_steeply_as_the_speed_kernel():
+    """A 0.5 rad/s turn made at 0.2 rad/s (0.3 short) keeps 70 % of the wide yaw kernel and
+    17 % of the fine one; at 0.05 rad/s short the fine kernel keeps 95 %."""
+    s = ideal()
+    s.command[:, 2] = 0.5
+    s.base_ang_vel_b[:, 2] = (0.2, 0.45)
+    np.testing.assert_allclose(R.tracking_ang_vel(s, CFG), np.exp(-np.array([0.09, 0.0025]) / 0.25))
+    fine = R.tracking_ang_vel_fine(s, CFG)
+    np.testing.assert_allclose(fine, np.exp(-np.array([0.09, 0.0025]) / 0.05))
+    assert fine[0] < 0.17 and fine[1] > 0.95
 
 
 def test_fine_tracking_kernel_is_steep_where_the_wide_one_is_flat():
@@ -339,8 +352,9 @@ def test_strides_are_each_swings_displacement_in_the_heading_frame_at_touchdown(
 
 def test_needless_lift_counts_lifted_wheels_under_straight_commands_off_step_tiles():
     """Env 0 drives straight with two wheels in the air, env 1 stands with one: 2 and 1. A
-    sideways command or a turn (where stepping is the steering terms' job) or a step tile (where
-    climbing lifts wheels) charges nothing."""
+    sideways command, a turn in place or while driving (stepping is the steering terms' job, and
+    a lifted wheel helps a skid-steered turn) or a step tile (where climbing lifts wheels)
+    charges nothing."""
     s = ideal()
     s.command[:] = ((1.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     s.wheel_contact[0, [0, 3]] = False
@@ -348,6 +362,8 @@ def test_needless_lift_counts_lifted_wheels_under_straight_commands_off_step_til
     np.testing.assert_allclose(R.needless_lift(s, CFG), [2.0, 1.0])
     s.command[0, 1] = CFG.steer_lateral_min  # sideways
     s.command[1, 2] = -CFG.steer_spin_min_rate  # a turn in place
+    np.testing.assert_allclose(R.needless_lift(s, CFG), [0.0, 0.0])
+    s.command[:] = ((1.0, 0.0, CFG.steer_spin_min_rate), (0.5, 0.0, -1.0))  # turns while driving
     np.testing.assert_allclose(R.needless_lift(s, CFG), [0.0, 0.0])
     s.command[:] = ((1.0, 0.9 * CFG.steer_lateral_min, 0.9 * CFG.steer_spin_min_rate),) * 2
     np.testing.assert_allclose(R.needless_lift(s, CFG), [2.0, 1.0])

@@ -201,37 +201,24 @@ def screen_run(
                     row[f"{course} response"] = min(-right["yaw_rate"], left["yaw_rate"])
                     row[f"{course} falls"] = (right["falls"] + left["falls"]) / (2 * episodes)
                     continue
-                if segment == "steering":
+                if segment in ("steering", "rolling"):
+                    commands = STEERING_COMMANDS if segment == "steering" else ROLLING_COMMANDS
                     per_command = max(4, episodes // 5)
                     table = command_tracking(
-                        tmp,
-                        randomized=randomized,
-                        episodes=per_command,
-                        seed=seed,
-                        commands=STEERING_COMMANDS,
-                    )
-                    yaw = [r["ratio_wz"] for r in table if r["command_wz"] != 0.0]
-                    lateral = [r["ratio_vy"] for r in table if r["command_vy"] != 0.0]
-                    row[f"{course} yaw ratio"] = min(yaw)
-                    row[f"{course} lateral ratio"] = min(lateral)
-                    row[f"{course} falls"] = sum(r["falls"] for r in table) / (
-                        per_command * len(table)
-                    )
-                    continue
-                if segment == "rolling":
-                    table = command_tracking(
-                        tmp,
-                        randomized=randomized,
-                        episodes=max(4, episodes // 5),
-                        seed=seed,
-                        commands=ROLLING_COMMANDS,
-                    )
-                    row[f"{course} lifted share"] = max(r["lifted_share"] for r in table)
-                    at_1 = next(r for r in table if r["command_vx"] == 1.0)
-                    row[f"{course} cot elec"] = at_1["cot_elec"]
-                    row[f"{course} falls"] = sum(r["falls"] for r in table) / (
-                        max(4, episodes // 5) * len(table)
-                    )
+                        tmp, randomized=randomized, episodes=per_command, seed=seed,
+                        commands=commands,
+                    )  # fmt: skip
+                    if segment == "steering":
+                        yaw = [r["ratio_wz"] for r in table if r["command_wz"] != 0.0]
+                        lateral = [r["ratio_vy"] for r in table if r["command_vy"] != 0.0]
+                        row[f"{course} yaw ratio"] = min(yaw)
+                        row[f"{course} lateral ratio"] = min(lateral)
+                    else:
+                        row[f"{course} lifted share"] = max(r["lifted_share"] for r in table)
+                        at_1 = next(r for r in table if r["command_vx"] == 1.0)
+                        row[f"{course} cot elec"] = at_1["cot_elec"]
+                    falls = sum(r["falls"] for r in table)
+                    row[f"{course} falls"] = falls / (per_command * len(table))
                     continue
                 if segment == "tracking":  # flat targets are reported on the nominal model
                     conditions = {"speed": TRACKING_SPEED, "perturbation": {"enabled": False}}

@@ -130,6 +130,9 @@ def main(argv: list[str] | None = None) -> int:
     if missing or not iterations:
         print(f"error: no checkpoint for iterations {missing} in {args.run_dir}", file=sys.stderr)
         return 2
+    if args.out is not None and (args.levels or args.rewards):
+        print("error: --out writes a screen's episodes, not --levels or --rewards", file=sys.stderr)
+        return 2
     if args.levels:
         return _print_levels(args.run_dir, iterations)
     if args.rewards:

@@ -182,6 +182,8 @@ def test_a_screen_written_to_a_file_continues_where_it_stopped(
     assert screen_cli.main([*base[:-1], str(not_screen), "--iterations", "2"]) == 2
     assert "not a screen file" in capsys.readouterr().err
     assert not_screen.read_text() == '{"mine": 1}' and calls == [[2], [last]]
+    assert screen_cli.main([str(tiny_run), "--levels", "--out", str(out)]) == 2
+    assert "--out writes a screen's episodes" in capsys.readouterr().err
 
 
 def test_curriculum_levels_split_the_mean_by_terrain_type(tiny_run, capsys, tmp_path):

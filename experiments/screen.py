@@ -11,7 +11,9 @@ prints a Markdown table. ``--courses stairs,flat,yaw`` adds flat-ground tracking
 weaker direction's yaw rate in rad/s); ``steer`` the weakest yaw ratio of +-1 rad/s turns in
 place and at 1.0 m/s and the weaker lateral ratio at +-0.3 m/s (randomized); ``roll`` the
 largest share of time with a wheel off the ground driving straight at 0.5, 1.0 and 1.5 m/s and
-the electrical cost of transport at 1.0 m/s (randomized; a hybrid should roll there). Choose a
+the electrical cost of transport at 1.0 m/s (randomized; a hybrid should roll there);
+``targets`` the smallest and largest yaw ratio over the steering targets' turns (0.5-1.5 rad/s
+both ways at 0, 0.5, 1.0 and 1.5 m/s) and lateral ratio (0.3 and 0.5 m/s both ways). Choose a
 checkpoint here, then report it and its neighbours on report seeds (``compare.py``,
 ``evaluate.py --card``). ``--levels`` runs no episode: it prints the terrain curriculum's mean
 level per terrain type at each checkpoint (the stair types with their riser height), which the
@@ -75,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
         + f"weaker turning response to +-{TURN_RATE} rad/s at 1.0 m/s; steer: the weakest "
         + "yaw ratio of turns in place and at 1 m/s and the weaker lateral ratio at 0.3 m/s; "
         + "roll: the largest share of time with a wheel lifted driving straight at 0.5-1.5 m/s "
-        + "and the electrical CoT at 1 m/s)",
+        + "and the electrical CoT at 1 m/s; targets: the smallest and largest yaw ratio of "
+        + "0.5-1.5 rad/s turns at 0-1.5 m/s and lateral ratio at 0.3 and 0.5 m/s)",
     )
     parser.add_argument(
         "--levels",
@@ -255,7 +258,7 @@ def _cell(key: str, value: float) -> str:
         return f"{value:.3f} m/s"
     if key.endswith("response"):
         return f"{value:.2f} rad/s"
-    if key.endswith(("ratio", "cot elec")):
+    if key.endswith(("ratio", "ratio min", "ratio max", "cot elec")):
         return f"{value:.2f}"
     return f"{value:.0%}"
 

@@ -66,11 +66,22 @@ ROLLING_COMMANDS: tuple[tuple[float, float, float], ...] = (
 a hybrid should roll, how often a wheel is off the ground and what driving costs
 (:func:`~atros_wbc.policy.tracking.command_tracking` on flat ground, randomized)."""
 
+TARGET_COMMANDS: tuple[tuple[float, float, float], ...] = tuple(
+    (vx, 0.0, sign * wz)
+    for vx in (0.0, 0.5, 1.0, 1.5)
+    for wz in (0.5, 1.0, 1.5)
+    for sign in (1, -1)
+) + tuple((0.0, sign * vy, 0.0) for vy in (0.3, 0.5) for sign in (1, -1))
+"""Held commands ``(vx [m/s], vy [m/s], wz [rad/s])`` of the steering targets (issue 37): every
+yaw rate of 0.5-1.5 rad/s both ways at 0, 0.5, 1.0 and 1.5 m/s, and 0.3 and 0.5 m/s sideways
+both ways (:func:`~atros_wbc.policy.tracking.command_tracking` on flat ground, randomized)."""
+
 TRACKING_COURSES: tuple[tuple[str, str], ...] = (
     ("flat", "tracking"),
     ("yaw", "turning"),
     ("steer", "steering"),
     ("roll", "rolling"),
+    ("targets", "steering targets"),
 )
 """Screened on request (``courses=``): flat ground at :data:`TRACKING_SPEED` on the nominal
 model, as the flat targets are reported, scored on its speed error [m/s]; and the held-command
@@ -78,8 +89,18 @@ yaw response (:func:`~atros_wbc.policy.evaluate.yaw_response`, randomized, ``epi
 direction at +-:data:`TURN_RATE`), scored on the weaker direction's measured yaw rate in the
 commanded sense [rad/s] (negative: it turns the wrong way); the steering response
 (:data:`STEERING_COMMANDS`), scored on the weakest yaw ratio (measured / commanded yaw rate) and
-the weaker lateral ratio; and the rolling gait (:data:`ROLLING_COMMANDS`), scored on the largest
-share of time with a wheel off the ground and the electrical cost of transport at 1 m/s."""
+the weaker lateral ratio; the rolling gait (:data:`ROLLING_COMMANDS`), scored on the largest
+share of time with a wheel off the ground and the electrical cost of transport at 1 m/s; and the
+steering targets (:data:`TARGET_COMMANDS`), scored on the smallest and the largest yaw ratio and
+lateral ratio (the targets are bands: 0.8-1.2 and 0.7-1.3)."""
+
+
+HELD_COMMANDS: dict[str, tuple[tuple[float, float, float], ...]] = {
+    "steering": STEERING_COMMANDS,
+    "rolling": ROLLING_COMMANDS,
+    "steering targets": TARGET_COMMANDS,
+}
+"""The screened segments of held commands (:func:`command_tracking`) and their commands."""
 
 
 def saved_iterations(run_dir: str | Path) -> list[int]:
@@ -201,18 +222,23 @@ def screen_run(
                     row[f"{course} response"] = min(-right["yaw_rate"], left["yaw_rate"])
                     row[f"{course} falls"] = (right["falls"] + left["falls"]) / (2 * episodes)
                     continue
-                if segment in ("steering", "rolling"):
-                    commands = STEERING_COMMANDS if segment == "steering" else ROLLING_COMMANDS
+                if segment in HELD_COMMANDS:
+                    commands = HELD_COMMANDS[segment]
                     per_command = max(4, episodes // 5)
                     table = command_tracking(
                         tmp, randomized=randomized, episodes=per_command, seed=seed,
                         commands=commands,
                     )  # fmt: skip
+                    yaw = [r["ratio_wz"] for r in table if r["command_wz"] != 0.0]
+                    lateral = [r["ratio_vy"] for r in table if r["command_vy"] != 0.0]
                     if segment == "steering":
-                        yaw = [r["ratio_wz"] for r in table if r["command_wz"] != 0.0]
-                        lateral = [r["ratio_vy"] for r in table if r["command_vy"] != 0.0]
                         row[f"{course} yaw ratio"] = min(yaw)
                         row[f"{course} lateral ratio"] = min(lateral)
+                    elif segment == "steering targets":
+                        row[f"{course} yaw ratio min"] = min(yaw)
+                        row[f"{course} yaw ratio max"] = max(yaw)
+                        row[f"{course} lateral ratio min"] = min(lateral)
+                        row[f"{course} lateral ratio max"] = max(lateral)
                     else:
                         row[f"{course} lifted share"] = max(r["lifted_share"] for r in table)
                         at_1 = next(r for r in table if r["command_vx"] == 1.0)

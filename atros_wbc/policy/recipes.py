@@ -176,39 +176,37 @@ HYBRID_REWARDS: dict = {
         "steering_trot": 0.5,
         "steering_steps": 5.0,
         "steering_stride": 20.0,
-        "needless_lift": -0.5,
         "tracking_ang_vel_fine": 0.5,
     },
     "step_posture_scale": 0.1,
 }
 """The recipe's rewards over the variant's (``docs/policy.md``): the narrow speed kernel beside the
-wide one, and the yaw rate's narrow kernel beside its wide one (``tracking_ang_vel_fine`` 0.5:
-with the narrow speed kernel alone a turn while driving, which skid steering slows a little,
-costs more in the speed kernels than it earns in the wide yaw kernel); each wheel in the air
-where rolling does the job charged (``needless_lift`` -0.5 per wheel, under straight commands
-(no sideways part, no turn) off step tiles: the fifth run, once it stepped sideways, kept a
-wheel off the ground in 51-85 % of the time driving straight and its electrical cost of
-transport at 1 m/s rose from 0.15 to 0.34, ``screen.py --courses roll``, before it rolled again
-from about 2,900; more turns while driving, where lifted wheels help, would carry more lifts
-onto the straight) and, under sideways commands, the lateral speed's own kernel
-(``tracking_lat_vel`` 1.0: in the joint kernel a robot that never moves sideways keeps 37 %
-under a pure 0.5 m/s sideways command) and each step's stride to the commanded side
-(``steering_stride`` 20: a 2 Hz trot's eight touchdowns a second at 0.1 m earn 0.32 per second,
-a quarter of what tracking a 0.5 m/s sideways command adds to both kernels; the recipe's third
-and fourth runs, with the air time paid alone, tracked 0.00-0.02 of a sideways command); yaw
-tracking at 0.75 (HIMLoco's Go2W weight; 0.5 before) and the wheels' sideways slip charged at a
-fifth of before, since skid steering slips by design (a turn in place at 1 rad/s drags each
-wheel 0.19 m/s along its axle); every wheel's lift at a riser paid, the trailing pair's twice,
-and legs stretched apart charged (the lineage's stall posture); a trot's contact pattern paid
-under lateral and turn-in-place commands (``steering_trot``: the recipe's first run tracked 0-1
-% of a lateral command after 23 M samples, its rolling policy never found the steps a sideways
-motion needs) and, under the same commands, each step's air time at touchdown
-(``steering_steps`` 5, times the 0.02 s step and the air time: a trot at 2 Hz, eight touchdowns
-of 0.25 s a second, earns 0.2 per second, a first 0.1 s lift 0.01; the second run, with the trot
-pattern alone, earned 0.005 per second from it after 750 iterations and tracked no lateral
-command); the posture penalties at a tenth on stair and curb tiles (``step_posture_scale``: a
-climb pitches, lifts and rocks the trunk by design; the first run's stair-up columns stalled at
-10 cm risers from iteration 3,000 to 4,300, where it was stopped)."""
+wide one, and under turn commands the yaw rate's narrow kernel beside its wide one
+(``tracking_ang_vel_fine`` 0.5, |yaw rate| >= 0.3 rad/s: with the narrow speed kernel alone a
+turn while driving, which skid steering slows a little, costs more in the speed kernels than it
+earns in the wide yaw kernel; paid under every command it paid for holding the yaw still, and
+the sixth run's first start turned at 0.00-0.02 of a 1 rad/s command at 500 and 750 iterations,
+where the fifth run turned at 0.32 and 0.63; ``needless_lift`` stays off: the fifth run's lifts
+on the straight went by themselves from about 2,900, ``screen.py --courses roll``) and, under
+sideways commands, the lateral speed's own kernel (``tracking_lat_vel`` 1.0: in the joint kernel
+a robot that never moves sideways keeps 37 % under a pure 0.5 m/s sideways command) and each
+step's stride to the commanded side (``steering_stride`` 20: a 2 Hz trot's eight touchdowns a
+second at 0.1 m earn 0.32 per second, a quarter of what tracking a 0.5 m/s sideways command adds
+to both kernels; the recipe's third and fourth runs, with the air time paid alone, tracked
+0.00-0.02 of a sideways command); yaw tracking at 0.75 (HIMLoco's Go2W weight; 0.5 before) and
+the wheels' sideways slip charged at a fifth of before, since skid steering slips by design (a
+turn in place at 1 rad/s drags each wheel 0.19 m/s along its axle); every wheel's lift at a
+riser paid, the trailing pair's twice, and legs stretched apart charged (the lineage's stall
+posture); a trot's contact pattern paid under lateral and turn-in-place commands
+(``steering_trot``: the recipe's first run tracked 0-1 % of a lateral command after 23 M
+samples, its rolling policy never found the steps a sideways motion needs) and, under the same
+commands, each step's air time at touchdown (``steering_steps`` 5, times the 0.02 s step and the
+air time: a trot at 2 Hz, eight touchdowns of 0.25 s a second, earns 0.2 per second, a first 0.1
+s lift 0.01; the second run, with the trot pattern alone, earned 0.005 per second from it after
+750 iterations and tracked no lateral command); the posture penalties at a tenth on stair and
+curb tiles (``step_posture_scale``: a climb pitches, lifts and rocks the trunk by design; the
+first run's stair-up columns stalled at 10 cm risers from iteration 3,000 to 4,300, where it was
+stopped)."""
 
 HYBRID_RANDOMIZATION: dict = {
     "leg_friction_nm": (0.05, 0.4),

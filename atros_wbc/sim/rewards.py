@@ -111,13 +111,19 @@ def tracking_ang_vel(s: RewardInputs, c: RewardConfig) -> Array:
 
 
 def tracking_ang_vel_fine(s: RewardInputs, c: RewardConfig) -> Array:
-    """``tracking_ang_vel`` with the narrower ``tracking_fine_sigma`` [(rad/s)^2]: the yaw kernel
-    as steep near zero error as ``tracking_lin_vel_fine`` is for the speed. With the fine speed
+    """``tracking_ang_vel`` with the narrower ``tracking_fine_sigma`` [(rad/s)^2], under a turn
+    command only (``|yaw rate| >= steer_spin_min_rate``): the yaw kernel as steep near the
+    commanded turn as ``tracking_lin_vel_fine`` is near the commanded speed. With the fine speed
     kernel alone a turn while driving (skid steering, which drags the wheels sideways and slows
     the trunk a little) costs more in the speed kernels than it earns in the wide yaw kernel
-    (0.3 rad/s short of a 0.5 rad/s turn costs that kernel 30 %)."""
+    (0.3 rad/s short of a 0.5 rad/s turn costs that kernel 30 %). Paid under every command, it
+    paid for holding the yaw still under the many commands with little yaw rate: the sixth
+    run's first start, with it so, turned at 0.00-0.02 of a 1 rad/s command at iterations 500
+    and 750, where the fifth run turned at 0.32 and 0.63 (``screen.py --courses steer``)."""
     xp = namespace(s.q)
-    return xp.exp(-((s.command[:, 2] - s.base_ang_vel_b[:, 2]) ** 2) / c.tracking_fine_sigma)
+    turn = xp.abs(s.command[:, 2]) >= c.steer_spin_min_rate
+    error = (s.command[:, 2] - s.base_ang_vel_b[:, 2]) ** 2
+    return xp.exp(-error / c.tracking_fine_sigma) * turn
 
 
 def lin_vel_z(s: RewardInputs, c: RewardConfig) -> Array:

@@ -184,10 +184,8 @@ def test_the_hybrid_recipe_is_short_and_its_ablations_differ_in_one_thing():
         # and each step's sideways stride (the fourth run stepped in place without it)
         assert rewards.weights["steering_stride"] > 0.0
         assert commands.lateral_fraction > 0.0 and commands.spin_fraction > 0.0
-        # rolling where it does the job (the fifth run stepped on the straight once it stepped
-        # sideways), turns while driving with no sideways part, and a narrow yaw kernel
-        assert rewards.weights["needless_lift"] < 0.0 and commands.drive_fraction > 0.0
-        assert rewards.weights["tracking_ang_vel_fine"] > 0.0
+        # turns while driving with no sideways part, and a narrow yaw kernel under turns
+        assert commands.drive_fraction > 0.0 and rewards.weights["tracking_ang_vel_fine"] > 0.0
         assert rewards.step_posture_scale == 0.1
     assert len({json.dumps(s.settings.reward_overrides) for s in hybrid.stages}) == 1
     # `train.py --stage NAME` takes a recipe stage; the first starts from scratch

@@ -158,9 +158,10 @@ def test_term_sign_on_constructed_case(term):
     assert weighted[1] < weighted[0]  # violating is always worse
 
 
-def test_fine_yaw_kernel_pays_a_turn_while_driving_as_steeply_as_the_speed_kernel():
+def test_fine_yaw_kernel_pays_a_commanded_turn_as_steeply_as_the_speed_kernel():
     """A 0.5 rad/s turn made at 0.2 rad/s (0.3 short) keeps 70 % of the wide yaw kernel and
-    17 % of the fine one; at 0.05 rad/s short the fine kernel keeps 95 %."""
+    17 % of the fine one; at 0.05 rad/s short the fine kernel keeps 95 %. Under a command with
+    less yaw rate than ``steer_spin_min_rate`` it pays nothing (the wide kernel holds the yaw)."""
     s = ideal()
     s.command[:, 2] = 0.5
     s.base_ang_vel_b[:, 2] = (0.2, 0.45)
@@ -168,6 +169,9 @@ def test_fine_yaw_kernel_pays_a_turn_while_driving_as_steeply_as_the_speed_kerne
     fine = R.tracking_ang_vel_fine(s, CFG)
     np.testing.assert_allclose(fine, np.exp(-np.array([0.09, 0.0025]) / 0.05))
     assert fine[0] < 0.17 and fine[1] > 0.95
+    s.command[:, 2] = (-CFG.steer_spin_min_rate, 0.9 * CFG.steer_spin_min_rate)
+    s.base_ang_vel_b[:, 2] = s.command[:, 2]
+    np.testing.assert_allclose(R.tracking_ang_vel_fine(s, CFG), [1.0, 0.0])
 
 
 def test_fine_tracking_kernel_is_steep_where_the_wide_one_is_flat():

@@ -179,6 +179,7 @@ HYBRID_REWARDS: dict = {
         "tracking_ang_vel_fine": 0.5,
     },
     "step_posture_scale": 0.1,
+    "steer_spin_max_speed": 2.5,
 }
 """The recipe's rewards over the variant's (``docs/policy.md``): the narrow speed kernel beside the
 wide one, and under turn commands the yaw rate's narrow kernel beside its wide one
@@ -206,7 +207,12 @@ s lift 0.01; the second run, with the trot pattern alone, earned 0.005 per secon
 750 iterations and tracked no lateral command); the posture penalties at a tenth on stair and
 curb tiles (``step_posture_scale``: a climb pitches, lifts and rocks the trunk by design; the
 first run's stair-up columns stalled at 10 cm risers from iteration 3,000 to 4,300, where it was
-stopped)."""
+stopped). Every turn of 0.3 rad/s or more is a steering command to the stepping terms, at any
+forward speed (``steer_spin_max_speed`` 2.5 m/s, above the vx range; 0.3 m/s, turns in place
+only, before): in the fifth run 81 % of the turns while driving carried a sideways part and were
+paid for steps, and it turned with lifted wheels from about iteration 500 (weakest screened yaw
+ratio 0.32); with the drive commands' turns unpaid, the sixth run's second start turned at
+0.00 of a 1 rad/s command at 500 and 600 (``docs/training-log.md``)."""
 
 HYBRID_RANDOMIZATION: dict = {
     "leg_friction_nm": (0.05, 0.4),

@@ -236,7 +236,8 @@ def steering_trot(s: RewardInputs, c: RewardConfig) -> Array:
     body x axis, so a sideways command is tracked by stepping and a turn in place by lifting
     wheels out of the skid; exploring with Gaussian noise from a rolling policy rarely finds
     a stepping gait (the recipe's first run tracked 0-1 % of a lateral command after 23 M
-    samples). 0 under forward commands, however fast the turn, where rolling does the job."""
+    samples). 0 under forward commands, however fast the turn, where rolling does the job
+    (``steer_spin_max_speed`` raised past the forward range counts every turn)."""
     xp = namespace(s.q)
     return xp.astype(_trot_phase(s) & _steering_command(s, c), xp.float64)
 

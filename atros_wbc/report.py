@@ -139,8 +139,12 @@ GEOMETRIES: tuple[tuple[float, float], ...] = (
     (0.14, 0.35),
     (0.10, 0.30),
     (0.16, 0.30),
+    (0.15, 0.26),
+    (0.15, 0.28),
 )
-"""(riser [m], tread [m]) of the stair-geometry protocol: none is the trained 13 cm / 0.30 m."""
+"""(riser [m], tread [m]) of the stair-geometry protocol: none is the trained 13 cm / 0.30 m,
+nor the screened steep flight (15 cm / 0.27 m, ``selection.STEEP_FLIGHT``); the last two are
+issue 37's steep flights (forwards ascent >= 90 %)."""
 
 
 def _stairs_geometry(episodes: int, only=None) -> dict:
@@ -799,6 +803,9 @@ def _targets(results: dict[str, dict]) -> list[str]:
                 for course, label in (("stairs", "forwards"), ("stairs_backward", "backwards")):
                     rows.append((f"ascent {label}, {row['controller']}, randomized", ">= 80 %",
                                  row[f"{course} ascent"], lambda v: v >= 0.8, "%"))  # fmt: skip
+            elif row["controller"].startswith("15 cm"):
+                rows.append((f"ascent forwards, steep {row['controller']}, randomized", ">= 90 %",
+                             row["stairs ascent"], lambda v: v >= 0.9, "%"))  # fmt: skip
     if "stairs-neighbours" in results:
         for row in results["stairs-neighbours"]["tables"]["hybrid"]:
             if "(shipped)" in row["controller"]:

@@ -73,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="comma-separated screened courses ("
         + ", ".join(course for course, _ in SCREEN_COURSES)
-        + f"; default all; flat: speed error at {TRACKING_SPEED} m/s, nominal; yaw: the "
+        + "; default all; steep: forwards ascent of 15 cm risers on 0.27 m treads; "
+        + f"flat: speed error at {TRACKING_SPEED} m/s, nominal; yaw: the "
         + f"weaker turning response to +-{TURN_RATE} rad/s at 1.0 m/s; steer: the weakest "
         + "yaw ratio of turns in place and at 1 m/s and the weaker lateral ratio at 0.3 m/s; "
         + "roll: the largest share of time with a wheel lifted driving straight at 0.5-1.5 m/s "

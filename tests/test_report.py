@@ -233,6 +233,30 @@ def test_the_whole_body_controllers_targets_render_from_the_compare_json(tmp_pat
     assert "| wbc-hybrid stairs_down success, nominal | >= 95 % | 95% | met |" in page
 
 
+def test_the_steep_flights_are_targets_of_the_forwards_ascent(tmp_path):
+    """Issue 37's steep flights (15 cm risers on 0.26 and 0.28 m treads) in the targets table:
+    the forwards ascent judged at >= 90 %; the other flights' rows keep their 80 % bound."""
+    assert {(0.15, 0.26), (0.15, 0.28)} <= set(report.GEOMETRIES)
+    results = tmp_path / "results"
+    results.mkdir()
+    rows = [
+        {"controller": "15 cm / 0.26 m", "stairs ascent": 0.9, "stairs_backward ascent": 0.1},
+        {"controller": "15 cm / 0.28 m", "stairs ascent": 0.85, "stairs_backward ascent": 1.0},
+        {"controller": "12 cm / 0.28 m", "stairs ascent": 0.8, "stairs_backward ascent": 0.75},
+    ]
+    payload = {"protocol": "stairs-geometry", "command": "c", "episodes": 20, "versions": {},
+               "tables": {"hybrid": rows}}  # fmt: skip
+    (results / "stairs-geometry.json").write_text(json.dumps(payload))
+    page = report.render(results)
+    assert "| ascent forwards, steep 15 cm / 0.26 m, randomized | >= 90 % | 90% | met |" in page
+    assert (
+        "| ascent forwards, steep 15 cm / 0.28 m, randomized | >= 90 % | 85% | **missed** |" in page
+    )
+    assert "| ascent forwards, 12 cm / 0.28 m, randomized | >= 80 % | 80% | met |" in page
+    assert "| ascent backwards, 12 cm / 0.28 m, randomized | >= 80 % | 75% | **missed** |" in page
+    assert "steep 15 cm / 0.26 m, randomized | >= 80 %" not in page  # forwards only, at 90 %
+
+
 def test_robustness_rows_of_a_controller_replace_theirs_by_case(tmp_path, monkeypatch):
     """Measuring the robustness protocol again for some controllers replaces those tables' rows
     case by case and keeps the other tables; each table renders with its own columns (the

@@ -23,6 +23,7 @@ from atros_wbc.policy.evaluate import evaluate_policy, yaw_response
 from atros_wbc.policy.export import export_checkpoint
 from atros_wbc.policy.runner import checkpoint_iteration
 from atros_wbc.policy.tracking import command_tracking
+from atros_wbc.sim.scenarios import StairGeometry
 from atros_wbc.sim.terrain_grid import column_types
 from atros_wbc.sim.terrain_tiles import grid_config, stair_riser
 from atros_wbc.sim.terrain_types import TERRAIN_TYPES
@@ -36,6 +37,11 @@ SCREEN_COURSES: tuple[tuple[str, str], ...] = (
     ("stairs_down", "descent"),
 )
 """The screened courses and the segment each is scored on (box stairs, 13 cm, 0.30 m)."""
+
+STEEP_FLIGHT = StairGeometry(riser=0.15, tread=0.27)
+"""The screened steep flight (course ``steep``, forwards ascent): 15 cm risers on 0.27 m
+treads, between the reported steep flights (0.26 and 0.28 m treads, ``report.GEOMETRIES``), so
+no reported flight is the one a checkpoint was chosen on."""
 
 TRACKING_SPEED = 1.5
 """Travel speed [m/s] of the screened flat-ground tracking course: the fastest of the flat
@@ -77,16 +83,18 @@ yaw rate of 0.5-1.5 rad/s both ways at 0, 0.5, 1.0 and 1.5 m/s, and 0.3 and 0.5 
 both ways (:func:`~atros_wbc.policy.tracking.command_tracking` on flat ground, randomized)."""
 
 TRACKING_COURSES: tuple[tuple[str, str], ...] = (
+    ("steep", "steep ascent"),
     ("flat", "tracking"),
     ("yaw", "turning"),
     ("steer", "steering"),
     ("roll", "rolling"),
     ("targets", "steering targets"),
 )
-"""Screened on request (``courses=``): flat ground at :data:`TRACKING_SPEED` on the nominal
-model, as the flat targets are reported, scored on its speed error [m/s]; and the held-command
-yaw response (:func:`~atros_wbc.policy.evaluate.yaw_response`, randomized, ``episodes`` per
-direction at +-:data:`TURN_RATE`), scored on the weaker direction's measured yaw rate in the
+"""Screened on request (``courses=``): the forwards ascent of :data:`STEEP_FLIGHT` (randomized as
+the stair courses), scored on its completion; flat ground at :data:`TRACKING_SPEED` on the
+nominal model, as the flat targets are reported, scored on its speed error [m/s]; and the
+held-command yaw response (:func:`~atros_wbc.policy.evaluate.yaw_response`, randomized, ``episodes``
+per direction at +-:data:`TURN_RATE`), scored on the weaker direction's measured yaw rate in the
 commanded sense [rad/s] (negative: it turns the wrong way); the steering response
 (:data:`STEERING_COMMANDS`), scored on the weakest yaw ratio (measured / commanded yaw rate) and
 the weaker lateral ratio; the rolling gait (:data:`ROLLING_COMMANDS`), scored on the largest
@@ -246,15 +254,20 @@ def screen_run(
                     falls = sum(r["falls"] for r in table)
                     row[f"{course} falls"] = falls / (per_command * len(table))
                     continue
+                scenario = course
                 if segment == "tracking":  # flat targets are reported on the nominal model
                     conditions = {"speed": TRACKING_SPEED, "perturbation": {"enabled": False}}
                 else:
                     conditions = {"perturbation": None if randomized else {"enabled": False}}
+                if segment == "steep ascent":
+                    scenario, conditions["stairs"] = "stairs", STEEP_FLIGHT
                 result = evaluate_policy(
-                    tmp, course, episodes, seed=seed, action_noise=action_noise, **conditions
+                    tmp, scenario, episodes, seed=seed, action_noise=action_noise, **conditions
                 )
                 if segment == "tracking":
                     row[f"{course} speed error"] = result["speed_error_mps"]
+                elif segment == "steep ascent":
+                    row[f"{course} ascent"] = result["ascent_completed"]
                 else:
                     row[f"{course} {segment}"] = result[f"{segment}_completed"]
                     row[f"{course} course"] = result["success_rate"]

@@ -74,7 +74,8 @@ def test_screening_scores_every_course_on_its_own_seeds(tiny_run, capsys):
     assert "| iteration | stairs ascent | stairs course | stairs falls |" in table
     assert "stairs_down" not in table
     # flat tracking on request: its speed error in m/s, on the nominal model at 1.5 m/s
-    rows = screen_run(tiny_run, [2], episodes=2, seed=SCREEN_SEED, courses=TRACKING_COURSES)
+    rows = screen_run(tiny_run, [2], episodes=2, seed=SCREEN_SEED, courses=(("flat", "tracking"),))
+    assert ("flat", "tracking") in TRACKING_COURSES
     nominal = evaluate_policy(
         export_dir(tiny_run, 2), "flat", 2, seed=SCREEN_SEED, speed=TRACKING_SPEED,
         perturbation={"enabled": False},
@@ -97,6 +98,26 @@ def test_screening_scores_every_course_on_its_own_seeds(tiny_run, capsys):
     assert "| iteration | yaw response | yaw falls |" in capsys.readouterr().out
     assert screen_cli.main([str(tiny_run), "--courses", "stairs,slope"]) == 2
     assert "--courses 'stairs,slope': valid courses are stairs" in capsys.readouterr().err
+
+
+def test_steep_screen_scores_the_forwards_ascent_of_its_own_flight(tiny_run, capsys):
+    """``steep``: the forwards ascent of 15 cm risers on 0.27 m treads, randomized, on
+    screening seeds; a flight between the reported steep ones (0.26 and 0.28 m treads)."""
+    from atros_wbc.policy.selection import STEEP_FLIGHT
+    from atros_wbc.report import GEOMETRIES
+
+    assert (STEEP_FLIGHT.riser, STEEP_FLIGHT.tread) == (0.15, 0.27)
+    assert (STEEP_FLIGHT.riser, STEEP_FLIGHT.tread) not in GEOMETRIES
+    rows = screen_run(
+        tiny_run, [2], episodes=2, seed=SCREEN_SEED, courses=(("steep", "steep ascent"),)
+    )
+    direct = evaluate_policy(export_dir(tiny_run, 2), "stairs", 2, seed=SCREEN_SEED,
+                             stairs=STEEP_FLIGHT)  # fmt: skip
+    assert rows[0]["steep ascent"] == pytest.approx(direct["ascent_completed"], abs=1e-12)
+    assert rows[0]["steep falls"] == pytest.approx(direct["fall_rate"], abs=1e-12)
+    assert screen_cli.main([str(tiny_run), "--iterations", "2", "--episodes", "1",
+                            "--courses", "steep"]) == 0  # fmt: skip
+    assert "| iteration | steep ascent | steep falls |" in capsys.readouterr().out
 
 
 def test_steering_screen_scores_the_weakest_turn_and_lateral_response(tiny_run, capsys):

@@ -177,6 +177,7 @@ HYBRID_REWARDS: dict = {
         "steering_steps": 5.0,
         "steering_stride": 20.0,
         "tracking_ang_vel_fine": 0.5,
+        "needless_lift": -0.5,
     },
     "step_posture_scale": 0.1,
     "steer_spin_max_speed": 2.5,
@@ -187,8 +188,7 @@ wide one, and under turn commands the yaw rate's narrow kernel beside its wide o
 turn while driving, which skid steering slows a little, costs more in the speed kernels than it
 earns in the wide yaw kernel; paid under every command it paid for holding the yaw still, and
 the sixth run's first start turned at 0.00-0.02 of a 1 rad/s command at 500 and 750 iterations,
-where the fifth run turned at 0.32 and 0.63; ``needless_lift`` stays off: the fifth run's lifts
-on the straight went by themselves from about 2,900, ``screen.py --courses roll``) and, under
+where the fifth run turned at 0.32 and 0.63) and, under
 sideways commands, the lateral speed's own kernel (``tracking_lat_vel`` 1.0: in the joint kernel
 a robot that never moves sideways keeps 37 % under a pure 0.5 m/s sideways command) and each
 step's stride to the commanded side (``steering_stride`` 20: a 2 Hz trot's eight touchdowns a
@@ -212,7 +212,12 @@ forward speed (``steer_spin_max_speed`` 2.5 m/s, above the vx range; 0.3 m/s, tu
 only, before): in the fifth run 81 % of the turns while driving carried a sideways part and were
 paid for steps, and it turned with lifted wheels from about iteration 500 (weakest screened yaw
 ratio 0.32); with the drive commands' turns unpaid, the sixth run's second start turned at
-0.00 of a 1 rad/s command at 500 and 600 (``docs/training-log.md``)."""
+0.00 of a 1 rad/s command at 500 and 600 (``docs/training-log.md``). Wheels lifted under a
+straight command off step tiles are charged (``needless_lift`` -0.5 per wheel and second, about
+ten times what the energy terms charge a trot): with steps paid under nearly every command, the
+fifth and seventh runs carried them onto the straight (``screen.py --courses roll``: a wheel
+off the ground driving straight 85 % of the time at 2,000 in the fifth, 92 % in the seventh,
+CoT elec at 1 m/s 0.34 and 0.48 where a rolling checkpoint reads 0.15-0.19)."""
 
 HYBRID_RANDOMIZATION: dict = {
     "leg_friction_nm": (0.05, 0.4),

@@ -137,32 +137,36 @@ HYBRID_COMMANDS: dict = {
     "stair_forward_share": 0.7,
     "spin_fraction": 0.15,
     "lateral_fraction": 0.35,
-    "drive_fraction": 0.3,
+    "drive_fraction": 0.25,
+    "straight_fraction": 0.15,
     "curriculum": False,
     "initial_ranges": CommandConfig().final_ranges,
 }
 """The recipe's command sampling over :class:`~atros_wbc.sim.config.CommandConfig`: the final
 ranges (vx +-2 m/s, vy +-0.8 m/s, yaw rate +-1.5 rad/s) from the first iteration; on stair and
-curb tiles |vx| 0.3-0.8 m/s, 70 % of them forwards (the harder way up: the first run climbed
-13 cm flights backwards in 80-100 % of the screening episodes from iteration 2,500 on and
-forwards in 0-80 %, swinging between checkpoints), with a heading held square to the risers
-+-0.5 rad (an approach at up to 29 deg); everywhere 15 % of the moving commands turn in place
-(on step tiles too: turning on a tread or a landing), 35 % move sideways only (vx = 0, no
-yaw rate, |vy| 0.2-0.8 m/s; not on step tiles, where stair commands replace them) and 30 %
-drive with no sideways part (vy = 0: a joystick's usual command and the tracking grid's; of
-the draws over all three ranges 81 % carry a sideways part of 0.15 m/s or more, a steering
-command to the stepping terms, so the fifth run met a turn while driving without one in about
-a tenth of its moving commands; its weakest screened yaw ratio, a 1 rad/s turn at 1 m/s, was
-0.70 at iteration 2,500), the others as drawn from the ranges, 30 % of them holding a random
-heading. Sideways draws of their
-own, since with vy drawn beside vx and a turn the recipe's third run tracked 0.00-0.02 of a
-lateral command up to iteration 1,925 while its turns in place reached 0.69; 35 % of them,
-since at 15 % (of the moving commands on the grid's 45 % of tiles without steps) the fourth
-run tracked 0.00-0.02 up to 2,075 too. No command curriculum: in the recipe's first run it
-never widened the initial ranges (vx +-1.5, vy +-0.5, yaw rate +-1.0) in 4,300 iterations,
-since on the stair grid a share of the episodes end early and the pooled tracking stayed
-below its threshold, so only the last stage would have seen the tracking targets' 2 m/s and
-1.5 rad/s."""
+curb tiles |vx| 0.3-0.8 m/s, 70 % of them forwards (the harder way up: the first run climbed 13
+cm flights backwards in 80-100 % of the screening episodes from iteration 2,500 on and forwards
+in 0-80 %, swinging between checkpoints), with a heading held square to the risers +-0.5 rad (an
+approach at up to 29 deg); everywhere 15 % of the moving commands turn in place (on step tiles
+too: turning on a tread or a landing), 35 % move sideways only (vx = 0, no yaw rate, |vy|
+0.2-0.8 m/s; not on step tiles, where stair commands replace them), 15 % drive straight (vy = 0,
+no yaw rate, no heading: with steps paid under every turn and sideways command, the seventh
+run's straight commands were about 7 % of its moving draws and it drove straight with a wheel in
+the air 92 % of the time at iteration 2,000; charging the lifts there instead, ``needless_lift``
+-0.5 per wheel and second in the eighth run, left it at 45 % at 750 and turning at -0.02 of a 1
+rad/s command) and 25 % drive with no sideways part (vy = 0: a joystick's usual command and the
+tracking grid's; of the draws over all three ranges 81 % carry a sideways part of 0.15 m/s or
+more, a steering command to the stepping terms, so the fifth run met a turn while driving
+without one in about a tenth of its moving commands; its weakest screened yaw ratio, a 1 rad/s
+turn at 1 m/s, was 0.70 at iteration 2,500), the others as drawn from the ranges, 30 % of them
+holding a random heading. Sideways draws of their own, since with vy drawn beside vx and a turn
+the recipe's third run tracked 0.00-0.02 of a lateral command up to iteration 1,925 while its
+turns in place reached 0.69; 35 % of them, since at 15 % (of the moving commands on the grid's
+45 % of tiles without steps) the fourth run tracked 0.00-0.02 up to 2,075 too. No command
+curriculum: in the recipe's first run it never widened the initial ranges (vx +-1.5, vy +-0.5,
+yaw rate +-1.0) in 4,300 iterations, since on the stair grid a share of the episodes end early
+and the pooled tracking stayed below its threshold, so only the last stage would have seen the
+tracking targets' 2 m/s and 1.5 rad/s."""
 
 HYBRID_REWARDS: dict = {
     "weights": {
@@ -177,7 +181,6 @@ HYBRID_REWARDS: dict = {
         "steering_steps": 5.0,
         "steering_stride": 20.0,
         "tracking_ang_vel_fine": 0.5,
-        "needless_lift": -0.5,
     },
     "step_posture_scale": 0.1,
     "steer_spin_max_speed": 2.5,
@@ -212,12 +215,7 @@ forward speed (``steer_spin_max_speed`` 2.5 m/s, above the vx range; 0.3 m/s, tu
 only, before): in the fifth run 81 % of the turns while driving carried a sideways part and were
 paid for steps, and it turned with lifted wheels from about iteration 500 (weakest screened yaw
 ratio 0.32); with the drive commands' turns unpaid, the sixth run's second start turned at
-0.00 of a 1 rad/s command at 500 and 600 (``docs/training-log.md``). Wheels lifted under a
-straight command off step tiles are charged (``needless_lift`` -0.5 per wheel and second, about
-ten times what the energy terms charge a trot): with steps paid under nearly every command, the
-fifth and seventh runs carried them onto the straight (``screen.py --courses roll``: a wheel
-off the ground driving straight 85 % of the time at 2,000 in the fifth, 92 % in the seventh,
-CoT elec at 1 m/s 0.34 and 0.48 where a rolling checkpoint reads 0.15-0.19)."""
+0.00 of a 1 rad/s command at 500 and 600 (``docs/training-log.md``)."""
 
 HYBRID_RANDOMIZATION: dict = {
     "leg_friction_nm": (0.05, 0.4),

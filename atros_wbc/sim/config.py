@@ -85,6 +85,10 @@ class CommandConfig:
     # tracking targets' grid. With vy drawn over +-0.8 m/s, 81 % of the other draws carry a
     # sideways part of 0.15 m/s or more (a steering command to the stepping terms). 0: no such
     # draw
+    straight_fraction: float = 0.0  # share of the moving commands that drive straight: vy = 0,
+    # no yaw rate, no heading, vx as drawn: where the wheels alone do the job (the recipe's
+    # rolling gait; with turns and sideways motion paid for steps, a straight command is
+    # otherwise a few per cent of the draws). 0: no such draw
     curriculum: bool = True
     curriculum_step: float = 0.1  # progress gained per promotion (0 -> initial, 1 -> final)
     curriculum_threshold: float = 0.8  # tracking reward share of its maximum that promotes
@@ -97,14 +101,16 @@ class CommandConfig:
         speed = self.stair_speed
         if speed is not None and not (0.0 <= speed[0] <= speed[1] and math.isfinite(speed[1])):
             raise ValueError(f"CommandConfig.stair_speed must be 0 <= low <= high m/s, got {speed}")
-        for name in ("stair_forward_share", "spin_fraction", "lateral_fraction", "drive_fraction"):
+        shares = ("spin_fraction", "lateral_fraction", "drive_fraction", "straight_fraction")
+        for name in ("stair_forward_share", *shares):
             share = getattr(self, name)
             if not 0.0 <= share <= 1.0:
                 raise ValueError(f"CommandConfig.{name} must be in [0, 1], got {share}")
-        if self.spin_fraction + self.lateral_fraction + self.drive_fraction > 1.0:
+        if sum(getattr(self, name) for name in shares) > 1.0:
+            values = " + ".join(str(getattr(self, name)) for name in shares)
             raise ValueError(
-                "CommandConfig.spin_fraction + lateral_fraction + drive_fraction must be <= 1, "
-                f"got {self.spin_fraction} + {self.lateral_fraction} + {self.drive_fraction}"
+                "CommandConfig.spin_fraction + lateral_fraction + drive_fraction + "
+                f"straight_fraction must be <= 1, got {values}"
             )
         for name, axis, label in (("lateral_min_speed", 1, "vy"), ("spin_min_rate", 2, "yaw")):
             low = getattr(self, name)

@@ -577,16 +577,21 @@ class Go2WEnv(VecEnv):
             self.heading_target[env_ids] = self.rng.uniform(-np.pi, np.pi, env_ids.size)
         moving = env_ids[~standing]
         spin = sideways = np.zeros(moving.size, dtype=bool)
-        if c.spin_fraction > 0.0 or c.lateral_fraction > 0.0 or c.drive_fraction > 0.0:
+        shares = (c.spin_fraction, c.lateral_fraction, c.drive_fraction, c.straight_fraction)
+        if any(share > 0.0 for share in shares):
             # one draw splits the moving commands: [0, spin) turn in place, then sideways, then
-            # driving with no sideways part
+            # driving with no sideways part, then driving straight
             draw = self.rng.random(moving.size)
-            spin = draw < c.spin_fraction
-            sideways = ~spin & (draw < c.spin_fraction + c.lateral_fraction)
+            edges = np.cumsum(shares)
+            spin = draw < edges[0]
+            sideways = ~spin & (draw < edges[1])
             if c.drive_fraction > 0.0:
-                drive = ~spin & ~sideways
-                drive &= draw < c.spin_fraction + c.lateral_fraction + c.drive_fraction
+                drive = (draw >= edges[1]) & (draw < edges[2])
                 self.commands[moving[drive], 1] = 0.0
+            if c.straight_fraction > 0.0:
+                straight = moving[(draw >= edges[2]) & (draw < edges[3])]
+                self.commands[straight, 1:] = 0.0
+                self.heading_mode[straight] = False
         if c.spin_fraction > 0.0:
             self._single_axis_commands(moving[spin], 2, c.spin_min_rate, ranges[2])
         if c.lateral_fraction > 0.0:

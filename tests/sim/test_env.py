@@ -424,6 +424,32 @@ def test_drive_commands_have_no_sideways_part_and_keep_their_speed_turn_and_head
     off.close()
 
 
+def test_straight_commands_drive_with_no_sideways_part_no_turn_and_no_heading():
+    """``straight_fraction`` of the moving commands: vx as drawn, vy = 0, no yaw rate and no
+    heading to steer to, beside the other shares of the same draw, which keep theirs; with the
+    share 0 the draw and every command are as before."""
+    shares = {"spin_fraction": 0.15, "lateral_fraction": 0.35, "drive_fraction": 0.25,
+              "heading_fraction": 0.5, "standing_fraction": 0.0}  # fmt: skip
+    env = make_env(800, terrain="flat", seed=2, commands={**shares, "straight_fraction": 0.15},
+                   **QUIET)  # fmt: skip
+    c = env.commands
+    straight = (c[:, 1] == 0.0) & (c[:, 2] == 0.0) & (c[:, 0] != 0.0)
+    assert 0.10 < straight.mean() < 0.20
+    assert np.abs(c[straight, 0]).max() > 1.2 and not env.heading_mode[straight].any()
+    spin = (c[:, 0] == 0.0) & (c[:, 1] == 0.0)
+    sideways = (c[:, 0] == 0.0) & (c[:, 2] == 0.0)
+    drive = (c[:, 1] == 0.0) & ~spin & ~straight
+    assert 0.10 < spin.mean() < 0.20 and 0.29 < sideways.mean() < 0.41
+    assert 0.19 < drive.mean() < 0.31
+    env.close()
+    before = make_env(800, terrain="flat", seed=2, commands=shares, **QUIET)
+    off = make_env(800, terrain="flat", seed=2, commands={**shares, "straight_fraction": 0.0},
+                   **QUIET)  # fmt: skip
+    np.testing.assert_array_equal(before.commands, off.commands)
+    before.close()
+    off.close()
+
+
 def test_lateral_commands_move_sideways_with_no_heading_beside_the_spins():
     """``lateral_fraction`` of the moving commands hold vx = 0, no yaw rate and |vy| between
     ``lateral_min_speed`` and the vy range's bound, either sign, not steered by a heading; the
@@ -452,7 +478,8 @@ def test_lateral_commands_move_sideways_with_no_heading_beside_the_spins():
     for bad, match in (
         ({"lateral_fraction": -0.1}, "lateral_fraction"),
         ({"spin_fraction": 0.6, "lateral_fraction": 0.5}, "spin_fraction \\+ lateral_fraction"),
-        ({"lateral_fraction": 0.6, "drive_fraction": 0.5}, "\\+ drive_fraction must be <= 1"),
+        ({"lateral_fraction": 0.6, "drive_fraction": 0.5}, "\\+ straight_fraction must be <= 1"),
+        ({"drive_fraction": 0.6, "straight_fraction": 0.5}, "\\+ straight_fraction must be <= 1"),
         ({"lateral_min_speed": 2.0}, "lateral_min_speed"),
     ):
         with pytest.raises(ValueError, match=match):

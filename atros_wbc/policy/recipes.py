@@ -151,22 +151,23 @@ approach at up to 29 deg); everywhere 15 % of the moving commands turn in place 
 too: turning on a tread or a landing), 35 % move sideways only (vx = 0, no yaw rate, |vy|
 0.2-0.8 m/s; not on step tiles, where stair commands replace them), 15 % drive straight (vy = 0,
 no yaw rate, no heading: with steps paid under every turn and sideways command, the seventh
-run's straight commands were about 7 % of its moving draws and it drove straight with a wheel in
-the air 92 % of the time at iteration 2,000; charging the lifts there instead, ``needless_lift``
--0.5 per wheel and second in the eighth run, left it at 45 % at 750 and turning at -0.02 of a 1
-rad/s command) and 25 % drive with no sideways part (vy = 0: a joystick's usual command and the
-tracking grid's; of the draws over all three ranges 81 % carry a sideways part of 0.15 m/s or
-more, a steering command to the stepping terms, so the fifth run met a turn while driving
-without one in about a tenth of its moving commands; its weakest screened yaw ratio, a 1 rad/s
-turn at 1 m/s, was 0.70 at iteration 2,500), the others as drawn from the ranges, 30 % of them
-holding a random heading. Sideways draws of their own, since with vy drawn beside vx and a turn
-the recipe's third run tracked 0.00-0.02 of a lateral command up to iteration 1,925 while its
-turns in place reached 0.69; 35 % of them, since at 15 % (of the moving commands on the grid's
-45 % of tiles without steps) the fourth run tracked 0.00-0.02 up to 2,075 too. No command
-curriculum: in the recipe's first run it never widened the initial ranges (vx +-1.5, vy +-0.5,
-yaw rate +-1.0) in 4,300 iterations, since on the stair grid a share of the episodes end early
-and the pooled tracking stayed below its threshold, so only the last stage would have seen the
-tracking targets' 2 m/s and 1.5 rad/s."""
+run's straight draws were about 5 % of its moving commands (and about 10 % more held a heading
+with no sideways part) and it drove straight with a wheel in the air 92 % of the time at
+iteration 2,000; charging the lifts there instead, ``needless_lift`` -0.5 per wheel and second
+in the eighth run, left it at 45 % at 750 and turning at -0.02 of a 1 rad/s command) and 25 %
+drive with no sideways part (vy = 0: a joystick's usual command and the tracking grid's; of the
+draws over all three ranges 81 % carry a sideways part of 0.15 m/s or more, a steering command
+to the stepping terms, so the fifth run met a turn while driving without one in about a tenth of
+its moving commands; its weakest screened yaw ratio, a 1 rad/s turn at 1 m/s, was 0.70 at
+iteration 2,500), the others as drawn from the ranges, 30 % of them holding a random heading.
+Sideways draws of their own, since with vy drawn beside vx and a turn the recipe's third run
+tracked 0.00-0.02 of a lateral command up to iteration 1,925 while its turns in place reached
+0.69; 35 % of them, since at 15 % (of the moving commands on the grid's 45 % of tiles without
+steps) the fourth run tracked 0.00-0.02 up to 2,075 too. No command curriculum: in the recipe's
+first run it never widened the initial ranges (vx +-1.5, vy +-0.5, yaw rate +-1.0) in 4,300
+iterations, since on the stair grid a share of the episodes end early and the pooled tracking
+stayed below its threshold, so only the last stage would have seen the tracking targets' 2 m/s
+and 1.5 rad/s."""
 
 HYBRID_REWARDS: dict = {
     "weights": {

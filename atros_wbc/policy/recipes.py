@@ -137,8 +137,7 @@ HYBRID_COMMANDS: dict = {
     "stair_forward_share": 0.7,
     "spin_fraction": 0.15,
     "lateral_fraction": 0.35,
-    "drive_fraction": 0.25,
-    "straight_fraction": 0.15,
+    "drive_fraction": 0.3,
     "curriculum": False,
     "initial_ranges": CommandConfig().final_ranges,
 }
@@ -149,25 +148,19 @@ cm flights backwards in 80-100 % of the screening episodes from iteration 2,500 
 in 0-80 %, swinging between checkpoints), with a heading held square to the risers +-0.5 rad (an
 approach at up to 29 deg); everywhere 15 % of the moving commands turn in place (on step tiles
 too: turning on a tread or a landing), 35 % move sideways only (vx = 0, no yaw rate, |vy|
-0.2-0.8 m/s; not on step tiles, where stair commands replace them), 15 % drive straight (vy = 0,
-no yaw rate, no heading: with steps paid under every turn and sideways command, the seventh
-run's straight draws were about 5 % of its moving commands (and about 10 % more held a heading
-with no sideways part) and it drove straight with a wheel in the air 92 % of the time at
-iteration 2,000; charging the lifts there instead, ``needless_lift`` -0.5 per wheel and second
-in the eighth run, left it at 45 % at 750 and turning at -0.02 of a 1 rad/s command) and 25 %
-drive with no sideways part (vy = 0: a joystick's usual command and the tracking grid's; of the
-draws over all three ranges 81 % carry a sideways part of 0.15 m/s or more, a steering command
-to the stepping terms, so the fifth run met a turn while driving without one in about a tenth of
-its moving commands; its weakest screened yaw ratio, a 1 rad/s turn at 1 m/s, was 0.70 at
-iteration 2,500), the others as drawn from the ranges, 30 % of them holding a random heading.
-Sideways draws of their own, since with vy drawn beside vx and a turn the recipe's third run
-tracked 0.00-0.02 of a lateral command up to iteration 1,925 while its turns in place reached
-0.69; 35 % of them, since at 15 % (of the moving commands on the grid's 45 % of tiles without
-steps) the fourth run tracked 0.00-0.02 up to 2,075 too. No command curriculum: in the recipe's
-first run it never widened the initial ranges (vx +-1.5, vy +-0.5, yaw rate +-1.0) in 4,300
-iterations, since on the stair grid a share of the episodes end early and the pooled tracking
-stayed below its threshold, so only the last stage would have seen the tracking targets' 2 m/s
-and 1.5 rad/s."""
+0.2-0.8 m/s; not on step tiles, where stair commands replace them) and 30 % drive with no
+sideways part (vy = 0: a joystick's usual command and the tracking grid's; of the draws over all
+three ranges 81 % carry a sideways part of 0.15 m/s or more, a steering command to the stepping
+terms, so the fifth run met a turn while driving without one in about a tenth of its moving
+commands; its weakest screened yaw ratio, a 1 rad/s turn at 1 m/s, was 0.70 at iteration 2,500),
+the others as drawn from the ranges, 30 % of them holding a random heading. Sideways draws of
+their own, since with vy drawn beside vx and a turn the recipe's third run tracked 0.00-0.02 of
+a lateral command up to iteration 1,925 while its turns in place reached 0.69; 35 % of them,
+since at 15 % (of the moving commands on the grid's 45 % of tiles without steps) the fourth run
+tracked 0.00-0.02 up to 2,075 too. No command curriculum: in the recipe's first run it never
+widened the initial ranges (vx +-1.5, vy +-0.5, yaw rate +-1.0) in 4,300 iterations, since on
+the stair grid a share of the episodes end early and the pooled tracking stayed below its
+threshold, so only the last stage would have seen the tracking targets' 2 m/s and 1.5 rad/s."""
 
 HYBRID_REWARDS: dict = {
     "weights": {
@@ -216,7 +209,12 @@ forward speed (``steer_spin_max_speed`` 2.5 m/s, above the vx range; 0.3 m/s, tu
 only, before): in the fifth run 81 % of the turns while driving carried a sideways part and were
 paid for steps, and it turned with lifted wheels from about iteration 500 (weakest screened yaw
 ratio 0.32); with the drive commands' turns unpaid, the sixth run's second start turned at
-0.00 of a 1 rad/s command at 500 and 600 (``docs/training-log.md``)."""
+0.00 of a 1 rad/s command at 500 and 600 (``docs/training-log.md``). Its steps came onto the
+straight (a wheel off the ground driving straight 92 % of the time at 2,000, ``screen.py
+--courses roll``), as the fifth run's did until about 2,900; neither charging them
+(``needless_lift`` -0.5, the eighth run) nor 15 % straight commands of its own
+(``CommandConfig.straight_fraction``, the ninth run) kept the straight rolling early (45 % at
+750, 64 % at 500), and neither run turned by then (weakest yaw ratio -0.02 and 0.01)."""
 
 HYBRID_RANDOMIZATION: dict = {
     "leg_friction_nm": (0.05, 0.4),

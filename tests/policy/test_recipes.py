@@ -187,9 +187,6 @@ def test_the_hybrid_recipe_is_short_and_its_ablations_differ_in_one_thing():
         # turns while driving with no sideways part, and a narrow yaw kernel under turns
         assert commands.drive_fraction > 0.0 and rewards.weights["tracking_ang_vel_fine"] > 0.0
         assert rewards.step_posture_scale == 0.1
-        # straight commands of their own (the seventh run, with about 5 % of them, stepped on
-        # the straight 92 % of the time)
-        assert commands.straight_fraction > 0.0
         # every turn is a steering command to the stepping terms, driving too (beyond vx's range)
         assert rewards.steer_spin_max_speed > max(abs(v) for v in commands.final_ranges[0])
     assert len({json.dumps(s.settings.reward_overrides) for s in hybrid.stages}) == 1

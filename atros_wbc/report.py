@@ -134,17 +134,24 @@ def _stairs_randomized(episodes: int, only=None) -> dict:
     return out
 
 
+STEEP_GEOMETRIES: tuple[tuple[float, float], ...] = ((0.15, 0.26), (0.15, 0.28))
+"""Issue 37's steep flights (riser [m], tread [m]), judged on the forwards ascent at >= 90 %; the
+screened steep flight (15 cm / 0.27 m, ``selection.STEEP_FLIGHT``) lies between them."""
+
 GEOMETRIES: tuple[tuple[float, float], ...] = (
     (0.12, 0.28),
     (0.14, 0.35),
     (0.10, 0.30),
     (0.16, 0.30),
-    (0.15, 0.26),
-    (0.15, 0.28),
+    *STEEP_GEOMETRIES,
 )
-"""(riser [m], tread [m]) of the stair-geometry protocol: none is the trained 13 cm / 0.30 m,
-nor the screened steep flight (15 cm / 0.27 m, ``selection.STEEP_FLIGHT``); the last two are
-issue 37's steep flights (forwards ascent >= 90 %)."""
+"""(riser [m], tread [m]) of the stair-geometry protocol: none is the trained 13 cm / 0.30 m; the
+12 and 14 cm flights are judged at >= 80 % both ways, the steep ones as above."""
+
+
+def _geometry_label(riser: float, tread: float) -> str:
+    """The stair-geometry table's row name of a flight, e.g. ``"15 cm / 0.26 m"``."""
+    return f"{riser * 100:.0f} cm / {tread:.2f} m"
 
 
 def _stairs_geometry(episodes: int, only=None) -> dict:
@@ -153,7 +160,7 @@ def _stairs_geometry(episodes: int, only=None) -> dict:
 
     rows = []
     for riser, tread in GEOMETRIES:
-        row: dict = {"controller": f"{riser * 100:.0f} cm / {tread:.2f} m"}
+        row: dict = {"controller": _geometry_label(riser, tread)}
         for course in ("stairs", "stairs_backward"):
             result = evaluate_policy(
                 POLICIES_DIR / "hybrid",
@@ -798,12 +805,13 @@ def _targets(results: dict[str, dict]) -> list[str]:
              lambda v: v >= 0.8, "%"),
         ]  # fmt: skip
     if "stairs-geometry" in results:
+        steep = {_geometry_label(*flight) for flight in STEEP_GEOMETRIES}
         for row in results["stairs-geometry"]["tables"]["hybrid"]:
             if row["controller"].startswith(("12 cm", "14 cm")):
                 for course, label in (("stairs", "forwards"), ("stairs_backward", "backwards")):
                     rows.append((f"ascent {label}, {row['controller']}, randomized", ">= 80 %",
                                  row[f"{course} ascent"], lambda v: v >= 0.8, "%"))  # fmt: skip
-            elif row["controller"].startswith("15 cm"):
+            elif row["controller"] in steep:
                 rows.append((f"ascent forwards, steep {row['controller']}, randomized", ">= 90 %",
                              row["stairs ascent"], lambda v: v >= 0.9, "%"))  # fmt: skip
     if "stairs-neighbours" in results:

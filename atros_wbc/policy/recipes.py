@@ -185,36 +185,36 @@ wide one, and under turn commands the yaw rate's narrow kernel beside its wide o
 turn while driving, which skid steering slows a little, costs more in the speed kernels than it
 earns in the wide yaw kernel; paid under every command it paid for holding the yaw still, and
 the sixth run's first start turned at 0.00-0.02 of a 1 rad/s command at 500 and 750 iterations,
-where the fifth run turned at 0.32 and 0.63) and, under
-sideways commands, the lateral speed's own kernel (``tracking_lat_vel`` 1.0: in the joint kernel
-a robot that never moves sideways keeps 37 % under a pure 0.5 m/s sideways command) and each
-step's stride to the commanded side (``steering_stride`` 20: a 2 Hz trot's eight touchdowns a
-second at 0.1 m earn 0.32 per second, a quarter of what tracking a 0.5 m/s sideways command adds
-to both kernels; the recipe's third and fourth runs, with the air time paid alone, tracked
-0.00-0.02 of a sideways command); yaw tracking at 0.75 (HIMLoco's Go2W weight; 0.5 before) and
-the wheels' sideways slip charged at a fifth of before, since skid steering slips by design (a
-turn in place at 1 rad/s drags each wheel 0.19 m/s along its axle); every wheel's lift at a
-riser paid, the trailing pair's twice, and legs stretched apart charged (the lineage's stall
-posture); a trot's contact pattern paid under lateral and turn-in-place commands
-(``steering_trot``: the recipe's first run tracked 0-1 % of a lateral command after 23 M
-samples, its rolling policy never found the steps a sideways motion needs) and, under the same
-commands, each step's air time at touchdown (``steering_steps`` 5, times the 0.02 s step and the
-air time: a trot at 2 Hz, eight touchdowns of 0.25 s a second, earns 0.2 per second, a first 0.1
-s lift 0.01; the second run, with the trot pattern alone, earned 0.005 per second from it after
-750 iterations and tracked no lateral command); the posture penalties at a tenth on stair and
-curb tiles (``step_posture_scale``: a climb pitches, lifts and rocks the trunk by design; the
-first run's stair-up columns stalled at 10 cm risers from iteration 3,000 to 4,300, where it was
-stopped). Every turn of 0.3 rad/s or more is a steering command to the stepping terms, at any
-forward speed (``steer_spin_max_speed`` 2.5 m/s, above the vx range; 0.3 m/s, turns in place
-only, before): in the fifth run 81 % of the turns while driving carried a sideways part and were
-paid for steps, and it turned with lifted wheels from about iteration 500 (weakest screened yaw
-ratio 0.32); with the drive commands' turns unpaid, the sixth run's second start turned at
-0.00 of a 1 rad/s command at 500 and 600 (``docs/training-log.md``). Its steps came onto the
-straight (a wheel off the ground driving straight 92 % of the time at 2,000, ``screen.py
---courses roll``), as the fifth run's did until about 2,900; neither charging them
-(``needless_lift`` -0.5, the eighth run) nor 15 % straight commands of its own
-(``CommandConfig.straight_fraction``, the ninth run) kept the straight rolling early (45 % at
-750, 64 % at 500), and neither run turned by then (weakest yaw ratio -0.02 and 0.01)."""
+where the fifth run turned at 0.32 and 0.63) and, under sideways commands, the lateral speed's
+own kernel (``tracking_lat_vel`` 1.0: in the joint kernel a robot that never moves sideways
+keeps 37 % under a pure 0.5 m/s sideways command) and each step's stride to the commanded side
+(``steering_stride`` 20: a 2 Hz trot's eight touchdowns a second at 0.1 m earn 0.32 per second,
+a quarter of what tracking a 0.5 m/s sideways command adds to both kernels; the recipe's third
+and fourth runs, with the air time paid alone, tracked 0.00-0.02 of a sideways command); yaw
+tracking at 0.75 (HIMLoco's Go2W weight; 0.5 before) and the wheels' sideways slip charged at a
+fifth of before, since skid steering slips by design (a turn in place at 1 rad/s drags each
+wheel 0.19 m/s along its axle); every wheel's lift at a riser paid, the trailing pair's twice,
+and legs stretched apart charged (the lineage's stall posture); a trot's contact pattern paid
+under lateral commands and turns (every turn, below) (``steering_trot``: the recipe's first run
+tracked 0-1 % of a lateral command after 23 M samples, its rolling policy never found the steps
+a sideways motion needs) and, under the same commands, each step's air time at touchdown
+(``steering_steps`` 5, times the 0.02 s step and the air time: a trot at 2 Hz, eight touchdowns
+of 0.25 s a second, earns 0.2 per second, a first 0.1 s lift 0.01; the second run, with the trot
+pattern alone, earned 0.005 per second from it after 750 iterations and tracked no lateral
+command); the posture penalties at a tenth on stair and curb tiles (``step_posture_scale``: a
+climb pitches, lifts and rocks the trunk by design; the first run's stair-up columns stalled at
+10 cm risers from iteration 3,000 to 4,300, where it was stopped). Every turn of 0.3 rad/s or
+more is a steering command to the stepping terms, at any forward speed (``steer_spin_max_speed``
+2.5 m/s, above the vx range; 0.3 m/s, turns in place only, before): in the fifth run 81 % of the
+turns while driving carried a sideways part and were paid for steps, and it turned with lifted
+wheels from about iteration 500 (weakest screened yaw ratio 0.32); with the drive commands'
+turns unpaid, the sixth run's second start turned at 0.00 of a 1 rad/s command at 500 and 600
+(``docs/training-log.md``). Its steps came onto the straight (a wheel off the ground driving
+straight 92 % of the time at 2,000, ``screen.py --courses roll``), as the fifth run's did until
+about 2,900; neither charging them (``needless_lift`` -0.5, the eighth run) nor 15 % straight
+commands of its own (``CommandConfig.straight_fraction``, the ninth run) kept the straight
+rolling early (45 % at 750, 64 % at 500), and neither run turned by then (weakest yaw ratio
+-0.02 and 0.01)."""
 
 HYBRID_RANDOMIZATION: dict = {
     "leg_friction_nm": (0.05, 0.4),

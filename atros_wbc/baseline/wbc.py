@@ -615,7 +615,8 @@ class WholeBodyController:
 
     def _solve(self, H: np.ndarray, g: np.ndarray) -> np.ndarray | None:
         """Solve with the persistent QP (warm start). A contact switch rescales the matrices, so
-        then the preconditioner is recomputed; a failed solve is retried once from scratch."""
+        then the preconditioner is recomputed; a failed or unconverged (max_iter) solve is retried
+        once from scratch."""
         A_eq, (b_eq,) = self.eq.M, self.eq.vecs
         C, (lo, up) = self.ineq.M, self.ineq.vecs
         contacts = (self.reference.stance.tobytes(), self.reference.skid)
@@ -630,7 +631,10 @@ class WholeBodyController:
         self._contacts = contacts
         self.qp.solve()
         x = self._usable_solution()
-        if x is None:  # retry cold: a stale warm start can look infeasible
+        if x is None or self.status != "PROXQP_SOLVED":
+            # retry cold: a stale warm start can look infeasible or stall at max_iter; an
+            # unconverged warm result is kept only if the cold solve does no better
+            warm = (x.copy(), self.status) if x is not None else None
             settings = self.qp.settings
             settings.initial_guess = (
                 proxsuite.proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
@@ -640,6 +644,8 @@ class WholeBodyController:
             settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
             self.retries += 1
             x = self._usable_solution()
+            if warm is not None and (x is None or self.status != "PROXQP_SOLVED"):
+                x, self.status = warm
         if x is None:
             self._initialized = False  # cold start next tick; keep the previous torques
         return x

@@ -233,6 +233,18 @@ def test_drive_tracks_speed_for_10_s(scene, speed):
     assert ctl.retries == 0
 
 
+def test_an_unconverged_solve_is_retried_cold_and_its_result_kept_only_as_a_last_resort(scene):
+    """With a 1-iteration cap many warm-started solves stop at max_iter: each such tick is
+    re-solved cold once, and where that does no better the warm result still drives the robot
+    (finite torques inside the limits, upright)."""
+    ctl, trace = drive(scene, (0.5, 0.0, 0.0), 1.0, max_iter=1)
+    status = ctl.log.arrays()["status"]
+    unconverged = int(np.sum(status != "PROXQP_SOLVED"))  # after the retry: a few or none
+    assert ctl.retries > 10 and ctl.retries >= unconverged
+    assert np.isfinite(trace.tau).all() and np.abs(trace.tau).max() <= C.TORQUE_LIMIT.max() + 1e-9
+    assert upright(trace).min() > 0.95
+
+
 @pytest.mark.parametrize("command", [(0.0, 0.0, 0.5), (0.5, 0.0, 0.5), (1.0, 0.0, -0.5)])
 def test_drive_tracks_yaw_rate(scene, command):
     """Yaw by skid steering (the four fixed wheels slide); mean yaw-rate error <= 0.1 rad/s."""

@@ -37,6 +37,13 @@ CONTROLLERS: tuple[str, ...] = (
     "wbc-hybrid",
     "wbc-hybrid-perceived",
 )
+CANDIDATES: tuple[str, ...] = ("hybrid-recipe",)
+"""Learned policies measured beside the shipped ones, not in the defaults: ``hybrid-recipe`` is
+the hybrid recipe's selected checkpoint (``assets/policies/hybrid-recipe``), which replaces the
+shipped ``hybrid`` only once it meets every target; until then the results page shows both.
+Named explicitly (``--controllers hybrid-recipe``) where its folder exists."""
+LEARNED_POLICIES: tuple[str, ...] = ("hybrid", "no-energy", "legged", *CANDIDATES)
+"""Every controller that is a policy folder under ``assets/policies`` of the same name."""
 TERRAIN_INPUT: dict[str, str] = {
     "wbc-drive": "exact map",
     "wbc-hybrid": "exact map",
@@ -60,11 +67,18 @@ class EvaluationError(ValueError):
     """Bad evaluation input (unknown name, missing policy files)."""
 
 
+def _check_names(names) -> None:
+    """One line naming the first unknown controller name and the valid ones."""
+    valid = (*CONTROLLERS, *CANDIDATES)
+    unknown = [c for c in names if c not in valid]
+    if unknown:
+        raise EvaluationError(f"unknown controller {unknown[0]!r}; valid: {', '.join(valid)}")
+
+
 def make_controller(name: str, policies_dir: Path = POLICIES_DIR) -> Controller:
-    """A fresh controller by name (see :data:`CONTROLLERS`)."""
-    if name not in CONTROLLERS:
-        raise EvaluationError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
-    if name in ("hybrid", "hybrid+safety", "no-energy", "legged"):
+    """A fresh controller by name (see :data:`CONTROLLERS` and :data:`CANDIDATES`)."""
+    _check_names([name])
+    if name == "hybrid+safety" or name in LEARNED_POLICIES:
         from atros_wbc.policy.runtime import PolicyLoadError, PolicyRuntime
 
         policy_dir = Path(policies_dir) / name.split("+")[0]
@@ -192,9 +206,7 @@ def evaluate(
         raise EvaluationError(
             f"unknown terrain {scenario_name!r}; valid: {', '.join(SCENARIO_NAMES)}"
         )
-    unknown = [c for c in controllers if c not in CONTROLLERS]
-    if unknown:
-        raise EvaluationError(f"unknown controller {unknown[0]!r}; valid: {', '.join(CONTROLLERS)}")
+    _check_names(controllers)
     instances = {name: make_controller(name, policies_dir) for name in controllers}
     results = []
     worlds: dict[int, ScenarioWorld] = {}

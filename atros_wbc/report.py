@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from atros_wbc.compare import run_comparison
-from atros_wbc.evaluation import CONTROLLERS, POLICIES_DIR
+from atros_wbc.evaluation import CANDIDATES, CONTROLLERS, POLICIES_DIR
 from atros_wbc.policy.tracking import (
     DEFAULT_DURATION_S,
     DEFAULT_SETTLE_S,
@@ -42,6 +42,15 @@ ROOT = ASSETS_DIR.parent
 RESULTS_DIR = ROOT / "results"
 DOC_PATH = ROOT / "docs" / "results.md"
 LEARNED = ("hybrid", "no-energy", "legged")
+
+
+def candidates() -> tuple[str, ...]:
+    """The candidate policies present (:data:`atros_wbc.evaluation.CANDIDATES` with a
+    ``policy.json`` under :data:`POLICIES_DIR`): the protocols that judge the shipped hybrid's
+    targets measure them beside it, and the page renders their targets beside its."""
+    return tuple(c for c in CANDIDATES if (POLICIES_DIR / c / "policy.json").is_file())
+
+
 STAIR_COURSES = ("stairs", "stairs_backward", "stairs_down")
 STAIR_SCORE = {"stairs": "ascent", "stairs_backward": "ascent", "stairs_down": "descent"}
 
@@ -104,19 +113,20 @@ _WITH_PERCEIVED = (*_OTHERS, "wbc-hybrid-perceived")
 
 
 def _compare_flat(episodes: int, only=None) -> dict:
-    return {"flat": _compare("flat", CONTROLLERS, episodes, only, speed=1.0)}
+    return {"flat": _compare("flat", (*CONTROLLERS, *candidates()), episodes, only, speed=1.0)}
 
 
 def _compare_grass(episodes: int, only=None) -> dict:
-    return {"grass": _compare("grass", _OTHERS, episodes, only, speed=1.0)}
+    return {"grass": _compare("grass", (*_OTHERS, *candidates()), episodes, only, speed=1.0)}
 
 
 def _compare_slope(episodes: int, only=None) -> dict:
-    return {"slope": _compare("slope", _WITH_PERCEIVED, episodes, only)}
+    return {"slope": _compare("slope", (*_WITH_PERCEIVED, *candidates()), episodes, only)}
 
 
 def _compare_stairs(episodes: int, only=None) -> dict:
-    return {course: _compare(course, _WITH_PERCEIVED, episodes, only) for course in STAIR_COURSES}
+    names = (*_WITH_PERCEIVED, *candidates())
+    return {course: _compare(course, names, episodes, only) for course in STAIR_COURSES}
 
 
 def _stairs_randomized(episodes: int, only=None) -> dict:
@@ -125,7 +135,7 @@ def _stairs_randomized(episodes: int, only=None) -> dict:
     out: dict[str, list[dict]] = {}
     for course in STAIR_COURSES:
         rows = []
-        for name in (n for n in LEARNED if only is None or n in only):
+        for name in (n for n in (*LEARNED, *candidates()) if only is None or n in only):
             result = evaluate_policy(
                 POLICIES_DIR / name, course, episodes, seed=0, wheels_braked=name == "legged"
             )
@@ -155,24 +165,28 @@ def _geometry_label(riser: float, tread: float) -> str:
 
 
 def _stairs_geometry(episodes: int, only=None) -> dict:
+    """One table per policy (the shipped hybrid, the candidates present), a row per flight."""
     from atros_wbc.policy.evaluate import evaluate_policy
     from atros_wbc.sim.scenarios import StairGeometry
 
-    rows = []
-    for riser, tread in GEOMETRIES:
-        row: dict = {"controller": _geometry_label(riser, tread)}
-        for course in ("stairs", "stairs_backward"):
-            result = evaluate_policy(
-                POLICIES_DIR / "hybrid",
-                course,
-                episodes,
-                seed=0,
-                stairs=StairGeometry(riser, tread),
-            )
-            row[f"{course} ascent"] = result["ascent_completed"]
-            row[f"{course} falls"] = result["fall_rate"]
-        rows.append(row)
-    return {"hybrid": rows}
+    out: dict[str, list[dict]] = {}
+    for name in (n for n in ("hybrid", *candidates()) if only is None or n in only):
+        rows = []
+        for riser, tread in GEOMETRIES:
+            row: dict = {"controller": _geometry_label(riser, tread)}
+            for course in ("stairs", "stairs_backward"):
+                result = evaluate_policy(
+                    POLICIES_DIR / name,
+                    course,
+                    episodes,
+                    seed=0,
+                    stairs=StairGeometry(riser, tread),
+                )
+                row[f"{course} ascent"] = result["ascent_completed"]
+                row[f"{course} falls"] = result["fall_rate"]
+            rows.append(row)
+        out[name] = rows
+    return out
 
 
 def _neighbours(episodes: int, only=None) -> dict:
@@ -344,19 +358,22 @@ TRACKING_FIGURE = "tracking.png"
 """File name of the tracking heat maps, beside the page (:func:`figure_dir`)."""
 
 
-def _tracking_table(terrain: str, randomized: bool) -> str:
-    return f"{terrain}, {'randomized' if randomized else 'nominal'}"
+def _tracking_table(terrain: str, randomized: bool, policy: str = "hybrid") -> str:
+    """``"flat, nominal"`` for the shipped hybrid; a candidate's tables are prefixed with its
+    name (``"hybrid-recipe: flat, nominal"``)."""
+    name = f"{terrain}, {'randomized' if randomized else 'nominal'}"
+    return name if policy == "hybrid" else f"{policy}: {name}"
 
 
 def _tracking(episodes: int, only=None) -> dict:
     from atros_wbc.policy.tracking import command_tracking
 
-    if only is not None and "hybrid" not in only:
-        return {}
     return {
-        _tracking_table(terrain, randomized): command_tracking(
-            POLICIES_DIR / "hybrid", terrain, randomized, episodes, seed=0
+        _tracking_table(terrain, randomized, name): command_tracking(
+            POLICIES_DIR / name, terrain, randomized, episodes, seed=0
         )
+        for name in ("hybrid", *candidates())
+        if only is None or name in only
         for terrain, randomized in TRACKING_TABLES
     }
 
@@ -786,27 +803,35 @@ def _ratio(rows: list[dict], a: str, b: str, key: str = "cot_elec") -> float:
     return num / den if den and math.isfinite(den) else math.nan
 
 
-def _targets(results: dict[str, dict]) -> list[str]:
-    """The issue's targets that the JSON can judge: measured value and met or missed."""
+def _policy_targets(
+    results: dict[str, dict], policy: str = "hybrid", who: str | None = None
+) -> list[tuple]:
+    """The hybrid's targets that the JSON can judge for ``policy`` (the shipped hybrid or a
+    candidate): (target, wanted, measured, judge, format), the target named with ``who``
+    (default ``policy``) where it names the policy; a target whose protocol holds no row of
+    ``policy`` is left out. The shipped hybrid's also judge its committed neighbours and carry
+    the whole-body controllers' targets."""
+    who = policy if who is None else who
     rows: list[tuple[str, str, float, Callable[[float], bool], str]] = []
     if "stairs-randomized" in results:
         t = results["stairs-randomized"]["tables"]
-        get = {c: {r["controller"]: r for r in t[c]}["hybrid"] for c in t}
-        rows += [
-            ("forward ascent, randomized", ">= 90 %", get["stairs"]["ascent_completed"],
-             lambda v: v >= 0.9, "%"),
-            ("backward ascent, randomized", ">= 80 %",
-             get["stairs_backward"]["ascent_completed"], lambda v: v >= 0.8, "%"),
-            ("descent, randomized", ">= 95 %", get["stairs_down"]["descent_completed"],
-             lambda v: v >= 0.95, "%"),
-            ("descent falls, randomized", "0", get["stairs_down"]["fall_rate"],
-             lambda v: v == 0.0, "%"),
-            ("whole course (up and down), randomized", ">= 80 %", get["stairs"]["success_rate"],
-             lambda v: v >= 0.8, "%"),
-        ]  # fmt: skip
+        get = {c: {r["controller"]: r for r in t[c]}.get(policy) for c in t}
+        if all(get.values()):
+            rows += [
+                ("forward ascent, randomized", ">= 90 %", get["stairs"]["ascent_completed"],
+                 lambda v: v >= 0.9, "%"),
+                ("backward ascent, randomized", ">= 80 %",
+                 get["stairs_backward"]["ascent_completed"], lambda v: v >= 0.8, "%"),
+                ("descent, randomized", ">= 95 %", get["stairs_down"]["descent_completed"],
+                 lambda v: v >= 0.95, "%"),
+                ("descent falls, randomized", "0", get["stairs_down"]["fall_rate"],
+                 lambda v: v == 0.0, "%"),
+                ("whole course (up and down), randomized", ">= 80 %",
+                 get["stairs"]["success_rate"], lambda v: v >= 0.8, "%"),
+            ]  # fmt: skip
     if "stairs-geometry" in results:
         steep = {_geometry_label(*flight) for flight in STEEP_GEOMETRIES}
-        for row in results["stairs-geometry"]["tables"]["hybrid"]:
+        for row in results["stairs-geometry"]["tables"].get(policy, []):
             if row["controller"].startswith(("12 cm", "14 cm")):
                 for course, label in (("stairs", "forwards"), ("stairs_backward", "backwards")):
                     rows.append((f"ascent {label}, {row['controller']}, randomized", ">= 80 %",
@@ -814,7 +839,7 @@ def _targets(results: dict[str, dict]) -> list[str]:
             elif row["controller"] in steep:
                 rows.append((f"ascent forwards, steep {row['controller']}, randomized", ">= 90 %",
                              row["stairs ascent"], lambda v: v >= 0.9, "%"))  # fmt: skip
-    if "stairs-neighbours" in results:
+    if "stairs-neighbours" in results and policy == "hybrid":
         for row in results["stairs-neighbours"]["tables"]["hybrid"]:
             if "(shipped)" in row["controller"]:
                 continue
@@ -823,32 +848,66 @@ def _targets(results: dict[str, dict]) -> list[str]:
                          worst, lambda v: v >= 0.8, "2"))  # fmt: skip
     if "compare-stairs" in results:
         down = {r["controller"]: r for r in results["compare-stairs"]["tables"]["stairs_down"]}
-        lifted = down.get("hybrid", {}).get("descent/legs_lifted_fraction", math.nan)
-        rows.append(("legs lifted in the descent, nominal", "<= 5 %", lifted,
-                     lambda v: v <= 0.05, "%"))  # fmt: skip
-    rows += _wbc_targets(results)
+        if policy in down:
+            lifted = down[policy].get("descent/legs_lifted_fraction", math.nan)
+            rows.append(("legs lifted in the descent, nominal", "<= 5 %", lifted,
+                         lambda v: v <= 0.05, "%"))  # fmt: skip
+    if policy == "hybrid":
+        rows += _wbc_targets(results)
     if "compare-flat" in results:
         flat = results["compare-flat"]["tables"]["flat"]
-        rows += [
-            ("CoT elec hybrid / no-energy, flat 1.0 m/s", "<= 0.80",
-             _ratio(flat, "hybrid", "no-energy"), lambda v: v <= 0.8, "2"),
-            ("CoT elec hybrid / wbc-drive, flat 1.0 m/s", "<= 1.50",
-             _ratio(flat, "hybrid", "wbc-drive"), lambda v: v <= 1.5, "2"),
-            ("CoT elec hybrid / legged, flat 1.0 m/s", "<= 0.33",
-             _ratio(flat, "hybrid", "legged"), lambda v: v <= 1 / 3, "2"),
-        ]  # fmt: skip
-        hybrid = {r["controller"]: r for r in flat}.get("hybrid", {})
-        rmse = hybrid.get("tracking_rmse_lin_mps", math.nan)
-        rows.append(("tracking RMSE hybrid, flat 1.0 m/s", "<= 0.10 m/s", rmse,
-                     lambda v: v <= 0.1, "2"))  # fmt: skip
+        mine = {r["controller"]: r for r in flat}.get(policy)
+        if mine is not None:
+            rows += [
+                (f"CoT elec {who} / no-energy, flat 1.0 m/s", "<= 0.80",
+                 _ratio(flat, policy, "no-energy"), lambda v: v <= 0.8, "2"),
+                (f"CoT elec {who} / wbc-drive, flat 1.0 m/s", "<= 1.50",
+                 _ratio(flat, policy, "wbc-drive"), lambda v: v <= 1.5, "2"),
+                (f"CoT elec {who} / legged, flat 1.0 m/s", "<= 0.33",
+                 _ratio(flat, policy, "legged"), lambda v: v <= 1 / 3, "2"),
+                (f"tracking RMSE {who}, flat 1.0 m/s", "<= 0.10 m/s",
+                 mine.get("tracking_rmse_lin_mps", math.nan), lambda v: v <= 0.1, "2"),
+            ]  # fmt: skip
     if "tracking" in results:
-        rows += _tracking_targets(results["tracking"]["tables"])
+        rows += _tracking_targets(results["tracking"]["tables"], policy)
+    return rows
+
+
+def _verdict(value: float, ok: Callable[[float], bool]) -> str:
+    return "met" if math.isfinite(value) and ok(value) else "**missed**"
+
+
+def _targets(results: dict[str, dict]) -> list[str]:
+    """The issue's targets that the JSON can judge: measured value and met or missed."""
+    rows = _policy_targets(results, "hybrid")
     if not rows:
         return []
     lines = ["| target | wanted | measured | |", "|---|---|---|---|"]
     for name, wanted, value, ok, kind in rows:
-        verdict = "met" if math.isfinite(value) and ok(value) else "**missed**"
-        lines.append(f"| {name} | {wanted} | {_fmt(value, kind)} | {verdict} |")
+        lines.append(f"| {name} | {wanted} | {_fmt(value, kind)} | {_verdict(value, ok)} |")
+    return lines
+
+
+def _target_key(name: str) -> str:
+    """A target row's name without its worst command (which differs between policies)."""
+    return name.split(", worst ")[0]
+
+
+def _candidate_targets(results: dict[str, dict], candidate: str) -> list[str]:
+    """``candidate``'s targets beside the shipped hybrid's, row by row (the same protocols,
+    seeds and episodes): both measurements and the candidate's verdict."""
+    neutral = "the policy"
+    shipped = {_target_key(r[0]): r for r in _policy_targets(results, "hybrid", neutral)}
+    rows = _policy_targets(results, candidate, neutral)
+    if not rows:
+        return []
+    lines = [f"| target | wanted | shipped hybrid | {candidate} | |", "|---|---|---|---|---|"]
+    for name, wanted, value, ok, kind in rows:
+        other = shipped.get(_target_key(name))
+        before = _fmt(other[2], other[4]) if other else "n/a"
+        lines.append(
+            f"| {name} | {wanted} | {before} | {_fmt(value, kind)} | {_verdict(value, ok)} |"
+        )
     return lines
 
 
@@ -898,12 +957,15 @@ def _worst(rows: list[dict], key: str, chosen: Callable[[dict], bool], ratio: bo
     return max(picked, key=lambda p: abs(p[0] - 1.0) if ratio else p[0])
 
 
-def _tracking_targets(tables: dict[str, list[dict]]) -> list[tuple]:
-    """Issue 37's tracking targets on the flat tables, nominal and randomized: each with the
-    worst command of those it covers."""
+def _tracking_targets(tables: dict[str, list[dict]], policy: str = "hybrid") -> list[tuple]:
+    """Issue 37's tracking targets on ``policy``'s flat tables, nominal and randomized: each
+    with the worst command of those it covers."""
     out: list[tuple] = []
-    for table in ("flat, nominal", "flat, randomized"):
-        rows = tables.get(table)
+    for randomized in (False, True):
+        rows, table = (
+            tables.get(_tracking_table("flat", randomized, policy)),
+            _tracking_table("flat", randomized),
+        )
         if not rows:
             continue
         checks = [
@@ -1111,7 +1173,7 @@ def _claims(results: dict[str, dict]) -> list[str]:
 def _cards() -> list[str]:
     lines = ["| policy | card | checkpoint | flat 1.0 m/s success | stairs ascent | descent |",
              "|---|---|---|---|---|---|"]  # fmt: skip
-    for name in LEARNED:
+    for name in (*LEARNED, *candidates()):
         policy = POLICIES_DIR / name
         meta = json.loads((policy / "policy.json").read_text())
         evals = json.loads((policy / "evaluation.json").read_text())
@@ -1150,6 +1212,21 @@ def render(results_dir: Path = RESULTS_DIR) -> str:
             "",
         ]
         out += [*targets, ""]
+    for candidate in CANDIDATES:
+        lines = _candidate_targets(results, candidate)
+        if lines:
+            out += [
+                f"### The recipe's candidate: {candidate}",
+                "",
+                f"`assets/policies/{candidate}`: the hybrid recipe's selected checkpoint (its "
+                "card names it), measured by the same protocols, seeds and episodes as the "
+                "shipped hybrid beside it. It replaces the shipped hybrid once it meets every "
+                "target; until then both are measured. Rows the candidate's protocols did not "
+                "measure are left out.",
+                "",
+                *lines,
+                "",
+            ]
     ablation, claims = _ablation(results), _claims(results)
     if ablation:
         out += [

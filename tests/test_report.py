@@ -290,3 +290,74 @@ def test_robustness_rows_of_a_controller_replace_theirs_by_case(tmp_path, monkey
     page = report.render(results)
     assert "| case | episodes | success | falls | speed error m/s |" in page
     assert "| latency 20 ms | 5 | 100% | 0% | 0.250 |" in page
+
+
+def test_a_candidate_policy_is_judged_beside_the_shipped_hybrid(tmp_path):
+    """Issue 37's 'the page shows both': with rows of ``hybrid-recipe`` in the protocols that
+    judge the hybrid, the page adds its targets table, each row beside the shipped hybrid's
+    value and judged on the candidate's own; rows it was not measured for are left out, and
+    the shipped hybrid's table stays as it was."""
+    results = tmp_path / "results"
+    results.mkdir()
+
+    def flights(forwards: float) -> list[dict]:
+        return [{"controller": "15 cm / 0.26 m", "stairs ascent": forwards}]
+
+    def flat(name: str, cot: float, rmse: float) -> dict:
+        return {
+            "controller": name,
+            "success_rate": 1.0,
+            "cot_elec": cot,
+            "tracking_rmse_lin_mps": rmse,
+        }
+
+    tables = {
+        "stairs-geometry": {"hybrid": flights(0.25), "hybrid-recipe": flights(0.95)},
+        "compare-flat": {
+            "flat": [
+                flat("hybrid", 0.25, 0.04),
+                flat("hybrid-recipe", 0.2, 0.12),
+                flat("no-energy", 0.5, 0.1),
+                flat("wbc-drive", 0.2, 0.05),
+                flat("legged", 1.0, 0.1),
+            ]
+        },
+    }
+    for name, table in tables.items():
+        payload = {"protocol": name, "command": "c", "episodes": 20, "versions": {},
+                   "tables": table}  # fmt: skip
+        (results / f"{name}.json").write_text(json.dumps(payload))
+    page = report.render(results)
+    assert "### The recipe's candidate: hybrid-recipe" in page
+    assert "| target | wanted | shipped hybrid | hybrid-recipe | |" in page
+    steep = "| ascent forwards, steep 15 cm / 0.26 m, randomized | >= 90 % |"
+    assert f"{steep} 25% | **missed** |" in page  # the shipped hybrid's own table
+    assert f"{steep} 25% | 95% | met |" in page
+    assert "| CoT elec the policy / wbc-drive, flat 1.0 m/s | <= 1.50 | 1.25 | 1.00 | met |" in page
+    assert (
+        "| tracking RMSE the policy, flat 1.0 m/s | <= 0.10 m/s | 0.04 | 0.12 | **missed** |"
+        in (page)
+    )
+    assert "| CoT elec hybrid / wbc-drive, flat 1.0 m/s | <= 1.50 | 1.25 | met |" in page
+    assert "descent, randomized" not in page  # no stairs-randomized rows of either
+
+
+def test_the_protocols_measure_a_candidate_policy_where_its_folder_exists(tmp_path, monkeypatch):
+    """A ``hybrid-recipe`` folder under the policies makes the geometry protocol measure it
+    beside the shipped hybrid (a table each); without it, the hybrid alone."""
+    import shutil
+
+    from atros_wbc.evaluation import make_controller
+
+    policies = tmp_path / "policies"
+    shutil.copytree(report.POLICIES_DIR / "hybrid", policies / "hybrid")
+    monkeypatch.setattr(report, "POLICIES_DIR", policies)
+    monkeypatch.setattr(report, "GEOMETRIES", ((0.15, 0.26),))
+    assert report.candidates() == ()
+    assert list(report.PROTOCOLS["stairs-geometry"].run(1, None)) == ["hybrid"]
+    shutil.copytree(policies / "hybrid", policies / "hybrid-recipe")
+    assert report.candidates() == ("hybrid-recipe",)
+    tables = report.PROTOCOLS["stairs-geometry"].run(1, None)
+    assert list(tables) == ["hybrid", "hybrid-recipe"]
+    assert tables["hybrid"] == tables["hybrid-recipe"]  # the same policy, the same seeds
+    assert make_controller("hybrid-recipe", policies) is not None

@@ -19,6 +19,16 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "experiments"))
 
 
+def _write_tables(results: Path, tables: dict[str, dict]) -> Path:
+    """``results/<protocol>.json`` for each protocol's tables (20 episodes, no stack)."""
+    results.mkdir(exist_ok=True)
+    for name, table in tables.items():
+        payload = {"protocol": name, "command": "c", "episodes": 20, "versions": {},
+                   "tables": table}  # fmt: skip
+        (results / f"{name}.json").write_text(json.dumps(payload))
+    return results
+
+
 def test_results_page_is_what_the_committed_json_renders_to():
     """Edit a number on the page (or in a JSON file) and this fails: regenerate with
     ``python experiments/report.py --render`` (or rerun the protocol)."""
@@ -210,7 +220,6 @@ def test_the_whole_body_controllers_targets_render_from_the_compare_json(tmp_pat
         return {"controller": name, "success_rate": success, "falls": falls, **more}
 
     results = tmp_path / "results"
-    results.mkdir()
     tables = {
         "compare-slope": {"slope": [row("wbc-drive", 1.0), row("wbc-hybrid", 0.9, falls=1)]},
         "compare-stairs": {
@@ -219,11 +228,7 @@ def test_the_whole_body_controllers_targets_render_from_the_compare_json(tmp_pat
             "stairs_down": [row("wbc-hybrid", 0.95)],
         },
     }
-    for name, table in tables.items():
-        payload = {"protocol": name, "command": "c", "episodes": 20, "versions": {},
-                   "tables": table}  # fmt: skip
-        (results / f"{name}.json").write_text(json.dumps(payload))
-    page = report.render(results)
+    page = report.render(_write_tables(results, tables))
     assert "| wbc-drive slope success, nominal | >= 90 % | 100% | met |" in page
     assert "| wbc-hybrid slope success, nominal | >= 90 % | 90% | met |" in page
     assert "| wbc-hybrid slope falls, nominal | 0 | 1 | **missed** |" in page
@@ -298,7 +303,6 @@ def test_a_candidate_policy_is_judged_beside_the_shipped_hybrid(tmp_path):
     value and judged on the candidate's own; rows it was not measured for are left out, and
     the shipped hybrid's table stays as it was."""
     results = tmp_path / "results"
-    results.mkdir()
 
     def flights(forwards: float) -> list[dict]:
         return [{"controller": "15 cm / 0.26 m", "stairs ascent": forwards}]
@@ -323,11 +327,7 @@ def test_a_candidate_policy_is_judged_beside_the_shipped_hybrid(tmp_path):
             ]
         },
     }
-    for name, table in tables.items():
-        payload = {"protocol": name, "command": "c", "episodes": 20, "versions": {},
-                   "tables": table}  # fmt: skip
-        (results / f"{name}.json").write_text(json.dumps(payload))
-    page = report.render(results)
+    page = report.render(_write_tables(results, tables))
     assert "### The recipe's candidate: hybrid-recipe" in page
     assert "| target | wanted | shipped hybrid | hybrid-recipe | |" in page
     steep = "| ascent forwards, steep 15 cm / 0.26 m, randomized | >= 90 % |"

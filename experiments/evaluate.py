@@ -3,6 +3,8 @@
     python experiments/evaluate.py POLICY_DIR --card [--episodes 20] [--seed 100]
     python experiments/evaluate.py POLICY_DIR --robustness [--episodes 20] [--speed 1.0] [--seed 0]
     python experiments/evaluate.py POLICY_DIR --yaw-response [--episodes 4] [--speed 1.0]
+    python experiments/evaluate.py POLICY_DIR --tracking targets [--randomized] [--episodes 4]
+        [--seed 0]
     python experiments/evaluate.py POLICY_DIR --scenario stairs [--riser 0.14] [--tread 0.28]
         [--steps 5] [--episodes 20] [--speed 0.5] [--seed 0] [--randomized]
 
@@ -18,6 +20,10 @@ share of episodes that completed each segment; the stair courses take ``--riser`
 ``--steps``.
 ``--yaw-response`` holds constant commands (``--speed``, yaw rates from -1 to 1 rad/s) on flat
 ground and prints the steady yaw rate the policy reaches for each (``yaw_response``).
+``--tracking grid|targets`` holds each command of the tracking protocol's grid, or the steering
+targets that checkpoint screening scores (``selection.TARGET_COMMANDS``), on flat ground
+(nominal, or randomized) and prints one row per command (``command_tracking``): its ratios,
+falls, share of time with a wheel off the ground and electrical cost of transport.
 """
 
 from __future__ import annotations
@@ -65,6 +71,26 @@ def run(args, episodes: int, speed: float, braked: bool, stairs) -> None:
                 f"| {r['command_yaw_rate']:+.1f} | {r['yaw_rate']:+.2f} | {r['speed']:.2f} | "
                 f"{r['falls']} |"
             )
+    if args.tracking is not None:
+        from atros_wbc.policy.selection import TARGET_COMMANDS
+        from atros_wbc.policy.tracking import command_tracking
+
+        n = 4 if args.episodes is None else args.episodes
+        commands = TARGET_COMMANDS if args.tracking == "targets" else None
+        rows = command_tracking(
+            args.policy, "flat", args.randomized, n, args.seed or 0, commands=commands,
+            wheels_braked=braked,
+        )  # fmt: skip
+        kind = "randomized" if args.randomized else "nominal"
+        print(f"{args.policy}: {args.tracking} commands on flat, {kind}, {n} episodes each\n")
+        print("| command (vx, vy, wz) | vx ratio | vy ratio | wz ratio | falls | wheel off | "
+              "CoT elec |\n|---|---|---|---|---|---|---|")  # fmt: skip
+        for r in rows:
+            cells = [f"{r[k]:.2f}" for k in ("ratio_vx", "ratio_vy", "ratio_wz")]
+            print(
+                f"| {r['controller']} | {' | '.join(cells)} | {r['falls']} | "
+                f"{r['lifted_share']:.0%} | {r['cot_elec']:.2f} |"
+            )
     if args.reward_scale:
         from atros_wbc.policy.evaluate import reward_rates
 
@@ -110,7 +136,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--scenario", default=None, help=", ".join(SCENARIO_NAMES))
     parser.add_argument(
-        "--randomized", action="store_true", help="scenario: training randomization"
+        "--tracking",
+        choices=("grid", "targets"),
+        default=None,
+        help="held commands on flat ground: the tracking grid or the steering targets",
+    )
+    parser.add_argument(
+        "--randomized", action="store_true", help="scenario, tracking: training randomization"
     )
     add_stair_arguments(parser)
     parser.add_argument(
@@ -127,9 +159,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     if not (
-        args.card or args.robustness or args.yaw_response or args.reward_scale or args.scenario
+        args.card
+        or args.robustness
+        or args.yaw_response
+        or args.reward_scale
+        or args.scenario
+        or args.tracking
     ):
-        parser.error("give --card, --robustness, --yaw-response, --reward-scale and/or --scenario")
+        parser.error(
+            "give --card, --robustness, --yaw-response, --reward-scale, --tracking and/or "
+            "--scenario"
+        )
     if not (args.policy / "policy.json").is_file():
         print(f"error: no policy.json in {args.policy}", file=sys.stderr)
         return 2

@@ -181,6 +181,26 @@ def test_evaluate_scenario_takes_the_stair_flight_and_rejects_bad_values(capsys)
     assert rate == 1.0  # two 10 cm steps down on the wheels: the shipped policy descends
 
 
+def test_evaluate_tracking_prints_one_row_per_steering_target(capsys):
+    """``--tracking targets``: the screen's steering-target commands, one table row each, the
+    ratios read back equal to ``command_tracking``'s on the same seed."""
+    import evaluate as evaluate_cli
+
+    from atros_wbc.policy.selection import TARGET_COMMANDS
+    from atros_wbc.policy.tracking import command_tracking
+
+    policy = ROOT / "assets" / "policies" / "hybrid"
+    args = [str(policy), "--tracking", "targets", "--episodes", "1", "--seed", "3"]
+    assert evaluate_cli.main(args) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| (")]
+    assert len(rows) == len(TARGET_COMMANDS)
+    expected = command_tracking(policy, "flat", False, 1, 3, commands=TARGET_COMMANDS)
+    for line, row in zip(rows, expected, strict=True):
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert cells[0] == row["controller"]
+        assert cells[3] == f"{row['ratio_wz']:.2f}"
+
+
 def test_an_existing_folder_that_compare_did_not_write_is_never_replaced(tmp_path, capsys):
     out = tmp_path / "mine"
     out.mkdir()

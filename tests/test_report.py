@@ -342,6 +342,7 @@ def test_a_candidate_policy_is_judged_beside_the_shipped_hybrid(tmp_path):
     assert "descent, randomized" not in page  # no stairs-randomized rows of either
 
 
+@pytest.mark.slow
 def test_the_protocols_measure_a_candidate_policy_where_its_folder_exists(tmp_path, monkeypatch):
     """A ``hybrid-recipe`` folder under the policies makes the geometry protocol measure it
     beside the shipped hybrid (a table each); without it, the hybrid alone."""

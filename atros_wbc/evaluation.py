@@ -9,7 +9,7 @@ motor drivers do, every physics step recorded in the shared trajectory-log schem
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,7 +42,9 @@ CANDIDATES: tuple[str, ...] = ("hybrid-recipe",)
 the hybrid recipe's selected checkpoint (``assets/policies/hybrid-recipe``), which replaces the
 shipped ``hybrid`` only once it meets every target; until then the results page shows both.
 Named explicitly (``--controllers hybrid-recipe``) where its folder exists."""
-LEARNED_POLICIES: tuple[str, ...] = ("hybrid", "no-energy", "legged", *CANDIDATES)
+SHIPPED_POLICIES: tuple[str, ...] = ("hybrid", "no-energy", "legged")
+"""The learned controllers of :data:`CONTROLLERS` (``hybrid+safety`` is ``hybrid`` filtered)."""
+LEARNED_POLICIES: tuple[str, ...] = (*SHIPPED_POLICIES, *CANDIDATES)
 """Every controller that is a policy folder under ``assets/policies`` of the same name."""
 TERRAIN_INPUT: dict[str, str] = {
     "wbc-drive": "exact map",
@@ -67,7 +69,7 @@ class EvaluationError(ValueError):
     """Bad evaluation input (unknown name, missing policy files)."""
 
 
-def _check_names(names) -> None:
+def _check_names(names: Iterable[str]) -> None:
     """One line naming the first unknown controller name and the valid ones."""
     valid = (*CONTROLLERS, *CANDIDATES)
     unknown = [c for c in names if c not in valid]

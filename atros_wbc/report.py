@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from atros_wbc.compare import run_comparison
-from atros_wbc.evaluation import CANDIDATES, CONTROLLERS, POLICIES_DIR
+from atros_wbc.evaluation import CANDIDATES, CONTROLLERS, POLICIES_DIR, SHIPPED_POLICIES
 from atros_wbc.policy.tracking import (
     DEFAULT_DURATION_S,
     DEFAULT_SETTLE_S,
@@ -41,7 +41,7 @@ from atros_wbc.versions import stack_versions, version_differences
 ROOT = ASSETS_DIR.parent
 RESULTS_DIR = ROOT / "results"
 DOC_PATH = ROOT / "docs" / "results.md"
-LEARNED = ("hybrid", "no-energy", "legged")
+LEARNED = SHIPPED_POLICIES
 
 
 def candidates() -> tuple[str, ...]:
@@ -49,6 +49,11 @@ def candidates() -> tuple[str, ...]:
     ``policy.json`` under :data:`POLICIES_DIR`): the protocols that judge the shipped hybrid's
     targets measure them beside it, and the page renders their targets beside its."""
     return tuple(c for c in CANDIDATES if (POLICIES_DIR / c / "policy.json").is_file())
+
+
+def _selected(names: tuple[str, ...], only: tuple[str, ...] | None) -> tuple[str, ...]:
+    """``names`` in order, only those in ``only`` unless it is None (every one)."""
+    return tuple(n for n in names if only is None or n in only)
 
 
 STAIR_COURSES = ("stairs", "stairs_backward", "stairs_down")
@@ -99,7 +104,7 @@ def _pick(row: dict, keys: tuple[str, ...]) -> dict:
 def _compare(
     terrain: str, controllers: tuple[str, ...], episodes: int, only: tuple[str, ...] | None, **kw
 ) -> list[dict]:
-    controllers = tuple(c for c in controllers if only is None or c in only)
+    controllers = _selected(controllers, only)
     if not controllers:
         return []
     with tempfile.TemporaryDirectory() as tmp:
@@ -135,7 +140,7 @@ def _stairs_randomized(episodes: int, only=None) -> dict:
     out: dict[str, list[dict]] = {}
     for course in STAIR_COURSES:
         rows = []
-        for name in (n for n in (*LEARNED, *candidates()) if only is None or n in only):
+        for name in _selected((*LEARNED, *candidates()), only):
             result = evaluate_policy(
                 POLICIES_DIR / name, course, episodes, seed=0, wheels_braked=name == "legged"
             )
@@ -170,7 +175,7 @@ def _stairs_geometry(episodes: int, only=None) -> dict:
     from atros_wbc.sim.scenarios import StairGeometry
 
     out: dict[str, list[dict]] = {}
-    for name in (n for n in ("hybrid", *candidates()) if only is None or n in only):
+    for name in _selected(("hybrid", *candidates()), only):
         rows = []
         for riser, tread in GEOMETRIES:
             row: dict = {"controller": _geometry_label(riser, tread)}
@@ -229,7 +234,7 @@ def _robustness(episodes: int, only=None) -> dict:
         cases = evaluate_robustness(POLICIES_DIR / "hybrid", episodes, seed=0)
         out["hybrid"] = [{"case": name, **values} for name, values in cases.items()]
     n = max(1, episodes // 4)  # single-robot episodes of a 200 Hz QP
-    for name in (c for c in ROBUSTNESS_WBC if only is None or c in only):
+    for name in _selected(ROBUSTNESS_WBC, only):
         rows = []
         for case, change in FLAT_CASES.items():
             r = evaluate_case("flat", change, n, seed=0, controller=name)
@@ -273,7 +278,7 @@ def _cot_speed(episodes: int, only=None) -> dict:
     from atros_wbc.evaluation import evaluate
     from atros_wbc.sim.scenarios import make_scenario
 
-    controllers = [c for c in COT_CONTROLLERS if only is None or c in only]
+    controllers = list(_selected(COT_CONTROLLERS, only))
     if not controllers:
         return {}
     tables: dict[str, list[dict]] = {}
@@ -372,8 +377,7 @@ def _tracking(episodes: int, only=None) -> dict:
         _tracking_table(terrain, randomized, name): command_tracking(
             POLICIES_DIR / name, terrain, randomized, episodes, seed=0
         )
-        for name in ("hybrid", *candidates())
-        if only is None or name in only
+        for name in _selected(("hybrid", *candidates()), only)
         for terrain, randomized in TRACKING_TABLES
     }
 
@@ -962,10 +966,8 @@ def _tracking_targets(tables: dict[str, list[dict]], policy: str = "hybrid") -> 
     with the worst command of those it covers."""
     out: list[tuple] = []
     for randomized in (False, True):
-        rows, table = (
-            tables.get(_tracking_table("flat", randomized, policy)),
-            _tracking_table("flat", randomized),
-        )
+        rows = tables.get(_tracking_table("flat", randomized, policy))
+        table = _tracking_table("flat", randomized)  # the row's name: the same for every policy
         if not rows:
             continue
         checks = [

@@ -216,6 +216,21 @@ commands of its own (``CommandConfig.straight_fraction``, the ninth run) kept th
 rolling early (45 % at 750, 64 % at 500), and neither run turned by then (weakest yaw ratio
 -0.02 and 0.01)."""
 
+HYBRID_POLISH_REWARDS: dict = {
+    **HYBRID_REWARDS,
+    "weights": {**HYBRID_REWARDS["weights"], "needless_lift": -1.0},
+    "steer_spin_max_speed": 0.3,
+}
+"""The polish stage's rewards: the train stage's, with turns while driving no longer paid for
+steps (``steer_spin_max_speed`` 0.3 m/s: turns in place only) and wheels lifted under a
+straight command charged (``needless_lift`` -1 per wheel and second). The stepping terms under
+every turn teach the turns and the sideways steps (the train stage), and once learnt the steps
+spread onto the straight: the seventh run's train stage drove straight with a wheel off the
+ground 86-87 % of the time from about iteration 4,300 (CoT elec at 1 m/s 0.37-0.40 against
+0.20-0.27 where it rolled), and a polish stage on the train stage's rewards still did at its
+iteration 300 (78 %, 0.43); with these, 5 % at 100 and 0 % at 200 and 300 (0.23), the turns
+kept (``docs/training-log.md``)."""
+
 HYBRID_RANDOMIZATION: dict = {
     "leg_friction_nm": (0.05, 0.4),
     "wheel_friction_nm": (0.0, 0.3),
@@ -251,7 +266,8 @@ HYBRID = Recipe(
     name="hybrid",
     description=(
         "From scratch: 5,500 iterations on the stair grid, then 1,000 more with a third less "
-        "action noise and half the policy step (39.9 M samples)."
+        "action noise, half the policy step, steps paid under turns in place only and wheels "
+        "lifted on the straight charged (39.9 M samples)."
     ),
     stages=(
         Stage("train", _TRAIN, 5500),
@@ -262,6 +278,7 @@ HYBRID = Recipe(
                 seed=1,
                 desired_kl=0.005,
                 estimator_learning_rate=1e-4,
+                reward_overrides=HYBRID_POLISH_REWARDS,
             ),
             1000,
             action_std=0.3,

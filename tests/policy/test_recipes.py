@@ -187,9 +187,24 @@ def test_the_hybrid_recipe_is_short_and_its_ablations_differ_in_one_thing():
         # turns while driving with no sideways part, and a narrow yaw kernel under turns
         assert commands.drive_fraction > 0.0 and rewards.weights["tracking_ang_vel_fine"] > 0.0
         assert rewards.step_posture_scale == 0.1
-        # every turn is a steering command to the stepping terms, driving too (beyond vx's range)
-        assert rewards.steer_spin_max_speed > max(abs(v) for v in commands.final_ranges[0])
-    assert len({json.dumps(s.settings.reward_overrides) for s in hybrid.stages}) == 1
+    # train: every turn is a steering command to the stepping terms, driving too (beyond vx's
+    # range), and a lifted wheel is free; polish: the same rewards but for those two, turns in
+    # place only and lifted wheels under a straight command charged
+    train_rewards, polish_rewards = (
+        with_overrides(RewardConfig(), s.settings.reward_overrides) for s in hybrid.stages
+    )
+    assert train_rewards.steer_spin_max_speed > max(abs(v) for v in commands.final_ranges[0])
+    assert train_rewards.weights["needless_lift"] == 0.0
+    assert polish_rewards.steer_spin_max_speed == RewardConfig().steer_spin_max_speed <= 0.3
+    assert polish_rewards.weights["needless_lift"] < 0.0
+    assert (
+        replace(
+            polish_rewards,
+            steer_spin_max_speed=train_rewards.steer_spin_max_speed,
+            weights={**polish_rewards.weights, "needless_lift": 0.0},
+        )
+        == train_rewards
+    )
     # `train.py --stage NAME` takes a recipe stage; the first starts from scratch
     first = hybrid.stages[0]
     assert train_cli.stage_start(first.name) == (first, None)

@@ -21,6 +21,10 @@ LEGGED_STEPPING_WEIGHTS: dict[str, float] = {
 braked-wheel robot stood and shuffled (0 % success after 751 iterations): ``feet_air_time``
 pays each step's air time, ``trot_contact`` a trot's diagonal contact pattern, ``stance_slip``
 charges sliding feet."""
+LEGGED_OFF_WEIGHTS: dict[str, float] = {"needless_lift": 0.0}
+"""Reward terms the legged variant turns off: with braked wheels no straight is rolled, so a
+lifted wheel there is a step, not a needless one (the hybrid recipe's polish stage charges
+it)."""
 LEGGED_INITIAL_COMMANDS = ((-1.0, 1.0), (-0.3, 0.3), (-1.0, 1.0))
 """Initial command ranges of the legged variant (vx, vy m/s; yaw rate rad/s): walking is learned
 at the speeds a Go2 trots; the command curriculum widens them."""
@@ -47,7 +51,7 @@ def env_overrides(variant: str) -> dict[str, Any]:
     if variant == "legged":
         return {
             "wheels_braked": True,
-            "rewards": {"weights": LEGGED_STEPPING_WEIGHTS},
+            "rewards": {"weights": {**LEGGED_STEPPING_WEIGHTS, **LEGGED_OFF_WEIGHTS}},
             "commands": {"initial_ranges": LEGGED_INITIAL_COMMANDS},
         }
     if variant == "no-energy":

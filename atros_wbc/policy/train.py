@@ -146,6 +146,16 @@ class RunSettings:
             raise ValueError(f"learner_threads must be an integer >= 1, got {self.learner_threads}")
 
 
+def run_rewards(settings: RunSettings) -> RewardConfig:
+    """The reward configuration a run trains on: the run's ``reward_overrides``, then its
+    variant's weights over them (``policy.config.env_overrides``; ``with_overrides`` merges
+    the weights). A variant's weights are what the variant is (``no-energy``'s energy terms at
+    0, ``legged``'s stepping terms and no charge for lifted wheels), so a recipe's overrides,
+    written for the hybrid, do not undo them in its ablations."""
+    run = with_overrides(RewardConfig(), settings.reward_overrides)
+    return with_overrides(run, env_overrides(settings.variant).get("rewards", {}))
+
+
 def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
     """Environment + runner for ``settings`` (logs and checkpoints in ``run_dir`` if given)."""
     torch.manual_seed(settings.seed)
@@ -156,9 +166,7 @@ def build_runner(settings: RunSettings, run_dir: Path | None) -> PRPNRunner:
         "riser_start_share": settings.riser_start_share,
     }
     if settings.reward_overrides:
-        # the variant's rewards, then the run's over them (with_overrides merges the weights)
-        variant_rewards = with_overrides(RewardConfig(), overrides.get("rewards", {}))
-        overrides["rewards"] = with_overrides(variant_rewards, settings.reward_overrides)
+        overrides["rewards"] = run_rewards(settings)
     if settings.randomization_overrides:
         overrides["randomization"] = {
             **overrides.get("randomization", {}),

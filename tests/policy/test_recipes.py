@@ -158,6 +158,22 @@ def test_the_hybrid_recipe_is_short_and_its_ablations_differ_in_one_thing():
                 if getattr(a.settings, f.name) != getattr(h.settings, f.name)
             }
             assert differs == {"variant"}, (name, differs)
+    # each ablation trains on the hybrid's rewards with its variant's weights kept over them:
+    # the polish stage's charge for lifted wheels is the hybrid's, a braked-wheel robot walks
+    from atros_wbc.policy.config import ENERGY_TERMS, LEGGED_OFF_WEIGHTS, LEGGED_STEPPING_WEIGHTS
+    from atros_wbc.policy.train import run_rewards
+
+    for h, n, g in zip(
+        *(RECIPES[r].stages for r in ("hybrid", "no-energy", "legged")), strict=True
+    ):
+        hybrid_w, no_energy_w, legged_w = (run_rewards(s.settings).weights for s in (h, n, g))
+        assert {k for k in hybrid_w if no_energy_w[k] != hybrid_w[k]} == {
+            k for k in ENERGY_TERMS if hybrid_w[k] != 0.0
+        }
+        assert all(no_energy_w[k] == 0.0 for k in ENERGY_TERMS)
+        legged_own = {**LEGGED_STEPPING_WEIGHTS, **LEGGED_OFF_WEIGHTS}
+        assert {k: legged_w[k] for k in legged_own} == legged_own
+    assert run_rewards(hybrid.stages[-1].settings).weights["needless_lift"] < 0.0
     # the recipe's settings survive run.json (JSON lists where the settings hold tuples)
     from atros_wbc.policy.train import RunSettings
 

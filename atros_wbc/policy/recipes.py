@@ -228,8 +228,8 @@ every turn teach the turns and the sideways steps (the train stage), and once le
 spread onto the straight: the seventh run's train stage drove straight with a wheel off the
 ground 86-87 % of the time from about iteration 4,300 (CoT elec at 1 m/s 0.37-0.40 against
 0.20-0.27 where it rolled), and a polish stage on the train stage's rewards still did at its
-iteration 300 (78 %, 0.43); with these, 5 % at 100 and 0 % at 200 and 300 (0.23), the turns
-kept (``docs/training-log.md``)."""
+iteration 300 (78 %, 0.43); with these, 9 % at 100 and 0 % from 200 on (0.23-0.26), the
+turns kept (``docs/training-log.md``)."""
 
 HYBRID_RANDOMIZATION: dict = {
     "leg_friction_nm": (0.05, 0.4),

@@ -400,7 +400,9 @@ _TRACKING_DESCRIPTION = (
     "pushes off; on the plane and on the grass training grid (start level "
     f"{GRASS_LEVEL}, difficulty {GRASS_LEVEL_DIFFICULTY:.2f}; the grass course's is "
     f"{GRASS_DIFFICULTY:g}), nominal (no randomization, no observation noise) and randomized "
-    "(training randomization and observation noise). Over the samples after "
+    "(the default randomization, `RandomizationConfig`, and observation noise; "
+    "the recipe's drive-train model errors, `recipes.HYBRID_RANDOMIZATION`, are not "
+    "drawn). Over the samples after "
     f"{DEFAULT_SETTLE_S:g} s of the environments that did not fall, body frame: ratio = mean "
     "measured / commanded per commanded axis (n/a: not commanded); cross-axis = drift on the "
     "axes not commanded, per environment the norm of its mean linear velocity on them "
@@ -449,11 +451,12 @@ PROTOCOLS: dict[str, Protocol] = {
         ),
         Protocol(
             "stairs-randomized",
-            "Box stairs under the training randomization (the policies)",
+            "Box stairs randomized (the policies)",
             "`evaluate_policy` (batched) on the three stair courses at 0.5 m/s with the "
-            "training randomization on (masses, payload, COM, friction, motor strength and "
-            "gains, delay, initial state; pushes off), seeds 0 up (selection screens on seeds "
-            "1000 up).",
+            "default randomization on (`RandomizationConfig`: masses, payload, COM, friction, "
+            "motor strength and gains, delay, initial state; pushes off; "
+            "the recipe's drive-train model errors, `recipes.HYBRID_RANDOMIZATION`, are not "
+            "drawn), seeds 0 up (selection screens on seeds 1000 up).",
             50,
             _stairs_randomized,
         ),
@@ -471,7 +474,7 @@ PROTOCOLS: dict[str, Protocol] = {
             "Stair flights the hybrid was not selected on, randomized",
             "`evaluate_policy` on the stair courses with other risers and treads (training "
             "draws risers 2-22 cm and treads 0.25-0.40 m; selection screens 13 cm / 0.30 m), "
-            "ascent forwards and backwards at 0.5 m/s, training randomization on, seeds 0 up.",
+            "ascent forwards and backwards at 0.5 m/s, randomized as above, seeds 0 up.",
             20,
             _stairs_geometry,
         ),

@@ -5,8 +5,9 @@ yaw rate ``wz`` [rad/s]) is held by ``episodes`` environments of one batched tra
 environment (:func:`atros_wbc.sim.make_env`) for ``duration_s``: the command is written every
 policy step (after a reset the policy sees the reset's own random command for one step),
 heading commands are off (``wz`` is the commanded yaw rate itself, never a heading hold), and
-pushes are off. ``randomized``: the training randomization (model, contact, motors, delay,
-initial state) and the observation noise of training; nominal: neither (the episodes of a
+pushes are off. ``randomized``: the default randomization (``RandomizationConfig``: model,
+contact, motors, delay, initial state; not the drive-train model errors a recipe may add) and
+the observation noise of training; nominal: neither (the episodes of a
 command then differ only in their start heading, and on grass in their start point on the
 tile). ``grass``: the grass training grid, every robot spawned on the level whose difficulty
 is nearest the grass course's (:data:`GRASS_LEVEL`); a run of ``duration_s`` may cross into

@@ -79,7 +79,8 @@ def main(argv: list[str] | None = None) -> int:
         + "yaw ratio of turns in place and at 1 m/s and the weaker lateral ratio at 0.3 m/s; "
         + "roll: the largest share of time with a wheel lifted driving straight at 0.5-1.5 m/s "
         + "and the electrical CoT at 1 m/s; targets: the smallest and largest yaw ratio of "
-        + "0.5-1.5 rad/s turns at 0-1.5 m/s and lateral ratio at 0.3 and 0.5 m/s)",
+        + "0.5-1.5 rad/s turns at 0-1.5 m/s and lateral ratio at 0.3 and 0.5 m/s; "
+        + "targets_nominal: the same on the nominal model)",
     )
     parser.add_argument(
         "--levels",

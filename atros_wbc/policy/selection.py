@@ -90,6 +90,7 @@ TRACKING_COURSES: tuple[tuple[str, str], ...] = (
     ("steer", "steering"),
     ("roll", "rolling"),
     ("targets", "steering targets"),
+    ("targets_nominal", "steering targets, nominal"),
 )
 """Screened on request (``courses=``): the forwards ascent of :data:`STEEP_FLIGHT` (randomized as
 the stair courses), scored on its completion; flat ground at :data:`TRACKING_SPEED` on the
@@ -101,13 +102,16 @@ commanded sense [rad/s] (negative: it turns the wrong way); the steering respons
 the weaker lateral ratio; the rolling gait (:data:`ROLLING_COMMANDS`), scored on the largest
 share of time with a wheel off the ground and the electrical cost of transport at 1 m/s; and the
 steering targets (:data:`TARGET_COMMANDS`), scored on the smallest and the largest yaw ratio and
-lateral ratio (the targets are bands: 0.8-1.2 and 0.7-1.3)."""
+lateral ratio (the targets are bands: 0.8-1.2 and 0.7-1.3), randomized and (``targets_nominal``)
+on the nominal model, where the report measures them too: a polish checkpoint whose weakest
+target turn read 0.86 randomized read 0.77 nominal, and 0.73 on the report's seeds."""
 
 
 HELD_COMMANDS: dict[str, tuple[tuple[float, float, float], ...]] = {
     "steering": STEERING_COMMANDS,
     "rolling": ROLLING_COMMANDS,
     "steering targets": TARGET_COMMANDS,
+    "steering targets, nominal": TARGET_COMMANDS,
 }
 """The screened segments of held commands (:func:`command_tracking`) and their commands."""
 
@@ -234,16 +238,17 @@ def screen_run(
                 if segment in HELD_COMMANDS:
                     commands = HELD_COMMANDS[segment]
                     per_command = max(4, episodes // 5)
+                    nominal = segment.endswith(", nominal")
                     table = command_tracking(
-                        tmp, randomized=randomized, episodes=per_command, seed=seed,
-                        commands=commands,
+                        tmp, randomized=randomized and not nominal, episodes=per_command,
+                        seed=seed, commands=commands,
                     )  # fmt: skip
                     yaw = [r["ratio_wz"] for r in table if r["command_wz"] != 0.0]
                     lateral = [r["ratio_vy"] for r in table if r["command_vy"] != 0.0]
                     if segment == "steering":
                         row[f"{course} yaw ratio"] = min(yaw)
                         row[f"{course} lateral ratio"] = min(lateral)
-                    elif segment == "steering targets":
+                    elif segment.startswith("steering targets"):
                         row[f"{course} yaw ratio min"] = min(yaw)
                         row[f"{course} yaw ratio max"] = max(yaw)
                         row[f"{course} lateral ratio min"] = min(lateral)

@@ -168,36 +168,14 @@ def test_rolling_screen_scores_the_largest_lifted_share_and_the_cot_at_1_mps(tin
 @pytest.mark.slow
 def test_targets_screen_scores_both_ends_of_the_steering_bands(tiny_run, capsys):
     """``targets``: every target turn (0.5-1.5 rad/s both ways at 0-1.5 m/s) and sideways
-    command (0.3, 0.5 m/s both ways); the smallest and largest yaw and lateral ratios."""
+    command (0.3, 0.5 m/s both ways); the smallest and largest yaw and lateral ratios.
+    ``targets_nominal``: the same on the nominal model (no randomization, no observation noise),
+    beside it in one row."""
     from atros_wbc.policy.selection import TARGET_COMMANDS
     from atros_wbc.policy.tracking import command_tracking
 
     assert len(TARGET_COMMANDS) == 4 * 3 * 2 + 4
     assert {vx for vx, _, _ in TARGET_COMMANDS} == {0.0, 0.5, 1.0, 1.5}
-    rows = screen_run(
-        tiny_run, [2], episodes=4, seed=SCREEN_SEED, courses=(("targets", "steering targets"),)
-    )
-    table = command_tracking(
-        export_dir(tiny_run, 2), randomized=True, episodes=4, seed=SCREEN_SEED,
-        commands=TARGET_COMMANDS,
-    )  # fmt: skip
-    yaw = [r["ratio_wz"] for r in table if r["command_wz"] != 0.0]
-    lateral = [r["ratio_vy"] for r in table if r["command_vy"] != 0.0]
-    assert rows[0]["targets yaw ratio min"] == pytest.approx(min(yaw))
-    assert rows[0]["targets yaw ratio max"] == pytest.approx(max(yaw))
-    assert rows[0]["targets lateral ratio min"] == pytest.approx(min(lateral))
-    assert rows[0]["targets lateral ratio max"] == pytest.approx(max(lateral))
-    assert screen_cli.main([str(tiny_run), "--iterations", "2", "--episodes", "4",
-                            "--courses", "targets"]) == 0  # fmt: skip
-    assert "| targets yaw ratio min | targets yaw ratio max |" in capsys.readouterr().out
-
-
-def test_nominal_targets_screen_scores_the_targets_without_randomization(tiny_run):
-    """``targets_nominal``: the same commands and scores as ``targets``, on the nominal model
-    (no randomization, no observation noise), beside the randomized screen in one row."""
-    from atros_wbc.policy.selection import TARGET_COMMANDS
-    from atros_wbc.policy.tracking import command_tracking
-
     courses = (("targets", "steering targets"), ("targets_nominal", "steering targets, nominal"))
     rows = screen_run(tiny_run, [2], episodes=4, seed=SCREEN_SEED, courses=courses)
     for randomized, course in ((True, "targets"), (False, "targets_nominal")):
@@ -213,6 +191,9 @@ def test_nominal_targets_screen_scores_the_targets_without_randomization(tiny_ru
         assert rows[0][f"{course} lateral ratio max"] == pytest.approx(max(lateral))
     # the two conditions are different measurements of the same policy
     assert rows[0]["targets yaw ratio min"] != rows[0]["targets_nominal yaw ratio min"]
+    assert screen_cli.main([str(tiny_run), "--iterations", "2", "--episodes", "4",
+                            "--courses", "targets"]) == 0  # fmt: skip
+    assert "| targets yaw ratio min | targets yaw ratio max |" in capsys.readouterr().out
 
 
 def test_a_screen_written_to_a_file_continues_where_it_stopped(

@@ -115,6 +115,10 @@ HELD_COMMANDS: dict[str, tuple[tuple[float, float, float], ...]] = {
 }
 """The screened segments of held commands (:func:`command_tracking`) and their commands."""
 
+NOMINAL_SEGMENTS = frozenset({"tracking", "steering targets, nominal"})
+"""Segments screened on the nominal model whatever ``randomized`` says, as the report measures
+them: the flat speed error and the nominal steering targets."""
+
 
 def saved_iterations(run_dir: str | Path) -> list[int]:
     """Iterations of the checkpoints saved in ``run_dir``, ascending."""
@@ -238,17 +242,16 @@ def screen_run(
                 if segment in HELD_COMMANDS:
                     commands = HELD_COMMANDS[segment]
                     per_command = max(4, episodes // 5)
-                    nominal = segment.endswith(", nominal")
                     table = command_tracking(
-                        tmp, randomized=randomized and not nominal, episodes=per_command,
-                        seed=seed, commands=commands,
+                        tmp, randomized=randomized and segment not in NOMINAL_SEGMENTS,
+                        episodes=per_command, seed=seed, commands=commands,
                     )  # fmt: skip
                     yaw = [r["ratio_wz"] for r in table if r["command_wz"] != 0.0]
                     lateral = [r["ratio_vy"] for r in table if r["command_vy"] != 0.0]
                     if segment == "steering":
                         row[f"{course} yaw ratio"] = min(yaw)
                         row[f"{course} lateral ratio"] = min(lateral)
-                    elif segment.startswith("steering targets"):
+                    elif commands is TARGET_COMMANDS:
                         row[f"{course} yaw ratio min"] = min(yaw)
                         row[f"{course} yaw ratio max"] = max(yaw)
                         row[f"{course} lateral ratio min"] = min(lateral)
@@ -261,10 +264,10 @@ def screen_run(
                     row[f"{course} falls"] = falls / (per_command * len(table))
                     continue
                 scenario = course
-                if segment == "tracking":  # flat targets are reported on the nominal model
-                    conditions = {"speed": TRACKING_SPEED, "perturbation": {"enabled": False}}
-                else:
-                    conditions = {"perturbation": None if randomized else {"enabled": False}}
+                nominal = not randomized or segment in NOMINAL_SEGMENTS
+                conditions = {"perturbation": {"enabled": False} if nominal else None}
+                if segment == "tracking":
+                    conditions["speed"] = TRACKING_SPEED
                 if segment == "steep ascent":
                     scenario, conditions["stairs"] = "stairs", STEEP_FLIGHT
                 result = evaluate_policy(

@@ -474,7 +474,8 @@ PROTOCOLS: dict[str, Protocol] = {
             "Stair flights the hybrid was not selected on, randomized",
             "`evaluate_policy` on the stair courses with other risers and treads (training "
             "draws risers 2-22 cm and treads 0.25-0.40 m; selection screens 13 cm / 0.30 m), "
-            "ascent forwards and backwards at 0.5 m/s, randomized as above, seeds 0 up.",
+            "ascent forwards and backwards at 0.5 m/s, randomized as `stairs-randomized`, "
+            "seeds 0 up.",
             20,
             _stairs_geometry,
         ),

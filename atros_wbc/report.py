@@ -400,9 +400,9 @@ _TRACKING_DESCRIPTION = (
     "pushes off; on the plane and on the grass training grid (start level "
     f"{GRASS_LEVEL}, difficulty {GRASS_LEVEL_DIFFICULTY:.2f}; the grass course's is "
     f"{GRASS_DIFFICULTY:g}), nominal (no randomization, no observation noise) and randomized "
-    "(the default randomization, `RandomizationConfig`, and observation noise; "
-    "the recipe's drive-train model errors, `recipes.HYBRID_RANDOMIZATION`, are not "
-    "drawn). Over the samples after "
+    "(`EVALUATION_RANDOMIZATION`: the default randomization, `RandomizationConfig`, with "
+    "the drive-train model errors, `DRIVE_TRAIN_ERRORS`, and observation noise). Over the "
+    "samples after "
     f"{DEFAULT_SETTLE_S:g} s of the environments that did not fall, body frame: ratio = mean "
     "measured / commanded per commanded axis (n/a: not commanded); cross-axis = drift on the "
     "axes not commanded, per environment the norm of its mean linear velocity on them "
@@ -453,10 +453,10 @@ PROTOCOLS: dict[str, Protocol] = {
             "stairs-randomized",
             "Box stairs randomized (the policies)",
             "`evaluate_policy` (batched) on the three stair courses at 0.5 m/s with the "
-            "default randomization on (`RandomizationConfig`: masses, payload, COM, friction, "
-            "motor strength and gains, delay, initial state; pushes off; "
-            "the recipe's drive-train model errors, `recipes.HYBRID_RANDOMIZATION`, are not "
-            "drawn), seeds 0 up (selection screens on seeds 1000 up).",
+            "evaluation randomization on (`EVALUATION_RANDOMIZATION`: masses, payload, COM, "
+            "friction, motor strength and gains, delay, initial state and the drive-train "
+            "model errors, joint friction loss, damping, armature and tyre radius; pushes "
+            "off), seeds 0 up (selection screens on seeds 1000 up).",
             50,
             _stairs_randomized,
         ),

@@ -24,6 +24,7 @@ from atros_wbc.policy.config import env_overrides
 from atros_wbc.policy.metadata import read_metadata
 from atros_wbc.policy.runtime import check_onnx_digest, open_session
 from atros_wbc.sim import make_env
+from atros_wbc.sim.config import EVALUATION_RANDOMIZATION
 from atros_wbc.sim.env import wheel_spread
 from atros_wbc.sim.scenarios import StairGeometry, make_scenario, segments_reached
 
@@ -35,9 +36,9 @@ ROBUSTNESS_CASES: dict[str, dict] = {
     "latency 20 ms": {"delay_steps": (4, 4)},
     "motor strength 0.8": {"motor_strength": (0.8, 0.8)},
 }
-"""Perturbations of the evaluation (``RandomizationConfig`` overrides on top of the training
-randomization): each fixes one quantity at the value the issue names. Latency: 4 physics steps
-of 5 ms between the policy's output and the motors."""
+"""Perturbations of the evaluation (``RandomizationConfig`` overrides on top of the evaluation
+randomization, ``EVALUATION_RANDOMIZATION``): each fixes one quantity at the value the issue
+names. Latency: 4 physics steps of 5 ms between the policy's output and the motors."""
 
 
 def evaluate_policy(
@@ -83,7 +84,7 @@ def evaluate_policy(
         wheels_braked=wheels_braked,
         scenario_speed=speed,
         scenario_stairs=None if stairs is None else astuple(stairs),
-        randomization={"push_velocity": 0.0, **(perturbation or {})},
+        randomization={**EVALUATION_RANDOMIZATION, **(perturbation or {})},
     )
     obs = env.get_observations()
     active = np.ones(episodes, dtype=bool)
@@ -172,7 +173,7 @@ def yaw_response(
         episode_length_s=duration_s + 1.0,
         wheels_braked=wheels_braked,
         commands={"resample_interval_s": duration_s + 1.0, "curriculum": False},
-        randomization={"push_velocity": 0.0},
+        randomization=EVALUATION_RANDOMIZATION,
     )
     command = np.zeros((n, 3))
     command[:, 0] = speed

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from atros_wbc.policy.runner import latest_checkpoint
 from atros_wbc.policy.train import RunSettings, train
-from atros_wbc.sim.config import CommandConfig
+from atros_wbc.sim.config import DRIVE_TRAIN_ERRORS, CommandConfig
 
 STAGE_RECORD = "stage.json"
 """Written into a stage's folder when the stage is complete."""
@@ -231,17 +231,6 @@ ground 86-87 % of the time from about iteration 4,300 (CoT elec at 1 m/s 0.37-0.
 iteration 300 (78 %, 0.43); with these, 9 % at 100 and 0 % from 200 on (0.23-0.26), the
 turns kept (``docs/training-log.md``)."""
 
-HYBRID_RANDOMIZATION: dict = {
-    "leg_friction_nm": (0.05, 0.4),
-    "wheel_friction_nm": (0.0, 0.3),
-    "leg_damping": (0.05, 0.3),
-    "wheel_damping": (0.0, 0.01),
-    "armature_scale": (0.8, 1.2),
-    "wheel_radius_m": (-0.002, 0.002),
-}
-"""The model errors of a real Go2W over the default randomization: friction loss, damping and
-rotor armature per joint, the tyre radius per wheel (``RandomizationConfig``)."""
-
 _TRAIN = RunSettings(
     variant="hybrid",
     num_envs=256,
@@ -255,7 +244,7 @@ _TRAIN = RunSettings(
     learner_threads=2,
     command_overrides=HYBRID_COMMANDS,
     reward_overrides=HYBRID_REWARDS,
-    randomization_overrides=HYBRID_RANDOMIZATION,
+    randomization_overrides=DRIVE_TRAIN_ERRORS,
 )
 """The recipe's main stage: from scratch on the stair grid (55 % stairs, flat, grass, slopes),
 curriculum levels promoted after 2.5 m, a quarter of the stair-up resets at rest against a

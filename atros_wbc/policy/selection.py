@@ -4,8 +4,8 @@ Screening (choosing a checkpoint of a run) runs on seeds from :data:`SCREEN_SEED
 a card or ``docs/results.md`` reports run on seeds below it (``compare.py`` from 0, cards from
 100), so no reported episode ever chose the checkpoint it reports. :func:`screen_run` exports
 each asked checkpoint of a run and evaluates it on the stair courses in the batched
-environment, with the default randomization on (``RandomizationConfig``: model, contact,
-motors, delay; not the drive-train model errors a recipe may add) unless told otherwise;
+environment, with the evaluation randomization on (``sim.config.EVALUATION_RANDOMIZATION``:
+model, contact, motors, delay and the drive-train model errors) unless told otherwise;
 :func:`neighbours` names the saved checkpoints either side of a choice, which are reported the
 same way.
 """

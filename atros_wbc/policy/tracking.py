@@ -5,9 +5,9 @@ yaw rate ``wz`` [rad/s]) is held by ``episodes`` environments of one batched tra
 environment (:func:`atros_wbc.sim.make_env`) for ``duration_s``: the command is written every
 policy step (after a reset the policy sees the reset's own random command for one step),
 heading commands are off (``wz`` is the commanded yaw rate itself, never a heading hold), and
-pushes are off. ``randomized``: the default randomization (``RandomizationConfig``: model,
-contact, motors, delay, initial state; not the drive-train model errors a recipe may add) and
-the observation noise of training; nominal: neither (the episodes of a
+pushes are off. ``randomized``: the evaluation randomization
+(``sim.config.EVALUATION_RANDOMIZATION``: model, contact, motors, delay, initial state and the
+drive-train model errors) and the observation noise of training; nominal: neither (the episodes of a
 command then differ only in their start heading, and on grass in their start point on the
 tile). ``grass``: the grass training grid, every robot spawned on the level whose difficulty
 is nearest the grass course's (:data:`GRASS_LEVEL`); a run of ``duration_s`` may cross into
@@ -49,6 +49,7 @@ import numpy as np
 from atros_wbc.energy.modes import DEFAULT_MIN_STEP_DURATION, debounce_contact
 from atros_wbc.robot.constants import BASE_BODY_NAME, CONTROL_DT, GRAVITY
 from atros_wbc.sim import make_env
+from atros_wbc.sim.config import EVALUATION_RANDOMIZATION
 from atros_wbc.sim.scenarios import GRASS_DIFFICULTY
 from atros_wbc.sim.terrain_tiles import grid_config
 
@@ -138,7 +139,7 @@ def command_tracking(
             "stair_speed": None,
         },
         curriculum={"enabled": False},
-        randomization={"push_velocity": 0.0} if randomized else {"enabled": False},
+        randomization=EVALUATION_RANDOMIZATION if randomized else {"enabled": False},
         observations={"noise": randomized},
     )
     if terrain == "grass":  # every robot on one level of the grid (restarts every episode)

@@ -155,6 +155,25 @@ class RandomizationConfig:
     # pressure; the model: 0.086)
 
 
+DRIVE_TRAIN_ERRORS: dict[str, tuple[float, float]] = {
+    "leg_friction_nm": (0.05, 0.4),
+    "wheel_friction_nm": (0.0, 0.3),
+    "leg_damping": (0.05, 0.3),
+    "wheel_damping": (0.0, 0.01),
+    "armature_scale": (0.8, 1.2),
+    "wheel_radius_m": (-0.002, 0.002),
+}
+"""The model errors of a real Go2W's drive train (``RandomizationConfig`` fields): friction
+loss, viscous damping and rotor armature per joint, the tyre radius per wheel. The recipes
+train over them and every randomized evaluation draws them (:data:`EVALUATION_RANDOMIZATION`),
+so a policy is measured on the model errors it will meet, whether or not it trained on them."""
+
+EVALUATION_RANDOMIZATION: dict = {"push_velocity": 0.0, **DRIVE_TRAIN_ERRORS}
+"""The randomized condition of every policy evaluation (``RandomizationConfig`` overrides):
+the default randomization (masses, payload, COM, contact, motor strength and gains, delay,
+initial state) and the drive-train model errors (:data:`DRIVE_TRAIN_ERRORS`), pushes off."""
+
+
 @dataclass(frozen=True)
 class CurriculumConfig:
     """Terrain curriculum (legged_gym rule)."""

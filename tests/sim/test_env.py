@@ -9,12 +9,16 @@ import numpy as np
 import pytest
 import torch
 
-from atros_wbc.policy.recipes import HYBRID_RANDOMIZATION
 from atros_wbc.robot import constants as C
 from atros_wbc.robot.actuation import action_to_ctrl
 from atros_wbc.robot.state import yaw_of
 from atros_wbc.sim import make_env
-from atros_wbc.sim.config import TERRAIN_CHOICES, ObservationConfig, RandomizationConfig
+from atros_wbc.sim.config import (
+    DRIVE_TRAIN_ERRORS,
+    TERRAIN_CHOICES,
+    ObservationConfig,
+    RandomizationConfig,
+)
 from atros_wbc.sim.env import wheel_spread
 from atros_wbc.sim.observations import (
     POLICY_DIM,
@@ -303,9 +307,6 @@ def test_domain_randomization_changes_models_within_ranges():
     env.close()
 
 
-DRIVE_TRAIN = HYBRID_RANDOMIZATION  # the recipe's drive-train ranges
-
-
 def test_drive_train_randomization_draws_per_joint_and_wheel_and_leaves_the_rest_alone():
     """Friction loss, damping and armature per joint and the tyre radius per wheel are drawn
     within their ranges (wheel friction on top of the tyre's rolling loss, the broad phase's
@@ -313,7 +314,7 @@ def test_drive_train_randomization_draws_per_joint_and_wheel_and_leaves_the_rest
     other draws are bit-identical, so runs made before the fields replay."""
     legs, wheels = 6 + C.LEG_IDS, 6 + C.WHEEL_IDS
     plain = make_env(16, terrain="flat", seed=7)
-    drawn = make_env(16, terrain="flat", seed=7, randomization=DRIVE_TRAIN)
+    drawn = make_env(16, terrain="flat", seed=7, randomization=DRIVE_TRAIN_ERRORS)
     nominal = plain._nominal
     tyres = nominal.wheel_geoms
     for m in plain.sim.models:

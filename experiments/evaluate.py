@@ -12,10 +12,10 @@
 replaces the evaluation section of ``training_card.md`` and ``evaluation.json`` (the training
 record stays).
 ``--robustness`` runs ``atros_wbc.policy.evaluate.ROBUSTNESS_CASES`` on flat ground (pushes,
-payload, friction, latency, motor strength; training randomization on, the named quantity
+payload, friction, latency, motor strength; evaluation randomization on, the named quantity
 fixed) and prints a Markdown table.
 ``--scenario`` runs one evaluation course in the batched environment (nominal, or with the
-training randomization under ``--randomized``) and prints its success, falls, tracking and the
+evaluation randomization under ``--randomized``) and prints its success, falls, tracking and the
 share of episodes that completed each segment; the stair courses take ``--riser``, ``--tread``,
 ``--steps``.
 ``--yaw-response`` holds constant commands (``--speed``, yaw rates from -1 to 1 rad/s) on flat
@@ -142,7 +142,9 @@ def main(argv: list[str] | None = None) -> int:
         help="held commands on flat ground: the tracking grid or the steering targets",
     )
     parser.add_argument(
-        "--randomized", action="store_true", help="scenario, tracking: training randomization"
+        "--randomized",
+        action="store_true",
+        help="scenario, tracking: the evaluation randomization (model errors included)",
     )
     add_stair_arguments(parser)
     parser.add_argument(

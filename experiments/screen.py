@@ -4,9 +4,10 @@
         [--seed 1000] [--nominal] [--out screen.json]
 
 Exports each checkpoint, runs ``stairs`` (ascent), ``stairs_backward`` (ascent) and
-``stairs_down`` (descent) in the batched environment with the training randomization (or
-nominal) on seeds from 1000 (``atros_wbc.policy.selection``: report seeds lie below), and
-prints a Markdown table. ``--courses stairs,flat,yaw`` adds flat-ground tracking at 1.5 m/s
+``stairs_down`` (descent) in the batched environment with the evaluation randomization
+(``EVALUATION_RANDOMIZATION``: the default one and the drive-train model errors; or nominal)
+on seeds from 1000 (``atros_wbc.policy.selection``: report seeds lie below), and prints
+a Markdown table. ``--courses stairs,flat,yaw`` adds flat-ground tracking at 1.5 m/s
 (nominal model; its speed error in m/s) and the turning response to +-1 rad/s at 1.0 m/s (the
 weaker direction's yaw rate in rad/s); ``steer`` the weakest yaw ratio of +-1 rad/s turns in
 place and at 1.0 m/s and the weaker lateral ratio at +-0.3 m/s (randomized); ``roll`` the

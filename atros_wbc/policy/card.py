@@ -112,7 +112,8 @@ def evaluation_section(evals: dict, episodes: int, seed: int) -> list[str]:
     """Markdown lines of the card's evaluation table."""
     lines = [
         f"{EVALUATION_HEADING} ({episodes} seeded episodes per row, seeds {seed}-"
-        f"{seed + episodes - 1}, randomization on, pushes off)",
+        f"{seed + episodes - 1}, evaluation randomization on, drive-train model errors included, "
+        "pushes off)",
         "",
         "Each episode starts standing still at the default pose; command: the scenario's "
         "forward speed after a 1 s ramp, the yaw rate holding the course heading (on the turn "

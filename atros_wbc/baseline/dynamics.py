@@ -31,6 +31,7 @@ World frame: z up; "LWA" = Pinocchio's LOCAL_WORLD_ALIGNED (origin of the frame,
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -50,8 +51,17 @@ WHEEL_V_IDS = FLOATING_BASE_NV + WHEEL_IDS
 """Columns of the wheel joints in ``v`` (22,)."""
 
 
-_YZX = np.array([1, 2, 0])
-_ZXY = np.array([2, 0, 1])
+GEOMETRY_PARTS: dict[str, slice] = {
+    "frame": slice(0, 9),
+    "frame_rate": slice(9, 18),
+    "skew": slice(18, 27),
+    "offset": slice(27, 30),
+    "rolling": slice(30, 33),
+    "drift": slice(33, 36),
+}
+"""Entries of :func:`_wheel_geometry`'s list: contact frame (3, 3), its rate (3, 3), ``[d]x``
+(3, 3), contact offset ``d``, rolling direction ``t`` and material-point drift (3,) each."""
+GEOMETRY_SIZE = 36
 
 
 def rot_z(yaw: float, out: np.ndarray | None = None) -> np.ndarray:
@@ -65,24 +75,85 @@ def rot_z(yaw: float, out: np.ndarray | None = None) -> np.ndarray:
     return out
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of ``(n, 3)`` arrays (cheaper than ``np.cross`` for tiny arrays):
-    ``(a1 b2 - a2 b1, a2 b0 - a0 b2, a0 b1 - a1 b0)``, the columns gathered in cyclic order."""
-    return a.take(_YZX, 1) * b.take(_ZXY, 1) - a.take(_ZXY, 1) * b.take(_YZX, 1)
-
-
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise dot product of ``(n, 3)`` arrays, shape ``(n,)``."""
     return np.einsum("ij,ij->i", a, b)
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    """``[v]x`` for each row of ``v (n, 3)``: ``(n, 3, 3)`` with ``[v]x w = v x w``."""
-    S = np.zeros((v.shape[0], 3, 3))
-    S[:, 0, 1], S[:, 0, 2] = -v[:, 2], v[:, 1]
-    S[:, 1, 0], S[:, 1, 2] = v[:, 2], -v[:, 0]
-    S[:, 2, 0], S[:, 2, 1] = -v[:, 1], v[:, 0]
-    return S
+def _dot3(x0: float, x1: float, x2: float, y0: float, y1: float, y2: float) -> float:
+    """``x . y`` of two 3-vectors (Python floats), summed ``(x0 y0 + x2 y2) + x1 y1`` as
+    :func:`_dot`'s ``einsum`` sums three terms: the same result to the bit."""
+    return (x0 * y0 + x2 * y2) + x1 * y1
+
+
+def _wheel_geometry(
+    a: list[float],
+    n: list[float],
+    w: list[float],
+    acc: list[float],
+    phi_dot: float,
+    r: float,
+) -> list[float]:
+    """One wheel's contact frame and its rates (world frame), in Python floats: for 3-vectors
+    cheaper than NumPy calls, with the same IEEE operations in the same order.
+
+    ``a`` the unit axle, ``n`` the unit ground normal, ``w`` [rad/s] the wheel frame's angular
+    velocity, ``acc`` its classical acceleration at ``vdot = 0`` (linear [m/s^2], then angular
+    [rad/s^2]), ``phi_dot`` [rad/s] the spin rate, ``r`` [m] the radius. The calf turns with
+    ``w_c = w - phi_dot a``, so ``a_dot = w_c x a`` and the calf's angular drift is
+    ``alpha_c0 = alpha - phi_dot a_dot``. With ``c = a . n``, ``s = sqrt(1 - c^2)``: the
+    rolling direction ``t = a x n / s``, the lateral axis ``l = n x t``, the offset of the
+    contact point from the hub ``d = -r n_perp`` (``n_perp = (n - c a) / s``) and the rates of
+    ``t``, ``l`` and ``n_perp`` (exact, also with camber; ``n`` held fixed).
+
+    Returns :data:`GEOMETRY_SIZE` floats, row-major (:data:`GEOMETRY_PARTS`): the frame
+    rows ``[t, l, n]``, their rates ``[t_dot, l_dot, 0]``, the skew matrix ``[d]x``, ``d``,
+    ``t`` and the drift of the material point's velocity at ``vdot = 0`` (the hub's
+    ``acc[:3]`` plus ``alpha_c0 x d + w_c x d_dot - r phi_dot t_dot``).
+    """
+    ax, ay, az = a
+    nx, ny, nz = n
+    wx, wy, wz = w[0] - phi_dot * ax, w[1] - phi_dot * ay, w[2] - phi_dot * az  # w_c
+    adx, ady, adz = wy * az - wz * ay, wz * ax - wx * az, wx * ay - wy * ax  # a_dot
+    bx, by, bz = acc[3] - phi_dot * adx, acc[4] - phi_dot * ady, acc[5] - phi_dot * adz
+    c = _dot3(ax, ay, az, nx, ny, nz)
+    inv_s = 1.0 / math.sqrt(max(1.0 - c * c, 1e-12))
+    px, py, pz = (nx - c * ax) * inv_s, (ny - c * ay) * inv_s, (nz - c * az) * inv_s  # n_perp
+    dx, dy, dz = -r * px, -r * py, -r * pz
+    tx, ty, tz = (
+        (ay * nz - az * ny) * inv_s,
+        (az * nx - ax * nz) * inv_s,
+        (ax * ny - ay * nx) * inv_s,
+    )
+    # rates of n_perp (from u = n - c a) and of t (from a x n)
+    e = _dot3(adx, ady, adz, nx, ny, nz)
+    ux, uy, uz = -e * ax - c * adx, -e * ay - c * ady, -e * az - c * adz
+    f = _dot3(px, py, pz, ux, uy, uz)
+    pdx, pdy, pdz = (ux - px * f) * inv_s, (uy - py * f) * inv_s, (uz - pz * f) * inv_s
+    kx, ky, kz = ady * nz - adz * ny, adz * nx - adx * nz, adx * ny - ady * nx  # a_dot x n
+    g = _dot3(tx, ty, tz, kx, ky, kz)
+    tdx, tdy, tdz = (kx - tx * g) * inv_s, (ky - ty * g) * inv_s, (kz - tz * g) * inv_s
+    # the material point's drift: hub + alpha_c0 x d + w_c x d_dot - r phi_dot t_dot
+    qx, qy, qz = -r * pdx, -r * pdy, -r * pdz  # d_dot
+    rp = r * phi_dot
+    # fmt: off
+    return [
+        tx, ty, tz,  # frame: t, l = n x t, n
+        ny * tz - nz * ty, nz * tx - nx * tz, nx * ty - ny * tx,
+        nx, ny, nz,
+        tdx, tdy, tdz,  # its rates: t_dot, n x t_dot, 0
+        ny * tdz - nz * tdy, nz * tdx - nx * tdz, nx * tdy - ny * tdx,
+        0.0, 0.0, 0.0,
+        0.0, -dz, dy,  # [d]x
+        dz, 0.0, -dx,
+        -dy, dx, 0.0,
+        dx, dy, dz,  # d
+        tx, ty, tz,  # t
+        acc[0] + (by * dz - bz * dy) + (wy * qz - wz * qy) - rp * tdx,  # the drift
+        acc[1] + (bz * dx - bx * dz) + (wz * qx - wx * qz) - rp * tdy,
+        acc[2] + (bx * dy - by * dx) + (wx * qy - wy * qx) - rp * tdz,
+    ]
+    # fmt: on
 
 
 @functools.lru_cache(maxsize=1)
@@ -126,12 +197,14 @@ class WheeledRobotModel:
         self.wheel_frames = [self.model.getFrameId(name) for name in WHEEL_BODY_NAMES]
         self.damping = np.array(self.model.damping)
         self._zero_a = np.zeros(self.nv)
-        self._wheel_rows = np.arange(NUM_LEGS)
+        # flat indices of the wheel-spin columns: J6's angular rows, J_P's rows (4, 3, nv)
+        wheel, row = np.repeat(np.arange(NUM_LEGS), 3), np.tile(np.arange(3), NUM_LEGS)
+        self._spin_ang = ((wheel * 6 + 3 + row) * self.nv + WHEEL_V_IDS[wheel]).reshape(-1)
+        self._spin_P = ((wheel * 3 + row) * self.nv + WHEEL_V_IDS[wheel]).reshape(-1)
+        self._geometry = np.zeros((NUM_LEGS, GEOMETRY_SIZE))  # _wheel_geometry's rows
+        self._e_dot = np.zeros((NUM_LEGS, 3, 3))  # frame rates, [d]x and drifts (contiguous)
         self._skew_d = np.zeros((NUM_LEGS, 3, 3))
-        self._skew_idx = np.array([1, 2, 3, 5, 6, 7])  # entries of a flattened 3x3 skew
-        self._skew_src = np.array([2, 1, 2, 0, 1, 0])
-        self._skew_sign = np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
-        self._e_dot = np.zeros((NUM_LEGS, 3, 3))
+        self._jp_drift = np.zeros((NUM_LEGS, 3))
         self._lower = np.tril(np.ones((self.nv, self.nv), dtype=bool), -1)  # below the diagonal
         self._J6 = np.empty((NUM_LEGS, 6, self.nv))
         self._acc0 = np.empty((NUM_LEGS, 6))
@@ -216,56 +289,44 @@ class WheeledRobotModel:
         """Contact frames, rolling Jacobians and drifts from the wheel-frame quantities (LWA).
 
         ``J6 (4, 6, 22)``, ``acc0 (4, 6)`` (classical acceleration at ``vdot = 0``) and
-        ``vel (4, 6)`` of the wheel frames (origin at the hub, on the spin axis).
+        ``vel (4, 6)`` of the wheel frames (origin at the hub, on the spin axis). The 3-vector
+        geometry of each wheel is :func:`_wheel_geometry` (Python floats); the Jacobian rows
+        are batched matrix products.
         """
-        n = self.normals  # (4, 3) per wheel
         phi_dot = self.v[WHEEL_V_IDS]
         self.wheel_rate[:] = phi_dot
-        a = self.axle
         self.J_hub[:] = J6[:, :3]
         self.hub_drift[:] = acc0[:, :3]
         self.hub_vel[:] = vel[:, :3]
-        # calf angular Jacobian / velocity / drift: the wheel's minus its own spin about a
+        # calf angular Jacobian: the wheel's minus its own spin about the axle
         J_ang = J6[:, 3:]
-        J_ang[self._wheel_rows, :, WHEEL_V_IDS] = 0.0
-        spin = phi_dot[:, None] * a
-        w_c = vel[:, 3:] - spin
-        a_dot = _cross(w_c, a)
-        alpha_c0 = acc0[:, 3:] - phi_dot[:, None] * a_dot
-        # contact frame E = [t l n] and offset d = -r n_perp
-        c = _dot(a, n)
-        inv_s = (1.0 / np.sqrt(np.maximum(1.0 - c * c, 1e-12)))[:, None]
-        n_perp = (n - c[:, None] * a) * inv_s
-        d = -r * n_perp
-        nn = np.concatenate([n, n])
-        axn = _cross(np.concatenate([a, a_dot]), nn)  # a x n and its rate a_dot x n
-        t, axn_dot = axn[:NUM_LEGS] * inv_s, axn[NUM_LEGS:]
-        # rates of the offset and of the rolling direction (exact, also with camber; n fixed)
-        u_dot = -_dot(a_dot, n)[:, None] * a - c[:, None] * a_dot
-        n_perp_dot = (u_dot - n_perp * _dot(n_perp, u_dot)[:, None]) * inv_s
-        t_dot = (axn_dot - t * _dot(t, axn_dot)[:, None]) * inv_s
-        nxt = _cross(nn, np.concatenate([t, t_dot]))  # n x t (the lateral axis) and its rate
-        frame = self.frame
-        frame[:, 0] = t
-        frame[:, 1] = nxt[:NUM_LEGS]
-        frame[:, 2] = n
-        self.contact_pos[:] = self.hub_pos + d
+        J6.reshape(-1)[self._spin_ang] = 0.0
+        geo = self._geometry
+        geo[:] = [
+            _wheel_geometry(*wheel, r)
+            for wheel in zip(
+                self.axle.tolist(),
+                self.normals.tolist(),
+                vel[:, 3:].tolist(),
+                acc0.tolist(),
+                phi_dot.tolist(),
+                strict=True,
+            )
+        ]
+        part = GEOMETRY_PARTS
+        frame, e_dot, skew = self.frame, self._e_dot, self._skew_d
+        frame[:] = geo[:, part["frame"]].reshape(NUM_LEGS, 3, 3)
+        e_dot[:] = geo[:, part["frame_rate"]].reshape(NUM_LEGS, 3, 3)
+        skew[:] = geo[:, part["skew"]].reshape(NUM_LEGS, 3, 3)
+        self._jp_drift[:] = geo[:, part["drift"]]
+        self.contact_pos[:] = self.hub_pos + geo[:, part["offset"]]
         # J_P = J_hub - [d]x J_ang - r t e_phi^T  (the wheel's material point in contact)
-        S = self._skew_d
-        S.reshape(NUM_LEGS, 9)[:, self._skew_idx] = d[:, self._skew_src] * self._skew_sign
-        J_P = self.J_hub - S @ J_ang
-        J_P[self._wheel_rows, :, WHEEL_V_IDS] -= r * t
+        J_P = self.J_hub - skew @ J_ang
+        J_P.reshape(-1)[self._spin_P] -= (r * geo[:, part["rolling"]]).reshape(-1)
         np.matmul(frame, J_P, out=self.G)
         w_P = np.matmul(J_P, self.v)  # (4, 3) velocity of the material point
-        # d(J_P v)/dt at vdot = 0: hub, calf rotation about the moving offset, spin direction
-        pairs = _cross(np.concatenate([alpha_c0, w_c]), np.concatenate([d, -r * n_perp_dot]))
-        jp_drift = self.hub_drift + pairs[:NUM_LEGS] + pairs[NUM_LEGS:]
-        jp_drift -= r * phi_dot[:, None] * t_dot
         # d/dt (E^T w_P) = E^T (J_P vdot + drift) + Edot^T w_P, Edot rows (t_dot, n x t_dot, 0)
-        e_dot = self._e_dot
-        e_dot[:, 0] = t_dot
-        e_dot[:, 1] = nxt[NUM_LEGS:]
-        np.matmul(frame, jp_drift[:, :, None], out=self.G_drift[:, :, None])
+        np.matmul(frame, self._jp_drift[:, :, None], out=self.G_drift[:, :, None])
         self.G_drift += np.matmul(e_dot, w_P[:, :, None])[:, :, 0]
         np.matmul(frame, w_P[:, :, None], out=self.G_vel[:, :, None])
 
@@ -276,14 +337,32 @@ class WheeledRobotModel:
 
     def mean_normal(self, stance: np.ndarray) -> np.ndarray:
         """Unit mean ``(3,)`` of the stance wheels' ground normals (all four when none is in
-        stance), world frame; the normal itself when they agree (flat ground: +z)."""
-        count = np.count_nonzero(stance)
-        n = self.normals[stance].sum(0) if count else self.normals.sum(0)
-        return n / np.sqrt(n @ n)
+        stance), world frame; the normal itself when they agree (flat ground: +z).
+
+        In Python floats (four 3-vectors), summed in wheel order as NumPy sums the rows."""
+        normals = self.normals.tolist()
+        rows = [n for n, s in zip(normals, stance.tolist(), strict=True) if s] or normals
+        x, y, z = rows[0]
+        for a, b, c in rows[1:]:
+            x, y, z = x + a, y + b, z + c
+        norm = math.sqrt(x * x + y * y + z * z)
+        return np.array([x / norm, y / norm, z / norm])
 
     def height_above_contacts(self, stance: np.ndarray) -> float:
         """Base height above the stance contact points, each along its wheel's normal, mean
         over the stance wheels (all four when none is in stance) [m]."""
-        heights = _dot(self.base_pos - self.contact_pos, self.normals)
-        count = np.count_nonzero(stance)
-        return float(heights @ stance / count) if count else float(heights.mean())
+        bx, by, bz = self.base_pos.tolist()
+        heights = [
+            _dot3(bx - cx, by - cy, bz - cz, nx, ny, nz)
+            for (cx, cy, cz), (nx, ny, nz) in zip(
+                self.contact_pos.tolist(), self.normals.tolist(), strict=True
+            )
+        ]
+        mask = stance.tolist()
+        count = sum(mask)
+        if not count:
+            return float(np.mean(heights))
+        total = 0.0
+        for h, s in zip(heights, mask, strict=True):
+            total += h * s
+        return total / count

@@ -251,21 +251,19 @@ def probe_edges(
     x = contacts_xy[:, 0:1] + s * direction_xy[0]  # (n, m) sample points, world [m]
     y = contacts_xy[:, 1:2] + s * direction_xy[1]
     z = np.asarray(height(x, y), dtype=float)  # (n, m)
-    hit = np.abs(np.diff(z, axis=1)) > threshold  # (n, m - 1)
-    first = hit.argmax(axis=1)  # the first jump (0 where there is none)
-    rows = np.arange(len(z))
-    found = hit[rows, first].tolist()
-    level = z[rows, np.minimum(first + 2, z.shape[1] - 1)]
-    rise = (level - z[rows, first]).tolist()
-    distance = (s[first] + 0.5 * step).tolist()
-    ground = z[:, 0].tolist()
-    level = level.tolist()
-    return [
-        Edge(distance[i], rise[i], level[i], ground[i])
-        if found[i]
-        else Edge(math.inf, 0.0, ground[i], ground[i])
-        for i in range(len(ground))
-    ]
+    jump = z[:, 1:] - z[:, :-1]  # (n, m - 1), np.diff's values
+    hit = np.abs(jump, out=jump) > threshold
+    first = hit.argmax(axis=1).tolist()  # the first jump (0 where there is none)
+    last = z.shape[1] - 1
+    edges = []
+    for i, k in enumerate(first):  # a few points: Python floats (z.item), not index arrays
+        ground = z.item(i, 0)
+        if hit.item(i, k):
+            level = z.item(i, min(k + 2, last))
+            edges.append(Edge(s.item(k) + 0.5 * step, level - z.item(i, k), level, ground))
+        else:
+            edges.append(Edge(math.inf, 0.0, ground, ground))
+    return edges
 
 
 @functools.lru_cache(maxsize=8)

@@ -40,6 +40,8 @@ DV = slice(0, NV)
 F = slice(NV, NX)
 INF = 1e20
 """Stand-in for an absent bound (proxsuite accepts it as infinite)."""
+_WHEEL_OF_ROW = np.repeat(np.arange(NUM_LEGS), 3)
+"""The wheel of each of the 3-per-wheel rows (swing task, rolling contact)."""
 
 
 def force_slice(wheel: int) -> slice:
@@ -101,20 +103,23 @@ class BaseLinearTask:
 
     def rows(self, robot: WheeledRobotModel, ref: Reference, A, b, w) -> None:
         Rh = robot.Rh
-        B = Rh.T @ robot.R
-        A[:, 0:3] = B
-        v_h = Rh.T @ robot.base_vel
+        np.matmul(Rh.T, robot.R, out=A[:, 0:3])
+        # the x-y references in Python floats (2-vectors; the same operations as on arrays)
+        vx, vy, _ = (Rh.T @ robot.base_vel).tolist()
+        dx, dy, _ = (Rh.T @ robot.base_drift).tolist()
+        (rx, ry), (fx, fy) = ref.lin_vel.tolist(), ref.lin_acc.tolist()
         kv = ref.kd_com if ref.kp_com else self.kv
-        a_xy = kv * (ref.lin_vel - v_h[:2]) + ref.lin_acc
-        a_xy += ref.yaw_rate * np.array([-v_h[1], v_h[0]])
+        ax = kv * (rx - vx) + fx + ref.yaw_rate * -vy
+        ay = kv * (ry - vy) + fy + ref.yaw_rate * vx
         if ref.kp_com:
-            a_xy += ref.kp_com * ref.com_error
+            ex, ey = ref.com_error.tolist()
+            ax += ref.kp_com * ex
+            ay += ref.kp_com * ey
         n = robot.mean_normal(ref.stance)
-        A[2, 0:3] = n @ robot.R
+        np.matmul(n, robot.R, out=A[2, 0:3])
         a_n = self.kp_z * (ref.height - robot.height_above_contacts(ref.stance))
         a_n -= self.kd_z * (n @ robot.base_vel)
-        b[:2] = a_xy - (Rh.T @ robot.base_drift)[:2]
-        b[2] = a_n - n @ robot.base_drift
+        b[:] = (ax - dx, ay - dy, a_n - n @ robot.base_drift)
         w[:2] = self.weight_xy * ref.planar_weight
         w[2] = self.weight_z
 
@@ -199,7 +204,7 @@ class SwingWheelTask:
             - robot.hub_drift
         )
         b[:] = acc.ravel()
-        w[:] = np.repeat(np.where(ref.stance, 0.0, self.weight), 3)
+        w[:] = np.where(ref.stance[_WHEEL_OF_ROW], 0.0, self.weight)
 
 
 @dataclass
@@ -219,7 +224,7 @@ class HubRecentreTask:
 
     def rows(self, robot: WheeledRobotModel, ref: Reference, A, b, w) -> None:
         hx = robot.heading_x  # heading x axis (world)
-        A[:, DV] = np.einsum("j,ijk->ik", hx, robot.J_hub)
+        np.matmul(hx, robot.J_hub, out=A[:, DV])
         A[:, 0:3] -= hx @ robot.R  # minus the base origin's world velocity R v_b
         x_rel = (robot.hub_pos - robot.base_pos) @ hx
         v_rel = (robot.hub_vel - robot.base_vel) @ hx
@@ -289,8 +294,8 @@ class FloatingBaseDynamics:
 
     def rows(self, robot: WheeledRobotModel, ref: Reference, A, b) -> None:
         A[:, DV] = robot.M[:FLOATING_BASE_NV]
-        A[:, F] = -robot.G.reshape(NF, NV)[:, :FLOATING_BASE_NV].T
-        b[:] = -robot.h[:FLOATING_BASE_NV]
+        np.negative(robot.G.reshape(NF, NV)[:, :FLOATING_BASE_NV].T, out=A[:, F])
+        np.negative(robot.h[:FLOATING_BASE_NV], out=b)
 
 
 @dataclass
@@ -311,21 +316,20 @@ class RollingContact:
     dim: int = NF
 
     def __post_init__(self) -> None:
-        self._wheel_of_row = np.repeat(np.arange(NUM_LEGS), 3)
         self._tangential = np.tile([True, True, False], NUM_LEGS)
         self._rows = np.arange(NF)
         self._f_cols = NV + self._rows  # each row's own force component
-        self._fn_cols = NV + 3 * self._wheel_of_row + 2
+        self._fn_cols = NV + 3 * _WHEEL_OF_ROW + 2
 
     def rows(self, robot: WheeledRobotModel, ref: Reference, A, b) -> None:
-        stance = ref.stance[self._wheel_of_row]
+        stance = ref.stance[_WHEEL_OF_ROW]
         if ref.skid:
             sliding = stance & self._tangential
             kinematic = stance & ~sliding
         else:  # no row slides
             kinematic = stance
         rhs = -robot.G_drift - self.kd * robot.G_vel
-        A[:, DV] = robot.G.reshape(NF, NV) * kinematic[:, None]
+        np.multiply(robot.G.reshape(NF, NV), kinematic[:, None], out=A[:, DV])
         A[self._rows, self._fn_cols] = 0.0
         A[self._rows, self._f_cols] = np.where(kinematic, 0.0, 1.0)
         if ref.skid:  # else no row slides (the coefficients would add zeros)
@@ -356,11 +360,11 @@ class TorqueLimits:
 
     def rows(self, robot: WheeledRobotModel, ref: Reference, C, lo, up) -> None:
         C[:, DV] = robot.M[FLOATING_BASE_NV:]
-        C[:, F] = -robot.G.reshape(NF, NV)[:, FLOATING_BASE_NV:].T
+        np.negative(robot.G.reshape(NF, NV)[:, FLOATING_BASE_NV:].T, out=C[:, F])
         h_a = robot.h[FLOATING_BASE_NV:]
         self.tau_lo, self.tau_hi = torque_limits(robot.v[FLOATING_BASE_NV:], self.limit)
-        lo[:] = self.tau_lo - h_a
-        up[:] = self.tau_hi - h_a
+        np.subtract(self.tau_lo, h_a, out=lo)
+        np.subtract(self.tau_hi, h_a, out=up)
 
 
 @dataclass

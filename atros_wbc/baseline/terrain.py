@@ -232,7 +232,7 @@ class GroundEstimate:
         alpha = 1.0 if self._fresh else self.dt / (cfg.filter_time + self.dt)
         if alpha >= 1.0:
             self.normals[:] = raw
-        elif not np.array_equal(raw, self.normals):  # (level ground: +z and +z, nothing to do)
+        elif not (raw == self.normals).all():  # (level ground: +z and +z, nothing to do)
             self.normals += alpha * (raw - self.normals)
             self.normals /= np.sqrt(np.einsum("ij,ij->i", self.normals, self.normals))[:, None]
         if heading_xy is not None:

@@ -330,6 +330,9 @@ class WholeBodyController:
         self.ineq = _Stack(ineqs, 2)  # C, l, u
         self._torque_rows = next(t for t in ineqs if isinstance(t, TorqueLimits))
         self._reg = cfg.regularization * np.eye(NX)
+        self._WA = np.zeros((self.cost.dim, NX))  # weighted cost rows, H and g of _assemble
+        self._H = np.zeros((NX, NX))
+        self._g = np.zeros(NX)
         self.qp = proxsuite.proxqp.dense.QP(NX, self.eq.dim, self.ineq.dim)
         self.qp.settings.eps_abs = cfg.eps_abs
         self.qp.settings.eps_rel = 0.0
@@ -559,9 +562,10 @@ class WholeBodyController:
             ref.skid = False
             ref.planar_weight = 1.0
             self._yaw_integral = 0.0
-        ref.swing_pos[:] = np.where(plan.stance[:, None], r.hub_pos, plan.swing_pos)
-        ref.swing_vel[:] = np.where(plan.stance[:, None], 0.0, plan.swing_vel)
-        ref.swing_acc[:] = np.where(plan.stance[:, None], 0.0, plan.swing_acc)
+        stance = plan.stance[:, None]
+        ref.swing_pos[:] = np.where(stance, r.hub_pos, plan.swing_pos)
+        ref.swing_vel[:] = np.where(stance, 0.0, plan.swing_vel)
+        ref.swing_acc[:] = np.where(stance, 0.0, plan.swing_acc)
         if not ref.skid:
             ref.wheel_rate[:] = 0.0  # swing wheels braked (stance wheels: rolling rows)
 
@@ -608,9 +612,12 @@ class WholeBodyController:
         self.ineq.fill(r, ref)
         A = self.cost.M
         b, w = self.cost.vecs
-        WA = A * w[:, None]
-        H = WA.T @ A + self._reg
-        g = -(WA.T @ b)
+        WA, H, g = self._WA, self._H, self._g  # reused buffers (the solver copies H and g)
+        np.multiply(A, w[:, None], out=WA)
+        np.matmul(WA.T, A, out=H)
+        H += self._reg
+        np.matmul(WA.T, b, out=g)
+        np.negative(g, out=g)
         return H, g
 
     def _solve(self, H: np.ndarray, g: np.ndarray) -> np.ndarray | None:
@@ -652,9 +659,10 @@ class WholeBodyController:
 
     def _usable_solution(self) -> np.ndarray | None:
         """The solution if proxsuite solved (or ran out of iterations) with finite values."""
-        info = self.qp.results.info
-        self.status = _STATUS_NAMES.get(info.status, str(info.status))
-        if info.status not in _USABLE:
+        status = self.qp.results.info.status
+        name = _STATUS_NAMES.get(status)
+        self.status = str(status) if name is None else name
+        if status not in _USABLE:
             return None
         x = self.qp.results.x
         return x if np.isfinite(x).all() else None

@@ -263,13 +263,8 @@ class WheeledRobotModel:
         v_b, w_b = v[0:3], v[3:6]
         self.base_vel[:] = R @ v_b
         self.base_omega[:] = R @ w_b
-        wxv = np.array(
-            [
-                w_b[1] * v_b[2] - w_b[2] * v_b[1],
-                w_b[2] * v_b[0] - w_b[0] * v_b[2],
-                w_b[0] * v_b[1] - w_b[1] * v_b[0],
-            ]
-        )
+        vx, vy, vz, wx, wy, wz = v[:6].tolist()  # omega_b x v_b in Python floats
+        wxv = np.array([wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx])
         self.base_drift[:] = R @ wxv
 
         J6, acc0, vel = self._J6, self._acc0, self._vel

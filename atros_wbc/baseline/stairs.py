@@ -167,8 +167,12 @@ class HeightCache:
             return np.empty(x.shape)
         ix = np.rint(x / self.cell).astype(np.int64)
         iy = np.rint(y / self.cell).astype(np.int64)
+        lo, hi = np.minimum.reduce, np.maximum.reduce  # the ufuncs: ndarray.min's values, cheaper
         if not self._cover(
-            int(ix.min()) // n, int(ix.max()) // n, int(iy.min()) // n, int(iy.max()) // n
+            int(lo(ix, None)) // n,
+            int(hi(ix, None)) // n,
+            int(lo(iy, None)) // n,
+            int(hi(iy, None)) // n,
         ):
             return np.asarray(self.height(ix * self.cell, iy * self.cell), dtype=float)
         iy -= self._ty0 * n  # the flat mosaic index, in place: (iy - iy0) width + ix - ix0
@@ -550,9 +554,12 @@ _OTHER_LEGS = tuple(np.array([j for j in range(NUM_LEGS) if j != i]) for i in ra
 def pair_means(values: list[float]) -> tuple[float, float]:
     """Means of a per-leg list over the front and the rear legs (Python floats; the same
     sums, from -0.0, and division as ``np.mean`` of the masked arrays)."""
-    front = sum((values[i] for i in _FRONT), -0.0) / len(_FRONT)
-    rear = sum((values[i] for i in _REAR), -0.0) / len(_REAR)
-    return front, rear
+    front = rear = -0.0
+    for i in _FRONT:
+        front += values[i]
+    for i in _REAR:
+        rear += values[i]
+    return front / len(_FRONT), rear / len(_REAR)
 
 
 def support_margin(point: np.ndarray, polygon: np.ndarray) -> float:

@@ -101,6 +101,80 @@ def test_heading_of_the_update_is_the_yaw_and_its_rotation(robot):
         np.testing.assert_array_equal(robot.heading_x, rot_z(robot.yaw())[:, 0])
 
 
+def vectorized_contact_quantities(robot: WheeledRobotModel) -> dict[str, np.ndarray]:
+    """The contact frames, offsets, rolling Jacobians and drifts of ``robot``'s last update
+    written as batched NumPy array expressions over the four wheels (the plain path that
+    ``_wheel_geometry`` computes in Python floats), from the wheel frames' Pinocchio
+    quantities."""
+    model, data, r = robot.model, robot.data, robot.radius
+    ids = robot.wheel_frames
+    J6 = np.stack([pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED) for f in ids])
+    acc0 = np.stack(
+        [
+            pin.getFrameClassicalAcceleration(model, data, f, pin.LOCAL_WORLD_ALIGNED).vector
+            for f in ids
+        ]
+    )
+    vel = J6 @ robot.v
+    rows, cols = np.arange(4), 6 + C.WHEEL_IDS
+    phi = robot.v[cols][:, None]
+    a, n = robot.axle, robot.normals
+    J_ang = J6[:, 3:].copy()
+    J_ang[rows, :, cols] = 0.0
+    w_c = vel[:, 3:] - phi * a
+    a_dot = np.cross(w_c, a)
+    alpha_c0 = acc0[:, 3:] - phi * a_dot
+    c = np.einsum("ij,ij->i", a, n)[:, None]
+    inv_s = 1.0 / np.sqrt(np.maximum(1.0 - c * c, 1e-12))
+    n_perp = (n - c * a) * inv_s
+    d = -r * n_perp
+    t = np.cross(a, n) * inv_s
+    u_dot = -np.einsum("ij,ij->i", a_dot, n)[:, None] * a - c * a_dot
+    n_perp_dot = (u_dot - n_perp * np.einsum("ij,ij->i", n_perp, u_dot)[:, None]) * inv_s
+    axn_dot = np.cross(a_dot, n)
+    t_dot = (axn_dot - t * np.einsum("ij,ij->i", t, axn_dot)[:, None]) * inv_s
+    frame = np.stack([t, np.cross(n, t), n], axis=1)
+    e_dot = np.stack([t_dot, np.cross(n, t_dot), np.zeros((4, 3))], axis=1)
+    skew = np.zeros((4, 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -d[:, 2], d[:, 1], -d[:, 0]
+    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = d[:, 2], -d[:, 1], d[:, 0]
+    J_P = J6[:, :3] - skew @ J_ang
+    J_P[rows, :, cols] -= r * t
+    w_P = J_P @ robot.v
+    drift = acc0[:, :3] + np.cross(alpha_c0, d) + np.cross(w_c, -r * n_perp_dot)
+    drift -= r * phi * t_dot
+    G_drift = (frame @ drift[:, :, None])[:, :, 0] + (e_dot @ w_P[:, :, None])[:, :, 0]
+    return {
+        "frame": frame,
+        "contact_pos": robot.hub_pos + d,
+        "G": frame @ J_P,
+        "G_drift": G_drift,
+        "G_vel": (frame @ w_P[:, :, None])[:, :, 0],
+    }
+
+
+def test_contact_geometry_in_python_floats_equals_the_vectorized_expressions():
+    """The per-wheel contact geometry (``_wheel_geometry``, Python floats) gives the numbers
+    of the same formulas as batched NumPy expressions, with tilted per-wheel normals and
+    random states; the ground-normal helpers the tasks read equal their NumPy formulas. (Its
+    own model: the normals it sets stay with the model.)"""
+    robot = WheeledRobotModel()
+    rng = np.random.default_rng(12)
+    for k in range(40):
+        q, v = random_state(robot.model, rng)
+        normals = np.tile([0.0, 0.0, 1.0], (4, 1)) + (0.3 * rng.normal(size=(4, 3)) if k % 4 else 0)
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        robot.update(q, 3.0 * v, normals)
+        for name, value in vectorized_contact_quantities(robot).items():
+            np.testing.assert_allclose(getattr(robot, name), value, rtol=1e-12, atol=1e-12)
+        for stance in (rng.random(4) < 0.6, np.zeros(4, dtype=bool), np.ones(4, dtype=bool)):
+            n = robot.normals[stance].sum(0) if stance.any() else robot.normals.sum(0)
+            np.testing.assert_allclose(robot.mean_normal(stance), n / np.linalg.norm(n), atol=1e-15)
+            heights = np.einsum("ij,ij->i", robot.base_pos - robot.contact_pos, robot.normals)
+            mean = heights[stance].mean() if stance.any() else heights.mean()
+            assert robot.height_above_contacts(stance) == pytest.approx(mean, abs=1e-14)
+
+
 @pytest.mark.parametrize("mode", ["drive", "step", "hybrid"])
 def test_stacks_refilled_tick_after_tick_equal_fresh_ones(robot, mode):
     """The QP matrices rewritten in place (constant entries written once at construction, the

@@ -58,3 +58,15 @@ def test_motor_torque_clips_at_the_envelope_and_tensors_agree():
     lo_t, hi_t = torque_limits(torch.from_numpy(dq))
     np.testing.assert_allclose(hi_t.numpy(), hi, rtol=1e-15)
     np.testing.assert_allclose(lo_t.numpy(), lo, rtol=1e-15)
+
+
+def test_the_numpy_envelope_equals_clipping():
+    """``torque_limits`` on NumPy arrays (``np.minimum``/``np.maximum``) gives exactly
+    ``np.clip`` of the stall lines, beyond the no-load speed and at zero speed too."""
+    rng = np.random.default_rng(5)
+    dq = np.concatenate([rng.uniform(-1.5, 1.5, (50, 16)) * NO_LOAD_SPEED, np.zeros((1, 16))])
+    x = dq / NO_LOAD_SPEED
+    limit = C.TORQUE_LIMIT
+    lo, hi = torque_limits(dq, limit)
+    np.testing.assert_array_equal(hi, np.clip(C.VOLTAGE_STALL_TORQUE * (1.0 - x), -limit, limit))
+    np.testing.assert_array_equal(lo, np.clip(-C.VOLTAGE_STALL_TORQUE * (1.0 + x), -limit, limit))

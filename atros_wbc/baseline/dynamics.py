@@ -1,7 +1,8 @@
 """Per-tick rigid-body quantities of the Go2W for the whole-body QP (Pinocchio, one update).
 
 :class:`WheeledRobotModel.update` takes Pinocchio's ``(q (23,), v (22,))`` (x-y-z-w quaternion,
-base twist in the base frame) and fills, without Python loops over joints or rows:
+base twist in the base frame) and fills, without Python loops over joints or rows (each wheel's
+3-vector geometry in Python floats, the Jacobians as batched products):
 
 * the joint-space inertia ``M (22, 22)`` (armature included) and the bias ``h (22,)``
   (Coriolis, gravity and the MJCF's viscous joint damping, which MuJoCo applies as a passive force);
@@ -75,14 +76,10 @@ def rot_z(yaw: float, out: np.ndarray | None = None) -> np.ndarray:
     return out
 
 
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise dot product of ``(n, 3)`` arrays, shape ``(n,)``."""
-    return np.einsum("ij,ij->i", a, b)
-
-
 def _dot3(x0: float, x1: float, x2: float, y0: float, y1: float, y2: float) -> float:
-    """``x . y`` of two 3-vectors (Python floats), summed ``(x0 y0 + x2 y2) + x1 y1`` as
-    :func:`_dot`'s ``einsum`` sums three terms: the same result to the bit."""
+    """``x . y`` of two 3-vectors (Python floats), summed ``(x0 y0 + x2 y2) + x1 y1``: the
+    order in which NumPy's ``einsum("ij,ij->i")`` sums three terms (NumPy 2.4, as measured),
+    so the result is the same to the bit as the vectorized form's."""
     return (x0 * y0 + x2 * y2) + x1 * y1
 
 

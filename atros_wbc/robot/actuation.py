@@ -84,13 +84,10 @@ def torque_limits(
     if is_tensor(dq) and not is_tensor(tau_limit):
         tau_limit = constant(np.broadcast_to(tau_limit, NO_LOAD_SPEED.shape).copy(), dq)
     x = dq / speed
-    if xp is np:  # np.clip's values; maximum/minimum cost less (a controller calls this per tick)
-        neg = -tau_limit
-        hi = np.minimum(np.maximum(stall * (1.0 - x), neg), tau_limit)
-        lo = np.minimum(np.maximum(-stall * (1.0 + x), neg), tau_limit)
-        return lo, hi
-    hi = xp.clip(stall * (1.0 - x), -tau_limit, tau_limit)
-    lo = xp.clip(-stall * (1.0 + x), -tau_limit, tau_limit)
+    # clipped to +-tau_limit by maximum/minimum (clip's values; cheaper per controller tick)
+    neg = -tau_limit
+    hi = xp.minimum(xp.maximum(stall * (1.0 - x), neg), tau_limit)
+    lo = xp.minimum(xp.maximum(-stall * (1.0 + x), neg), tau_limit)
     return lo, hi
 
 

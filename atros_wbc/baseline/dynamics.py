@@ -62,7 +62,8 @@ GEOMETRY_PARTS: dict[str, slice] = {
 }
 """Entries of :func:`_wheel_geometry`'s list: contact frame (3, 3), its rate (3, 3), ``[d]x``
 (3, 3), contact offset ``d``, rolling direction ``t`` and material-point drift (3,) each."""
-GEOMETRY_SIZE = 36
+GEOMETRY_SIZE = max(part.stop for part in GEOMETRY_PARTS.values())
+"""Length of :func:`_wheel_geometry`'s list."""
 
 
 def rot_z(yaw: float, out: np.ndarray | None = None) -> np.ndarray:

@@ -214,6 +214,7 @@ DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     "tracking_lat_vel": 0.0,  # the lateral speed's own kernel: off by default
     "tracking_ang_vel": 0.5,
     "tracking_ang_vel_fine": 0.0,  # the yaw rate's narrow kernel: off by default
+    "tracking_ang_vel_driving": 0.0,  # that kernel again under turns at speed: off by default
     "lin_vel_z": -2.0,
     "ang_vel_xy": -0.05,
     "orientation": -0.2,
@@ -275,6 +276,8 @@ class RewardConfig:
     steer_lateral_min: float = 0.15  # m/s, steering_trot: a sideways command at least this
     steer_spin_min_rate: float = 0.3  # rad/s, or a turn at least this fast
     steer_spin_max_speed: float = 0.3  # m/s, at a forward speed below this (a turn in place)
+    turn_drive_min_speed: float = 1.0  # m/s, tracking_ang_vel_driving: a turn at a forward
+    # speed at least this
     stride_max: float = 0.15  # m, steering_stride pays each step's sideways stride up to this
     # (a trot at 2 Hz moving 0.3 m/s sideways swings each wheel 0.15 m)
     riser_min_height: float = 0.06  # m, riser_lift: lower steps are rolled over

@@ -126,6 +126,19 @@ def tracking_ang_vel_fine(s: RewardInputs, c: RewardConfig) -> Array:
     return xp.exp(-error / c.tracking_fine_sigma) * turn
 
 
+def tracking_ang_vel_driving(s: RewardInputs, c: RewardConfig) -> Array:
+    """``tracking_ang_vel_fine`` under a turn command while driving fast only (``|yaw rate| >=
+    steer_spin_min_rate`` at ``|vx| >= turn_drive_min_speed`` [m/s]): its weight adds to the fine
+    yaw kernel's where skid steering is hardest, a gentle turn at speed, and leaves the turns in
+    place and at walking pace as they were. The recipe's polish and its five variants turned
+    weakest at 1.5 m/s and 0.5 rad/s (0.73-0.87 of the command over checkpoints), steering by
+    braking the inner rear wheel while the trunk sped up; doubling the fine yaw kernel under
+    every turn (variant C) lost the turns in place instead (``docs/training-log.md``)."""
+    xp = namespace(s.q)
+    fast = xp.abs(s.command[:, 0]) >= c.turn_drive_min_speed
+    return tracking_ang_vel_fine(s, c) * fast
+
+
 def lin_vel_z(s: RewardInputs, c: RewardConfig) -> Array:
     return s.base_lin_vel_b[:, 2] ** 2
 
@@ -416,6 +429,7 @@ REWARD_TERMS: dict[str, RewardFn] = {
         tracking_lat_vel,
         tracking_ang_vel,
         tracking_ang_vel_fine,
+        tracking_ang_vel_driving,
         lin_vel_z,
         ang_vel_xy,
         orientation,

@@ -56,7 +56,7 @@ def violate(term: str, s: R.RewardInputs) -> None:
     elif term == "tracking_lat_vel":  # paid under a sideways command only
         s.command[:, 1] = s.base_lin_vel_b[:, 1] = 0.3
         s.base_lin_vel_b[1, 1] = 0.1
-    elif term in ("tracking_ang_vel", "tracking_ang_vel_fine"):
+    elif term in ("tracking_ang_vel", "tracking_ang_vel_fine", "tracking_ang_vel_driving"):
         s.base_ang_vel_b[1, 2] = -0.5
     elif term == "lin_vel_z":
         s.base_lin_vel_b[1, 2] = 0.3
@@ -109,6 +109,7 @@ FINE_TUNING = {  # off by default, rewards a stage or the recipe turns on
     "tracking_lin_vel_fine": 0.5,
     "tracking_lat_vel": 1.0,
     "tracking_ang_vel_fine": 0.5,
+    "tracking_ang_vel_driving": 0.5,
 }
 ELECTRICAL = {"electrical_legs": -2e-5, "electrical_wheels": -2e-5}  # off by default, penalties
 SPREAD = {"wheel_spread": -10.0}  # off by default, a penalty where a stage turns it on
@@ -172,6 +173,20 @@ def test_fine_yaw_kernel_pays_a_commanded_turn_as_steeply_as_the_speed_kernel():
     s.command[:, 2] = (-CFG.steer_spin_min_rate, 0.9 * CFG.steer_spin_min_rate)
     s.base_ang_vel_b[:, 2] = s.command[:, 2]
     np.testing.assert_allclose(R.tracking_ang_vel_fine(s, CFG), [1.0, 0.0])
+
+
+def test_driving_yaw_kernel_pays_turns_at_speed_only():
+    """The same fine kernel as ``tracking_ang_vel_fine`` under a turn at 1.5 m/s (forwards or
+    backwards), nothing under the same turn at walking pace or in place."""
+    s = ideal()
+    s.command[:, 2] = 0.5
+    s.base_ang_vel_b[:, 2] = 0.4
+    s.command[:, 0] = (1.5, -1.5)
+    fast = R.tracking_ang_vel_driving(s, CFG)
+    np.testing.assert_allclose(fast, R.tracking_ang_vel_fine(s, CFG))
+    assert fast[0] == pytest.approx(np.exp(-0.01 / 0.05))
+    s.command[:, 0] = (0.9 * CFG.turn_drive_min_speed, 0.0)
+    np.testing.assert_allclose(R.tracking_ang_vel_driving(s, CFG), [0.0, 0.0])
 
 
 def test_fine_tracking_kernel_is_steep_where_the_wide_one_is_flat():

@@ -73,15 +73,27 @@ ROLLING_COMMANDS: tuple[tuple[float, float, float], ...] = (
 a hybrid should roll, how often a wheel is off the ground and what driving costs
 (:func:`~atros_wbc.policy.tracking.command_tracking` on flat ground, randomized)."""
 
-TARGET_COMMANDS: tuple[tuple[float, float, float], ...] = tuple(
-    (vx, 0.0, sign * wz)
-    for vx in (0.0, 0.5, 1.0, 1.5)
-    for wz in (0.5, 1.0, 1.5)
-    for sign in (1, -1)
-) + tuple((0.0, sign * vy, 0.0) for vy in (0.3, 0.5) for sign in (1, -1))
-"""Held commands ``(vx [m/s], vy [m/s], wz [rad/s])`` of the steering targets (issue 37): every
-yaw rate of 0.5-1.5 rad/s both ways at 0, 0.5, 1.0 and 1.5 m/s, and 0.3 and 0.5 m/s sideways
-both ways (:func:`~atros_wbc.policy.tracking.command_tracking` on flat ground, randomized)."""
+STRAIGHT_SPEEDS: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0)
+"""Straight commands [m/s] of the tracking targets: forward RMSE <= 0.1 m/s at 0.5-1.5 m/s, 1.8
+m/s reached at 2.0 (a ratio of 0.9) and a yaw drift <= 0.05 rad/s."""
+
+TOP_SPEED = 2.0
+"""The straight command [m/s] of the top-speed target; the others are scored on their RMSE."""
+
+TARGET_COMMANDS: tuple[tuple[float, float, float], ...] = (
+    tuple(
+        (vx, 0.0, sign * wz)
+        for vx in (0.0, 0.5, 1.0, 1.5)
+        for wz in (0.5, 1.0, 1.5)
+        for sign in (1, -1)
+    )
+    + tuple((0.0, sign * vy, 0.0) for vy in (0.3, 0.5) for sign in (1, -1))
+    + tuple((vx, 0.0, 0.0) for vx in STRAIGHT_SPEEDS)
+)
+"""Held commands ``(vx [m/s], vy [m/s], wz [rad/s])`` of the tracking targets (issue 37): every
+yaw rate of 0.5-1.5 rad/s both ways at 0, 0.5, 1.0 and 1.5 m/s, 0.3 and 0.5 m/s sideways both
+ways, and straight ahead at :data:`STRAIGHT_SPEEDS` (:func:`~atros_wbc.policy.tracking.
+command_tracking` on flat ground, randomized), as the report's tracking protocol holds them."""
 
 TRACKING_COURSES: tuple[tuple[str, str], ...] = (
     ("steep", "steep ascent"),
@@ -101,8 +113,10 @@ commanded sense [rad/s] (negative: it turns the wrong way); the steering respons
 (:data:`STEERING_COMMANDS`), scored on the weakest yaw ratio (measured / commanded yaw rate) and
 the weaker lateral ratio; the rolling gait (:data:`ROLLING_COMMANDS`), scored on the largest
 share of time with a wheel off the ground and the electrical cost of transport at 1 m/s; and the
-steering targets (:data:`TARGET_COMMANDS`), scored on the smallest and the largest yaw ratio and
-lateral ratio (the targets are bands: 0.8-1.2 and 0.7-1.3), randomized and (``targets_nominal``)
+tracking targets (:data:`TARGET_COMMANDS`), scored on the smallest and the largest yaw ratio and
+lateral ratio (the targets are bands: 0.8-1.2 and 0.7-1.3), the largest forward RMSE at 0.5-1.5
+m/s, the forward ratio at :data:`TOP_SPEED` and the largest yaw drift straight ahead, randomized
+and (``targets_nominal``)
 on the nominal model, where the report measures them too: a polish checkpoint whose weakest
 target turn read 0.86 randomized read 0.77 nominal, and 0.73 on the report's seeds."""
 
@@ -256,6 +270,13 @@ def screen_run(
                         row[f"{course} yaw ratio max"] = max(yaw)
                         row[f"{course} lateral ratio min"] = min(lateral)
                         row[f"{course} lateral ratio max"] = max(lateral)
+                        straight = [r for r in table if r["command_vy"] == r["command_wz"] == 0.0]
+                        top = next(r for r in straight if r["command_vx"] == TOP_SPEED)
+                        row[f"{course} forward rmse max"] = max(
+                            r["lin_rmse_mps"] for r in straight if r is not top
+                        )
+                        row[f"{course} top speed ratio"] = top["ratio_vx"]
+                        row[f"{course} yaw drift max"] = max(r["cross_yaw_radps"] for r in straight)
                     else:
                         row[f"{course} lifted share"] = max(r["lifted_share"] for r in table)
                         at_1 = next(r for r in table if r["command_vx"] == 1.0)

@@ -167,15 +167,17 @@ def test_rolling_screen_scores_the_largest_lifted_share_and_the_cot_at_1_mps(tin
 
 @pytest.mark.slow
 def test_targets_screen_scores_both_ends_of_the_steering_bands(tiny_run, capsys):
-    """``targets``: every target turn (0.5-1.5 rad/s both ways at 0-1.5 m/s) and sideways
-    command (0.3, 0.5 m/s both ways); the smallest and largest yaw and lateral ratios.
+    """``targets``: every target turn (0.5-1.5 rad/s both ways at 0-1.5 m/s), sideways
+    command (0.3, 0.5 m/s both ways) and straight command (0.5-2 m/s); the smallest and largest
+    yaw and lateral ratios, the largest forward RMSE at 0.5-1.5 m/s, the ratio at 2 m/s and the
+    largest yaw drift straight ahead.
     ``targets_nominal``: the same on the nominal model (no randomization, no observation noise),
     beside it in one row."""
     from atros_wbc.policy.selection import TARGET_COMMANDS
     from atros_wbc.policy.tracking import command_tracking
 
-    assert len(TARGET_COMMANDS) == 4 * 3 * 2 + 4
-    assert {vx for vx, _, _ in TARGET_COMMANDS} == {0.0, 0.5, 1.0, 1.5}
+    assert len(TARGET_COMMANDS) == 4 * 3 * 2 + 4 + 4
+    assert {vx for vx, _, wz in TARGET_COMMANDS if wz} == {0.0, 0.5, 1.0, 1.5}
     courses = (("targets", "steering targets"), ("targets_nominal", "steering targets, nominal"))
     rows = screen_run(tiny_run, [2], episodes=4, seed=SCREEN_SEED, courses=courses)
     for randomized, course in ((True, "targets"), (False, "targets_nominal")):
@@ -189,6 +191,13 @@ def test_targets_screen_scores_both_ends_of_the_steering_bands(tiny_run, capsys)
         assert rows[0][f"{course} yaw ratio max"] == pytest.approx(max(yaw))
         assert rows[0][f"{course} lateral ratio min"] == pytest.approx(min(lateral))
         assert rows[0][f"{course} lateral ratio max"] == pytest.approx(max(lateral))
+        straight = {r["command_vx"]: r for r in table if r["command_vy"] == r["command_wz"] == 0}
+        assert sorted(straight) == [0.5, 1.0, 1.5, 2.0]
+        rmse = max(straight[vx]["lin_rmse_mps"] for vx in (0.5, 1.0, 1.5))
+        assert rows[0][f"{course} forward rmse max"] == pytest.approx(rmse)
+        assert rows[0][f"{course} top speed ratio"] == pytest.approx(straight[2.0]["ratio_vx"])
+        drift = max(r["cross_yaw_radps"] for r in straight.values())
+        assert rows[0][f"{course} yaw drift max"] == pytest.approx(drift)
     # the two conditions are different measurements of the same policy
     assert rows[0]["targets yaw ratio min"] != rows[0]["targets_nominal yaw ratio min"]
     assert screen_cli.main([str(tiny_run), "--iterations", "2", "--episodes", "4",

@@ -259,10 +259,11 @@ def _print_rewards(run_dir: Path, iterations: list[int]) -> int:
 
 
 def _cell(key: str, value: float) -> str:
-    """A table cell: a speed error in m/s, a turning response in rad/s, else a share."""
-    if key.endswith("error"):
+    """A table cell: a speed error or RMSE in m/s, a turning response or yaw drift in rad/s,
+    a ratio, else a share."""
+    if key.endswith(("error", "rmse max")):
         return f"{value:.3f} m/s"
-    if key.endswith("response"):
+    if key.endswith(("response", "drift max")):
         return f"{value:.2f} rad/s"
     if key.endswith(("ratio", "ratio min", "ratio max", "cot elec")):
         return f"{value:.2f}"

@@ -202,7 +202,10 @@ def test_targets_screen_scores_both_ends_of_the_steering_bands(tiny_run, capsys)
     assert rows[0]["targets yaw ratio min"] != rows[0]["targets_nominal yaw ratio min"]
     assert screen_cli.main([str(tiny_run), "--iterations", "2", "--episodes", "4",
                             "--courses", "targets"]) == 0  # fmt: skip
-    assert "| targets yaw ratio min | targets yaw ratio max |" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "| targets yaw ratio min | targets yaw ratio max |" in out
+    assert f"| {rows[0]['targets forward rmse max']:.3f} m/s |" in out  # the same seeds
+    assert out.count(" m/s |") == 1 and out.count(" rad/s |") == 1  # the RMSE, the drift
 
 
 def test_a_screen_written_to_a_file_continues_where_it_stopped(

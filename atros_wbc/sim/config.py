@@ -89,6 +89,15 @@ class CommandConfig:
     # no yaw rate, no heading, vx as drawn: where the wheels alone do the job (the recipe's
     # rolling gait; with turns and sideways motion paid for steps, a straight command is
     # otherwise a few per cent of the draws). 0: no such draw
+    turn_drive_fraction: float = 0.0  # share of the moving commands that turn while driving:
+    # vy = 0, |vx| uniform in [turn_drive_min_speed, the vx range's bound] and |yaw rate| in
+    # [spin_min_rate, the yaw range's bound], random signs, no heading (on step tiles with
+    # stair_speed the stair command replaces it). Of the drive commands (vx and the yaw rate
+    # drawn over the whole ranges, 30 % of them held to a heading by the recipe) about one in
+    # eight is a turn of 0.3-0.8 rad/s at 1 m/s or more, a few per cent of the commands on
+    # the stair grid: the turns at speed that the recipe's polish runs track weakest. 0: no
+    # such draw
+    turn_drive_min_speed: float = 0.5  # m/s
     curriculum: bool = True
     curriculum_step: float = 0.1  # progress gained per promotion (0 -> initial, 1 -> final)
     curriculum_threshold: float = 0.8  # tracking reward share of its maximum that promotes
@@ -101,7 +110,13 @@ class CommandConfig:
         speed = self.stair_speed
         if speed is not None and not (0.0 <= speed[0] <= speed[1] and math.isfinite(speed[1])):
             raise ValueError(f"CommandConfig.stair_speed must be 0 <= low <= high m/s, got {speed}")
-        shares = ("spin_fraction", "lateral_fraction", "drive_fraction", "straight_fraction")
+        shares = (
+            "spin_fraction",
+            "lateral_fraction",
+            "drive_fraction",
+            "straight_fraction",
+            "turn_drive_fraction",
+        )
         for name in ("stair_forward_share", *shares):
             share = getattr(self, name)
             if not 0.0 <= share <= 1.0:
@@ -110,9 +125,10 @@ class CommandConfig:
             values = " + ".join(str(getattr(self, name)) for name in shares)
             raise ValueError(
                 "CommandConfig.spin_fraction + lateral_fraction + drive_fraction + "
-                f"straight_fraction must be <= 1, got {values}"
+                f"straight_fraction + turn_drive_fraction must be <= 1, got {values}"
             )
-        for name, axis, label in (("lateral_min_speed", 1, "vy"), ("spin_min_rate", 2, "yaw")):
+        bounds = (("turn_drive_min_speed", 0, "vx"), ("lateral_min_speed", 1, "vy"))
+        for name, axis, label in (*bounds, ("spin_min_rate", 2, "yaw")):
             low = getattr(self, name)
             if not (0.0 <= low <= abs(self.final_ranges[axis][1])):
                 raise ValueError(

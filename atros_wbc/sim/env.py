@@ -577,10 +577,16 @@ class Go2WEnv(VecEnv):
             self.heading_target[env_ids] = self.rng.uniform(-np.pi, np.pi, env_ids.size)
         moving = env_ids[~standing]
         spin = sideways = np.zeros(moving.size, dtype=bool)
-        shares = (c.spin_fraction, c.lateral_fraction, c.drive_fraction, c.straight_fraction)
+        shares = (
+            c.spin_fraction,
+            c.lateral_fraction,
+            c.drive_fraction,
+            c.straight_fraction,
+            c.turn_drive_fraction,
+        )
         if any(share > 0.0 for share in shares):
             # one draw splits the moving commands: [0, spin) turn in place, then sideways, then
-            # driving with no sideways part, then driving straight
+            # driving with no sideways part, then driving straight, then turning while driving
             draw = self.rng.random(moving.size)
             edges = np.cumsum(shares)
             spin = draw < edges[0]
@@ -592,6 +598,9 @@ class Go2WEnv(VecEnv):
                 straight = moving[(draw >= edges[2]) & (draw < edges[3])]
                 self.commands[straight, 1:] = 0.0
                 self.heading_mode[straight] = False
+            if c.turn_drive_fraction > 0.0:
+                turning = moving[(draw >= edges[3]) & (draw < edges[4])]
+                self._turn_drive_commands(turning, ranges)
         if c.spin_fraction > 0.0:
             self._single_axis_commands(moving[spin], 2, c.spin_min_rate, ranges[2])
         if c.lateral_fraction > 0.0:
@@ -604,14 +613,26 @@ class Go2WEnv(VecEnv):
     def _single_axis_commands(
         self, env_ids: np.ndarray, axis: int, low: float, axis_range: np.ndarray
     ) -> None:
-        """Commands of ``env_ids`` along one axis only (1: vy [m/s], 2: yaw rate [rad/s]): its
-        magnitude uniform in [``low``, the range's bound], a random sign, no heading."""
+        """Commands of ``env_ids`` along one axis only (0: vx, 1: vy [m/s], 2: yaw rate
+        [rad/s]): its magnitude uniform in [``low``, the range's bound], a random sign, no
+        heading."""
         bound = max(float(np.abs(axis_range).max()), low)
         value = self.rng.uniform(low, bound, env_ids.size)
         sign = np.where(self.rng.random(env_ids.size) < 0.5, -1.0, 1.0)
         self.commands[env_ids] = 0.0
         self.commands[env_ids, axis] = sign * value
         self.heading_mode[env_ids] = False
+
+    def _turn_drive_commands(self, env_ids: np.ndarray, ranges: np.ndarray) -> None:
+        """Turns while driving for ``env_ids``: ``|vx|`` uniform in [``turn_drive_min_speed``,
+        the vx range's bound] [m/s], ``|yaw rate|`` in [``spin_min_rate``, the yaw range's
+        bound] [rad/s], random signs, no ``vy``, no heading."""
+        c = self.cfg.commands
+        self._single_axis_commands(env_ids, 0, c.turn_drive_min_speed, ranges[0])
+        yaw_bound = max(float(np.abs(ranges[2]).max()), c.spin_min_rate)
+        rate = self.rng.uniform(c.spin_min_rate, yaw_bound, env_ids.size)
+        sign = np.where(self.rng.random(env_ids.size) < 0.5, -1.0, 1.0)
+        self.commands[env_ids, 2] = sign * rate
 
     def _stair_commands(self, env_ids: np.ndarray) -> None:
         """Commands of the moving environments ``env_ids`` on step tiles (``STEP_TERRAINS``):

@@ -451,6 +451,39 @@ def test_straight_commands_drive_with_no_sideways_part_no_turn_and_no_heading():
     off.close()
 
 
+def test_turn_drive_commands_turn_at_speed_with_no_sideways_part_and_no_heading():
+    """``turn_drive_fraction`` of the moving commands: |vx| from ``turn_drive_min_speed`` to the
+    vx bound and |yaw rate| from ``spin_min_rate`` to the yaw bound, both signs, vy = 0, no
+    heading; the other shares of the same draw keep theirs, and with the share 0 the draw and
+    every command are as before."""
+    shares = {"spin_fraction": 0.15, "lateral_fraction": 0.3, "drive_fraction": 0.25,
+              "heading_fraction": 0.5, "standing_fraction": 0.0}  # fmt: skip
+    env = make_env(800, terrain="flat", seed=2, commands={**shares, "turn_drive_fraction": 0.2,
+                   "turn_drive_min_speed": 1.0}, **QUIET)  # fmt: skip
+    c = env.commands
+    fast_turn = (np.abs(c[:, 0]) >= 1.0) & (np.abs(c[:, 2]) >= 0.3) & (c[:, 1] == 0.0)
+    turning = fast_turn & ~env.heading_mode  # the drive commands' own fast turns hold headings
+    assert 0.15 < turning.mean() < 0.30  # 0.2 and the unheaded drive commands' share of them
+    ranges = env._command_ranges()
+    assert np.abs(c[turning, 0]).max() <= abs(ranges[0]).max()
+    assert np.abs(c[turning, 2]).max() <= abs(ranges[2]).max()
+    assert 0.3 < (c[turning, 0] > 0).mean() < 0.7 and 0.3 < (c[turning, 2] > 0).mean() < 0.7
+    spin = (c[:, 0] == 0.0) & (c[:, 1] == 0.0)
+    sideways = (c[:, 0] == 0.0) & (c[:, 2] == 0.0)
+    assert 0.10 < spin.mean() < 0.20 and 0.24 < sideways.mean() < 0.36
+    env.close()
+    before = make_env(800, terrain="flat", seed=2, commands=shares, **QUIET)
+    off = make_env(800, terrain="flat", seed=2, commands={**shares, "turn_drive_fraction": 0.0},
+                   **QUIET)  # fmt: skip
+    np.testing.assert_array_equal(before.commands, off.commands)
+    before.close()
+    off.close()
+    with pytest.raises(ValueError, match="turn_drive_min_speed"):
+        make_env(2, terrain="flat", commands={"turn_drive_min_speed": 2.5})
+    with pytest.raises(ValueError, match="turn_drive_fraction must be <= 1"):
+        make_env(2, terrain="flat", commands={"drive_fraction": 0.6, "turn_drive_fraction": 0.5})
+
+
 def test_lateral_commands_move_sideways_with_no_heading_beside_the_spins():
     """``lateral_fraction`` of the moving commands hold vx = 0, no yaw rate and |vy| between
     ``lateral_min_speed`` and the vy range's bound, either sign, not steered by a heading; the
@@ -479,8 +512,8 @@ def test_lateral_commands_move_sideways_with_no_heading_beside_the_spins():
     for bad, match in (
         ({"lateral_fraction": -0.1}, "lateral_fraction"),
         ({"spin_fraction": 0.6, "lateral_fraction": 0.5}, "spin_fraction \\+ lateral_fraction"),
-        ({"lateral_fraction": 0.6, "drive_fraction": 0.5}, "\\+ straight_fraction must be <= 1"),
-        ({"drive_fraction": 0.6, "straight_fraction": 0.5}, "\\+ straight_fraction must be <= 1"),
+        ({"lateral_fraction": 0.6, "drive_fraction": 0.5}, "\\+ turn_drive_fraction must be <= 1"),
+        ({"drive_fraction": 0.6, "straight_fraction": 0.5}, "\\+ turn_drive_fraction must be <= 1"),
         ({"lateral_min_speed": 2.0}, "lateral_min_speed"),
     ):
         with pytest.raises(ValueError, match=match):

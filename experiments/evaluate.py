@@ -20,8 +20,9 @@ share of episodes that completed each segment; the stair courses take ``--riser`
 ``--steps``.
 ``--yaw-response`` holds constant commands (``--speed``, yaw rates from -1 to 1 rad/s) on flat
 ground and prints the steady yaw rate the policy reaches for each (``yaw_response``).
-``--tracking grid|targets`` holds each command of the tracking protocol's grid, or the steering
-targets that checkpoint screening scores (``selection.TARGET_COMMANDS``), on flat ground
+``--tracking grid|targets`` holds each command of the tracking protocol's grid, or the tracking
+targets' turns, sideways and straight commands that checkpoint screening scores
+(``selection.TARGET_COMMANDS``), on flat ground
 (nominal, or randomized) and prints one row per command (``command_tracking``): its ratios,
 falls, share of time with a wheel off the ground and electrical cost of transport.
 """
@@ -139,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         "--tracking",
         choices=("grid", "targets"),
         default=None,
-        help="held commands on flat ground: the tracking grid or the steering targets",
+        help="held commands on flat ground: the tracking grid or the tracking targets",
     )
     parser.add_argument(
         "--randomized",

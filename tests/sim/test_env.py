@@ -400,6 +400,16 @@ def test_spin_commands_turn_in_place_with_no_heading():
         make_env(2, terrain="flat", commands={"spin_fraction": 1.5})
 
 
+def assert_share_off_draws_as_before(num_envs: int, shares: dict, name: str) -> None:
+    """With the command share ``name`` at 0 the draw and every command are those of ``shares``
+    without it."""
+    before = make_env(num_envs, terrain="flat", seed=2, commands=shares, **QUIET)
+    off = make_env(num_envs, terrain="flat", seed=2, commands={**shares, name: 0.0}, **QUIET)
+    np.testing.assert_array_equal(before.commands, off.commands)
+    before.close()
+    off.close()
+
+
 def test_drive_commands_have_no_sideways_part_and_keep_their_speed_turn_and_heading():
     """``drive_fraction`` of the moving commands: vy = 0, vx and the yaw rate as drawn (some
     steered by a heading), beside the spins and the sideways commands of the same draw; with
@@ -418,11 +428,7 @@ def test_drive_commands_have_no_sideways_part_and_keep_their_speed_turn_and_head
     rest = ~spin & ~sideways & ~drive
     assert (np.abs(c[rest, 1]) > 0.0).all()  # the others as drawn, a sideways part included
     env.close()
-    before = make_env(600, terrain="flat", seed=2, commands=shares, **QUIET)
-    off = make_env(600, terrain="flat", seed=2, commands={**shares, "drive_fraction": 0.0}, **QUIET)
-    np.testing.assert_array_equal(before.commands, off.commands)
-    before.close()
-    off.close()
+    assert_share_off_draws_as_before(600, shares, "drive_fraction")
 
 
 def test_straight_commands_drive_with_no_sideways_part_no_turn_and_no_heading():
@@ -443,12 +449,7 @@ def test_straight_commands_drive_with_no_sideways_part_no_turn_and_no_heading():
     assert 0.10 < spin.mean() < 0.20 and 0.29 < sideways.mean() < 0.41
     assert 0.19 < drive.mean() < 0.31
     env.close()
-    before = make_env(800, terrain="flat", seed=2, commands=shares, **QUIET)
-    off = make_env(800, terrain="flat", seed=2, commands={**shares, "straight_fraction": 0.0},
-                   **QUIET)  # fmt: skip
-    np.testing.assert_array_equal(before.commands, off.commands)
-    before.close()
-    off.close()
+    assert_share_off_draws_as_before(800, shares, "straight_fraction")
 
 
 def test_turn_drive_commands_turn_at_speed_with_no_sideways_part_and_no_heading():
@@ -472,12 +473,7 @@ def test_turn_drive_commands_turn_at_speed_with_no_sideways_part_and_no_heading(
     sideways = (c[:, 0] == 0.0) & (c[:, 2] == 0.0)
     assert 0.10 < spin.mean() < 0.20 and 0.24 < sideways.mean() < 0.36
     env.close()
-    before = make_env(800, terrain="flat", seed=2, commands=shares, **QUIET)
-    off = make_env(800, terrain="flat", seed=2, commands={**shares, "turn_drive_fraction": 0.0},
-                   **QUIET)  # fmt: skip
-    np.testing.assert_array_equal(before.commands, off.commands)
-    before.close()
-    off.close()
+    assert_share_off_draws_as_before(800, shares, "turn_drive_fraction")
     with pytest.raises(ValueError, match="turn_drive_min_speed"):
         make_env(2, terrain="flat", commands={"turn_drive_min_speed": 2.5})
     with pytest.raises(ValueError, match="turn_drive_fraction must be <= 1"):

@@ -77,7 +77,7 @@ STRAIGHT_SPEEDS: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0)
 """Straight commands [m/s] of the tracking targets: forward RMSE <= 0.1 m/s at 0.5-1.5 m/s, 1.8
 m/s reached at 2.0 (a ratio of 0.9) and a yaw drift <= 0.05 rad/s."""
 
-TOP_SPEED = 2.0
+TOP_SPEED = max(STRAIGHT_SPEEDS)
 """The straight command [m/s] of the top-speed target; the others are scored on their RMSE."""
 
 TARGET_COMMANDS: tuple[tuple[float, float, float], ...] = (

@@ -616,12 +616,16 @@ class Go2WEnv(VecEnv):
         """Commands of ``env_ids`` along one axis only (0: vx, 1: vy [m/s], 2: yaw rate
         [rad/s]): its magnitude uniform in [``low``, the range's bound], a random sign, no
         heading."""
-        bound = max(float(np.abs(axis_range).max()), low)
-        value = self.rng.uniform(low, bound, env_ids.size)
-        sign = np.where(self.rng.random(env_ids.size) < 0.5, -1.0, 1.0)
+        value = self._signed_magnitudes(env_ids.size, low, axis_range)
         self.commands[env_ids] = 0.0
-        self.commands[env_ids, axis] = sign * value
+        self.commands[env_ids, axis] = value
         self.heading_mode[env_ids] = False
+
+    def _signed_magnitudes(self, n: int, low: float, axis_range: np.ndarray) -> np.ndarray:
+        """``n`` values of magnitude uniform in [``low``, the range's bound], random signs."""
+        bound = max(float(np.abs(axis_range).max()), low)
+        value = self.rng.uniform(low, bound, n)
+        return np.where(self.rng.random(n) < 0.5, -1.0, 1.0) * value
 
     def _turn_drive_commands(self, env_ids: np.ndarray, ranges: np.ndarray) -> None:
         """Turns while driving for ``env_ids``: ``|vx|`` uniform in [``turn_drive_min_speed``,
@@ -629,10 +633,9 @@ class Go2WEnv(VecEnv):
         bound] [rad/s], random signs, no ``vy``, no heading."""
         c = self.cfg.commands
         self._single_axis_commands(env_ids, 0, c.turn_drive_min_speed, ranges[0])
-        yaw_bound = max(float(np.abs(ranges[2]).max()), c.spin_min_rate)
-        rate = self.rng.uniform(c.spin_min_rate, yaw_bound, env_ids.size)
-        sign = np.where(self.rng.random(env_ids.size) < 0.5, -1.0, 1.0)
-        self.commands[env_ids, 2] = sign * rate
+        self.commands[env_ids, 2] = self._signed_magnitudes(
+            env_ids.size, c.spin_min_rate, ranges[2]
+        )
 
     def _stair_commands(self, env_ids: np.ndarray) -> None:
         """Commands of the moving environments ``env_ids`` on step tiles (``STEP_TERRAINS``):

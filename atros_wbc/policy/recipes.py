@@ -218,18 +218,40 @@ rolling early (45 % at 750, 64 % at 500), and neither run turned by then (weakes
 
 HYBRID_POLISH_REWARDS: dict = {
     **HYBRID_REWARDS,
-    "weights": {**HYBRID_REWARDS["weights"], "needless_lift": -1.0},
+    "weights": {
+        **HYBRID_REWARDS["weights"],
+        "needless_lift": -1.0,
+        "tracking_ang_vel_driving": 2.0,
+    },
     "steer_spin_max_speed": 0.3,
+    "turn_drive_min_speed": 0.5,
 }
 """The polish stage's rewards: the train stage's, with turns while driving no longer paid for
-steps (``steer_spin_max_speed`` 0.3 m/s: turns in place only) and wheels lifted under a
-straight command charged (``needless_lift`` -1 per wheel and second). The stepping terms under
-every turn teach the turns and the sideways steps (the train stage), and once learnt the steps
-spread onto the straight: the seventh run's train stage drove straight with a wheel off the
-ground 86-87 % of the time from about iteration 4,300 (CoT elec at 1 m/s 0.37-0.40 against
+steps (``steer_spin_max_speed`` 0.3 m/s: turns in place only), wheels lifted under a straight
+command charged (``needless_lift`` -1 per wheel and second) and a turn at speed paid its narrow
+yaw kernel once more (``tracking_ang_vel_driving`` 2.0 at |vx| >= 0.5 m/s). The stepping terms
+under every turn teach the turns and the sideways steps (the train stage), and once learnt the
+steps spread onto the straight: the seventh run's train stage drove straight with a wheel off
+the ground 86-87 % of the time from about iteration 4,300 (CoT elec at 1 m/s 0.37-0.40 against
 0.20-0.27 where it rolled), and a polish stage on the train stage's rewards still did at its
-iteration 300 (78 %, 0.43); with these, 9 % at 100 and 0 % from 200 on (0.23-0.26), the
-turns kept (``docs/training-log.md``)."""
+iteration 300 (78 %, 0.43); with these, 9 % at 100 and 0 % from 200 on (0.23-0.26), the turns
+kept. Without the extra kernel the polish's gentle turns at speed read the command less a dead
+band of about 0.2 rad/s on the nominal model (0.73 of 0.5 rad/s at 1.5 m/s); the kernel alone,
+at 0.5 or 2.0, did not lift them into the band (polish runs H and I), the kernel with commands
+that turn at speed (:data:`HYBRID_POLISH_COMMANDS`) did (run J, ``docs/training-log.md``)."""
+
+HYBRID_POLISH_COMMANDS: dict = {
+    **HYBRID_COMMANDS,
+    "drive_fraction": 0.25,
+    "lateral_fraction": 0.3,
+    "turn_drive_fraction": 0.15,
+    "turn_drive_min_speed": 0.5,
+}
+"""The polish stage's commands: the train stage's, with 15 % of the moving commands turning at
+speed (|vx| 0.5-2 m/s, |yaw rate| 0.3-1.5 rad/s, no sideways part), a third each from the
+drive, the sideways and the free draws (0.3 -> 0.25, 0.35 -> 0.3, 0.2 -> 0.15). Drawn from the
+ranges, a turn at 1 m/s or more is a few per cent of the commands on a grid of 55 % stair
+tiles, and paying it more did not teach it (``HYBRID_POLISH_REWARDS``)."""
 
 _TRAIN = RunSettings(
     variant="hybrid",
@@ -255,8 +277,8 @@ HYBRID = Recipe(
     name="hybrid",
     description=(
         "From scratch: 5,500 iterations on the stair grid, then 1,000 more with a third less "
-        "action noise, half the policy step, steps paid under turns in place only and wheels "
-        "lifted on the straight charged (39.9 M samples)."
+        "action noise, half the policy step, steps paid under turns in place only, wheels "
+        "lifted on the straight charged and turns at speed commanded and paid (39.9 M samples)."
     ),
     stages=(
         Stage("train", _TRAIN, 5500),
@@ -268,6 +290,7 @@ HYBRID = Recipe(
                 desired_kl=0.005,
                 estimator_learning_rate=1e-4,
                 reward_overrides=HYBRID_POLISH_REWARDS,
+                command_overrides=HYBRID_POLISH_COMMANDS,
             ),
             1000,
             action_std=0.3,

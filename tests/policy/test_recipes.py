@@ -204,23 +204,45 @@ def test_the_hybrid_recipe_is_short_and_its_ablations_differ_in_one_thing():
         assert commands.drive_fraction > 0.0 and rewards.weights["tracking_ang_vel_fine"] > 0.0
         assert rewards.step_posture_scale == 0.1
     # train: every turn is a steering command to the stepping terms, driving too (beyond vx's
-    # range), and a lifted wheel is free; polish: the same rewards but for those two, turns in
-    # place only and lifted wheels under a straight command charged
+    # range), a lifted wheel is free and a turn at speed is paid as any turn; polish: the same
+    # rewards but for those three, turns in place only, lifted wheels under a straight command
+    # charged and the narrow yaw kernel once more under turns from walking pace up
     train_rewards, polish_rewards = (
         with_overrides(RewardConfig(), s.settings.reward_overrides) for s in hybrid.stages
     )
     assert train_rewards.steer_spin_max_speed > max(abs(v) for v in commands.final_ranges[0])
     assert train_rewards.weights["needless_lift"] == 0.0
+    assert train_rewards.weights["tracking_ang_vel_driving"] == 0.0
     assert polish_rewards.steer_spin_max_speed == RewardConfig().steer_spin_max_speed <= 0.3
     assert polish_rewards.weights["needless_lift"] < 0.0
+    assert polish_rewards.weights["tracking_ang_vel_driving"] > 0.0
+    assert polish_rewards.turn_drive_min_speed == 0.5
     assert (
         replace(
             polish_rewards,
             steer_spin_max_speed=train_rewards.steer_spin_max_speed,
-            weights={**polish_rewards.weights, "needless_lift": 0.0},
+            turn_drive_min_speed=train_rewards.turn_drive_min_speed,
+            weights={
+                **polish_rewards.weights,
+                "needless_lift": 0.0,
+                "tracking_ang_vel_driving": 0.0,
+            },
         )
         == train_rewards
     )
+    # the polish's commands: the train stage's with a share turning at speed, taken from the
+    # drive, sideways and free draws; the turns in place and the stair commands as trained
+    train_commands, polish_commands = (
+        with_overrides(CommandConfig(), s.settings.command_overrides) for s in hybrid.stages
+    )
+    assert train_commands.turn_drive_fraction == 0.0 < polish_commands.turn_drive_fraction
+    assert polish_commands.turn_drive_min_speed == polish_rewards.turn_drive_min_speed
+    assert replace(
+        polish_commands,
+        drive_fraction=train_commands.drive_fraction,
+        lateral_fraction=train_commands.lateral_fraction,
+        turn_drive_fraction=0.0,
+    ) == replace(train_commands, turn_drive_min_speed=polish_commands.turn_drive_min_speed)
     # `train.py --stage NAME` takes a recipe stage; the first starts from scratch
     first = hybrid.stages[0]
     assert train_cli.stage_start(first.name) == (first, None)

@@ -16,7 +16,9 @@ the electrical cost of transport at 1.0 m/s (randomized; a hybrid should roll th
 ``targets`` the smallest and largest yaw ratio over the steering targets' turns (0.5-1.5 rad/s
 both ways at 0, 0.5, 1.0 and 1.5 m/s) and lateral ratio (0.3 and 0.5 m/s both ways), the
 largest forward RMSE straight at 0.5-1.5 m/s, the forward ratio at 2 m/s and the largest yaw
-drift straight ahead (m/s, -, rad/s). Choose a
+drift straight ahead (m/s, -, rad/s); ``grid`` (and ``grid_nominal``) the falls over the
+report's whole flat command grid (every ``vx x wz`` pair: the share of all its episodes and of
+the worst command's). Choose a
 checkpoint here, then report it and its neighbours on report seeds (``compare.py``,
 ``evaluate.py --card``). ``--levels`` runs no episode: it prints the terrain curriculum's mean
 level per terrain type at each checkpoint (the stair types with their riser height), which the
@@ -84,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         + "and the electrical CoT at 1 m/s; targets: the smallest and largest yaw ratio of "
         + "0.5-1.5 rad/s turns at 0-1.5 m/s, lateral ratio at 0.3 and 0.5 m/s, forward RMSE at "
         + "0.5-1.5 m/s, ratio at 2 m/s and yaw drift straight; "
-        + "targets_nominal: the same on the nominal model)",
+        + "targets_nominal: the same on the nominal model; grid, grid_nominal: the falls "
+        + "over the report's whole flat command grid, randomized and nominal)",
     )
     parser.add_argument(
         "--levels",

@@ -23,7 +23,7 @@ from atros_wbc.policy.action_noise import ActionStd
 from atros_wbc.policy.evaluate import evaluate_policy, yaw_response
 from atros_wbc.policy.export import export_checkpoint
 from atros_wbc.policy.runner import checkpoint_iteration
-from atros_wbc.policy.tracking import command_tracking
+from atros_wbc.policy.tracking import command_tracking, tracking_grid
 from atros_wbc.sim.scenarios import StairGeometry
 from atros_wbc.sim.terrain_grid import column_types
 from atros_wbc.sim.terrain_tiles import grid_config, stair_riser
@@ -103,6 +103,8 @@ TRACKING_COURSES: tuple[tuple[str, str], ...] = (
     ("roll", "rolling"),
     ("targets", "steering targets"),
     ("targets_nominal", "steering targets, nominal"),
+    ("grid", "command grid"),
+    ("grid_nominal", "command grid, nominal"),
 )
 """Screened on request (``courses=``): the forwards ascent of :data:`STEEP_FLIGHT` (randomized as
 the stair courses), scored on its completion; flat ground at :data:`TRACKING_SPEED` on the
@@ -118,7 +120,12 @@ lateral ratio (the targets are bands: 0.8-1.2 and 0.7-1.3), the largest forward 
 m/s, the forward ratio at :data:`TOP_SPEED` and the largest yaw drift straight ahead, randomized
 and (``targets_nominal``)
 on the nominal model, where the report measures them too: a polish checkpoint whose weakest
-target turn read 0.86 randomized read 0.77 nominal, and 0.73 on the report's seeds."""
+target turn read 0.86 randomized read 0.77 nominal, and 0.73 on the report's seeds; and the
+report's whole flat command grid (:func:`~atros_wbc.policy.tracking.tracking_grid`: every
+``vx x wz`` pair, full stick both ways included), randomized and (``grid_nominal``) nominal,
+scored on its falls (the share of all its episodes and of the worst command's): the targets'
+commands stop at 1.5 m/s and leave out reversing, and a polish checkpoint that fell in none of
+them fell in one of four report episodes turning at 1.5 rad/s reversing at 1 m/s."""
 
 
 HELD_COMMANDS: dict[str, tuple[tuple[float, float, float], ...]] = {
@@ -126,12 +133,14 @@ HELD_COMMANDS: dict[str, tuple[tuple[float, float, float], ...]] = {
     "rolling": ROLLING_COMMANDS,
     "steering targets": TARGET_COMMANDS,
     "steering targets, nominal": TARGET_COMMANDS,
+    "command grid": tracking_grid(),
+    "command grid, nominal": tracking_grid(),
 }
 """The screened segments of held commands (:func:`command_tracking`) and their commands."""
 
-NOMINAL_SEGMENTS = frozenset({"tracking", "steering targets, nominal"})
+NOMINAL_SEGMENTS = frozenset({"tracking", "steering targets, nominal", "command grid, nominal"})
 """Segments screened on the nominal model whatever ``randomized`` says, as the report measures
-them: the flat speed error and the nominal steering targets."""
+them: the flat speed error, the nominal steering targets and the nominal command grid."""
 
 
 def saved_iterations(run_dir: str | Path) -> list[int]:
@@ -277,6 +286,10 @@ def screen_run(
                         )
                         row[f"{course} top speed ratio"] = top["ratio_vx"]
                         row[f"{course} yaw drift max"] = max(r["cross_yaw_radps"] for r in straight)
+                    elif segment.startswith("command grid"):
+                        row[f"{course} worst command falls"] = max(r["falls"] for r in table) / (
+                            per_command
+                        )
                     else:
                         row[f"{course} lifted share"] = max(r["lifted_share"] for r in table)
                         at_1 = next(r for r in table if r["command_vx"] == 1.0)

@@ -208,6 +208,32 @@ def test_targets_screen_scores_both_ends_of_the_steering_bands(tiny_run, capsys)
     assert out.count(" m/s |") == 1 and out.count(" rad/s |") == 1  # the RMSE, the drift
 
 
+@pytest.mark.slow
+def test_grid_screen_scores_the_falls_of_the_reports_whole_command_grid(tiny_run, capsys):
+    """``grid``: the report's whole flat grid (every ``vx x wz`` pair, reversing and 2 m/s
+    turns included), scored on the share of its episodes that fell and the worst command's;
+    ``grid_nominal`` the same on the nominal model."""
+    from atros_wbc.policy.tracking import command_tracking, tracking_grid
+
+    grid = tracking_grid()
+    assert (-1.0, 0.0, 1.5) in grid and (2.0, 0.0, -1.5) in grid  # beyond TARGET_COMMANDS
+    courses = (("grid", "command grid"), ("grid_nominal", "command grid, nominal"))
+    rows = screen_run(tiny_run, [2], episodes=4, seed=SCREEN_SEED, courses=courses)
+    for randomized, course in ((True, "grid"), (False, "grid_nominal")):
+        table = command_tracking(
+            export_dir(tiny_run, 2), randomized=randomized, episodes=4, seed=SCREEN_SEED
+        )
+        falls = [r["falls"] for r in table]
+        assert len(falls) == len(grid)
+        assert rows[0][f"{course} falls"] == pytest.approx(sum(falls) / (4 * len(grid)))
+        assert rows[0][f"{course} worst command falls"] == pytest.approx(max(falls) / 4)
+        assert 0.0 <= rows[0][f"{course} falls"] <= rows[0][f"{course} worst command falls"]
+    assert screen_cli.main([str(tiny_run), "--iterations", "2", "--episodes", "4",
+                            "--courses", "grid_nominal"]) == 0  # fmt: skip
+    out = capsys.readouterr().out
+    assert "| iteration | grid_nominal worst command falls | grid_nominal falls |" in out
+
+
 def test_a_screen_written_to_a_file_continues_where_it_stopped(
     tiny_run, capsys, tmp_path, monkeypatch
 ):

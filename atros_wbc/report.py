@@ -563,7 +563,8 @@ def run_protocol(
 ) -> Path:
     """Run protocol ``name`` (its default episodes if None) and write its JSON file. With
     ``controllers``, only their rows are measured again and replace theirs in the existing
-    file (same episodes); the other rows stay, each row keeps the commit that measured it."""
+    file (same episodes); the other rows stay, each row keeps the commit that measured it, but
+    for those of a candidate whose folder is gone (:func:`_absent_candidate`)."""
     protocol = PROTOCOLS[name]
     n = protocol.episodes if episodes is None else episodes
     commit = git_commit()
@@ -583,10 +584,20 @@ def run_protocol(
                 f"{path} was measured under another stack ({'; '.join(differ) or 'not recorded'}):"
                 " measure every row again (leave out --controllers)"
             )
+        gone = _absent_candidate
         for table, rows in old["tables"].items():
+            if gone(table):
+                continue
+            if any(_row_key(r) is None for r in rows):  # unnamed rows (yaw): the table whole
+                tables.setdefault(table, rows)
+                continue
             fresh = {_row_key(r): r for r in tables.get(table, [])}
-            tables[table] = [fresh.pop(_row_key(r), r) for r in rows] + list(fresh.values())
-        order = [*old["tables"], *(t for t in tables if t not in old["tables"])]
+            kept = [fresh.pop(_row_key(r), r) for r in rows if not gone(str(_row_key(r)))]
+            tables[table] = kept + list(fresh.values())
+        order = [
+            *(t for t in old["tables"] if t in tables),
+            *(t for t in tables if t not in old["tables"]),
+        ]
         tables = {t: tables[t] for t in order}  # the page keeps its order of tables
     command = f"python experiments/report.py --only {name}"
     if n != protocol.episodes:
@@ -605,6 +616,14 @@ def run_protocol(
     if protocol.figure is not None and tables:
         protocol.figure(tables, figure_dir(results_dir))
     return path
+
+
+def _absent_candidate(name: str) -> bool:
+    """Whether a table or row name (``"hybrid-recipe"``, ``"hybrid-recipe: flat, nominal"``)
+    belongs to a candidate whose folder is gone (shipped or withdrawn): its rows leave the JSON
+    when the protocol measures other rows again."""
+    present = candidates()
+    return any(c not in present and (name == c or name.startswith(f"{c}:")) for c in CANDIDATES)
 
 
 def _row_key(row: dict):

@@ -87,6 +87,30 @@ def test_measuring_some_controllers_again_keeps_the_other_rows(tmp_path):
         report.run_protocol("stairs-randomized", 2, results, ("legged",))
 
 
+def test_a_candidates_rows_leave_the_json_with_its_folder(tmp_path, monkeypatch):
+    """Once a candidate is shipped or withdrawn (its folder gone), measuring other rows again
+    drops its tables and rows; while its folder exists they stay."""
+    results = tmp_path / "results"
+    path = report.run_protocol("yaw", 1, results, ("hybrid",))
+    data = json.loads(path.read_text())
+    hybrid = data["tables"]["hybrid"]
+    data["tables"]["hybrid-recipe"] = hybrid
+    path.write_text(json.dumps(data))
+    monkeypatch.setattr(report, "candidates", lambda: ("hybrid-recipe",))
+    report.run_protocol("yaw", 1, results, ("hybrid",))
+    assert list(json.loads(path.read_text())["tables"]) == ["hybrid", "hybrid-recipe"]
+    monkeypatch.setattr(report, "candidates", lambda: ())
+    report.run_protocol("yaw", 1, results, ("hybrid",))
+    tables = json.loads(path.read_text())["tables"]
+    assert list(tables) == ["hybrid"]
+    # the yaw table's rows carry no controller: measured again, the table is replaced whole
+    assert [r["command_yaw_rate"] for r in tables["hybrid"]] == [
+        r["command_yaw_rate"] for r in hybrid
+    ]
+    assert report._absent_candidate("hybrid-recipe: flat, nominal")
+    assert not report._absent_candidate("hybrid")
+
+
 def test_a_row_measured_on_uncommitted_code_says_so(tmp_path):
     """The commit stamp of a measured row: the checkout's short commit, ``+dirty`` once a
     tracked file other than the report's own outputs differs from it."""

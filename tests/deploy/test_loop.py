@@ -160,6 +160,15 @@ def test_the_simulated_drivers_never_clip_a_guarded_command_over_10000_steps():
 def test_sim_backend_drives_5m_and_matches_the_training_simulator():
     schedule = CommandSchedule.from_csv(FORWARD)
     policy = SafeActionController(PolicyRuntime(POLICIES / "hybrid"), SafetyFilter())
+    reports = []
+    act = policy.act
+
+    def act_and_keep_report(state, command):
+        out = act(state, command)
+        reports.append(policy.last_report)
+        return out
+
+    policy.act = act_and_keep_report
     result, sim = run_loop(policy, LoopConfig(duration_s=schedule.duration), commands=schedule)
     assert result.reason == "completed", result.detail
     log = result.log
@@ -171,7 +180,13 @@ def test_sim_backend_drives_5m_and_matches_the_training_simulator():
     law = motor_law_at(result.written, result.measured["q"], result.measured["dq"])
     lo, hi = torque_limits(result.measured["dq"], C.TORQUE_LIMIT)
     assert np.all((law >= lo - 1e-9) & (law <= hi + 1e-9))
-    assert result.interventions <= 0.02 * result.policy_steps  # measured: none of 401 steps
+    # the filter trims the front calves' targets near their extension stop (the barrier) and
+    # nothing else on a straight drive, by a fraction of an action unit (docs/deploy.md)
+    trimmed = [r for r in reports if r.intervened]
+    assert len(trimmed) == result.interventions
+    assert {a.split(":")[0] for r in trimmed for a in r.active} <= {"barrier"}
+    assert all("calf" in a for r in trimmed for a in r.active)
+    assert max((r.magnitude for r in trimmed), default=0.0) < 0.5
     t_train, p_train, vx_train = training_rollout(POLICIES / "hybrid", schedule, schedule.duration)
     deployed = (log.base_pos[start], log.base_quat[start], log.base_lin_vel[start])
     report = compare(log.time[start] - result.policy_start, *deployed, t_train, p_train, vx_train)

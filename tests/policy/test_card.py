@@ -73,5 +73,5 @@ def test_refreshing_the_evaluation_keeps_what_follows_its_table(tmp_path):
         (a, b) for a, b in zip(before.splitlines(), after.splitlines(), strict=True) if a != b
     ]
     assert len(changed) == 1 and changed[0][1].startswith(f"| {first} | 50% |")
-    assert "Recipe `hybrid` through stage `boxstairs13`; screened" in after
+    assert "Recipe `hybrid`, stage `polish` (run J of docs/training-log.md); screened" in after
     assert json.loads((policy / "evaluation.json").read_text())[first]["success_rate"] == 0.5

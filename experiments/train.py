@@ -7,14 +7,17 @@
         [--rewards JSON] [--commands JSON] [--randomization JSON]
         [--threads 2] [--learner-threads N]
 
-    python experiments/train.py --recipe hybrid|no-energy|legged [--run-dir runs/<recipe>]
+    python experiments/train.py --recipe hybrid|no-energy|legged [--seed K] \\
+        [--run-dir runs/<recipe>]
 
     python experiments/train.py --backend warp --device cuda:0 --num-envs 4096 \
         [--stage train] [--time-budget-min 10] [--run-dir DIR]
 
 ``--recipe`` runs a named recipe's stages end to end (``atros_wbc.policy.recipes``: each stage
 in its own folder, resumable after a kill, skipped once done; run the same command again to
-continue). ``--backend warp --device cuda:0`` steps the physics on MuJoCo Warp (the ``warp``
+continue); with ``--seed K`` (K >= 1) on training seed K (``recipes.with_seed``: every stage's
+seed shifted by ``K * SEED_STRIDE``; the run folder defaults to ``runs/<recipe>-seed<K>``).
+``--backend warp --device cuda:0`` steps the physics on MuJoCo Warp (the ``warp``
 extra) and trains the networks on that device. ``--stage NAME`` takes a stage of the hybrid recipe:
 its settings (``--num-envs`` and the backend over them) and, as its ``--init-from``, the last
 committed checkpoint of the stage before it (``checkpoints/hybrid-<previous>``).
@@ -58,7 +61,7 @@ from atros_wbc.cli import (
 )
 from atros_wbc.policy.action_noise import ActionStd
 from atros_wbc.policy.config import VARIANTS
-from atros_wbc.policy.recipes import RECIPES, Stage, run_recipe
+from atros_wbc.policy.recipes import RECIPES, Stage, run_recipe, with_seed
 from atros_wbc.policy.runner import CheckpointError
 from atros_wbc.policy.train import RunSettings, train
 from atros_wbc.robot.constants import ACTION_GROUPS
@@ -265,9 +268,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         if args.recipe is not None:
-            run_dir = args.run_dir or Path("runs") / args.recipe
-            final = run_recipe(RECIPES[args.recipe], run_dir)
-            print(f"recipe {args.recipe} done: {final}")
+            recipe = with_seed(RECIPES[args.recipe], args.seed)
+            run_dir = args.run_dir or Path("runs") / recipe.run_name
+            final = run_recipe(recipe, run_dir)
+            print(f"recipe {recipe.run_name} done: {final}")
         elif args.stage is not None:
             stage, init_from = stage_start(args.stage)
             settings = replace(

@@ -166,11 +166,12 @@ def replace_evaluation(policy_dir: Path, evals: dict, episodes: int, seed: int) 
 def recipe_line(record: dict) -> str:
     """The card's line naming the recipe stage whose settings ``record`` (a ``run.json``) ran,
     and the command that reproduces that recipe from scratch (or that none holds them)."""
-    from atros_wbc.policy.recipes import RECIPES
+    from atros_wbc.policy.recipes import RECIPES, SEED_STRIDE, with_seed
     from atros_wbc.policy.train import native_settings
 
     settings = native_settings(record["settings"], num_threads=2)  # (threads: same results)
-    for recipe in RECIPES.values():
+    seeds = (settings.seed // SEED_STRIDE,)
+    for recipe in (with_seed(r, k) for r in RECIPES.values() for k in seeds):
         for stage in recipe.stages:
             if dataclasses.replace(stage.settings, num_threads=2) == settings:
                 return (

@@ -55,6 +55,8 @@ class Recipe:
     name: str
     stages: tuple[Stage, ...]
     description: str = ""
+    seed: int = 0
+    """Training seed index (:func:`with_seed`): 0 for the recipe as written."""
 
     def __post_init__(self) -> None:
         names = [s.name for s in self.stages]
@@ -64,9 +66,17 @@ class Recipe:
             raise ValueError(f"recipe {self.name!r}: the first stage has no environment to take")
 
     @property
+    def run_name(self) -> str:
+        """Its run folder's and policy's name: ``<name>``, or ``<name>-seed<k>`` for seed k."""
+        return f"{self.name}-seed{self.seed}" if self.seed else self.name
+
+    @property
     def command(self) -> str:
         """The command that reproduces the recipe from scratch."""
-        return f"python experiments/train.py --recipe {self.name} --run-dir runs/{self.name}"
+        seed = f" --seed {self.seed}" if self.seed else ""
+        return (
+            f"python experiments/train.py --recipe {self.name}{seed} --run-dir runs/{self.run_name}"
+        )
 
     def stage_dirs(self, run_dir: Path) -> list[Path]:
         return [Path(run_dir) / f"{k + 1:02d}-{s.name}" for k, s in enumerate(self.stages)]
@@ -308,6 +318,31 @@ def variant_of(recipe: Recipe, variant: str) -> Recipe:
     return Recipe(name=variant, stages=stages, description=description)
 
 
+SEED_STRIDE = 100
+"""Seed offset per training seed index (:func:`with_seed`): above every stage's own seed, so
+the seeds of two indices never meet."""
+
+
+def with_seed(recipe: Recipe, seed: int) -> Recipe:
+    """``recipe`` trained on training seed index ``seed`` (0: the recipe itself): every stage's
+    seed shifted by ``seed * SEED_STRIDE`` (the physics, the randomization, the commands and
+    the networks' initialization follow it), the stages, budget and settings otherwise the
+    same; its run and policy are named ``<name>-seed<seed>`` (the report's per-seed rows)."""
+    if not (isinstance(seed, int) and seed >= 0):
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    if seed == 0:
+        return recipe
+    if recipe.seed:
+        raise ValueError(f"recipe {recipe.name!r} is seeded already (seed {recipe.seed})")
+    if any(not 0 <= s.settings.seed < SEED_STRIDE for s in recipe.stages):
+        raise ValueError(f"recipe {recipe.name!r}: stage seeds must lie in [0, {SEED_STRIDE})")
+    stages = tuple(
+        replace(s, settings=replace(s.settings, seed=s.settings.seed + seed * SEED_STRIDE))
+        for s in recipe.stages
+    )
+    return replace(recipe, stages=stages, seed=seed)
+
+
 NO_ENERGY = variant_of(HYBRID, "no-energy")
 LEGGED = variant_of(HYBRID, "legged")
 
@@ -338,4 +373,14 @@ def samples(recipe: Recipe) -> int:
     )
 
 
-__all__ = ["RECIPES", "Recipe", "RecipeError", "Stage", "run_recipe", "samples", "variant_of"]
+__all__ = [
+    "RECIPES",
+    "SEED_STRIDE",
+    "Recipe",
+    "RecipeError",
+    "Stage",
+    "run_recipe",
+    "samples",
+    "variant_of",
+    "with_seed",
+]

@@ -119,6 +119,49 @@ def test_recipes_cover_the_variants_and_the_cli_checks_its_input(capsys):
     assert "drop --resume" in capsys.readouterr().err
 
 
+def test_a_second_training_seed_shifts_every_stage_seed_and_nothing_else(tmp_path, monkeypatch):
+    """``with_seed(recipe, k)``: the same stages, budget and settings, each stage's seed shifted
+    by ``k * SEED_STRIDE``, named ``<name>-seed<k>``; ``train.py --recipe NAME --seed k`` runs it
+    in ``runs/<name>-seed<k>``; the card names the seeded recipe's command."""
+    import json
+
+    from atros_wbc.policy.card import recipe_line
+    from atros_wbc.policy.recipes import SEED_STRIDE, with_seed
+
+    for name in ("hybrid", "no-energy", "legged"):
+        recipe = RECIPES[name]
+        seeded = with_seed(recipe, 1)
+        assert with_seed(recipe, 0) is recipe and seeded.seed == 1
+        assert seeded.run_name == f"{name}-seed1" and recipe.run_name == name
+        assert seeded.command == (
+            f"python experiments/train.py --recipe {name} --seed 1 --run-dir runs/{name}-seed1"
+        )
+        assert samples(seeded) == samples(recipe)
+        for a, b in zip(seeded.stages, recipe.stages, strict=True):
+            assert a.settings.seed == b.settings.seed + SEED_STRIDE
+            assert replace(a.settings, seed=b.settings.seed) == b.settings
+            assert (a.name, a.iterations, a.action_std, a.init_env) == (
+                b.name, b.iterations, b.action_std, b.init_env
+            )  # fmt: skip
+        # no two seed indices share a stage seed
+        seeds = [s.settings.seed for k in range(3) for s in with_seed(recipe, k).stages]
+        assert len(set(seeds)) == len(seeds)
+        polish = {"settings": json.loads(json.dumps(asdict(seeded.stages[-1].settings)))}
+        assert f"from scratch: `{seeded.command}`" in recipe_line(polish)
+    with pytest.raises(ValueError, match="seeded already"):
+        with_seed(with_seed(TINY, 1), 2)
+    with pytest.raises(ValueError, match=">= 0"):
+        with_seed(TINY, -1)
+    # the CLI: --seed picks the seeded recipe and its folder
+    ran = []
+    monkeypatch.setattr(train_cli, "run_recipe", lambda r, d: ran.append((r, d)) or d)
+    monkeypatch.chdir(tmp_path)
+    assert train_cli.main(["--recipe", "tiny", "--seed", "2"]) == 0
+    assert ran == [(with_seed(TINY, 2), Path("runs") / "tiny-seed2")]
+    assert train_cli.main(["--recipe", "tiny"]) == 0
+    assert ran[-1] == (TINY, Path("runs") / "tiny")
+
+
 def test_a_used_run_folder_needs_resume(tmp_path, capsys):
     settings = TINY.stages[0].settings
     train(settings, 1, tmp_path / "run")

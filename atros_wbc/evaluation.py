@@ -9,6 +9,7 @@ motor drivers do, every physics step recorded in the shared trajectory-log schem
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,7 +46,32 @@ Named explicitly (``--controllers hybrid-recipe``) where its folder exists."""
 SHIPPED_POLICIES: tuple[str, ...] = ("hybrid", "no-energy", "legged")
 """The learned controllers of :data:`CONTROLLERS` (``hybrid+safety`` is ``hybrid`` filtered)."""
 LEARNED_POLICIES: tuple[str, ...] = (*SHIPPED_POLICIES, *CANDIDATES)
-"""Every controller that is a policy folder under ``assets/policies`` of the same name."""
+"""Every fixed-name controller that is a policy folder under ``assets/policies`` of the same
+name; a shipped policy's further training seeds are too (:func:`seed_policies`)."""
+SEED_POLICY = re.compile(
+    r"^(?P<variant>" + "|".join(SHIPPED_POLICIES) + r")-seed(?P<seed>[1-9]\d*)$"
+)
+"""Name of a shipped policy's further training seed: ``<variant>-seed<k>``, k >= 1 (its recipe
+``--seed k``, ``recipes.with_seed``), a folder of that name under ``assets/policies``."""
+
+
+def seed_policies(policies_dir: Path = POLICIES_DIR) -> tuple[str, ...]:
+    """The training-seed policies present (:data:`SEED_POLICY` folders with a ``policy.json``),
+    by variant in :data:`SHIPPED_POLICIES` order, then seed."""
+    found = [
+        (SHIPPED_POLICIES.index(m["variant"]), int(m["seed"]), p.name)
+        for p in Path(policies_dir).glob("*-seed*")
+        if (m := SEED_POLICY.match(p.name)) and (p / "policy.json").is_file()
+    ]
+    return tuple(name for *_, name in sorted(found))
+
+
+def policy_variant(name: str) -> str:
+    """The variant a learned controller's name stands for (``legged-seed2`` -> ``legged``)."""
+    found = SEED_POLICY.match(name)
+    return found["variant"] if found else name
+
+
 TERRAIN_INPUT: dict[str, str] = {
     "wbc-drive": "exact map",
     "wbc-hybrid": "exact map",
@@ -72,15 +98,19 @@ class EvaluationError(ValueError):
 def _check_names(names: Iterable[str]) -> None:
     """One line naming the first unknown controller name and the valid ones."""
     valid = (*CONTROLLERS, *CANDIDATES)
-    unknown = [c for c in names if c not in valid]
+    unknown = [c for c in names if c not in valid and not SEED_POLICY.match(c)]
     if unknown:
-        raise EvaluationError(f"unknown controller {unknown[0]!r}; valid: {', '.join(valid)}")
+        raise EvaluationError(
+            f"unknown controller {unknown[0]!r}; valid: {', '.join(valid)}, and a shipped "
+            "policy's training seed <name>-seed<k>"
+        )
 
 
 def make_controller(name: str, policies_dir: Path = POLICIES_DIR) -> Controller:
-    """A fresh controller by name (see :data:`CONTROLLERS` and :data:`CANDIDATES`)."""
+    """A fresh controller by name (see :data:`CONTROLLERS`, :data:`CANDIDATES` and
+    :data:`SEED_POLICY`)."""
     _check_names([name])
-    if name == "hybrid+safety" or name in LEARNED_POLICIES:
+    if name == "hybrid+safety" or name in LEARNED_POLICIES or SEED_POLICY.match(name):
         from atros_wbc.policy.runtime import PolicyLoadError, PolicyRuntime
 
         policy_dir = Path(policies_dir) / name.split("+")[0]

@@ -23,7 +23,14 @@ from pathlib import Path
 import numpy as np
 
 from atros_wbc.compare import run_comparison
-from atros_wbc.evaluation import CANDIDATES, CONTROLLERS, POLICIES_DIR, SHIPPED_POLICIES
+from atros_wbc.evaluation import (
+    CANDIDATES,
+    CONTROLLERS,
+    POLICIES_DIR,
+    SHIPPED_POLICIES,
+    policy_variant,
+    seed_policies,
+)
 from atros_wbc.policy.tracking import (
     DEFAULT_DURATION_S,
     DEFAULT_SETTLE_S,
@@ -49,6 +56,13 @@ def candidates() -> tuple[str, ...]:
     ``policy.json`` under :data:`POLICIES_DIR`): the protocols that judge the shipped hybrid's
     targets measure them beside it, and the page renders their targets beside its."""
     return tuple(c for c in CANDIDATES if (POLICIES_DIR / c / "policy.json").is_file())
+
+
+def extra_policies() -> tuple[str, ...]:
+    """The learned controllers measured beside the fixed ones where their folders exist: the
+    candidates (:func:`candidates`) and the shipped policies' further training seeds
+    (:func:`~atros_wbc.evaluation.seed_policies`), in the ablation's per-seed rows."""
+    return (*candidates(), *seed_policies(POLICIES_DIR))
 
 
 def _selected(names: tuple[str, ...], only: tuple[str, ...] | None) -> tuple[str, ...]:
@@ -108,7 +122,15 @@ def _compare(
     if not controllers:
         return []
     with tempfile.TemporaryDirectory() as tmp:
-        rows = run_comparison(terrain, list(controllers), episodes, 0, Path(tmp) / "c", **kw)
+        rows = run_comparison(
+            terrain,
+            list(controllers),
+            episodes,
+            0,
+            Path(tmp) / "c",
+            policies_dir=POLICIES_DIR,
+            **kw,
+        )
     return [{"controller": r["controller"], **_pick(r, COMPARE_KEYS + STAIR_KEYS)} for r in rows]
 
 
@@ -118,19 +140,19 @@ _WITH_PERCEIVED = (*_OTHERS, "wbc-hybrid-perceived")
 
 
 def _compare_flat(episodes: int, only=None) -> dict:
-    return {"flat": _compare("flat", (*CONTROLLERS, *candidates()), episodes, only, speed=1.0)}
+    return {"flat": _compare("flat", (*CONTROLLERS, *extra_policies()), episodes, only, speed=1.0)}
 
 
 def _compare_grass(episodes: int, only=None) -> dict:
-    return {"grass": _compare("grass", (*_OTHERS, *candidates()), episodes, only, speed=1.0)}
+    return {"grass": _compare("grass", (*_OTHERS, *extra_policies()), episodes, only, speed=1.0)}
 
 
 def _compare_slope(episodes: int, only=None) -> dict:
-    return {"slope": _compare("slope", (*_WITH_PERCEIVED, *candidates()), episodes, only)}
+    return {"slope": _compare("slope", (*_WITH_PERCEIVED, *extra_policies()), episodes, only)}
 
 
 def _compare_stairs(episodes: int, only=None) -> dict:
-    names = (*_WITH_PERCEIVED, *candidates())
+    names = (*_WITH_PERCEIVED, *extra_policies())
     return {course: _compare(course, names, episodes, only) for course in STAIR_COURSES}
 
 
@@ -140,9 +162,10 @@ def _stairs_randomized(episodes: int, only=None) -> dict:
     out: dict[str, list[dict]] = {}
     for course in STAIR_COURSES:
         rows = []
-        for name in _selected((*LEARNED, *candidates()), only):
+        for name in _selected((*LEARNED, *extra_policies()), only):
+            braked = policy_variant(name) == "legged"
             result = evaluate_policy(
-                POLICIES_DIR / name, course, episodes, seed=0, wheels_braked=name == "legged"
+                POLICIES_DIR / name, course, episodes, seed=0, wheels_braked=braked
             )
             rows.append({"controller": name, **result})
         out[course] = rows
@@ -285,7 +308,9 @@ def _cot_speed(episodes: int, only=None) -> dict:
     for terrain in COT_TERRAINS:
         for speed in COT_SPEEDS:
             segments = make_scenario(terrain, seed=0, speed=speed).segments
-            results = evaluate(terrain, controllers, episodes, 0, speed=speed)
+            results = evaluate(
+                terrain, controllers, episodes, 0, speed=speed, policies_dir=POLICIES_DIR
+            )
             rows = []
             for name in controllers:
                 mine = [episode_row(r, segments) for r in results if r.controller == name]

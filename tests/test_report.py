@@ -386,3 +386,34 @@ def test_the_protocols_measure_a_candidate_policy_where_its_folder_exists(tmp_pa
     assert list(tables) == ["hybrid", "hybrid-recipe"]
     assert tables["hybrid"] == tables["hybrid-recipe"]  # the same policy, the same seeds
     assert make_controller("hybrid-recipe", policies) is not None
+
+
+def test_a_shipped_policys_training_seeds_are_measured_where_their_folders_exist(
+    tmp_path, monkeypatch
+):
+    """``assets/policies/<variant>-seed<k>`` folders (a recipe's ``--seed k``) are controllers
+    of their own: valid names, measured by the compare protocols beside the shipped policy, and
+    grouped under it in the ablation section as its seeds."""
+    import shutil
+
+    from atros_wbc.evaluation import EvaluationError, make_controller, seed_policies
+
+    policies = tmp_path / "policies"
+    shutil.copytree(report.POLICIES_DIR / "hybrid", policies / "hybrid")
+    for name in ("hybrid-seed10", "hybrid-seed2", "no-energy-seed1", "legged-seed0", "x-seed1"):
+        shutil.copytree(policies / "hybrid", policies / name)
+    (policies / "legged-seed3").mkdir()  # no policy.json: not a policy
+    assert seed_policies(policies) == ("hybrid-seed2", "hybrid-seed10", "no-energy-seed1")
+    assert make_controller("hybrid-seed2", policies) is not None
+    for bad in ("legged-seed0", "wbc-drive-seed1", "hybrid-seedx"):
+        with pytest.raises(EvaluationError, match="unknown controller"):
+            make_controller(bad, policies)
+    monkeypatch.setattr(report, "POLICIES_DIR", policies)
+    assert report.extra_policies() == ("hybrid-seed2", "hybrid-seed10", "no-energy-seed1")
+    rows = report.PROTOCOLS["compare-flat"].run(1, ("hybrid", "hybrid-seed2"))["flat"]
+    assert [r["controller"] for r in rows] == ["hybrid", "hybrid-seed2"]
+    # the same policy on the same seeds: the same episode
+    assert rows[0]["cot_elec"] == pytest.approx(rows[1]["cot_elec"])
+    page = "\n".join(report._ablation({"compare-flat": {"tables": {"flat": rows}}}))
+    assert "| flat 1.0 m/s | hybrid | mean | 100% |" in page
+    assert "| flat 1.0 m/s | hybrid | hybrid-seed2 | 100% |" in page

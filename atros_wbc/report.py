@@ -289,6 +289,38 @@ def cot_figure_name(terrain: str) -> str:
     return f"cot_speed_{terrain}.png"
 
 
+def cot_controllers() -> tuple[str, ...]:
+    """The CoT-against-speed protocol's controllers: :data:`COT_CONTROLLERS` and the shipped
+    policies' further training seeds present (:func:`~atros_wbc.evaluation.seed_policies`)."""
+    return (*COT_CONTROLLERS, *seed_policies(POLICIES_DIR))
+
+
+def seeds_merged(rows: list[dict], keys: tuple[str, ...] = COT_KEYS) -> list[dict]:
+    """The CoT rows with a learned variant's training seeds (``<variant>-seed<k>`` beside
+    ``<variant>``) merged per speed into one row ``"<variant> (<n> seeds)"``: each key the mean
+    of the seeds' means, its ``_std`` their standard deviation (the spread over seeds, where a
+    single seed's is over its episodes); other controllers' rows as they are."""
+    groups: dict[tuple[str, float], list[dict]] = {}
+    for row in rows:
+        groups.setdefault((policy_variant(row["controller"]), row["speed_mps"]), []).append(row)
+    counts = {name: len(g) for (name, _), g in groups.items()}
+    out = []
+    for (name, speed), group in groups.items():
+        if counts[name] == 1:
+            out.extend(group)
+            continue
+        merged = {"controller": f"{name} ({len(group)} seeds)", "speed_mps": speed}
+        merged["success_rate"] = float(np.mean([r["success_rate"] for r in group]))
+        merged["falls"] = int(sum(r["falls"] for r in group))
+        for key in keys:
+            means = [r.get(key, math.nan) for r in group]
+            finite = [float(v) for v in means if math.isfinite(v)]
+            merged[key] = float(np.mean(finite)) if finite else math.nan
+            merged[f"{key}_std"] = float(np.std(finite)) if len(finite) > 1 else math.nan
+        out.append(merged)
+    return out
+
+
 def _cot_table(terrain: str, speed: float) -> str:
     return f"{terrain}, {speed:g} m/s"
 
@@ -301,7 +333,7 @@ def _cot_speed(episodes: int, only=None) -> dict:
     from atros_wbc.evaluation import evaluate
     from atros_wbc.sim.scenarios import make_scenario
 
-    controllers = list(_selected(COT_CONTROLLERS, only))
+    controllers = list(_selected(cot_controllers(), only))
     if not controllers:
         return {}
     tables: dict[str, list[dict]] = {}
@@ -338,7 +370,9 @@ def _cot_figure(tables: dict, folder: Path) -> Path:
     from atros_wbc.energy.report import plot_cot_speed
 
     paths = [
-        plot_cot_speed(_cot_rows(tables, t), Path(folder) / cot_figure_name(t), title=t)
+        plot_cot_speed(
+            seeds_merged(_cot_rows(tables, t)), Path(folder) / cot_figure_name(t), title=t
+        )
         for t in COT_TERRAINS
         if _cot_rows(tables, t)
     ]
@@ -529,9 +563,11 @@ PROTOCOLS: dict[str, Protocol] = {
             "`evaluate` (single-robot courses, as `compare.py`) on `flat` and `grass` at "
             f"{', '.join(f'{v:g}' for v in COT_SPEEDS)} m/s, nominal model, seeds 0 up; CoT "
             "elec = bus energy / (m g distance), mech = positive mechanical work / (m g "
-            "distance); the figures' error bars are +-1 standard deviation over the episodes. "
-            "The learned controllers are the shipped policies of `assets/policies` (their cards "
-            "say how each was trained).",
+            "distance); the figures' error bars are +-1 standard deviation over the episodes "
+            "(a learned variant with several training seeds: one line, the mean over its seeds, "
+            "the error bars their spread). The learned controllers are the shipped policies of "
+            "`assets/policies` and their further training seeds (their cards say how each was "
+            "trained).",
             3,
             _cot_speed,
             _cot_figure,

@@ -417,3 +417,24 @@ def test_a_shipped_policys_training_seeds_are_measured_where_their_folders_exist
     page = "\n".join(report._ablation({"compare-flat": {"tables": {"flat": rows}}}))
     assert "| flat 1.0 m/s | hybrid | mean | 100% |" in page
     assert "| flat 1.0 m/s | hybrid | hybrid-seed2 | 100% |" in page
+
+
+def test_cot_against_speed_merges_a_variants_seeds_into_one_line_with_their_spread(monkeypatch):
+    """The CoT figure's rows: a variant with further training seeds is one line, the mean of
+    the seeds' means and their standard deviation; a variant with one seed keeps its rows
+    (spread over episodes); the protocol measures the seed folders present."""
+
+    def row(name: str, speed: float, elec: float, std: float = 0.01) -> dict:
+        return {"controller": name, "speed_mps": speed, "success_rate": 1.0, "falls": 0,
+                "cot_elec": elec, "cot_elec_std": std, "cot_mech": elec / 4,
+                "cot_mech_std": std / 4, "mean_speed_mps": speed,
+                "mean_speed_mps_std": 0.0}  # fmt: skip
+
+    rows = [row("hybrid", 1.0, 0.2), row("hybrid-seed1", 1.0, 0.3), row("legged", 1.0, 0.9)]
+    merged = report.seeds_merged(rows)
+    assert [r["controller"] for r in merged] == ["hybrid (2 seeds)", "legged"]
+    assert merged[0]["cot_elec"] == pytest.approx(0.25)
+    assert merged[0]["cot_elec_std"] == pytest.approx(0.05)  # over the seeds, not episodes
+    assert merged[1] == rows[2]
+    monkeypatch.setattr(report, "seed_policies", lambda folder: ("hybrid-seed1",))
+    assert report.cot_controllers() == (*report.COT_CONTROLLERS, "hybrid-seed1")

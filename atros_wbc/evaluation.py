@@ -40,9 +40,10 @@ CONTROLLERS: tuple[str, ...] = (
 )
 CANDIDATES: tuple[str, ...] = ("hybrid-recipe",)
 """Learned policies measured beside the shipped ones, not in the defaults: ``hybrid-recipe`` is
-the hybrid recipe's selected checkpoint (``assets/policies/hybrid-recipe``), which replaces the
-shipped ``hybrid`` only once it meets every target; until then the results page shows both.
-Named explicitly (``--controllers hybrid-recipe``) where its folder exists."""
+the name a recipe's selected checkpoint takes while it is a candidate
+(``assets/policies/hybrid-recipe``), until it meets every target and replaces the shipped
+``hybrid``; meanwhile the results page shows both. Named explicitly (``--controllers
+hybrid-recipe``) where its folder exists."""
 SHIPPED_POLICIES: tuple[str, ...] = ("hybrid", "no-energy", "legged")
 """The learned controllers of :data:`CONTROLLERS` (``hybrid+safety`` is ``hybrid`` filtered)."""
 LEARNED_POLICIES: tuple[str, ...] = (*SHIPPED_POLICIES, *CANDIDATES)

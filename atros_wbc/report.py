@@ -27,6 +27,7 @@ from atros_wbc.evaluation import (
     CANDIDATES,
     CONTROLLERS,
     POLICIES_DIR,
+    SEED_POLICY,
     SHIPPED_POLICIES,
     policy_variant,
     seed_policies,
@@ -158,12 +159,13 @@ def _compare_stairs(episodes: int, only=None) -> dict:
 
 def _stairs_randomized(episodes: int, only=None) -> dict:
     from atros_wbc.policy.evaluate import evaluate_policy
+    from atros_wbc.policy.metadata import read_metadata
 
     out: dict[str, list[dict]] = {}
     for course in STAIR_COURSES:
         rows = []
         for name in _selected((*LEARNED, *extra_policies()), only):
-            braked = policy_variant(name) == "legged"
+            braked = read_metadata(POLICIES_DIR / name / "policy.json")["variant"] == "legged"
             result = evaluate_policy(
                 POLICIES_DIR / name, course, episodes, seed=0, wheels_braked=braked
             )
@@ -625,7 +627,7 @@ def run_protocol(
     """Run protocol ``name`` (its default episodes if None) and write its JSON file. With
     ``controllers``, only their rows are measured again and replace theirs in the existing
     file (same episodes); the other rows stay, each row keeps the commit that measured it, but
-    for those of a candidate whose folder is gone (:func:`_absent_candidate`)."""
+    for those of a candidate or seed policy whose folder is gone (:func:`_absent_policy`)."""
     protocol = PROTOCOLS[name]
     n = protocol.episodes if episodes is None else episodes
     commit = git_commit()
@@ -645,15 +647,14 @@ def run_protocol(
                 f"{path} was measured under another stack ({'; '.join(differ) or 'not recorded'}):"
                 " measure every row again (leave out --controllers)"
             )
-        gone = _absent_candidate
         for table, rows in old["tables"].items():
-            if gone(table):
+            if _absent_policy(table):
                 continue
             if any(_row_key(r) is None for r in rows):  # unnamed rows (yaw): the table whole
                 tables.setdefault(table, rows)
                 continue
             fresh = {_row_key(r): r for r in tables.get(table, [])}
-            kept = [fresh.pop(_row_key(r), r) for r in rows if not gone(str(_row_key(r)))]
+            kept = [fresh.pop(_row_key(r), r) for r in rows if not _absent_policy(str(_row_key(r)))]
             tables[table] = kept + list(fresh.values())
         order = [
             *(t for t in old["tables"] if t in tables),
@@ -679,12 +680,14 @@ def run_protocol(
     return path
 
 
-def _absent_candidate(name: str) -> bool:
-    """Whether a table or row name (``"hybrid-recipe"``, ``"hybrid-recipe: flat, nominal"``)
-    belongs to a candidate whose folder is gone (shipped or withdrawn): its rows leave the JSON
-    when the protocol measures other rows again."""
-    present = candidates()
-    return any(c not in present and (name == c or name.startswith(f"{c}:")) for c in CANDIDATES)
+def _absent_policy(name: str) -> bool:
+    """Whether a table or row name (``"hybrid-recipe"``, ``"hybrid-recipe: flat, nominal"``,
+    ``"hybrid-seed1"``) belongs to a candidate or a training-seed policy whose folder is gone
+    (shipped or withdrawn): its rows leave the JSON when the protocol measures other rows
+    again."""
+    policy = name.split(":")[0]
+    extra = policy in CANDIDATES or SEED_POLICY.match(policy) is not None
+    return extra and policy not in extra_policies()
 
 
 def _row_key(row: dict):

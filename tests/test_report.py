@@ -107,8 +107,10 @@ def test_a_candidates_rows_leave_the_json_with_its_folder(tmp_path, monkeypatch)
     assert [r["command_yaw_rate"] for r in tables["hybrid"]] == [
         r["command_yaw_rate"] for r in hybrid
     ]
-    assert report._absent_candidate("hybrid-recipe: flat, nominal")
-    assert not report._absent_candidate("hybrid")
+    assert report._absent_policy("hybrid-recipe: flat, nominal")
+    assert report._absent_policy("hybrid-seed1")  # a seed policy's folder gone too
+    assert not report._absent_policy("flat, nominal")
+    assert not report._absent_policy("hybrid")
 
 
 def test_a_row_measured_on_uncommitted_code_says_so(tmp_path):

@@ -170,8 +170,7 @@ def recipe_line(record: dict) -> str:
     from atros_wbc.policy.train import native_settings
 
     settings = native_settings(record["settings"], num_threads=2)  # (threads: same results)
-    seeds = (settings.seed // SEED_STRIDE,)
-    for recipe in (with_seed(r, k) for r in RECIPES.values() for k in seeds):
+    for recipe in (with_seed(r, settings.seed // SEED_STRIDE) for r in RECIPES.values()):
         for stage in recipe.stages:
             if dataclasses.replace(stage.settings, num_threads=2) == settings:
                 return (
@@ -232,7 +231,10 @@ def write_card(
     lines += evaluation_section(evals, episodes, seed)
     if selection:
         lines += ["", *selection]
-    command = f"python experiments/export.py {run_dir} {policy_dir} --card"
+    command = (
+        f"python experiments/export.py {run_dir} {policy_dir} --checkpoint "
+        f"{meta['training']['checkpoint']} --card"
+    )
     if selection:
         command += " --selection SELECTION.md"
     note = " (SELECTION.md: the section above)" if selection else ""

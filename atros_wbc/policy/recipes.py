@@ -245,10 +245,11 @@ steps spread onto the straight: the seventh run's train stage drove straight wit
 the ground 86-87 % of the time from about iteration 4,300 (CoT elec at 1 m/s 0.37-0.40 against
 0.20-0.27 where it rolled), and a polish stage on the train stage's rewards still did at its
 iteration 300 (78 %, 0.43); with these, 9 % at 100 and 0 % from 200 on (0.23-0.26), the turns
-kept. Without the extra kernel the polish's gentle turns at speed read the command less a dead
-band of about 0.2 rad/s on the nominal model (0.73 of 0.5 rad/s at 1.5 m/s); the kernel alone,
-at 0.5 or 2.0, did not lift them into the band (polish runs H and I), the kernel with commands
-that turn at speed (:data:`HYBRID_POLISH_COMMANDS`) did (run J, ``docs/training-log.md``)."""
+kept. Without the extra kernel the polish's weakest turn was a gentle one at speed on the
+nominal model (the earlier candidate on report seeds: 0.73 of 0.5 rad/s at 1.5 m/s); the kernel
+alone, at 0.5 or 2.0, did not lift such turns into the band (polish runs H and I), the kernel
+with commands that turn at speed (:data:`HYBRID_POLISH_COMMANDS`) did (run J,
+``docs/training-log.md``)."""
 
 HYBRID_POLISH_COMMANDS: dict = {
     **HYBRID_COMMANDS,

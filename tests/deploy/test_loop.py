@@ -180,7 +180,7 @@ def test_sim_backend_drives_5m_and_matches_the_training_simulator():
     law = motor_law_at(result.written, result.measured["q"], result.measured["dq"])
     lo, hi = torque_limits(result.measured["dq"], C.TORQUE_LIMIT)
     assert np.all((law >= lo - 1e-9) & (law <= hi + 1e-9))
-    # the filter trims the front calves' targets near their extension stop (the barrier) and
+    # the filter trims the calves' targets near their extension stop (the barrier) and
     # nothing else on a straight drive, by a fraction of an action unit (docs/deploy.md)
     trimmed = [r for r in reports if r.intervened]
     assert len(trimmed) == result.interventions

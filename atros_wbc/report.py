@@ -159,13 +159,13 @@ def _compare_stairs(episodes: int, only=None) -> dict:
 
 def _stairs_randomized(episodes: int, only=None) -> dict:
     from atros_wbc.policy.evaluate import evaluate_policy
-    from atros_wbc.policy.metadata import read_metadata
+    from atros_wbc.policy.metadata import read_metadata, wheels_braked
 
     out: dict[str, list[dict]] = {}
     for course in STAIR_COURSES:
         rows = []
         for name in _selected((*LEARNED, *extra_policies()), only):
-            braked = read_metadata(POLICIES_DIR / name / "policy.json")["variant"] == "legged"
+            braked = wheels_braked(read_metadata(POLICIES_DIR / name / "policy.json"))
             result = evaluate_policy(
                 POLICIES_DIR / name, course, episodes, seed=0, wheels_braked=braked
             )

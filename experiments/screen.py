@@ -26,7 +26,10 @@ training's one mean level hides; ``--rewards`` what each reward term paid around
 checkpoint (from the run's TensorBoard events). ``--out FILE`` writes the rows to a JSON file as
 each checkpoint finishes; the same command again continues a screen that was stopped (the
 checkpoints already in the file are read, not run again), and a file that holds a screen of
-other settings, or no screen, is refused.
+other settings, or no screen, is refused. ``--select`` applies the shipping rule to the rows
+(``selection.choose_checkpoint``: the targets of ``selection.SHIP_TARGETS``, a checkpoint and its
+two screened neighbours meeting all of them, the latest such; else the fewest misses) and
+prints each row's misses and the choice; it needs the courses of ``selection.SHIP_COURSES``.
 """
 
 from __future__ import annotations
@@ -37,13 +40,16 @@ import sys
 from pathlib import Path
 
 from atros_wbc.cli import ArgumentParser, action_std_type, nonnegative_int, positive_int
+from atros_wbc.policy.config import env_overrides
 from atros_wbc.policy.selection import (
     REWARD_WINDOW,
     SCREEN_COURSES,
     SCREEN_SEED,
+    SHIP_COURSES,
     TRACKING_COURSES,
     TRACKING_SPEED,
     TURN_RATE,
+    choose_checkpoint,
     curriculum_levels,
     reward_rates,
     saved_iterations,
@@ -108,6 +114,12 @@ def main(argv: list[str] | None = None) -> int:
         help="JSON file of the rows, written as each checkpoint finishes; the same command "
         "again continues the screen (checkpoints in the file are not run again)",
     )
+    parser.add_argument(
+        "--select",
+        action="store_true",
+        help="apply the shipping rule to the rows: each row's missed targets and the chosen "
+        "checkpoint (needs the courses " + ",".join(SHIP_COURSES) + ")",
+    )
     args = parser.parse_args(argv)
     courses = SCREEN_COURSES
     if args.courses is not None:
@@ -145,6 +157,21 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is not None and (args.levels or args.rewards):
         print("error: --out writes a screen's episodes, not --levels or --rewards", file=sys.stderr)
         return 2
+    if args.select and (args.levels or args.rewards):
+        print("error: --select chooses from a screen's episodes, not --levels", file=sys.stderr)
+        return 2
+    if args.select:
+        absent = [c for c in SHIP_COURSES if c not in dict(courses)]
+        if absent or len(iterations) < 3:
+            need = f"the courses {','.join(absent)}" if absent else "three or more iterations"
+            print(f"error: --select needs {need}", file=sys.stderr)
+            return 2
+        try:
+            variant = json.loads((args.run_dir / "run.json").read_text())["settings"]["variant"]
+            braked = bool(env_overrides(variant).get("wheels_braked", False))
+        except (OSError, KeyError, ValueError) as exc:
+            print(f"error: {args.run_dir}: no variant in run.json ({exc})", file=sys.stderr)
+            return 2
     if args.levels:
         return _print_levels(args.run_dir, iterations)
     if args.rewards:
@@ -193,6 +220,12 @@ def main(argv: list[str] | None = None) -> int:
     for row in rows:
         cells = [_cell(k, row[k]) for k in keys]
         print(f"| {row['iteration']} | " + " | ".join(cells) + " |")
+    if args.select:
+        selection = choose_checkpoint(rows, braked)
+        print("\nmissed targets" + (" (wheels braked: no rolling target)" if braked else ""))
+        for iteration, missed in selection.misses.items():
+            print(f"- {iteration}: " + (", ".join(missed) or "none"))
+        print("\n" + selection.summary())
     return 0
 
 

@@ -68,6 +68,15 @@ def read_metadata(path: str | Path) -> dict:
     return metadata
 
 
+def wheels_braked(metadata: dict) -> bool:
+    """Whether a policy was trained with its wheels braked (the ``legged`` variant): its
+    velocity-target joints (the wheels) are ``action.ignored``, held at 0 rad/s. Every
+    evaluation of such a policy brakes them too."""
+    action = metadata["action"]
+    velocity = np.asarray(action["velocity_target"], dtype=bool)
+    return bool(np.any(velocity & np.asarray(action["ignored"], dtype=bool)))
+
+
 def validate_metadata(metadata: object, source: str = "policy.json") -> None:
     """Raise :class:`PolicyLoadError` (one line naming ``source`` and the field) unless
     ``metadata`` follows the schema and: the observation terms are the known ones with their

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,7 @@ import torch
 from atros_wbc.policy.action_noise import ActionStd
 from atros_wbc.policy.evaluate import evaluate_policy, yaw_response
 from atros_wbc.policy.export import export_checkpoint
+from atros_wbc.policy.metadata import read_metadata, wheels_braked
 from atros_wbc.policy.runner import checkpoint_iteration
 from atros_wbc.policy.tracking import command_tracking, tracking_grid
 from atros_wbc.sim.scenarios import StairGeometry
@@ -246,7 +248,9 @@ def screen_run(
     ``"<course> cot elec"``) instead.
     Ten episodes are too few to choose on: a checkpoint that climbs forwards in 31 of 40
     screening episodes read 10 of 10 on the first ten. ``action_noise``: see
-    :func:`evaluate_policy` (a probe, not a selection condition)."""
+    :func:`evaluate_policy` (a probe, not a selection condition). A checkpoint trained with
+    braked wheels (the ``legged`` variant, :func:`~atros_wbc.policy.metadata.wheels_braked`) is
+    screened with them braked, as it is reported."""
     if seed < SCREEN_SEED:
         raise ValueError(f"screening seeds start at {SCREEN_SEED} (below are report seeds)")
     rows = []
@@ -254,11 +258,13 @@ def screen_run(
         row: dict[str, float] = {"iteration": iteration}
         with tempfile.TemporaryDirectory() as tmp:
             export_checkpoint(run_dir, tmp, f"model_{iteration}.pt")
+            braked = wheels_braked(read_metadata(Path(tmp) / "policy.json"))
             for course, segment in courses:
                 if segment == "turning":
                     right, left = yaw_response(
-                        tmp, yaw_rates=(-TURN_RATE, TURN_RATE), episodes=episodes, seed=seed
-                    )
+                        tmp, yaw_rates=(-TURN_RATE, TURN_RATE), episodes=episodes, seed=seed,
+                        wheels_braked=braked,
+                    )  # fmt: skip
                     row[f"{course} response"] = min(-right["yaw_rate"], left["yaw_rate"])
                     row[f"{course} falls"] = (right["falls"] + left["falls"]) / (2 * episodes)
                     continue
@@ -268,6 +274,7 @@ def screen_run(
                     table = command_tracking(
                         tmp, randomized=randomized and segment not in NOMINAL_SEGMENTS,
                         episodes=per_command, seed=seed, commands=commands,
+                        wheels_braked=braked,
                     )  # fmt: skip
                     yaw = [r["ratio_wz"] for r in table if r["command_wz"] != 0.0]
                     lateral = [r["ratio_vy"] for r in table if r["command_vy"] != 0.0]
@@ -305,8 +312,9 @@ def screen_run(
                 if segment == "steep ascent":
                     scenario, conditions["stairs"] = "stairs", STEEP_FLIGHT
                 result = evaluate_policy(
-                    tmp, scenario, episodes, seed=seed, action_noise=action_noise, **conditions
-                )
+                    tmp, scenario, episodes, seed=seed, wheels_braked=braked,
+                    action_noise=action_noise, **conditions,
+                )  # fmt: skip
                 if segment == "tracking":
                     row[f"{course} speed error"] = result["speed_error_mps"]
                 elif segment == "steep ascent":
@@ -317,3 +325,118 @@ def screen_run(
                 row[f"{course} falls"] = result["fall_rate"]
         rows.append(row)
     return rows
+
+
+SHIP_TARGETS: dict[str, tuple[float, float]] = {
+    "stairs ascent": (0.90, math.inf),
+    "stairs course": (0.80, math.inf),
+    "stairs_backward ascent": (0.80, math.inf),
+    "stairs_down descent": (0.95, math.inf),
+    "steep ascent": (0.90, math.inf),
+    "flat speed error": (-math.inf, 0.10),
+    "targets yaw ratio min": (0.8, math.inf),
+    "targets yaw ratio max": (-math.inf, 1.2),
+    "targets lateral ratio min": (0.7, math.inf),
+    "targets lateral ratio max": (-math.inf, 1.3),
+    "targets forward rmse max": (-math.inf, 0.10),
+    "targets_nominal yaw ratio min": (0.8, math.inf),
+    "targets_nominal yaw ratio max": (-math.inf, 1.2),
+    "targets_nominal lateral ratio min": (0.7, math.inf),
+    "targets_nominal lateral ratio max": (-math.inf, 1.3),
+    "targets_nominal forward rmse max": (-math.inf, 0.10),
+    "roll lifted share": (-math.inf, 0.05),
+}
+"""The bounds ``[low, high]`` a screened row meets to be shipped, per row key of
+:func:`screen_run` (shares 0-1, m/s, ratios): forwards ascent >= 90 %, whole course >= 80 %,
+backwards ascent >= 80 %, descent >= 95 %, the steep flight >= 90 %, flat speed error <= 0.1 m/s,
+yaw ratios 0.8-1.2 and lateral ratios 0.7-1.3 randomized and nominal, forward RMSE <= 0.1 m/s on
+both, a wheel off the ground driving straight <= 5 %. The courses they need:
+:data:`SHIP_COURSES`. The shipped ``hybrid`` (run J's polish) was chosen by this rule, and every
+variant and seed of the recipe is chosen by it (:func:`choose_checkpoint`), so no variant's
+checkpoint is chosen for a claim."""
+
+SHIP_COURSES = (
+    "stairs",
+    "stairs_backward",
+    "stairs_down",
+    "steep",
+    "flat",
+    "targets",
+    "targets_nominal",
+    "roll",
+)
+"""The ``screen.py --courses`` that :data:`SHIP_TARGETS` reads."""
+
+ROLLING_TARGETS = frozenset({"roll lifted share"})
+"""Targets of a rolling gait, not applied to a policy whose wheels are braked (it steps)."""
+
+
+def target_misses(row: dict[str, float], braked: bool = False) -> list[str]:
+    """The keys of :data:`SHIP_TARGETS` that screened row ``row`` misses (outside its bounds or
+    NaN), in the targets' order; the rolling targets are left out for a ``braked`` policy.
+    ValueError naming the absent keys if the row was screened without a needed course."""
+    keys = [k for k in SHIP_TARGETS if not (braked and k in ROLLING_TARGETS)]
+    absent = [k for k in keys if k not in row]
+    if absent:
+        raise ValueError(
+            f"iteration {row.get('iteration')}: no {', '.join(absent)} (screen the courses "
+            f"{','.join(SHIP_COURSES)})"
+        )
+    return [k for k in keys if not SHIP_TARGETS[k][0] <= row[k] <= SHIP_TARGETS[k][1]]
+
+
+@dataclass(frozen=True)
+class Selection:
+    """What :func:`choose_checkpoint` chose and why."""
+
+    iteration: int
+    """The chosen checkpoint's iteration."""
+    qualified: bool
+    """True: it and both its screened neighbours meet every target (the rule); False: no
+    checkpoint did, and it is the fallback's choice."""
+    misses: dict[int, list[str]]
+    """Per screened iteration, the targets its row misses (:func:`target_misses`)."""
+
+    def summary(self) -> str:
+        """One line: the choice and the rule that made it."""
+        meet = [i for i, m in self.misses.items() if not m]
+        met = ", ".join(map(str, meet)) or "none"
+        if self.qualified:
+            return (
+                f"chose {self.iteration}: it and its two screened neighbours meet every "
+                f"target (rows meeting every target: {met})"
+            )
+        return (
+            f"chose {self.iteration} by the fallback: no checkpoint and its two neighbours meet "
+            f"every target (rows meeting every target: {met}); the fewest misses over a "
+            "checkpoint and its neighbours"
+        )
+
+
+def choose_checkpoint(rows: list[dict[str, float]], braked: bool = False) -> Selection:
+    """The shipping rule, fixed before a run is screened: among the screened rows (in
+    iteration order; a checkpoint's neighbours are the screened rows either side, so the first
+    and the last have one and are never chosen), the checkpoints whose own row and both
+    neighbours' rows meet every target of :data:`SHIP_TARGETS` qualify, and the latest of them
+    is chosen (the most trained). If none qualifies, the fallback: the checkpoint with the
+    fewest misses summed over its row and its neighbours', ties to the fewer misses of its own
+    row, then to the later iteration. ValueError with fewer than three rows."""
+    ordered = sorted(rows, key=lambda r: r["iteration"])
+    if len(ordered) < 3:
+        raise ValueError("choosing needs at least three screened checkpoints (neighbours)")
+    misses = {int(r["iteration"]): target_misses(r, braked) for r in ordered}
+    its = list(misses)
+    inner = its[1:-1]
+    qualified = [
+        it for k, it in enumerate(inner, 1) if not any(misses[its[j]] for j in (k - 1, k, k + 1))
+    ]
+    if qualified:
+        return Selection(qualified[-1], True, misses)
+
+    def score(k: int) -> tuple[int, int, int]:
+        it = its[k]
+        total = sum(len(misses[its[j]]) for j in (k - 1, k, k + 1))
+        return (-total, -len(misses[it]), it)
+
+    best = max(range(1, len(its) - 1), key=score)
+    return Selection(its[best], False, misses)

@@ -8,18 +8,25 @@ from pathlib import Path
 
 import pytest
 
+from atros_wbc.policy import selection
 from atros_wbc.policy.evaluate import evaluate_policy, yaw_response
 from atros_wbc.policy.export import export_checkpoint
+from atros_wbc.policy.metadata import read_metadata, wheels_braked
 from atros_wbc.policy.selection import (
+    ROLLING_TARGETS,
     SCREEN_COURSES,
     SCREEN_SEED,
+    SHIP_COURSES,
+    SHIP_TARGETS,
     TRACKING_COURSES,
     TRACKING_SPEED,
+    choose_checkpoint,
     curriculum_levels,
     neighbours,
     reward_rates,
     saved_iterations,
     screen_run,
+    target_misses,
 )
 from atros_wbc.policy.train import RunSettings, train
 
@@ -339,3 +346,110 @@ def test_reward_rates_merge_the_runs_events_files_and_average_a_window(tmp_path,
     assert screen_cli.main([str(empty), "--rewards"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "holds no reward logs" in err[0]
+
+
+def passing_row(iteration: int) -> dict[str, float]:
+    """A screened row inside every shipping bound (the bound itself where one side is open)."""
+    row: dict[str, float] = {"iteration": iteration}
+    for key, (low, high) in SHIP_TARGETS.items():
+        row[key] = low if high == float("inf") else (high if low == -float("inf") else low)
+    return row
+
+
+def test_the_shipping_rule_needs_a_checkpoint_and_both_neighbours_to_meet_every_target():
+    """Qualified: a row and its two screened neighbours inside every bound, the latest such
+    chosen; the ends never (one neighbour). Else the fallback: the fewest misses over a
+    checkpoint and its neighbours, ties to its own row's fewer misses, then the later one."""
+    rows = [passing_row(i) for i in (100, 125, 150, 175, 200, 225)]
+    rows[4]["stairs_backward ascent"] = 0.79  # 200 misses: 175 and 225 lose a neighbour
+    chosen = choose_checkpoint(list(reversed(rows)))  # the order given does not matter
+    assert (chosen.iteration, chosen.qualified) == (150, True)
+    assert chosen.misses[200] == ["stairs_backward ascent"] and chosen.misses[150] == []
+    assert "chose 150: it and its two screened neighbours" in chosen.summary()
+    rows[1]["targets_nominal yaw ratio max"] = 1.21  # 125 misses: nothing qualifies now
+    rows[2]["flat speed error"] = float("nan")  # NaN misses too
+    rows[2]["targets forward rmse max"] = 0.11  # 150: two misses
+    fallback = choose_checkpoint(rows)
+    # misses over each inner triple: 125: 0+1+2=3, 150: 1+2+0=3, 175: 2+0+1=3, 200: 0+1+0=1
+    assert (fallback.iteration, fallback.qualified) == (200, False)
+    assert fallback.misses[150] == ["flat speed error", "targets forward rmse max"]
+    assert "by the fallback" in fallback.summary()
+    rows[3]["stairs ascent"] = 0.5  # 200's triple now 2 misses; 225 is an end, never chosen
+    rows[4]["stairs_backward ascent"] = 0.8  # the bound itself meets it
+    assert choose_checkpoint(rows).iteration == 200
+    with pytest.raises(ValueError, match="at least three"):
+        choose_checkpoint(rows[:2])
+
+
+def test_a_braked_policy_is_not_held_to_the_rolling_targets_and_a_row_needs_every_course():
+    row = passing_row(5)
+    row["roll lifted share"] = 0.6  # a walker's wheels are off the ground in its swing
+    assert target_misses(row) == ["roll lifted share"]
+    assert target_misses(row, braked=True) == [] and ROLLING_TARGETS <= set(SHIP_TARGETS)
+    del row["roll lifted share"], row["steep ascent"]
+    with pytest.raises(ValueError, match="iteration 5: no steep ascent"):
+        target_misses(row, braked=True)
+
+
+def test_the_shipped_hybrid_is_the_rules_choice_on_its_committed_screen():
+    """The ``hybrid`` policy's screen (run J's polish, committed beside its checkpoints): the
+    rule chooses 825, the exported checkpoint, with its neighbours 800 and 850."""
+    saved = json.loads((ROOT / "checkpoints/hybrid-recipe-polish-j/screen.json").read_text())
+    assert saved["screen"]["courses"] == list(SHIP_COURSES) and saved["screen"]["episodes"] == 40
+    chosen = choose_checkpoint(saved["rows"])
+    assert (chosen.iteration, chosen.qualified) == (825, True)
+    assert [i for i, m in chosen.misses.items() if not m] == [800, 825, 850, 925, 950]
+    card = (ROOT / "assets/policies/hybrid/training_card.md").read_text()
+    assert "--checkpoint model_825.pt" in card
+
+
+def test_the_screen_brakes_the_wheels_of_a_policy_trained_with_them_braked(monkeypatch):
+    """A ``legged`` checkpoint is screened with its wheels braked (as every report row runs
+    it), read from its exported policy.json; a hybrid's are free."""
+    assert wheels_braked(read_metadata(ROOT / "assets/policies/legged/policy.json"))
+    assert not wheels_braked(read_metadata(ROOT / "assets/policies/hybrid/policy.json"))
+    seen = []
+
+    def recorded(policy_dir, scenario, episodes, seed=0, wheels_braked=False, **kw):
+        seen.append(wheels_braked)
+        return {"speed_error_mps": 0.0, "fall_rate": 0.0}
+
+    monkeypatch.setattr(selection, "evaluate_policy", recorded)
+    flat = (("flat", "tracking"),)
+    screen_run(ROOT / "checkpoints/legged-grass", [249], episodes=1, courses=flat)
+    screen_run(ROOT / "checkpoints/hybrid-recipe-polish-j", [825], episodes=1, courses=flat)
+    assert seen == [True, False]
+
+
+def test_screen_select_prints_the_misses_and_the_choice_from_a_screen_file(
+    tiny_run, capsys, tmp_path, monkeypatch
+):
+    """``--select`` on rows read back from ``--out`` (no episode run): every row's misses and
+    the rule's choice; without the shipping courses it is refused with exit code 2."""
+
+    def never(*args, **kwargs):
+        raise AssertionError("no checkpoint should be screened again")
+
+    monkeypatch.setattr(screen_cli, "screen_run", never)
+    its = saved_iterations(tiny_run)[:3]
+    rows = [passing_row(i) for i in its]
+    rows[2]["roll lifted share"] = 0.2
+    out = tmp_path / "ship.json"
+    screen = {
+        "run_dir": str(tiny_run.resolve()),
+        "episodes": 1,
+        "seed": SCREEN_SEED,
+        "randomized": True,
+        "courses": list(SHIP_COURSES),
+        "action_noise": 0.0,
+    }
+    out.write_text(json.dumps({"screen": screen, "rows": rows}))
+    base = [str(tiny_run), "--episodes", "1", "--courses", ",".join(SHIP_COURSES)]
+    argv = [*base, "--iterations", ",".join(map(str, its)), "--out", str(out), "--select"]
+    assert screen_cli.main(argv) == 0
+    printed = capsys.readouterr().out
+    assert f"- {its[2]}: roll lifted share" in printed and f"- {its[1]}: none" in printed
+    assert f"chose {its[1]} by the fallback" in printed
+    short = [str(tiny_run), "--courses", "stairs,flat", "--iterations", "2", "--select"]
+    assert screen_cli.main(short) == 2
+    assert "--select needs the courses stairs_backward,stairs_down,steep" in capsys.readouterr().err

@@ -1,7 +1,7 @@
 """Export a training run's latest checkpoint as an ONNX/TorchScript policy with metadata.
 
     python experiments/export.py RUN_DIR OUT_DIR [--checkpoint model_500.pt] [--card
-        [--selection FILE.md]]
+        [--selection FILE.md | --screen SCREEN.json ...]]
 
 Writes OUT_DIR/policy.onnx, policy.pt and policy.json (see atros_wbc.policy.export).
 """
@@ -13,7 +13,8 @@ from pathlib import Path
 
 from atros_wbc.cli import ArgumentParser
 from atros_wbc.policy.export import export_checkpoint
-from atros_wbc.policy.runner import CheckpointError
+from atros_wbc.policy.runner import CheckpointError, checkpoint_iteration
+from atros_wbc.policy.selection import saved_iterations
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,7 +31,30 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="with --card: a Markdown file on how the checkpoint was chosen, put in the card",
     )
+    parser.add_argument(
+        "--screen",
+        type=Path,
+        nargs="+",
+        default=None,
+        help="with --card: the run's screen files (screen.py --out); the card's selection "
+        "section is the shipping rule's on their rows, refused unless it chooses --checkpoint",
+    )
     args = parser.parse_args(argv)
+    if (args.selection or args.screen) and not args.card:
+        print("error: --selection and --screen go with --card", file=sys.stderr)
+        return 2
+    if args.selection and args.screen:
+        print("error: --selection or --screen, not both", file=sys.stderr)
+        return 2
+    if args.screen:  # refused before anything is written: the rule must choose this one
+        from atros_wbc.policy.card import screen_selection
+
+        try:
+            chosen = args.checkpoint or f"model_{saved_iterations(args.run_dir)[-1]}.pt"
+            screen_selection(args.run_dir, args.screen, checkpoint_iteration(chosen))
+        except (OSError, IndexError, KeyError, TypeError, ValueError) as exc:
+            print(f"error: --screen: {exc}", file=sys.stderr)
+            return 2
     try:
         paths = export_checkpoint(args.run_dir, args.out_dir, args.checkpoint)
     except (OSError, CheckpointError, KeyError, ValueError) as exc:
@@ -42,7 +66,12 @@ def main(argv: list[str] | None = None) -> int:
         from atros_wbc.policy.card import write_card
 
         selection = args.selection.read_text().splitlines() if args.selection else None
-        print(f"card: {write_card(args.run_dir, args.out_dir, selection=selection)}")
+        try:
+            card = write_card(args.run_dir, args.out_dir, selection=selection, screens=args.screen)
+        except (OSError, KeyError, ValueError) as exc:
+            print(f"error: card: {exc}", file=sys.stderr)
+            return 2
+        print(f"card: {card}")
     return 0
 
 

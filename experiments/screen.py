@@ -40,7 +40,6 @@ import sys
 from pathlib import Path
 
 from atros_wbc.cli import ArgumentParser, action_std_type, nonnegative_int, positive_int
-from atros_wbc.policy.config import env_overrides
 from atros_wbc.policy.selection import (
     REWARD_WINDOW,
     SCREEN_COURSES,
@@ -49,9 +48,11 @@ from atros_wbc.policy.selection import (
     TRACKING_COURSES,
     TRACKING_SPEED,
     TURN_RATE,
+    cell,
     choose_checkpoint,
     curriculum_levels,
     reward_rates,
+    run_wheels_braked,
     saved_iterations,
     screen_run,
 )
@@ -167,8 +168,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: --select needs {need}", file=sys.stderr)
             return 2
         try:
-            variant = json.loads((args.run_dir / "run.json").read_text())["settings"]["variant"]
-            braked = bool(env_overrides(variant).get("wheels_braked", False))
+            braked = run_wheels_braked(args.run_dir)
         except (OSError, KeyError, ValueError) as exc:
             print(f"error: {args.run_dir}: no variant in run.json ({exc})", file=sys.stderr)
             return 2
@@ -218,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     print("| iteration | " + " | ".join(keys) + " |")
     print("|---" * (len(keys) + 1) + "|")
     for row in rows:
-        cells = [_cell(k, row[k]) for k in keys]
+        cells = [cell(k, row[k]) for k in keys]
         print(f"| {row['iteration']} | " + " | ".join(cells) + " |")
     if args.select:
         selection = choose_checkpoint(rows, braked)
@@ -292,18 +292,6 @@ def _print_rewards(run_dir: Path, iterations: list[int]) -> int:
     for term in terms:
         print(f"| {term} | " + " | ".join(f"{rows[i][term]:+.4f}" for i in iterations) + " |")
     return 0
-
-
-def _cell(key: str, value: float) -> str:
-    """A table cell: a speed error or RMSE in m/s, a turning response or yaw drift in rad/s,
-    a ratio, else a share."""
-    if key.endswith(("error", "rmse max")):
-        return f"{value:.3f} m/s"
-    if key.endswith(("response", "drift max")):
-        return f"{value:.2f} rad/s"
-    if key.endswith(("ratio", "ratio min", "ratio max", "cot elec")):
-        return f"{value:.2f}"
-    return f"{value:.0%}"
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt
 
 from atros_wbc.policy.evaluate import evaluate_policy
 from atros_wbc.policy.runner import checkpoint_iteration
+from atros_wbc.policy.selection import run_wheels_braked, selection_section
 from atros_wbc.robot.constants import ASSETS_DIR
 from atros_wbc.sim.scenarios import DEFAULT_SPEEDS
 
@@ -183,20 +184,38 @@ def recipe_line(record: dict) -> str:
     )
 
 
+def screen_selection(run_dir: Path, screens: list[Path], iteration: int) -> list[str]:
+    """The card's selection section from the screen files ``screens`` of run ``run_dir``
+    (:func:`~atros_wbc.policy.selection.selection_section`, the rolling target left out if the
+    run's variant brakes its wheels); ValueError unless the shipping rule chooses checkpoint
+    ``iteration``. (The files may name the run's training folder while ``run_dir`` is its
+    policy-only copy under ``checkpoints/``.)"""
+    records = [json.loads(Path(p).read_text()) for p in screens]
+    return selection_section(records, run_wheels_braked(run_dir), iteration)
+
+
 def write_card(
     run_dir: Path,
     policy_dir: Path,
     episodes: int = 20,
     seed: int = 100,
     selection: list[str] | None = None,
+    screens: list[Path] | None = None,
 ) -> Path:
     """Evaluate the exported policy in ``policy_dir`` and write ``training_card.md`` there, with
     the run's learning curve (CSV copy and PNG), the recipe that reproduces it and
-    ``selection`` (Markdown lines: how the checkpoint was chosen, its neighbours' rows)."""
+    ``selection`` (Markdown lines: how the checkpoint was chosen, its neighbours' rows) or,
+    from ``screens`` (``screen.py --out`` files of the run), the section the shipping rule
+    writes (:func:`~atros_wbc.policy.selection.selection_section`; ValueError before anything
+    is written unless the rule chooses the exported checkpoint)."""
     run_dir, policy_dir = Path(run_dir), Path(policy_dir)
     meta = json.loads((policy_dir / "policy.json").read_text())
     record = json.loads((run_dir / "run.json").read_text())
     checkpoint_iteration = _checkpoint_iteration(meta["training"]["checkpoint"])
+    if screens:
+        if selection:
+            raise ValueError("a card's selection comes from screens or from a file, not both")
+        selection = screen_selection(run_dir, screens, checkpoint_iteration)
     stages, rows = staged_curve(run_dir, checkpoint_iteration)
     fields = list(dict.fromkeys(k for r in rows for k in r))  # stages may differ in columns
     with (policy_dir / "learning_curve.csv").open("w", newline="") as f:
@@ -235,9 +254,11 @@ def write_card(
         f"python experiments/export.py {run_dir} {policy_dir} --checkpoint "
         f"{meta['training']['checkpoint']} --card"
     )
-    if selection:
+    if screens:
+        command += " --screen " + " ".join(str(p) for p in screens)
+    elif selection:
         command += " --selection SELECTION.md"
-    note = " (SELECTION.md: the section above)" if selection else ""
+    note = " (SELECTION.md: the section above)" if selection and not screens else ""
     lines += ["", f"Produced by `{command}`{note}.", ""]
     path = policy_dir / "training_card.md"
     path.write_text("\n".join(lines))

@@ -12,6 +12,7 @@ same way.
 
 from __future__ import annotations
 
+import json
 import math
 import tempfile
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ import numpy as np
 import torch
 
 from atros_wbc.policy.action_noise import ActionStd
+from atros_wbc.policy.config import env_overrides
 from atros_wbc.policy.evaluate import evaluate_policy, yaw_response
 from atros_wbc.policy.export import export_checkpoint
 from atros_wbc.policy.metadata import read_metadata, wheels_braked
@@ -371,6 +373,13 @@ ROLLING_TARGETS = frozenset({"roll lifted share"})
 """Targets of a rolling gait, not applied to a policy whose wheels are braked (it steps)."""
 
 
+def run_wheels_braked(run_dir: str | Path) -> bool:
+    """Whether the training run in ``run_dir`` brakes its wheels (its ``run.json`` variant;
+    the ``legged`` one): its checkpoints are not held to :data:`ROLLING_TARGETS`."""
+    variant = json.loads((Path(run_dir) / "run.json").read_text())["settings"]["variant"]
+    return bool(env_overrides(variant).get("wheels_braked", False))
+
+
 def target_misses(row: dict[str, float], braked: bool = False) -> list[str]:
     """The keys of :data:`SHIP_TARGETS` that screened row ``row`` misses (outside its bounds or
     NaN), in the targets' order; the rolling targets are left out for a ``braked`` policy.
@@ -440,3 +449,87 @@ def choose_checkpoint(rows: list[dict[str, float]], braked: bool = False) -> Sel
 
     best = max(range(1, len(its) - 1), key=score)
     return Selection(its[best], False, misses)
+
+
+def cell(key: str, value: float) -> str:
+    """A screen table's cell for row key ``key``: a speed error or RMSE in m/s, a turning
+    response or yaw drift in rad/s, a ratio or CoT, else a share."""
+    if key.endswith(("error", "rmse max")):
+        return f"{value:.3f} m/s"
+    if key.endswith(("response", "drift max")):
+        return f"{value:.2f} rad/s"
+    if key.endswith(("ratio", "ratio min", "ratio max", "cot elec")):
+        return f"{value:.2f}"
+    return f"{value:.0%}"
+
+
+def screen_command(screen: dict, iterations: list[int]) -> str:
+    """The ``screen.py`` command line that reproduces the screen of settings ``screen`` (a
+    screen file's ``"screen"``) on ``iterations``."""
+    run_dir = Path(screen["run_dir"])
+    if run_dir.is_absolute() and run_dir.is_relative_to(Path.cwd()):
+        run_dir = run_dir.relative_to(Path.cwd())
+    parts = [
+        f"python experiments/screen.py {run_dir}",
+        "--iterations " + ",".join(map(str, iterations)),
+        "--courses " + ",".join(screen["courses"]),
+        f"--episodes {screen['episodes']}",
+    ]
+    if screen["seed"] != SCREEN_SEED:
+        parts.append(f"--seed {screen['seed']}")
+    if not screen["randomized"]:
+        parts.append("--nominal")
+    return " ".join(parts)
+
+
+def selection_section(screens: list[dict], braked: bool, exported: int) -> list[str]:
+    """Markdown lines of a card's selection section, from screen files' contents ``screens``
+    (``{"screen": settings, "rows": [...]}``; their rows merged per iteration): the commands,
+    the rule (:func:`choose_checkpoint`) and every screened row with its misses. ValueError
+    unless the rule chooses ``exported`` (the iteration of the exported checkpoint), so a card
+    never states a rule its checkpoint was not chosen by."""
+    merged: dict[int, dict[str, float]] = {}
+    for record in screens:
+        for row in record["rows"]:
+            merged.setdefault(int(row["iteration"]), {}).update(row)
+    rows = [merged[i] for i in sorted(merged)]
+    chosen = choose_checkpoint(rows, braked)
+    if chosen.iteration != exported:
+        raise ValueError(
+            f"the shipping rule chooses checkpoint {chosen.iteration} on this screen, not "
+            f"the exported {exported}"
+        )
+    its = sorted(merged)
+    seed = screens[0]["screen"]["seed"]
+    lines = ["## Selection", "", f"Screened on seeds {seed} and up (report seeds lie below "]
+    lines[-1] += (
+        f"{SCREEN_SEED}), the evaluation randomization on (drive-train model errors included; "
+        "the flat error and the `_nominal` courses on the nominal model, as reported), every "
+        "checkpoint exported and run with:"
+    )
+    lines.append("")
+    lines += [f"- `{screen_command(r['screen'], its)}`" for r in screens]
+    bounds = "; ".join(
+        f"{key} {'>= ' + format(lo, 'g') if hi == math.inf else '<= ' + format(hi, 'g')}"
+        for key, (lo, hi) in SHIP_TARGETS.items()
+        if not (braked and key in ROLLING_TARGETS)
+    )
+    lines += [
+        "",
+        f"Rule (`selection.choose_checkpoint`, fixed before the run): {bounds}; a checkpoint "
+        "qualifies when its row and both screened neighbours' rows meet every target, the "
+        "latest that qualifies is chosen; if none does, the fewest misses over a checkpoint "
+        "and its neighbours (ties: its own fewer misses, then the later one)."
+        + (" Wheels braked: the rolling target is not applied." if braked else ""),
+        "",
+        f"**{chosen.summary()[:1].upper()}{chosen.summary()[1:]}.**",
+        "",
+    ]
+    keys = list(dict.fromkeys(k for r in rows for k in r if k != "iteration"))
+    lines.append("| iteration | " + " | ".join(keys) + " | missed |")
+    lines.append("|---" * (len(keys) + 2) + "|")
+    for row in rows:
+        cells = [cell(k, row[k]) if k in row else "-" for k in keys]
+        missed = ", ".join(chosen.misses[int(row["iteration"])]) or "none"
+        lines.append(f"| {row['iteration']} | " + " | ".join(cells) + f" | {missed} |")
+    return lines

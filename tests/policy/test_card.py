@@ -52,9 +52,9 @@ def test_the_card_names_the_recipe_stage_and_its_command():
 
 
 def test_refreshing_the_evaluation_keeps_what_follows_its_table(tmp_path):
-    """The shipped hybrid's card has a hand-written selection section right after the
-    evaluation table (no heading between them): replacing the evaluation rewrites the table
-    and leaves that section, the training record and everything else, as they were."""
+    """The shipped hybrid's card has its selection section after the evaluation table:
+    replacing the evaluation rewrites the table and leaves that section, the training record
+    and everything else, as they were."""
     import json
     import shutil
 
@@ -73,5 +73,41 @@ def test_refreshing_the_evaluation_keeps_what_follows_its_table(tmp_path):
         (a, b) for a, b in zip(before.splitlines(), after.splitlines(), strict=True) if a != b
     ]
     assert len(changed) == 1 and changed[0][1].startswith(f"| {first} | 50% |")
-    assert "Recipe `hybrid`, stage `polish` (run J of docs/training-log.md); screened" in after
+    assert "**Chose 825: it and its two screened neighbours meet every target" in after
     assert json.loads((policy / "evaluation.json").read_text())[first]["success_rate"] == 0.5
+
+
+def test_a_cards_selection_section_is_the_shipping_rules_on_its_screen(tmp_path, monkeypatch):
+    """``export.py --card --screen FILE``: the card's selection section is written by the rule
+    from the screen's rows (every row with its misses, the choice, the screen's command), and
+    a checkpoint the rule does not choose is refused with exit code 2 before anything is
+    written."""
+    import json
+    import sys
+
+    from atros_wbc.policy import card
+    from atros_wbc.robot.constants import ASSETS_DIR
+
+    root = ASSETS_DIR.parent
+    sys.path.insert(0, str(root / "experiments"))
+    import export as export_cli
+
+    shipped = json.loads((ASSETS_DIR / "policies/hybrid/evaluation.json").read_text())
+    monkeypatch.setattr(card, "card_evaluation", lambda *args: shipped)  # no episodes here
+    run = root / "checkpoints/hybrid-recipe-polish-j"
+    screen = run / "screen.json"
+    refused = tmp_path / "refused"
+    assert export_cli.main([str(run), str(refused), "--checkpoint", "model_800.pt", "--card",
+                            "--screen", str(screen)]) == 2  # fmt: skip
+    assert not refused.exists()
+    out = tmp_path / "hybrid"
+    argv = [str(run), str(out), "--checkpoint", "model_825.pt", "--card", "--screen", str(screen)]
+    assert export_cli.main(argv) == 0
+    text = (out / "training_card.md").read_text()
+    assert "**Chose 825: it and its two screened neighbours meet every target" in text
+    assert "| 900 | 98% | 98% | 2% | 68% |" in text and "stairs_backward ascent, targets_n" in text
+    assert (
+        "--courses stairs,stairs_backward,stairs_down,steep,flat,targets,targets_nominal," in text
+    )
+    assert f"--card --screen {screen}`." in text
+    assert export_cli.main([str(run), str(out), "--screen", str(screen)]) == 2  # needs --card

@@ -301,17 +301,21 @@ def seeds_merged(rows: list[dict], keys: tuple[str, ...] = COT_KEYS) -> list[dic
     """The CoT rows with a learned variant's training seeds (``<variant>-seed<k>`` beside
     ``<variant>``) merged per speed into one row ``"<variant> (<n> seeds)"``: each key the mean
     of the seeds' means, its ``_std`` their standard deviation (the spread over seeds, where a
-    single seed's is over its episodes); other controllers' rows as they are."""
+    single seed's is over its episodes); other controllers' rows as they are. A variant is
+    merged at every speed once it has several seeds at any, under one label (its seeds over
+    every speed), so it stays one line; at a speed a seed missed, the mean of those present."""
     groups: dict[tuple[str, float], list[dict]] = {}
+    seeds: dict[str, set[str]] = {}
     for row in rows:
-        groups.setdefault((policy_variant(row["controller"]), row["speed_mps"]), []).append(row)
-    counts = {name: len(g) for (name, _), g in groups.items()}
+        name = policy_variant(row["controller"])
+        groups.setdefault((name, row["speed_mps"]), []).append(row)
+        seeds.setdefault(name, set()).add(row["controller"])
     out = []
     for (name, speed), group in groups.items():
-        if counts[name] == 1:
+        if len(seeds[name]) == 1:
             out.extend(group)
             continue
-        merged = {"controller": f"{name} ({len(group)} seeds)", "speed_mps": speed}
+        merged = {"controller": f"{name} ({len(seeds[name])} seeds)", "speed_mps": speed}
         merged["success_rate"] = float(np.mean([r["success_rate"] for r in group]))
         merged["falls"] = int(sum(r["falls"] for r in group))
         for key in keys:

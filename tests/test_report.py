@@ -438,5 +438,10 @@ def test_cot_against_speed_merges_a_variants_seeds_into_one_line_with_their_spre
     assert merged[0]["cot_elec"] == pytest.approx(0.25)
     assert merged[0]["cot_elec_std"] == pytest.approx(0.05)  # over the seeds, not episodes
     assert merged[1] == rows[2]
+    # a seed that missed a speed: the variant is still one line there, the present seed's mean
+    rows += [row("hybrid", 2.0, 0.4), row("hybrid-seed1", 0.5, 0.1)]
+    at = {(r["controller"], r["speed_mps"]): r for r in report.seeds_merged(rows)}
+    assert at["hybrid (2 seeds)", 2.0]["cot_elec"] == pytest.approx(0.4)
+    assert at["hybrid (2 seeds)", 0.5]["cot_elec"] == pytest.approx(0.1)
     monkeypatch.setattr(report, "seed_policies", lambda folder: ("hybrid-seed1",))
     assert report.cot_controllers() == (*report.COT_CONTROLLERS, "hybrid-seed1")

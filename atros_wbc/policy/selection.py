@@ -499,7 +499,6 @@ def selection_section(screens: list[dict], braked: bool, exported: int) -> list[
             f"the shipping rule chooses checkpoint {chosen.iteration} on this screen, not "
             f"the exported {exported}"
         )
-    its = sorted(merged)
     seed = screens[0]["screen"]["seed"]
     lines = ["## Selection", "", f"Screened on seeds {seed} and up (report seeds lie below "]
     lines[-1] += (
@@ -508,7 +507,9 @@ def selection_section(screens: list[dict], braked: bool, exported: int) -> list[
         "checkpoint exported and run with:"
     )
     lines.append("")
-    lines += [f"- `{screen_command(r['screen'], its)}`" for r in screens]
+    for record in screens:
+        own = sorted(int(row["iteration"]) for row in record["rows"])
+        lines.append(f"- `{screen_command(record['screen'], own)}`")
     bounds = "; ".join(
         f"{key} {'>= ' + format(lo, 'g') if hi == math.inf else '<= ' + format(hi, 'g')}"
         for key, (lo, hi) in SHIP_TARGETS.items()

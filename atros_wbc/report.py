@@ -1105,10 +1105,35 @@ MOVED_WHY = (
 )
 
 
-def _moved(results: dict[str, dict], previous_dir: Path = PREVIOUS_DIR) -> list[str]:
+def replaced_policies(
+    previous_dir: Path = PREVIOUS_DIR, policies_dir: Path = POLICIES_DIR
+) -> dict[str, dict]:
+    """The learned controllers whose shipped policy is not the one the previous measurement
+    ran (``policies.json`` in ``previous_dir``: each policy's ``training`` record then), by
+    name, with the record then; a policy recorded then and gone now counts as replaced."""
+    path = Path(previous_dir) / "policies.json"
+    if not path.exists():
+        return {}
+    then = json.loads(path.read_text())["training"]
+    out = {}
+    for name, training in then.items():
+        meta = Path(policies_dir) / name / "policy.json"
+        if not meta.exists() or json.loads(meta.read_text()).get("training") != training:
+            out[name] = training
+    return out
+
+
+def _moved(
+    results: dict[str, dict],
+    previous_dir: Path = PREVIOUS_DIR,
+    policies_dir: Path = POLICIES_DIR,
+) -> list[str]:
     """Before and after the physics correction: each compare row's speed and cost of
-    transport in the previous measurement (:data:`PREVIOUS_DIR`) and now."""
+    transport in the previous measurement (:data:`PREVIOUS_DIR`) and now. A learned
+    controller whose policy has been replaced since (:func:`replaced_policies`; ``+safety``
+    rows with it) is left out, with a line saying so: its change is not the physics'."""
     previous = load_results(previous_dir) if Path(previous_dir).is_dir() else {}
+    replaced = replaced_policies(previous_dir, policies_dir)
     lines = [
         "| protocol | course | controller | speed m/s before | now | CoT mech before | now | "
         "CoT elec before | now |",
@@ -1123,11 +1148,22 @@ def _moved(results: dict[str, dict], previous_dir: Path = PREVIOUS_DIR) -> list[
                 new = now.get(row["controller"])
                 if new is None or "cot_elec" not in row:
                     continue
+                if policy_variant(row["controller"].removesuffix("+safety")) in replaced:
+                    continue
                 cells = [name, table, row["controller"]]
                 for key, kind in (("mean_speed_mps", "2"), ("cot_mech", "3"), ("cot_elec", "3")):
                     cells += [_fmt(row.get(key), kind), _fmt(new.get(key), kind)]
                 lines.append("| " + " | ".join(cells) + " |")
-    return lines if len(lines) > 2 else []
+    if len(lines) <= 2:
+        return []
+    if replaced:
+        then = ", ".join(
+            f"`{n}` (then {t['run'] + ' ' if 'run' in t else ''}`{t['checkpoint']}` on "
+            f"`{t['terrain']}`)"
+            for n, t in replaced.items()
+        )
+        lines += ["", f"Left out, their policies replaced since: {then}."]
+    return lines
 
 
 ABLATION_SOURCES: tuple[tuple[str, str, str], ...] = (

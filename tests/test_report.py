@@ -445,3 +445,33 @@ def test_cot_against_speed_merges_a_variants_seeds_into_one_line_with_their_spre
     assert at["hybrid (2 seeds)", 0.5]["cot_elec"] == pytest.approx(0.1)
     monkeypatch.setattr(report, "seed_policies", lambda folder: ("hybrid-seed1",))
     assert report.cot_controllers() == (*report.COT_CONTROLLERS, "hybrid-seed1")
+
+
+def test_the_physics_correction_table_leaves_out_policies_replaced_since(tmp_path):
+    """A learned controller whose shipped policy is not the one measured before the correction
+    (and its ``+safety`` row) leaves the before/now table, with a line naming what ran then;
+    a policy that is the same stays."""
+    previous, policies = tmp_path / "before", tmp_path / "policies"
+    previous.mkdir()
+    then = {"hybrid": {"run": "old", "checkpoint": "model_1.pt", "terrain": "flat"},
+            "legged": {"checkpoint": "model_2.pt", "terrain": "grass"}}  # fmt: skip
+    (previous / "policies.json").write_text(json.dumps({"commit": "abc", "training": then}))
+    for name, training in (("hybrid", {**then["hybrid"], "checkpoint": "model_9.pt"}),
+                           ("legged", then["legged"])):  # fmt: skip
+        (policies / name).mkdir(parents=True)
+        (policies / name / "policy.json").write_text(json.dumps({"training": training}))
+
+    def rows(cot: float) -> dict:
+        names = ("hybrid", "hybrid+safety", "legged", "wbc-drive")
+        return {"flat": [{"controller": n, "mean_speed_mps": 1.0, "cot_mech": cot,
+                          "cot_elec": cot} for n in names]}  # fmt: skip
+
+    (previous / "compare-flat.json").write_text(json.dumps({"tables": rows(0.5)}))
+    assert report.replaced_policies(previous, policies) == {"hybrid": then["hybrid"]}
+    lines = report._moved({"compare-flat": {"tables": rows(0.4)}}, previous, policies)
+    controllers = [line.split(" | ")[2] for line in lines if line.startswith("| compare-flat")]
+    assert controllers == ["legged", "wbc-drive"]
+    assert (
+        lines[-1]
+        == "Left out, their policies replaced since: `hybrid` (then old `model_1.pt` on `flat`)."
+    )

@@ -159,7 +159,8 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --out writes a screen's episodes, not --levels or --rewards", file=sys.stderr)
         return 2
     if args.select and (args.levels or args.rewards):
-        print("error: --select chooses from a screen's episodes, not --levels", file=sys.stderr)
+        print("error: --select chooses from a screen's episodes, not --levels or --rewards",
+              file=sys.stderr)  # fmt: skip
         return 2
     if args.select:
         absent = [c for c in SHIP_COURSES if c not in dict(courses)]

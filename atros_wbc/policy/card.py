@@ -15,6 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from atros_wbc.policy.evaluate import evaluate_policy
+from atros_wbc.policy.metadata import read_metadata, wheels_braked
 from atros_wbc.policy.runner import checkpoint_iteration
 from atros_wbc.policy.selection import run_wheels_braked, selection_section
 from atros_wbc.robot.constants import ASSETS_DIR
@@ -91,10 +92,12 @@ STAIR_ROWS = ("stairs", "stairs_backward", "stairs_down")
 """The card's stair courses (13 cm risers); their rows also report the ascent's completion."""
 
 
-def card_evaluation(policy_dir: Path, variant: str, episodes: int, seed: int) -> dict:
+def card_evaluation(policy_dir: Path, episodes: int, seed: int) -> dict:
     """The card's rows: flat at 0.5, 1.0 and 1.5 m/s, the turn course and grass at 1.0 m/s, and
-    the stair courses (up and down forwards, up backwards) at their default speeds."""
-    braked = variant == "legged"
+    the stair courses (up and down forwards, up backwards) at their default speeds; a policy
+    trained with braked wheels (its metadata, :func:`~atros_wbc.policy.metadata.wheels_braked`)
+    runs braked."""
+    braked = wheels_braked(read_metadata(Path(policy_dir) / "policy.json"))
     evals = {
         f"flat {v} m/s": evaluate_policy(policy_dir, "flat", episodes, seed, v, braked)
         for v in (0.5, 1.0, 1.5)
@@ -141,8 +144,7 @@ def refresh_evaluation(policy_dir: Path, episodes: int = 20, seed: int = 100) ->
     """Re-run a shipped card's evaluation (after an evaluation-protocol change) and replace
     its evaluation section and ``evaluation.json``; the training record stays."""
     policy_dir = Path(policy_dir)
-    variant = json.loads((policy_dir / "policy.json").read_text())["variant"]
-    evals = card_evaluation(policy_dir, variant, episodes, seed)
+    evals = card_evaluation(policy_dir, episodes, seed)
     return replace_evaluation(policy_dir, evals, episodes, seed)
 
 
@@ -224,7 +226,7 @@ def write_card(
         writer.writerows(rows)
     variant = meta["variant"]
     plot_curve(rows, policy_dir / "learning_curve.png", f"{variant}: training")
-    evals = card_evaluation(policy_dir, variant, episodes, seed)
+    evals = card_evaluation(policy_dir, episodes, seed)
     last = rows[-1]
     settings = record["settings"]
     lines = [

@@ -195,12 +195,15 @@ def _geometry_label(riser: float, tread: float) -> str:
 
 
 def _stairs_geometry(episodes: int, only=None) -> dict:
-    """One table per policy (the shipped hybrid, the candidates present), a row per flight."""
+    """One table per policy (the shipped policies, the candidates present; a policy trained
+    with braked wheels runs braked), a row per flight."""
     from atros_wbc.policy.evaluate import evaluate_policy
+    from atros_wbc.policy.metadata import read_metadata, wheels_braked
     from atros_wbc.sim.scenarios import StairGeometry
 
     out: dict[str, list[dict]] = {}
-    for name in _selected(("hybrid", *candidates()), only):
+    for name in _selected((*LEARNED, *candidates()), only):
+        braked = wheels_braked(read_metadata(POLICIES_DIR / name / "policy.json"))
         rows = []
         for riser, tread in GEOMETRIES:
             row: dict = {"controller": _geometry_label(riser, tread)}
@@ -210,6 +213,7 @@ def _stairs_geometry(episodes: int, only=None) -> dict:
                     course,
                     episodes,
                     seed=0,
+                    wheels_braked=braked,
                     stairs=StairGeometry(riser, tread),
                 )
                 row[f"{course} ascent"] = result["ascent_completed"]
@@ -536,7 +540,7 @@ PROTOCOLS: dict[str, Protocol] = {
         ),
         Protocol(
             "stairs-geometry",
-            "Stair flights the hybrid was not selected on, randomized",
+            "Stair flights the policies were not selected on, randomized",
             "`evaluate_policy` on the stair courses with other risers and treads (training "
             "draws risers 2-22 cm and treads 0.25-0.40 m; selection screens 13 cm / 0.30 m), "
             "ascent forwards and backwards at 0.5 m/s, randomized as `stairs-randomized`, "

@@ -195,14 +195,16 @@ def _geometry_label(riser: float, tread: float) -> str:
 
 
 def _stairs_geometry(episodes: int, only=None) -> dict:
-    """One table per policy (the shipped policies, the candidates present; a policy trained
-    with braked wheels runs braked), a row per flight."""
+    """One table per policy (the shipped policies and the candidates whose folders are present
+    in the policies folder; a policy trained with braked wheels runs braked), a row per
+    flight."""
     from atros_wbc.policy.evaluate import evaluate_policy
     from atros_wbc.policy.metadata import read_metadata, wheels_braked
     from atros_wbc.sim.scenarios import StairGeometry
 
     out: dict[str, list[dict]] = {}
-    for name in _selected((*LEARNED, *candidates()), only):
+    present = [n for n in LEARNED if (POLICIES_DIR / n / "policy.json").exists()]
+    for name in _selected((*present, *candidates()), only):
         braked = wheels_braked(read_metadata(POLICIES_DIR / name / "policy.json"))
         rows = []
         for riser, tread in GEOMETRIES:

@@ -8,15 +8,18 @@
         [--threads 2] [--learner-threads N]
 
     python experiments/train.py --recipe hybrid|no-energy|legged [--seed K] \\
-        [--run-dir runs/<recipe>]
+        [--run-dir runs/<recipe>] [--continue-from checkpoints/<snapshot>]
 
     python experiments/train.py --backend warp --device cuda:0 --num-envs 4096 \
         [--stage train] [--time-budget-min 10] [--run-dir DIR]
 
 ``--recipe`` runs a named recipe's stages end to end (``atros_wbc.policy.recipes``: each stage
 in its own folder, resumable after a kill, skipped once done; run the same command again to
-continue); with ``--seed K`` (K >= 1) on training seed K (``recipes.with_seed``: every stage's
-seed shifted by ``K * SEED_STRIDE``; the run folder defaults to ``runs/<recipe>-seed<K>``).
+continue; ``--continue-from SNAPSHOT`` first puts a committed stage snapshot, written by
+``experiments/snapshot.py``, into its stage folder: a fresh clone continues the stage from the
+snapshot's policy-only checkpoint, every episode restarted); with ``--seed K`` (K >= 1) on
+training seed K (``recipes.with_seed``: every stage's seed shifted by ``K * SEED_STRIDE``; the
+run folder defaults to ``runs/<recipe>-seed<K>``).
 ``--backend warp --device cuda:0`` steps the physics on MuJoCo Warp (the ``warp``
 extra) and trains the networks on that device. ``--stage NAME`` takes a stage of the hybrid recipe:
 its settings (``--num-envs`` and the backend over them) and, as its ``--init-from``, the last
@@ -61,7 +64,7 @@ from atros_wbc.cli import (
 )
 from atros_wbc.policy.action_noise import ActionStd
 from atros_wbc.policy.config import VARIANTS
-from atros_wbc.policy.recipes import RECIPES, Stage, run_recipe, with_seed
+from atros_wbc.policy.recipes import RECIPES, Stage, continue_stage, run_recipe, with_seed
 from atros_wbc.policy.runner import CheckpointError
 from atros_wbc.policy.train import RunSettings, train
 from atros_wbc.robot.constants import ACTION_GROUPS
@@ -225,6 +228,14 @@ def main(argv: list[str] | None = None) -> int:
         f"number, or JSON per group ({', '.join(ACTION_GROUPS)}), e.g. '{{\"front_legs\": 0.05}}'",
     )
     parser.add_argument("--recipe", default=None, help=f"one of: {', '.join(RECIPES)}")
+    parser.add_argument(
+        "--continue-from",
+        type=Path,
+        default=None,
+        metavar="SNAPSHOT",
+        help="with --recipe: continue the stage of a committed snapshot (experiments/snapshot.py"
+        ", e.g. checkpoints/legged-recipe-train) in --run-dir, e.g. on a fresh clone",
+    )
     args = parser.parse_args(argv)
     device = args.device or ("cuda:0" if args.backend == "warp" else "cpu")
     budget_s = None if args.time_budget_min is None else 60.0 * args.time_budget_min
@@ -250,6 +261,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.resume is not None or args.init_from is not None:
             print("error: --recipe runs its own stages; drop --resume/--init-from", file=sys.stderr)
             return 2
+    elif args.continue_from is not None:
+        print("error: --continue-from continues a stage of a --recipe; name it", file=sys.stderr)
+        return 2
     if args.resume is not None and args.learner_threads is not None:
         print(
             "error: a resumed run keeps the learner threads of its run.json (results differ "
@@ -270,6 +284,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.recipe is not None:
             recipe = with_seed(RECIPES[args.recipe], args.seed)
             run_dir = args.run_dir or Path("runs") / recipe.run_name
+            if args.continue_from is not None:
+                stage_dir = continue_stage(recipe, run_dir, args.continue_from)
+                print(f"{args.continue_from} put into {stage_dir}", flush=True)
             final = run_recipe(recipe, run_dir)
             print(f"recipe {recipe.run_name} done: {final}")
         elif args.stage is not None:

@@ -19,11 +19,17 @@ before it came from is told in ``docs/training-log.md`` (each run's ``run.json``
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from atros_wbc.policy.runner import latest_checkpoint
-from atros_wbc.policy.train import RunSettings, train
+from atros_wbc.policy.runner import (
+    checkpoint_iteration,
+    latest_checkpoint,
+    strip_checkpoint,
+    truncate_curve,
+)
+from atros_wbc.policy.train import RunSettings, saved_settings, train, used_run_dir
 from atros_wbc.sim.config import DRIVE_TRAIN_ERRORS, CommandConfig
 
 STAGE_RECORD = "stage.json"
@@ -136,6 +142,77 @@ def run_recipe(recipe: Recipe, run_dir: Path, iterations_scale: float = 1.0) -> 
         record.write_text(json.dumps(stage_record, indent=2))
     assert previous is not None
     return previous
+
+
+def snapshot_stage(stage_dir: Path, out_dir: Path, iteration: int | None = None) -> Path:
+    """Keep a stage's progress in a small folder that can be committed (``checkpoints/``): its
+    ``run.json``, its learning curve up to ``iteration`` and the policy-only copy
+    (:func:`~atros_wbc.policy.runner.strip_checkpoint`, curricula kept) of its checkpoint
+    ``model_<iteration>.pt`` (default: the latest). A folder of an earlier snapshot of the same
+    run takes the newer one beside its checkpoints; one of another run, or one that holds that
+    checkpoint already, is refused. Returns the written checkpoint."""
+    stage_dir, out_dir = Path(stage_dir), Path(out_dir)
+    source = latest_checkpoint(stage_dir)
+    if iteration is not None:
+        source = stage_dir / f"model_{iteration}.pt"
+        if not source.exists():
+            raise FileNotFoundError(f"no checkpoint {source}")
+    record = json.loads((stage_dir / "run.json").read_text())
+    out_record = out_dir / "run.json"
+    if out_record.exists():
+        theirs = json.loads(out_record.read_text())
+        if (theirs.get("settings"), theirs.get("started")) != (
+            record["settings"],
+            record.get("started"),
+        ):
+            raise RecipeError(f"{out_dir} holds another run's snapshot; give another folder")
+    elif used_run_dir(out_dir):
+        raise RecipeError(f"{out_dir} holds a run that is no snapshot of {stage_dir}")
+    target = out_dir / source.name
+    if target.exists():
+        raise FileExistsError(f"{target} exists already")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    strip_checkpoint(source, target)
+    out_record.write_text(json.dumps(record, indent=2))
+    curve = stage_dir / "learning_curve.csv"
+    if curve.exists():
+        shutil.copyfile(curve, out_dir / curve.name)
+        truncate_curve(out_dir / curve.name, checkpoint_iteration(source) + 1)
+    return target
+
+
+def continue_stage(recipe: Recipe, run_dir: Path, snapshot: Path) -> Path:
+    """Put a stage's snapshot (:func:`snapshot_stage`) into its folder of ``run_dir``, so that
+    :func:`run_recipe` continues the stage from the snapshot's latest checkpoint (policy-only:
+    every episode restarted, recorded in ``run.json``), e.g. on a fresh clone. The stage is the
+    one whose settings the snapshot's ``run.json`` holds; the stages before it must be done in
+    ``run_dir`` and its own folder unused. Returns the stage folder."""
+    snapshot = Path(snapshot)
+    record_file = snapshot / "run.json"
+    if not record_file.exists():
+        raise FileNotFoundError(f"no run.json in {snapshot}: not a stage snapshot")
+    record = json.loads(record_file.read_text())
+    settings = saved_settings(record["settings"])
+    dirs = recipe.stage_dirs(run_dir)
+    index = next((k for k, s in enumerate(recipe.stages) if s.settings == settings), None)
+    if index is None:
+        raise RecipeError(f"{snapshot} holds no stage of recipe {recipe.run_name!r}")
+    for stage, earlier in zip(recipe.stages[:index], dirs[:index], strict=True):
+        if not (earlier / STAGE_RECORD).exists():
+            raise RecipeError(
+                f"stage {stage.name!r} before {recipe.stages[index].name!r} is not done in "
+                f"{run_dir}: continue that one first"
+            )
+    stage_dir = dirs[index]
+    if used_run_dir(stage_dir):
+        raise RecipeError(f"{stage_dir} holds a run already; give another --run-dir")
+    checkpoint = latest_checkpoint(snapshot)
+    stage_dir.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(checkpoint, stage_dir / checkpoint.name)
+    for name in ("learning_curve.csv", "run.json"):  # run.json last: it marks the stage begun
+        if (snapshot / name).exists():
+            shutil.copyfile(snapshot / name, stage_dir / name)
+    return stage_dir
 
 
 # ---------------------------------------------------------------------------------------------

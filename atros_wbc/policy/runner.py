@@ -17,6 +17,7 @@ import pickle
 import re
 import statistics
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -123,7 +124,7 @@ def _curve_header(path: Path) -> list[str]:
         return next(csv.reader(f), [])
 
 
-def _truncate_curve(path: Path, next_iteration: int) -> None:
+def truncate_curve(path: Path, next_iteration: int) -> None:
     """Drop the learning-curve rows of iterations >= ``next_iteration`` (kept: header and the
     rows up to the checkpoint a run resumes from) and torn rows (a kill mid-write: fewer
     fields than the header, or an iteration that is no number)."""
@@ -181,6 +182,8 @@ class PRPNRunner(OnPolicyRunner):
         logger.curve_path = Path(log_dir) / "learning_curve.csv" if log_dir else None
         self.logger = logger
         self.metadata = metadata or {}
+        self.continued: dict | None = None
+        """Set by :meth:`load` from a policy-only checkpoint: what restarted."""
 
     def layout(self) -> dict[str, int]:
         """Sizes the checkpoint must agree with: observation groups and actions."""
@@ -194,8 +197,10 @@ class PRPNRunner(OnPolicyRunner):
         self.logger.total_iterations = total_iterations
         remaining = total_iterations - self.current_learning_iteration
         if remaining > 0:
-            # a fresh run staggers the episodes so that time-outs do not all fall together
-            self.learn(remaining, init_at_random_ep_len=self.current_learning_iteration == 0)
+            # a fresh run (or one whose episodes all restarted) staggers the episodes so that
+            # time-outs do not all fall together
+            stagger = self.current_learning_iteration == 0 or self.continued is not None
+            self.learn(remaining, init_at_random_ep_len=stagger)
 
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
         super().learn(num_learning_iterations, init_at_random_ep_len)
@@ -251,19 +256,54 @@ class PRPNRunner(OnPolicyRunner):
         self.current_learning_iteration = state["iter"] + 1
         if restore_env and self.logger.curve_path is not None:
             # a resume: rows logged after the checkpoint belong to the lost continuation
-            _truncate_curve(self.logger.curve_path, self.current_learning_iteration)
+            truncate_curve(self.logger.curve_path, self.current_learning_iteration)
+        self.continued = None
+        if restore_env and "env_state" not in state:
+            self.continued = self._continue_without_env(state, path)
         if restore_env and "env_state" in state:
             self.env.load_state_dict(state["env_state"])
+        if restore_env and "torch_rng" in state:
             torch.set_rng_state(state["torch_rng"])
+        if restore_env and "logger" in state:
             saved, log = state["logger"], self.logger
             log.tot_timesteps = saved["tot_timesteps"]
             log.tot_time = saved["tot_time"]
             if "rewbuffer" in saved:  # checkpoints before 2026-12-17 lack the episode statistics
                 log.rewbuffer.extend(saved["rewbuffer"])
                 log.lenbuffer.extend(saved["lenbuffer"])
-                log.cur_reward_sum.copy_(saved["cur_reward_sum"])
-                log.cur_episode_length.copy_(saved["cur_episode_length"])
+                if self.continued is None:  # the sums of episodes that go on
+                    log.cur_reward_sum.copy_(saved["cur_reward_sum"])
+                    log.cur_episode_length.copy_(saved["cur_episode_length"])
         return state.get("infos")
+
+    def _continue_without_env(self, state: dict, path: str) -> dict:
+        """Continue from a policy-only checkpoint (:func:`strip_checkpoint`): the networks,
+        optimizer, iteration count, torch RNG and logger totals are the checkpoint's, the
+        environment restarts every episode (staggered, as a fresh run's) and takes the saved
+        curricula (terrain level and column per environment, command progress) where the
+        checkpoint holds them. Not bit-identical to the uninterrupted run; returns what was
+        restarted (recorded in ``run.json``)."""
+        curricula = state.get("curricula")
+        kept = curricula is not None and getattr(self.env, "grid", None) is not None
+        if kept:
+            try:
+                self.env.load_curriculum_state(curricula)
+            except (ValueError, KeyError) as exc:
+                raise CheckpointError(f"curricula of {path} do not fit: {exc}") from exc
+        warnings.warn(
+            f"{path} is a policy-only checkpoint (no environment state): training continues "
+            f"from its networks and optimizer at iteration {state['iter'] + 1} with every "
+            f"episode restarted and the curricula {'kept' if kept else 'restarted'}; not "
+            "bit-identical to an uninterrupted run",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return {
+            "iteration": int(state["iter"]) + 1,
+            "checkpoint": str(path),
+            "environment": "restarted",
+            "curricula": "kept" if kept else "restarted",
+        }
 
 
 def same_grid_layout(a: str, b: str) -> bool:
@@ -324,11 +364,27 @@ def load_env_state(runner: PRPNRunner, path: str | Path) -> None:
         raise CheckpointError(f"environment state of {path} does not fit: {exc}") from exc
 
 
+def curricula_of(env_state: dict) -> dict:
+    """The curricula of an environment state (:meth:`Go2WEnv.state_dict`): terrain level and
+    column per environment and the command curriculum's progress, a few kB, in the form
+    :meth:`Go2WEnv.load_curriculum_state` takes."""
+    return {
+        "num_envs": env_state["num_envs"],
+        "terrain_seed": env_state.get("terrain_seed"),
+        "buffers": {k: env_state["buffers"][k] for k in ("terrain_level", "terrain_col")},
+        "command_progress": env_state["command_progress"],
+    }
+
+
 def strip_checkpoint(path: str | Path, out: str | Path) -> Path:
     """Write a copy of checkpoint ``path`` without the environment state (a few MB instead of
-    tens): enough to continue training with ``--init-from`` (a new run, not bit-identical)."""
+    tens), its curricula kept (:func:`curricula_of`): enough to continue the run from it (the
+    episodes restarted: :meth:`PRPNRunner.load`; not bit-identical) or to start another with
+    ``--init-from``."""
     state = torch.load(path, weights_only=False, map_location="cpu")  # portable: CPU tensors
-    state.pop("env_state", None)
+    env_state = state.pop("env_state", None)
+    if env_state is not None:
+        state["curricula"] = curricula_of(env_state)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")

@@ -264,7 +264,9 @@ def train(
     """Train ``settings`` until ``iterations`` iterations are done, in ``run_dir``.
 
     With ``resume`` the settings come from ``run_dir/run.json`` and training continues from the
-    latest checkpoint there. ``init_from``: start a new run from a checkpoint's networks and
+    latest checkpoint there (bit-identical; from a policy-only checkpoint with every episode
+    restarted, which ``run.json``'s ``continuations`` records: :meth:`PRPNRunner.load`).
+    ``init_from``: start a new run from a checkpoint's networks and
     optimizer state (e.g. a flat-ground policy continued on grass), iteration count restarting.
     ``action_std``: set the policy's action noise (every action's std, in action units, or
     per action group from a mapping such as ``{"front_legs": 0.05}``) at the
@@ -310,6 +312,12 @@ def train(
         checkpoint = latest_checkpoint(run_dir)
         runner.load(str(checkpoint))
         print(f"resumed {checkpoint} at iteration {runner.current_learning_iteration}", flush=True)
+        if runner.continued is not None:
+            # a policy-only checkpoint: the run is no longer one uninterrupted run; say where
+            record = json.loads(settings_file.read_text())
+            entry = {**runner.continued, "at": time.strftime("%Y-%m-%d %H:%M:%S")}
+            record.setdefault("continuations", []).append(entry)
+            settings_file.write_text(json.dumps(record, indent=2))
     else:
         if init_from is not None:
             runner.load(str(init_from), restore_env=False)

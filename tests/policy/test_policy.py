@@ -85,11 +85,11 @@ def test_resume_continues_at_the_right_iteration_with_identical_results(tmp_path
 
 
 def test_a_torn_last_curve_row_is_dropped_on_resume(tmp_path):
-    from atros_wbc.policy.runner import _truncate_curve
+    from atros_wbc.policy.runner import truncate_curve
 
     curve = tmp_path / "learning_curve.csv"
     curve.write_text("iteration,env_steps,mean_reward\n0,64,0.1\n1,128,0.2\n2,19\n1")
-    _truncate_curve(curve, 3)
+    truncate_curve(curve, 3)
     assert curve.read_text().splitlines() == [
         "iteration,env_steps,mean_reward",
         "0,64,0.1",

@@ -8,17 +8,29 @@ import sys
 from dataclasses import asdict, fields, replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
-from atros_wbc.policy.recipes import RECIPES, TINY, RecipeError, run_recipe, samples
-from atros_wbc.policy.train import train
+from atros_wbc.policy.recipes import (
+    RECIPES,
+    TINY,
+    RecipeError,
+    continue_stage,
+    run_recipe,
+    samples,
+    snapshot_stage,
+)
+from atros_wbc.policy.train import build_runner, train
 from atros_wbc.sim.config import with_overrides
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "experiments"))
 
+import snapshot as snapshot_cli  # noqa: E402
 import train as train_cli  # noqa: E402
+
+LEGGED_TRAIN = RECIPES["legged"].stages[0].settings
 
 
 def curve_iterations(stage_dir: Path) -> list[int]:
@@ -289,3 +301,59 @@ def test_the_hybrid_recipe_is_short_and_its_ablations_differ_in_one_thing():
     # `train.py --stage NAME` takes a recipe stage; the first starts from scratch
     first = hybrid.stages[0]
     assert train_cli.stage_start(first.name) == (first, None)
+
+
+def test_a_snapshot_continues_its_stage_in_a_fresh_run_folder(tmp_path, capsys):
+    """A stage's committed snapshot (policy-only checkpoint, curve, run.json) continues in
+    another run folder, e.g. a fresh clone's: the stage goes on from the snapshot's iteration
+    with every episode restarted, which its run.json records; a snapshot never overwrites."""
+    first_stage = replace(TINY, stages=TINY.stages[:1])
+    first_final = run_recipe(first_stage, tmp_path / "old")
+    stage = TINY.stages[1]
+    old_second = TINY.stage_dirs(tmp_path / "old")[1]
+    train(stage.settings, 1, old_second, init_from=first_final, action_std=stage.action_std)
+    snap = tmp_path / "snap"
+    kept = snapshot_stage(old_second, snap)
+    state = torch.load(kept, weights_only=False)
+    assert "env_state" not in state and state["iter"] == 0 and "optimizer_state_dict" in state
+    assert curve_iterations(snap) == [0]
+    with pytest.raises(FileExistsError):
+        snapshot_stage(old_second, snap)  # that checkpoint is there already
+    assert snapshot_cli.main([str(old_second), str(snap)]) == 2
+    assert "exists already" in capsys.readouterr().err
+    with pytest.raises(RecipeError, match="another run"):
+        snapshot_stage(TINY.stage_dirs(tmp_path / "old")[0], snap)
+
+    new = tmp_path / "new"
+    with pytest.raises(RecipeError, match="not done"):
+        continue_stage(TINY, new, snap)  # the flat stage comes first
+    run_recipe(first_stage, new)
+    assert train_cli.main(["--continue-from", str(snap)]) == 2  # a recipe's stage only
+    assert "--recipe" in capsys.readouterr().err
+    stage_dir = continue_stage(TINY, new, snap)
+    with pytest.raises(RecipeError, match="holds a run"):
+        continue_stage(TINY, new, snap)
+    with pytest.warns(RuntimeWarning, match="policy-only"):
+        final = run_recipe(TINY, new)
+    assert final == stage_dir / "model_1.pt"
+    assert curve_iterations(stage_dir) == [0, 1]
+    (entry,) = json.loads((stage_dir / "run.json").read_text())["continuations"]
+    assert entry["iteration"] == 1 and entry["environment"] == "restarted"
+    assert entry["curricula"] == "kept"  # the stair tiles are a grid of levels
+
+
+def test_a_policy_only_checkpoint_keeps_the_terrain_curricula(tmp_path):
+    """On a terrain grid the policy-only checkpoint carries each environment's level and
+    column, and a continuation from it starts every robot there, not at the first levels."""
+    settings = replace(LEGGED_TRAIN, num_envs=8, save_interval=1, num_steps_per_env=4)
+    runner = train(settings, 1, tmp_path / "run")
+    runner.env.terrain_level[:] = np.arange(8) % runner.env.grid.num_levels  # as if promoted
+    runner.save(str(tmp_path / "run" / "model_1.pt"))
+    snapshot_stage(tmp_path / "run", tmp_path / "snap")
+    fresh = build_runner(settings, tmp_path / "fresh")
+    assert not np.array_equal(fresh.env.terrain_level, runner.env.terrain_level)
+    with pytest.warns(RuntimeWarning, match="curricula kept"):
+        fresh.load(str(tmp_path / "snap" / "model_1.pt"))
+    assert fresh.continued["curricula"] == "kept" and fresh.current_learning_iteration == 2
+    np.testing.assert_array_equal(fresh.env.terrain_level, runner.env.terrain_level)
+    np.testing.assert_array_equal(fresh.env.terrain_col, runner.env.terrain_col)

@@ -226,30 +226,42 @@ def _stairs_geometry(episodes: int, only=None) -> dict:
 
 
 def _neighbours(episodes: int, only=None) -> dict:
-    """The shipped hybrid's checkpoint and the committed ones either side of it, exported from
-    ``checkpoints/<run>/`` and evaluated as the stairs-randomized protocol does."""
+    """Each shipped policy's checkpoint and the committed ones either side of it, exported from
+    ``checkpoints/<run>/`` and evaluated as the stairs-randomized protocol does (braked wheels
+    braked); a policy whose run folder is not committed is left out."""
     from atros_wbc.policy.card import CHECKPOINTS_DIR
     from atros_wbc.policy.evaluate import evaluate_policy
     from atros_wbc.policy.export import export_checkpoint
+    from atros_wbc.policy.metadata import read_metadata, wheels_braked
     from atros_wbc.policy.runner import checkpoint_iteration
     from atros_wbc.policy.selection import neighbours
 
-    training = json.loads((POLICIES_DIR / "hybrid" / "policy.json").read_text())["training"]
-    run = CHECKPOINTS_DIR / training["run"]
-    shipped = checkpoint_iteration(training["checkpoint"])
-    chosen = [i for i in (*neighbours(run, shipped), shipped) if i is not None]
-    rows = []
-    for iteration in sorted(chosen):
-        row: dict = {"controller": f"{training['run']} {iteration}" + (
-            " (shipped)" if iteration == shipped else "")}  # fmt: skip
-        with tempfile.TemporaryDirectory() as tmp:
-            export_checkpoint(run, tmp, f"model_{iteration}.pt")
-            for course in STAIR_COURSES:
-                result = evaluate_policy(tmp, course, episodes, seed=0)
-                row[f"{course} {STAIR_SCORE[course]}"] = result[f"{STAIR_SCORE[course]}_completed"]
-                row[f"{course} falls"] = result["fall_rate"]
-        rows.append(row)
-    return {"hybrid": rows}
+    out: dict[str, list[dict]] = {}
+    present = [n for n in LEARNED if (POLICIES_DIR / n / "policy.json").exists()]
+    for name in _selected(tuple(present), only):
+        meta = read_metadata(POLICIES_DIR / name / "policy.json")
+        training = json.loads((POLICIES_DIR / name / "policy.json").read_text())["training"]
+        run = CHECKPOINTS_DIR / training["run"]
+        shipped = checkpoint_iteration(training["checkpoint"])
+        if shipped is None or not (run / training["checkpoint"]).is_file():
+            continue
+        chosen = [i for i in (*neighbours(run, shipped), shipped) if i is not None]
+        rows = []
+        for iteration in sorted(chosen):
+            row: dict = {"controller": f"{training['run']} {iteration}" + (
+                " (shipped)" if iteration == shipped else "")}  # fmt: skip
+            with tempfile.TemporaryDirectory() as tmp:
+                export_checkpoint(run, tmp, f"model_{iteration}.pt")
+                for course in STAIR_COURSES:
+                    result = evaluate_policy(
+                        tmp, course, episodes, seed=0, wheels_braked=wheels_braked(meta)
+                    )
+                    score = STAIR_SCORE[course]
+                    row[f"{course} {score}"] = result[f"{score}_completed"]
+                    row[f"{course} falls"] = result["fall_rate"]
+            rows.append(row)
+        out[name] = rows
+    return out
 
 
 ROBUSTNESS_WBC: tuple[str, ...] = ("wbc-drive", "wbc-hybrid")
@@ -533,10 +545,10 @@ PROTOCOLS: dict[str, Protocol] = {
         ),
         Protocol(
             "stairs-neighbours",
-            "The shipped hybrid's checkpoint and its neighbours, box stairs, randomized",
-            "The checkpoints saved either side of the shipped one (committed in "
-            "`checkpoints/<run>/`), evaluated as the protocol above: a skill that one "
-            "checkpoint has and its neighbours lack is not a skill.",
+            "Each shipped policy's checkpoint and its neighbours, box stairs, randomized",
+            "The checkpoints saved either side of each shipped one (committed in "
+            "`checkpoints/<run>/`), evaluated as the protocol above (braked wheels braked): a "
+            "skill that one checkpoint has and its neighbours lack is not a skill.",
             50,
             _neighbours,
         ),
@@ -940,8 +952,8 @@ def _policy_targets(
             elif row["controller"] in steep:
                 rows.append((f"ascent forwards, steep {row['controller']}, randomized", ">= 90 %",
                              row["stairs ascent"], lambda v: v >= 0.9, "%"))  # fmt: skip
-    if "stairs-neighbours" in results and policy == "hybrid":
-        for row in results["stairs-neighbours"]["tables"]["hybrid"]:
+    if "stairs-neighbours" in results:
+        for row in results["stairs-neighbours"]["tables"].get(policy, []):
             if "(shipped)" in row["controller"]:
                 continue
             worst = min(row["stairs ascent"] / 0.9, row["stairs_backward ascent"] / 0.8)

@@ -475,3 +475,26 @@ def test_the_physics_correction_table_leaves_out_policies_replaced_since(tmp_pat
         lines[-1]
         == "Left out, their policies replaced since: `hybrid` (then old `model_1.pt` on `flat`)."
     )
+
+
+@pytest.mark.slow
+def test_stairs_neighbours_measures_each_shipped_policys_neighbours(tmp_path):
+    """Not the hybrid's alone: the no-energy's committed checkpoints either side of the one it
+    ships are exported and measured on the three stair courses (one episode each here)."""
+    training = json.loads((report.POLICIES_DIR / "no-energy" / "policy.json").read_text())
+    shipped = int(training["training"]["checkpoint"].split("_")[1].split(".")[0])
+    path = report.run_protocol(
+        "stairs-neighbours", episodes=1, results_dir=tmp_path, controllers=("no-energy",)
+    )
+    rows = json.loads(path.read_text())["tables"]["no-energy"]
+    labels = [r["controller"] for r in rows]
+    run = training["training"]["run"]
+    assert labels == [
+        f"{run} {shipped - 25}",
+        f"{run} {shipped} (shipped)",
+        f"{run} {shipped + 25}",
+    ]
+    for row in rows:
+        for course, score in report.STAIR_SCORE.items():
+            assert 0.0 <= row[f"{course} {score}"] <= 1.0
+            assert row[f"{course} falls"] in (0.0, 1.0)

@@ -39,12 +39,31 @@ def _checkpoint_iteration(checkpoint: str | Path) -> int:
 
 def locate_run(run_dir: Path) -> Path:
     """``run_dir`` if it holds a learning curve, else the folder of the same name under
-    ``checkpoints/`` (where a run's policy-only checkpoints and curve are committed)."""
+    ``checkpoints/`` (where a run's policy-only checkpoints and curve are committed), else the
+    committed snapshot of it: the folder under ``checkpoints/`` whose ``run.json`` names
+    ``run_dir`` in ``snapshot_of`` (a recipe stage's folder, ``runs/<run>/01-train``, kept by
+    ``experiments/snapshot.py``: what a later stage's ``init_from`` points into)."""
     committed = CHECKPOINTS_DIR / Path(run_dir).name
     for candidate in (Path(run_dir), committed):
         if (candidate / "learning_curve.csv").exists():
             return candidate
+    wanted = repo_relative(run_dir)
+    for record in sorted(CHECKPOINTS_DIR.glob("*/run.json")):
+        sources = json.loads(record.read_text()).get("snapshot_of", [])
+        if wanted in {repo_relative(s) for s in sources}:
+            return record.parent
     raise FileNotFoundError(f"no learning_curve.csv in {run_dir} or {committed}")
+
+
+def repo_relative(path: str | Path) -> str:
+    """A run folder as a string relative to its repository: an absolute path (recorded on the
+    machine that trained it) from its last ``runs`` component on, another path as given."""
+    path = Path(path)
+    if path.is_absolute() and "runs" in path.parts:
+        parts = path.parts
+        last = len(parts) - 1 - parts[::-1].index("runs")
+        return Path(*parts[last:]).as_posix()
+    return path.as_posix()
 
 
 def staged_curve(run_dir: Path, up_to: int) -> tuple[list[str], list[dict[str, float]]]:

@@ -173,6 +173,9 @@ def snapshot_stage(stage_dir: Path, out_dir: Path, iteration: int | None = None)
         raise FileExistsError(f"{target} exists already")
     out_dir.mkdir(parents=True, exist_ok=True)
     strip_checkpoint(source, target)
+    # the stage folder it keeps: a later stage's init_from points there (card.locate_run)
+    kept = json.loads(out_record.read_text()).get("snapshot_of", []) if out_record.exists() else []
+    record["snapshot_of"] = sorted({*kept, stage_dir.as_posix()})
     out_record.write_text(json.dumps(record, indent=2))
     curve = stage_dir / "learning_curve.csv"
     if curve.exists():

@@ -1,6 +1,17 @@
 """The training card's evaluation table."""
 
-from atros_wbc.policy.card import evaluation_section
+import json
+
+import pytest
+
+from atros_wbc.policy.card import (
+    CHECKPOINTS_DIR,
+    evaluation_section,
+    read_curve,
+    repo_relative,
+    staged_curve,
+)
+from atros_wbc.report import POLICIES_DIR
 
 
 def _row(success: float, **extra: float) -> dict[str, float]:
@@ -111,3 +122,23 @@ def test_a_cards_selection_section_is_the_shipping_rules_on_its_screen(tmp_path,
     )
     assert f"--card --screen {screen}`." in text
     assert export_cli.main([str(run), str(out), "--screen", str(screen)]) == 2  # needs --card
+
+
+@pytest.mark.parametrize("policy", ["hybrid", "no-energy"])
+def test_a_shipped_cards_curve_rebuilds_from_the_committed_runs(policy):
+    """A fresh clone holds no ``runs/``: the shipped curve comes back from ``checkpoints/``
+    alone, each stage's ``init_from`` into a recipe stage folder found through the committed
+    snapshot that names it (``snapshot_of``)."""
+    meta = json.loads((POLICIES_DIR / policy / "policy.json").read_text())["training"]
+    iteration = int(meta["checkpoint"].removeprefix("model_").removesuffix(".pt"))
+    stages, rows = staged_curve(CHECKPOINTS_DIR / meta["run"], iteration)
+    assert len(stages) == 2  # the recipe's train stage, then the shipped run's
+    shipped = read_curve(POLICIES_DIR / policy / "learning_curve.csv")
+    assert len(rows) == len(shipped) > meta["iterations"]
+    for ours, theirs in zip(rows, shipped, strict=True):
+        assert ours == pytest.approx(theirs, nan_ok=True)
+
+
+def test_run_folders_recorded_on_another_machine_are_read_from_runs_on():
+    assert repo_relative("/home/x/atros/runs/hybrid-j/01-train") == "runs/hybrid-j/01-train"
+    assert repo_relative("runs/legged/01-train") == "runs/legged/01-train"

@@ -317,6 +317,7 @@ def test_a_snapshot_continues_its_stage_in_a_fresh_run_folder(tmp_path, capsys):
     state = torch.load(kept, weights_only=False)
     assert "env_state" not in state and state["iter"] == 0 and "optimizer_state_dict" in state
     assert curve_iterations(snap) == [0]
+    assert json.loads((snap / "run.json").read_text())["snapshot_of"] == [old_second.as_posix()]
     with pytest.raises(FileExistsError):
         snapshot_stage(old_second, snap)  # that checkpoint is there already
     assert snapshot_cli.main([str(old_second), str(snap)]) == 2

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -144,21 +145,29 @@ def run_recipe(recipe: Recipe, run_dir: Path, iterations_scale: float = 1.0) -> 
     return previous
 
 
-def snapshot_stage(stage_dir: Path, out_dir: Path, iteration: int | None = None) -> Path:
+def snapshot_stage(
+    stage_dir: Path, out_dir: Path, iterations: Sequence[int] | None = None
+) -> list[Path]:
     """Keep a stage's progress in a small folder that can be committed (``checkpoints/``): its
-    ``run.json``, its learning curve up to ``iteration`` and the policy-only copy
-    (:func:`~atros_wbc.policy.runner.strip_checkpoint`, curricula kept) of its checkpoint
-    ``model_<iteration>.pt`` (default: the latest). A folder of an earlier snapshot of the same
-    run takes the newer one beside its checkpoints; one of another run, or one that holds that
-    checkpoint already, is refused. Returns the written checkpoint."""
+    ``run.json`` (``snapshot_of`` naming ``stage_dir``), its learning curve up to the last of
+    ``iterations`` and the policy-only copies (:func:`~atros_wbc.policy.runner.strip_checkpoint`,
+    curricula kept) of its checkpoints ``model_<iteration>.pt`` (default: the latest; e.g. a
+    shipped checkpoint and its neighbours). A folder of an earlier snapshot of the same run
+    takes the newer checkpoints beside its own; one of another run, or one that holds one of
+    them already, is refused before anything is written. Returns the written checkpoints."""
     stage_dir, out_dir = Path(stage_dir), Path(out_dir)
-    source = latest_checkpoint(stage_dir)
-    if iteration is not None:
-        source = stage_dir / f"model_{iteration}.pt"
+    if iterations is None:
+        sources = [latest_checkpoint(stage_dir)]
+    else:
+        sources = [stage_dir / f"model_{i}.pt" for i in sorted(set(iterations))]
+    if not sources:
+        raise ValueError("no iterations to keep")
+    for source in sources:
         if not source.exists():
             raise FileNotFoundError(f"no checkpoint {source}")
     record = json.loads((stage_dir / "run.json").read_text())
     out_record = out_dir / "run.json"
+    kept: list[str] = []
     if out_record.exists():
         theirs = json.loads(out_record.read_text())
         if (theirs.get("settings"), theirs.get("started")) != (
@@ -166,22 +175,24 @@ def snapshot_stage(stage_dir: Path, out_dir: Path, iteration: int | None = None)
             record.get("started"),
         ):
             raise RecipeError(f"{out_dir} holds another run's snapshot; give another folder")
+        kept = theirs.get("snapshot_of", [])
     elif used_run_dir(out_dir):
         raise RecipeError(f"{out_dir} holds a run that is no snapshot of {stage_dir}")
-    target = out_dir / source.name
-    if target.exists():
-        raise FileExistsError(f"{target} exists already")
+    targets = [out_dir / source.name for source in sources]
+    for target in targets:
+        if target.exists():
+            raise FileExistsError(f"{target} exists already")
     out_dir.mkdir(parents=True, exist_ok=True)
-    strip_checkpoint(source, target)
+    for source, target in zip(sources, targets, strict=True):
+        strip_checkpoint(source, target)
     # the stage folder it keeps: a later stage's init_from points there (card.locate_run)
-    kept = json.loads(out_record.read_text()).get("snapshot_of", []) if out_record.exists() else []
     record["snapshot_of"] = sorted({*kept, stage_dir.as_posix()})
     out_record.write_text(json.dumps(record, indent=2))
     curve = stage_dir / "learning_curve.csv"
     if curve.exists():
         shutil.copyfile(curve, out_dir / curve.name)
-        truncate_curve(out_dir / curve.name, checkpoint_iteration(source) + 1)
-    return target
+        truncate_curve(out_dir / curve.name, checkpoint_iteration(sources[-1]) + 1)
+    return targets
 
 
 def continue_stage(recipe: Recipe, run_dir: Path, snapshot: Path) -> Path:

@@ -313,7 +313,7 @@ def test_a_snapshot_continues_its_stage_in_a_fresh_run_folder(tmp_path, capsys):
     old_second = TINY.stage_dirs(tmp_path / "old")[1]
     train(stage.settings, 1, old_second, init_from=first_final, action_std=stage.action_std)
     snap = tmp_path / "snap"
-    kept = snapshot_stage(old_second, snap)
+    (kept,) = snapshot_stage(old_second, snap)
     state = torch.load(kept, weights_only=False)
     assert "env_state" not in state and state["iter"] == 0 and "optimizer_state_dict" in state
     assert curve_iterations(snap) == [0]
@@ -322,6 +322,8 @@ def test_a_snapshot_continues_its_stage_in_a_fresh_run_folder(tmp_path, capsys):
         snapshot_stage(old_second, snap)  # that checkpoint is there already
     assert snapshot_cli.main([str(old_second), str(snap)]) == 2
     assert "exists already" in capsys.readouterr().err
+    assert snapshot_cli.main([str(old_second), str(snap), "--iterations", "7"]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
     with pytest.raises(RecipeError, match="another run"):
         snapshot_stage(TINY.stage_dirs(tmp_path / "old")[0], snap)
 
@@ -350,7 +352,8 @@ def test_a_policy_only_checkpoint_keeps_the_terrain_curricula(tmp_path):
     runner = train(settings, 1, tmp_path / "run")
     runner.env.terrain_level[:] = np.arange(8) % runner.env.grid.num_levels  # as if promoted
     runner.save(str(tmp_path / "run" / "model_1.pt"))
-    snapshot_stage(tmp_path / "run", tmp_path / "snap")
+    kept = snapshot_stage(tmp_path / "run", tmp_path / "snap", [1, 0])
+    assert [p.name for p in kept] == ["model_0.pt", "model_1.pt"]
     fresh = build_runner(settings, tmp_path / "fresh")
     assert not np.array_equal(fresh.env.terrain_level, runner.env.terrain_level)
     with pytest.warns(RuntimeWarning, match="curricula kept"):

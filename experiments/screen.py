@@ -30,13 +30,17 @@ other settings, or no screen, is refused. ``--select`` applies the shipping rule
 (``selection.choose_checkpoint``: the targets of ``selection.SHIP_TARGETS``, a checkpoint and its
 two screened neighbours meeting all of them, the latest such; else the fewest misses) and
 prints each row's misses and the choice; it needs the courses of ``selection.SHIP_COURSES``.
+``--jobs N`` screens N checkpoints at once, each in a process of its own (the same rows).
 """
 
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from functools import partial
 from pathlib import Path
 
 from atros_wbc.cli import ArgumentParser, action_std_type, nonnegative_int, positive_int
@@ -54,7 +58,8 @@ from atros_wbc.policy.selection import (
     reward_rates,
     run_wheels_braked,
     saved_iterations,
-    screen_run,
+    screen_checkpoint,
+    single_thread_worker,
 )
 
 
@@ -114,6 +119,13 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="JSON file of the rows, written as each checkpoint finishes; the same command "
         "again continues the screen (checkpoints in the file are not run again)",
+    )
+    parser.add_argument(
+        "--jobs",
+        type=positive_int,
+        default=1,
+        help="checkpoints screened at once, each in its own process on one core (rows as in "
+        "one process: every episode's seed is the screen's)",
     )
     parser.add_argument(
         "--select",
@@ -192,25 +204,25 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             print(f"error: --out {args.out}: {exc}; use another --out", file=sys.stderr)
             return 2
-    rows = []
-    for iteration in iterations:
-        if iteration not in done:
-            try:
-                (done[iteration],) = screen_run(
-                    args.run_dir,
-                    [iteration],
-                    args.episodes,
-                    args.seed,
-                    randomized=not args.nominal,
-                    courses=courses,
-                    action_noise=args.action_noise,
-                )
-            except ValueError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                return 2
+    todo = [i for i in iterations if i not in done]
+    job = partial(
+        screen_checkpoint,
+        args.run_dir,
+        episodes=args.episodes,
+        seed=args.seed,
+        randomized=not args.nominal,
+        courses=courses,
+        action_noise=args.action_noise,
+    )
+    try:
+        for iteration, row in _screen_all(job, todo, args.jobs):
+            done[iteration] = row
             if args.out is not None:
                 _write_screen(args.out, screen, done)
-        rows.append(done[iteration])
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    rows = [done[i] for i in iterations]
     keys = [k for k in rows[0] if k != "iteration"]
     condition = "nominal" if args.nominal else "randomized"
     if args.action_noise:
@@ -228,6 +240,20 @@ def main(argv: list[str] | None = None) -> int:
             print(f"- {iteration}: " + (", ".join(missed) or "none"))
         print("\n" + selection.summary())
     return 0
+
+
+def _screen_all(job, iterations: list[int], jobs: int):
+    """``(iteration, row)`` of ``job`` for each iteration as it finishes: in this process, or
+    in ``jobs`` worker processes (spawned: no forked simulator or torch threads)."""
+    if jobs == 1 or len(iterations) <= 1:
+        yield from (job(i) for i in iterations)
+        return
+    context = multiprocessing.get_context("spawn")
+    workers = min(jobs, len(iterations))
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=single_thread_worker) as pool:
+        futures = [pool.submit(job, i) for i in iterations]
+        for future in as_completed(futures):
+            yield future.result()
 
 
 def _read_screen(path: Path, screen: dict) -> dict[int, dict]:

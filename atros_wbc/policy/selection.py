@@ -232,6 +232,18 @@ def _events_time(path: Path) -> tuple[int, str]:
     return (int(stamp) if stamp.isdigit() else -1, path.name)
 
 
+def screen_checkpoint(run_dir: str | Path, iteration: int, **kw) -> tuple[int, dict]:
+    """One checkpoint's row of :func:`screen_run` (``kw``: its options), with its iteration: a
+    job of a pool of screening processes (``experiments/screen.py --jobs``)."""
+    (row,) = screen_run(run_dir, [iteration], **kw)
+    return iteration, row
+
+
+def single_thread_worker() -> None:
+    """A screening worker process's start: torch on one thread (the workers share the cores)."""
+    torch.set_num_threads(1)
+
+
 def screen_run(
     run_dir: str | Path,
     iterations: list[int],

@@ -25,6 +25,7 @@ from atros_wbc.policy.selection import (
     neighbours,
     reward_rates,
     saved_iterations,
+    screen_checkpoint,
     screen_run,
     target_misses,
 )
@@ -249,11 +250,11 @@ def test_a_screen_written_to_a_file_continues_where_it_stopped(
     or no screen, is refused with exit code 2 and left as it was."""
     calls = []
 
-    def counted(run_dir, iterations, *args, **kwargs):
-        calls.append(list(iterations))
-        return screen_run(run_dir, iterations, *args, **kwargs)
+    def counted(run_dir, iteration, **kwargs):
+        calls.append([iteration])
+        return screen_checkpoint(run_dir, iteration, **kwargs)
 
-    monkeypatch.setattr(screen_cli, "screen_run", counted)
+    monkeypatch.setattr(screen_cli, "screen_checkpoint", counted)
     out = tmp_path / "screens" / "flat.json"
     base = [str(tiny_run), "--episodes", "1", "--courses", "flat", "--out", str(out)]
     assert screen_cli.main([*base, "--iterations", "2"]) == 0
@@ -281,6 +282,21 @@ def test_a_screen_written_to_a_file_continues_where_it_stopped(
     assert not_screen.read_text() == '{"mine": 1}' and calls == [[2], [last]]
     assert screen_cli.main([str(tiny_run), "--levels", "--out", str(out)]) == 2
     assert "--out writes a screen's episodes" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_screen_in_worker_processes_reads_as_one_in_this_process(tiny_run, capsys, tmp_path):
+    """``--jobs 2``: each checkpoint screened in a spawned process of its own; the rows are
+    those of :func:`screen_run` here, written to ``--out`` in iteration order."""
+    out = tmp_path / "jobs.json"
+    argv = [str(tiny_run), "--iterations", "0,2", "--episodes", "2", "--courses", "flat"]
+    assert screen_cli.main([*argv, "--jobs", "2", "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    here = screen_run(
+        tiny_run, [0, 2], episodes=2, seed=SCREEN_SEED, courses=(("flat", "tracking"),)
+    )
+    assert rows == json.loads(json.dumps(here))
+    assert "| 0 |" in capsys.readouterr().out
 
 
 def test_curriculum_levels_split_the_mean_by_terrain_type(tiny_run, capsys, tmp_path):

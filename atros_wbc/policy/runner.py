@@ -285,6 +285,8 @@ class PRPNRunner(OnPolicyRunner):
         restarted (recorded in ``run.json``)."""
         curricula = state.get("curricula")
         kept = curricula is not None and getattr(self.env, "grid", None) is not None
+        if curricula is not None and "rng" in curricula:
+            self.env.rng.bit_generator.state = curricula["rng"]
         if kept:
             try:
                 self.env.load_curriculum_state(curricula)
@@ -366,13 +368,14 @@ def load_env_state(runner: PRPNRunner, path: str | Path) -> None:
 
 def curricula_of(env_state: dict) -> dict:
     """The curricula of an environment state (:meth:`Go2WEnv.state_dict`): terrain level and
-    column per environment and the command curriculum's progress, a few kB, in the form
-    :meth:`Go2WEnv.load_curriculum_state` takes."""
+    column per environment, the command curriculum's progress and the environment's RNG
+    state, a few kB, in the form :meth:`Go2WEnv.load_curriculum_state` takes."""
     return {
         "num_envs": env_state["num_envs"],
         "terrain_seed": env_state.get("terrain_seed"),
         "buffers": {k: env_state["buffers"][k] for k in ("terrain_level", "terrain_col")},
         "command_progress": env_state["command_progress"],
+        "rng": env_state["rng"],  # the environment's draws go on, not from its seed again
     }
 
 

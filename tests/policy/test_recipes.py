@@ -356,8 +356,24 @@ def test_a_policy_only_checkpoint_keeps_the_terrain_curricula(tmp_path):
     assert [p.name for p in kept] == ["model_0.pt", "model_1.pt"]
     fresh = build_runner(settings, tmp_path / "fresh")
     assert not np.array_equal(fresh.env.terrain_level, runner.env.terrain_level)
+    seen = []
+    restart = fresh.env.load_curriculum_state
+
+    def restarted(curricula):  # the random state the restarted episodes draw from
+        seen.append(fresh.env.rng.bit_generator.state)
+        restart(curricula)
+
+    fresh.env.load_curriculum_state = restarted
     with pytest.warns(RuntimeWarning, match="curricula kept"):
         fresh.load(str(tmp_path / "snap" / "model_1.pt"))
     assert fresh.continued["curricula"] == "kept" and fresh.current_learning_iteration == 2
     np.testing.assert_array_equal(fresh.env.terrain_level, runner.env.terrain_level)
     np.testing.assert_array_equal(fresh.env.terrain_col, runner.env.terrain_col)
+    # the environment's random stream goes on from the saved state, not from its seed again
+    saved_rng = torch.load(tmp_path / "snap" / "model_1.pt", weights_only=False)["curricula"]["rng"]
+    assert (
+        saved_rng
+        == torch.load(tmp_path / "run" / "model_1.pt", weights_only=False)["env_state"]["rng"]
+    )
+    assert saved_rng != build_runner(settings, tmp_path / "other").env.rng.bit_generator.state
+    assert seen == [saved_rng]

@@ -11,6 +11,7 @@ here, 100 up for the cards); no reported episode chose the checkpoint it reports
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import re
@@ -1259,6 +1260,15 @@ def _ablation(results: dict[str, dict]) -> list[str]:
     return lines if found else []
 
 
+def _ablation_controllers(results: dict[str, dict]) -> list[str]:
+    """The controllers of the ablation table in order of first appearance (seeds grouped)."""
+    names: dict[str, None] = {}
+    for _, protocol, table in ABLATION_SOURCES:
+        rows = results.get(protocol, {}).get("tables", {}).get(table) or []
+        names.update(dict.fromkeys(_seed_groups(rows)))
+    return list(names)
+
+
 def _claim_row(claim: str, label: str, rows: list[dict], a: str, b: str, table: str) -> str:
     """One claim on one terrain: ``a``'s electrical CoT against ``b``'s (seed means), counted
     when both succeed in at least :data:`CLAIM_SUCCESS`; holds when the ratio is below 1."""
@@ -1317,9 +1327,46 @@ def _claims(results: dict[str, dict]) -> list[str]:
     return lines if found else []
 
 
+def provenance(name: str) -> tuple[str, float]:
+    """How the policy folder ``name`` was trained: its recipe and stage (``"hybrid, polish"``;
+    ``"none"`` for a policy of an earlier lineage, :func:`~atros_wbc.policy.card.policy_recipe`)
+    and its environment steps over all its stages [-] (its curve's last row; NaN without one)."""
+    from atros_wbc.policy.card import policy_recipe
+
+    found = policy_recipe(POLICIES_DIR / name)
+    recipe = "none" if found is None else f"{found[0].run_name}, {found[1].name}"
+    curve = POLICIES_DIR / name / "learning_curve.csv"
+    steps = math.nan
+    if curve.is_file():
+        with curve.open() as f:
+            rows = list(csv.DictReader(f))
+        steps = float(rows[-1]["env_steps"]) if rows else math.nan
+    return recipe, steps
+
+
+def _no_recipe_note(controllers: list[str]) -> list[str]:
+    """A sentence on the learned controllers of the ablation that no recipe trained (their rows
+    measure another budget and world than the recipe's), or nothing."""
+    lines = []
+    for name in controllers:
+        if name not in LEARNED or not (POLICIES_DIR / name / "policy.json").is_file():
+            continue
+        recipe, steps = provenance(name)
+        if recipe == "none":
+            terrain = json.loads((POLICIES_DIR / name / "policy.json").read_text())
+            terrain = terrain.get("training", {}).get("terrain", "n/a")
+            lines.append(
+                f"`{name}` is not yet a recipe's run: its policy trained on {steps / 1e6:.1f} M "
+                f"environment steps, its last stage on `{terrain}`, so its rows compare another "
+                "budget and world than the recipe's (the cards below say what each policy is)."
+            )
+    return lines
+
+
 def _cards() -> list[str]:
-    lines = ["| policy | card | checkpoint | flat 1.0 m/s success | stairs ascent | descent |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
+    lines = ["| policy | card | recipe, stage | env steps | checkpoint | flat 1.0 m/s success | "
+             "stairs ascent | descent |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for name in (*LEARNED, *candidates()):
         policy = POLICIES_DIR / name
         meta = json.loads((policy / "policy.json").read_text())
@@ -1327,8 +1374,10 @@ def _cards() -> list[str]:
         flat = next((v for k, v in evals.items() if k.startswith("flat 1.0")), {})
         up = next((v for k, v in evals.items() if k.startswith("stairs ")), {})
         down = next((v for k, v in evals.items() if k.startswith("stairs_down")), {})
+        recipe, steps = provenance(name)
         lines.append(
             f"| {name} | [training_card.md](../assets/policies/{name}/training_card.md) | "
+            f"{recipe} | {steps / 1e6:.1f} M | "
             f"{meta.get('training', {}).get('checkpoint', 'n/a')} | "
             f"{_fmt(flat.get('success_rate'), '%')} | {_fmt(up.get('ascent_completed'), '%')} | "
             f"{_fmt(down.get('descent_completed'), '%')} |"
@@ -1387,6 +1436,11 @@ def render(results_dir: Path = RESULTS_DIR) -> str:
             "",
             *ablation,
             "",
+            *(
+                line
+                for note in _no_recipe_note(_ablation_controllers(results))
+                for line in (note, "")
+            ),
             "The paper's claims, electrical cost of transport (hybrid / other; below 1: the "
             f"hybrid is cheaper), counted where both succeed in at least {CLAIM_SUCCESS:.0%}; "
             "against the WBC, the model-based mode with the lowest CoT among those that "

@@ -498,3 +498,27 @@ def test_stairs_neighbours_measures_each_shipped_policys_neighbours(tmp_path):
         for course, score in report.STAIR_SCORE.items():
             assert 0.0 <= row[f"{course} {score}"] <= 1.0
             assert row[f"{course} falls"] in (0.0, 1.0)
+
+
+def test_the_page_says_which_learned_policy_no_recipe_trained(tmp_path, monkeypatch):
+    """A learned controller's recipe and budget come from its policy folder and its run's
+    committed run.json; one that no recipe trained is named under the ablation table with its
+    budget and last terrain, a recipe's run is not."""
+    import shutil
+
+    for name in ("hybrid", "legged"):
+        (tmp_path / name).mkdir()
+        for f in ("policy.json", "learning_curve.csv"):
+            shutil.copy(report.POLICIES_DIR / "hybrid" / f, tmp_path / name / f)
+    meta = json.loads((tmp_path / "legged" / "policy.json").read_text())
+    meta["training"] = {"checkpoint": "model_249.pt", "iterations": 250, "terrain": "grass"}
+    (tmp_path / "legged" / "policy.json").write_text(json.dumps(meta))
+    monkeypatch.setattr(report, "POLICIES_DIR", tmp_path)
+    last = (tmp_path / "hybrid" / "learning_curve.csv").read_text().splitlines()[-1]
+    header = (tmp_path / "hybrid" / "learning_curve.csv").read_text().splitlines()[0]
+    steps = float(last.split(",")[header.split(",").index("env_steps")])
+    assert report.provenance("hybrid") == ("hybrid, polish", steps)
+    assert report.provenance("legged") == ("none", steps)
+    (note,) = report._no_recipe_note(["hybrid", "legged", "wbc-drive"])
+    assert note.startswith("`legged` is not yet a recipe's run")
+    assert f"{steps / 1e6:.1f} M environment steps" in note and "`grass`" in note

@@ -185,9 +185,9 @@ def replace_evaluation(policy_dir: Path, evals: dict, episodes: int, seed: int) 
     return card
 
 
-def recipe_line(record: dict) -> str:
-    """The card's line naming the recipe stage whose settings ``record`` (a ``run.json``) ran,
-    and the command that reproduces that recipe from scratch (or that none holds them)."""
+def recipe_stage(record: dict):
+    """The recipe (seeded as the run was: ``recipes.with_seed``) and the stage whose settings
+    ``record`` (a ``run.json``) ran, or None when no recipe holds them."""
     from atros_wbc.policy.recipes import RECIPES, SEED_STRIDE, with_seed
     from atros_wbc.policy.train import native_settings
 
@@ -195,10 +195,31 @@ def recipe_line(record: dict) -> str:
     for recipe in (with_seed(r, settings.seed // SEED_STRIDE) for r in RECIPES.values()):
         for stage in recipe.stages:
             if dataclasses.replace(stage.settings, num_threads=2) == settings:
-                return (
-                    f"- Recipe: `{recipe.name}`, stage `{stage.name}` "
-                    f"(`atros_wbc/policy/recipes.py`); from scratch: `{recipe.command}`."
-                )
+                return recipe, stage
+    return None
+
+
+def policy_recipe(policy_dir: Path):
+    """The recipe and stage (:func:`recipe_stage`) that trained the policy exported in
+    ``policy_dir``, from its run's committed ``run.json`` (``checkpoints/<run>/``); None when
+    the run is not committed or no recipe holds its settings."""
+    run = json.loads((Path(policy_dir) / "policy.json").read_text()).get("training", {}).get("run")
+    record = CHECKPOINTS_DIR / str(run) / "run.json"
+    if not run or not record.is_file():
+        return None
+    return recipe_stage(json.loads(record.read_text()))
+
+
+def recipe_line(record: dict) -> str:
+    """The card's line naming the recipe stage whose settings ``record`` (a ``run.json``) ran,
+    and the command that reproduces that recipe from scratch (or that none holds them)."""
+    found = recipe_stage(record)
+    if found is not None:
+        recipe, stage = found
+        return (
+            f"- Recipe: `{recipe.name}`, stage `{stage.name}` "
+            f"(`atros_wbc/policy/recipes.py`); from scratch: `{recipe.command}`."
+        )
     return (
         "- Recipe: none of `atros_wbc/policy/recipes.py` holds this run's settings (a stage of "
         "an earlier lineage: `docs/training-log.md`)."

@@ -184,6 +184,7 @@ class PRPNRunner(OnPolicyRunner):
         self.metadata = metadata or {}
         self.continued: dict | None = None
         """Set by :meth:`load` from a policy-only checkpoint: what restarted."""
+        self._restarted = False  # every episode restarted by load: the next learn staggers
 
     def layout(self) -> dict[str, int]:
         """Sizes the checkpoint must agree with: observation groups and actions."""
@@ -199,7 +200,8 @@ class PRPNRunner(OnPolicyRunner):
         if remaining > 0:
             # a fresh run (or one whose episodes all restarted) staggers the episodes so that
             # time-outs do not all fall together
-            stagger = self.current_learning_iteration == 0 or self.continued is not None
+            stagger = self.current_learning_iteration == 0 or self._restarted
+            self._restarted = False  # once: a later chunk of the same run goes on as it is
             self.learn(remaining, init_at_random_ep_len=stagger)
 
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
@@ -260,6 +262,7 @@ class PRPNRunner(OnPolicyRunner):
         self.continued = None
         if restore_env and "env_state" not in state:
             self.continued = self._continue_without_env(state, path)
+        self._restarted = self.continued is not None
         if restore_env and "env_state" in state:
             self.env.load_state_dict(state["env_state"])
         if restore_env and "torch_rng" in state:

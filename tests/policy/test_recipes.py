@@ -377,3 +377,27 @@ def test_a_policy_only_checkpoint_keeps_the_terrain_curricula(tmp_path):
     )
     assert saved_rng != build_runner(settings, tmp_path / "other").env.rng.bit_generator.state
     assert seen == [saved_rng]
+
+
+def test_a_continuation_staggers_its_restarted_episodes_once(tmp_path, monkeypatch):
+    """After a policy-only checkpoint every episode restarts: the first learn call staggers
+    them (random episode lengths, as a fresh run), the later chunks of the same run do not."""
+    from atros_wbc.policy.runner import PRPNRunner
+
+    stage = TINY.stages[0]
+    train(stage.settings, 1, tmp_path / "run")
+    snapshot_stage(tmp_path / "run", tmp_path / "snap")
+    continue_stage(replace(TINY, stages=TINY.stages[:1]), tmp_path / "new", tmp_path / "snap")
+    calls = []
+    learn = PRPNRunner.learn
+
+    def recorded(self, n, init_at_random_ep_len=False):
+        calls.append(init_at_random_ep_len)
+        learn(self, n, init_at_random_ep_len)
+
+    monkeypatch.setattr(PRPNRunner, "learn", recorded)
+    stage_dir = TINY.stage_dirs(tmp_path / "new")[0]
+    with pytest.warns(RuntimeWarning, match="policy-only"):
+        runner = train(stage.settings, 2, stage_dir, resume=True)
+    runner.learn_until(3)
+    assert calls == [True, False]

@@ -149,8 +149,8 @@ def snapshot_stage(
     stage_dir: Path, out_dir: Path, iterations: Sequence[int] | None = None
 ) -> list[Path]:
     """Keep a stage's progress in a small folder that can be committed (``checkpoints/``): its
-    ``run.json`` (``snapshot_of`` naming ``stage_dir``), its learning curve up to the last of
-    ``iterations`` and the policy-only copies (:func:`~atros_wbc.policy.runner.strip_checkpoint`,
+    ``run.json`` (``snapshot_of`` naming ``stage_dir``), its learning curve up to the folder's
+    latest checkpoint and the policy-only copies (:func:`~atros_wbc.policy.runner.strip_checkpoint`,
     curricula kept) of its checkpoints ``model_<iteration>.pt`` (default: the latest; e.g. a
     shipped checkpoint and its neighbours). A folder of an earlier snapshot of the same run
     takes the newer checkpoints beside its own; one of another run, or one that holds one of
@@ -191,7 +191,8 @@ def snapshot_stage(
     curve = stage_dir / "learning_curve.csv"
     if curve.exists():
         shutil.copyfile(curve, out_dir / curve.name)
-        truncate_curve(out_dir / curve.name, checkpoint_iteration(sources[-1]) + 1)
+        # up to the folder's latest checkpoint (an older one kept later cuts no rows off)
+        truncate_curve(out_dir / curve.name, checkpoint_iteration(latest_checkpoint(out_dir)) + 1)
     return targets
 
 

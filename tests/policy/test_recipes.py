@@ -349,11 +349,14 @@ def test_a_policy_only_checkpoint_keeps_the_terrain_curricula(tmp_path):
     """On a terrain grid the policy-only checkpoint carries each environment's level and
     column, and a continuation from it starts every robot there, not at the first levels."""
     settings = replace(LEGGED_TRAIN, num_envs=8, save_interval=1, num_steps_per_env=4)
-    runner = train(settings, 1, tmp_path / "run")
+    runner = train(settings, 2, tmp_path / "run")
     runner.env.terrain_level[:] = np.arange(8) % runner.env.grid.num_levels  # as if promoted
-    runner.save(str(tmp_path / "run" / "model_1.pt"))
-    kept = snapshot_stage(tmp_path / "run", tmp_path / "snap", [1, 0])
-    assert [p.name for p in kept] == ["model_0.pt", "model_1.pt"]
+    runner.save(str(tmp_path / "run" / "model_2.pt"))
+    (kept,) = snapshot_stage(tmp_path / "run", tmp_path / "snap", [2])
+    assert kept.name == "model_2.pt" and curve_iterations(tmp_path / "snap") == [0, 1]
+    # an older checkpoint kept afterwards cuts no rows off the curve
+    (older,) = snapshot_stage(tmp_path / "run", tmp_path / "snap", [0])
+    assert older.name == "model_0.pt" and curve_iterations(tmp_path / "snap") == [0, 1]
     fresh = build_runner(settings, tmp_path / "fresh")
     assert not np.array_equal(fresh.env.terrain_level, runner.env.terrain_level)
     seen = []
@@ -365,15 +368,15 @@ def test_a_policy_only_checkpoint_keeps_the_terrain_curricula(tmp_path):
 
     fresh.env.load_curriculum_state = restarted
     with pytest.warns(RuntimeWarning, match="curricula kept"):
-        fresh.load(str(tmp_path / "snap" / "model_1.pt"))
-    assert fresh.continued["curricula"] == "kept" and fresh.current_learning_iteration == 2
+        fresh.load(str(tmp_path / "snap" / "model_2.pt"))
+    assert fresh.continued["curricula"] == "kept" and fresh.current_learning_iteration == 3
     np.testing.assert_array_equal(fresh.env.terrain_level, runner.env.terrain_level)
     np.testing.assert_array_equal(fresh.env.terrain_col, runner.env.terrain_col)
     # the environment's random stream goes on from the saved state, not from its seed again
-    saved_rng = torch.load(tmp_path / "snap" / "model_1.pt", weights_only=False)["curricula"]["rng"]
+    saved_rng = torch.load(tmp_path / "snap" / "model_2.pt", weights_only=False)["curricula"]["rng"]
     assert (
         saved_rng
-        == torch.load(tmp_path / "run" / "model_1.pt", weights_only=False)["env_state"]["rng"]
+        == torch.load(tmp_path / "run" / "model_2.pt", weights_only=False)["env_state"]["rng"]
     )
     assert saved_rng != build_runner(settings, tmp_path / "other").env.rng.bit_generator.state
     assert seen == [saved_rng]

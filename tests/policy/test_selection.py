@@ -446,7 +446,7 @@ def test_screen_select_prints_the_misses_and_the_choice_from_a_screen_file(
     def never(*args, **kwargs):
         raise AssertionError("no checkpoint should be screened again")
 
-    monkeypatch.setattr(screen_cli, "screen_run", never)
+    monkeypatch.setattr(screen_cli, "screen_checkpoint", never)
     its = saved_iterations(tiny_run)[:3]
     rows = [passing_row(i) for i in its]
     rows[2]["roll lifted share"] = 0.2

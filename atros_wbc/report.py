@@ -60,6 +60,12 @@ def candidates() -> tuple[str, ...]:
     return tuple(c for c in CANDIDATES if (POLICIES_DIR / c / "policy.json").is_file())
 
 
+def shipped() -> tuple[str, ...]:
+    """The shipped learned policies present (:data:`LEARNED` with a ``policy.json`` under
+    :data:`POLICIES_DIR`; a test's folder may hold some of them only)."""
+    return tuple(n for n in LEARNED if (POLICIES_DIR / n / "policy.json").is_file())
+
+
 def extra_policies() -> tuple[str, ...]:
     """The learned controllers measured beside the fixed ones where their folders exist: the
     candidates (:func:`candidates`) and the shipped policies' further training seeds
@@ -204,8 +210,7 @@ def _stairs_geometry(episodes: int, only=None) -> dict:
     from atros_wbc.sim.scenarios import StairGeometry
 
     out: dict[str, list[dict]] = {}
-    present = [n for n in LEARNED if (POLICIES_DIR / n / "policy.json").exists()]
-    for name in _selected((*present, *candidates()), only):
+    for name in _selected((*shipped(), *candidates()), only):
         braked = wheels_braked(read_metadata(POLICIES_DIR / name / "policy.json"))
         rows = []
         for riser, tread in GEOMETRIES:
@@ -238,19 +243,18 @@ def _neighbours(episodes: int, only=None) -> dict:
     from atros_wbc.policy.selection import neighbours
 
     out: dict[str, list[dict]] = {}
-    present = [n for n in LEARNED if (POLICIES_DIR / n / "policy.json").exists()]
-    for name in _selected(tuple(present), only):
+    for name in _selected(shipped(), only):
         meta = read_metadata(POLICIES_DIR / name / "policy.json")
-        training = json.loads((POLICIES_DIR / name / "policy.json").read_text())["training"]
+        training = meta["training"]
         run = CHECKPOINTS_DIR / training["run"]
-        shipped = checkpoint_iteration(training["checkpoint"])
-        if shipped is None or not (run / training["checkpoint"]).is_file():
+        chosen_it = checkpoint_iteration(training["checkpoint"])
+        if chosen_it is None or not (run / training["checkpoint"]).is_file():
             continue
-        chosen = [i for i in (*neighbours(run, shipped), shipped) if i is not None]
+        chosen = [i for i in (*neighbours(run, chosen_it), chosen_it) if i is not None]
         rows = []
         for iteration in sorted(chosen):
             row: dict = {"controller": f"{training['run']} {iteration}" + (
-                " (shipped)" if iteration == shipped else "")}  # fmt: skip
+                " (shipped)" if iteration == chosen_it else "")}  # fmt: skip
             with tempfile.TemporaryDirectory() as tmp:
                 export_checkpoint(run, tmp, f"model_{iteration}.pt")
                 for course in STAIR_COURSES:
@@ -1348,13 +1352,11 @@ def _no_recipe_note(controllers: list[str]) -> list[str]:
     """A sentence on the learned controllers of the ablation that no recipe trained (their rows
     measure another budget and world than the recipe's), or nothing."""
     lines = []
-    for name in controllers:
-        if name not in LEARNED or not (POLICIES_DIR / name / "policy.json").is_file():
-            continue
+    for name in (n for n in shipped() if n in controllers):
         recipe, steps = provenance(name)
         if recipe == "none":
-            terrain = json.loads((POLICIES_DIR / name / "policy.json").read_text())
-            terrain = terrain.get("training", {}).get("terrain", "n/a")
+            meta = json.loads((POLICIES_DIR / name / "policy.json").read_text())
+            terrain = meta.get("training", {}).get("terrain", "n/a")
             lines.append(
                 f"`{name}` is not yet a recipe's run: its policy trained on {steps / 1e6:.1f} M "
                 f"environment steps, its last stage on `{terrain}`, so its rows compare another "

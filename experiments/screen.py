@@ -56,6 +56,7 @@ from atros_wbc.policy.selection import (
     choose_checkpoint,
     curriculum_levels,
     reward_rates,
+    run_name,
     run_wheels_braked,
     saved_iterations,
     screen_checkpoint,
@@ -190,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.rewards:
         return _print_rewards(args.run_dir, iterations)
     screen = {
-        "run_dir": _run_name(args.run_dir),
+        "run_dir": run_name(args.run_dir),
         "episodes": args.episodes,
         "seed": args.seed,
         "randomized": not args.nominal,
@@ -254,17 +255,6 @@ def _screen_all(job, iterations: list[int], jobs: int):
         futures = [pool.submit(job, i) for i in iterations]
         for future in as_completed(futures):
             yield future.result()
-
-
-def _run_name(run_dir: Path) -> str:
-    """The run folder as a screen file records it: relative to the working directory when it
-    lies inside it (``runs/<run>/02-polish``: the same on every machine, so that the file can be
-    committed beside the run's checkpoints), else absolute."""
-    path = run_dir.resolve()
-    try:
-        return path.relative_to(Path.cwd().resolve()).as_posix()
-    except ValueError:
-        return str(path)
 
 
 def _read_screen(path: Path, screen: dict) -> dict[int, dict]:

@@ -475,14 +475,22 @@ def cell(key: str, value: float) -> str:
     return f"{value:.0%}"
 
 
+def run_name(run_dir: str | Path) -> str:
+    """A run folder as a screen file records it and its command names it: relative to the
+    working directory when it lies inside it (``runs/<run>/02-polish``: the same on every
+    machine, so that the file can be committed beside the run's checkpoints), else absolute."""
+    path = Path(run_dir).resolve()
+    try:
+        return path.relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(path)
+
+
 def screen_command(screen: dict, iterations: list[int]) -> str:
     """The ``screen.py`` command line that reproduces the screen of settings ``screen`` (a
     screen file's ``"screen"``) on ``iterations``."""
-    run_dir = Path(screen["run_dir"])
-    if run_dir.is_absolute() and run_dir.is_relative_to(Path.cwd()):
-        run_dir = run_dir.relative_to(Path.cwd())
     parts = [
-        f"python experiments/screen.py {run_dir}",
+        f"python experiments/screen.py {run_name(screen['run_dir'])}",
         "--iterations " + ",".join(map(str, iterations)),
         "--courses " + ",".join(screen["courses"]),
         f"--episodes {screen['episodes']}",

@@ -24,6 +24,7 @@ from atros_wbc.policy.selection import (
     curriculum_levels,
     neighbours,
     reward_rates,
+    run_name,
     saved_iterations,
     screen_checkpoint,
     screen_run,
@@ -474,7 +475,7 @@ def test_screen_select_prints_the_misses_and_the_choice_from_a_screen_file(
 def test_a_screen_file_names_a_run_inside_the_working_directory_relatively(tmp_path, monkeypatch):
     """So that a screen committed beside a run's checkpoints reads the same on every machine."""
     monkeypatch.chdir(tmp_path)
-    assert screen_cli._run_name(Path("runs/legged/02-polish")) == "runs/legged/02-polish"
-    assert screen_cli._run_name(tmp_path / "runs" / "x") == "runs/x"
+    assert run_name(Path("runs/legged/02-polish")) == "runs/legged/02-polish"
+    assert run_name(tmp_path / "runs" / "x") == "runs/x"
     outside = tmp_path.parent / "elsewhere"
-    assert screen_cli._run_name(outside) == str(outside.resolve())
+    assert run_name(outside) == str(outside.resolve())

@@ -3,10 +3,11 @@
     python experiments/snapshot.py runs/legged/01-train checkpoints/legged-recipe-train \\
         [--iterations 925,950,975]
 
-Writes the stage's ``run.json``, its learning curve up to the last iteration and the policy-only
-copies of its checkpoints ``model_<iteration>.pt`` (default: the latest; e.g. a shipped
-checkpoint and its neighbours; networks, optimizer, iteration, RNG and curricula, without the
-tens of MB of environment state) into the folder
+Writes the stage's ``run.json``, its learning curve up to the folder's latest checkpoint and the
+policy-only copies of its checkpoints ``model_<iteration>.pt`` (default: the latest; e.g. a
+shipped checkpoint and its neighbours; networks, optimizer, iteration, RNG and curricula,
+without the environment's full state: 3.1 MB instead of 12.8 MB for the recipes' 256
+environments) into the folder
 (``atros_wbc.policy.recipes.snapshot_stage``). ``train.py --recipe NAME --continue-from FOLDER``
 continues the stage from it on another machine or a fresh clone, every episode restarted (not
 bit-identical; the stage's ``run.json`` records the continuation). A folder of another run, or
